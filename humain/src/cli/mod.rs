@@ -1,0 +1,27 @@
+//! The `humain` command line: one file per subcommand; `main.rs` only dispatches.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "humain", version, about = "HumAIN: human-aware implicit social robot navigation on a pure-Rust CPU engine")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Benchmarks that print machine-readable JSON.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {}
+
+/// Runs a parsed command; errors are reported by `main` with a non-zero exit.
+pub fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Command::Bench(b) => match b {},
+    }
+}

@@ -1,0 +1,3 @@
+//! HumAIN: human-aware implicit social robot navigation, built on the humain-rs engine.
+
+pub mod cli;

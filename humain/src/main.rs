@@ -1,0 +1,9 @@
+use clap::Parser;
+
+fn main() {
+    let cli = humain::cli::Cli::parse();
+    if let Err(e) = humain::cli::run(cli) {
+        eprintln!("humain: error: {e}");
+        std::process::exit(1);
+    }
+}

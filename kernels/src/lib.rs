@@ -1,0 +1,17 @@
+//! Raw compute on slices: no tensors, no allocation policy.
+//!
+//! Everything here works on plain `&[T]` / `&mut [T]` with explicit sizes and strides. The
+//! tensor crate above decides layouts; this crate only computes.
+//!
+//! The [`Real`] trait is the one door: the tensor crate calls `T::gemm(..)`, `T::exp(..)` and
+//! so on, and gets the SIMD, multithreaded path for `f32` and the plain (reference-grade)
+//! path for `f64`, which gradient checks use.
+
+pub mod dispatch;
+pub mod gemm;
+pub mod real;
+pub mod scalar;
+
+pub use dispatch::{isa, Isa};
+pub use gemm::{MatMut, MatRef};
+pub use real::Real;

@@ -1,0 +1,198 @@
+//! `Real`: the element types we compute in (f32, f64) and the door to every kernel.
+//!
+//! Each kernel has a plain generic version in [`crate::scalar`] (the default method body);
+//! `f32` overrides the hot ones with SIMD, multithreaded versions. `f64` is the reference
+//! path for gradient checks and stays plain.
+
+use crate::gemm::{MatMut, MatRef};
+use crate::scalar;
+use std::fmt::{Debug, Display};
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + Default
+    + Debug
+    + Display
+    + PartialEq
+    + PartialOrd
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + DivAssign
+{
+    fn zero() -> Self;
+    fn one() -> Self;
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+    fn from_usize(x: usize) -> Self {
+        Self::from_f64(x as f64)
+    }
+    fn neg_infinity() -> Self;
+
+    // Scalar math.
+    fn exp(self) -> Self;
+    fn ln(self) -> Self;
+    fn sqrt(self) -> Self;
+    fn tanh(self) -> Self;
+    fn abs(self) -> Self;
+    fn powf(self, p: Self) -> Self;
+    fn is_finite(self) -> bool;
+    fn is_nan(self) -> bool;
+    /// The error function, accurate to the type's precision.
+    fn erf(self) -> Self {
+        Self::from_f64(scalar::erf_f64(self.to_f64()))
+    }
+    fn max(self, other: Self) -> Self {
+        if self >= other || other.is_nan() {
+            self
+        } else {
+            other
+        }
+    }
+    fn min(self, other: Self) -> Self {
+        if self <= other || other.is_nan() {
+            self
+        } else {
+            other
+        }
+    }
+
+    // GEMM.
+    /// C = alpha A B + beta C. When beta is zero C is overwritten.
+    fn gemm(alpha: Self, a: MatRef<Self>, b: MatRef<Self>, beta: Self, c: MatMut<Self>) {
+        crate::gemm::naive::gemm(alpha, a, b, beta, c)
+    }
+
+    // Elementwise over contiguous slices (x and y of equal length).
+    fn vexp(x: &[Self], y: &mut [Self]) {
+        scalar::map(x, y, Self::exp)
+    }
+    fn vtanh(x: &[Self], y: &mut [Self]) {
+        scalar::map(x, y, Self::tanh)
+    }
+    fn verf(x: &[Self], y: &mut [Self]) {
+        scalar::map(x, y, Self::erf)
+    }
+    /// GELU, tanh approximation: 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3))).
+    fn gelu_tanh(x: &[Self], y: &mut [Self]) {
+        scalar::gelu_tanh(x, y)
+    }
+    /// dx += dy * gelu_tanh'(x).
+    fn gelu_tanh_backward(x: &[Self], dy: &[Self], dx: &mut [Self]) {
+        scalar::gelu_tanh_backward(x, dy, dx)
+    }
+    /// GELU, exact: 0.5 x (1 + erf(x / sqrt 2)).
+    fn gelu_erf(x: &[Self], y: &mut [Self]) {
+        scalar::gelu_erf(x, y)
+    }
+    /// dx += dy * gelu_erf'(x).
+    fn gelu_erf_backward(x: &[Self], dy: &[Self], dx: &mut [Self]) {
+        scalar::gelu_erf_backward(x, dy, dx)
+    }
+
+    // Row kernels: x is R x C row-major, `cols` = C.
+    /// y = softmax over each row. A row that is all -inf gives all zeros (no NaN).
+    fn softmax_rows(x: &[Self], cols: usize, y: &mut [Self]) {
+        scalar::softmax_rows(x, cols, y)
+    }
+    /// dx += y * (dy - sum(dy * y)) per row, from the softmax output y.
+    fn softmax_rows_backward(y: &[Self], dy: &[Self], cols: usize, dx: &mut [Self]) {
+        scalar::softmax_rows_backward(y, dy, cols, dx)
+    }
+    /// y = (x - mean) * rstd per row; writes mean[R] and rstd[R] = 1/sqrt(var + eps)
+    /// (biased variance, as layer-norm uses).
+    fn layernorm_rows(
+        x: &[Self],
+        cols: usize,
+        eps: Self,
+        y: &mut [Self],
+        mean: &mut [Self],
+        rstd: &mut [Self],
+    ) {
+        scalar::layernorm_rows(x, cols, eps, y, mean, rstd)
+    }
+    /// Backward of the normalisation alone, given dxhat (the gradient at (x-mean)*rstd):
+    /// dx += rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat)) per row.
+    fn layernorm_rows_backward(
+        x: &[Self],
+        mean: &[Self],
+        rstd: &[Self],
+        dxhat: &[Self],
+        cols: usize,
+        dx: &mut [Self],
+    ) {
+        scalar::layernorm_rows_backward(x, mean, rstd, dxhat, cols, dx)
+    }
+
+    // Reductions over a contiguous slice.
+    fn sum(x: &[Self]) -> Self {
+        scalar::sum(x)
+    }
+    fn max_of(x: &[Self]) -> Self {
+        scalar::max_of(x)
+    }
+    fn dot(a: &[Self], b: &[Self]) -> Self {
+        scalar::dot(a, b)
+    }
+}
+
+macro_rules! real_basics {
+    () => {
+        fn zero() -> Self {
+            0.0
+        }
+        fn one() -> Self {
+            1.0
+        }
+        fn from_f64(x: f64) -> Self {
+            x as Self
+        }
+        fn to_f64(self) -> f64 {
+            self as f64
+        }
+        fn neg_infinity() -> Self {
+            Self::NEG_INFINITY
+        }
+        fn exp(self) -> Self {
+            self.exp()
+        }
+        fn ln(self) -> Self {
+            self.ln()
+        }
+        fn sqrt(self) -> Self {
+            self.sqrt()
+        }
+        fn tanh(self) -> Self {
+            self.tanh()
+        }
+        fn abs(self) -> Self {
+            self.abs()
+        }
+        fn powf(self, p: Self) -> Self {
+            self.powf(p)
+        }
+        fn is_finite(self) -> bool {
+            self.is_finite()
+        }
+        fn is_nan(self) -> bool {
+            self.is_nan()
+        }
+    };
+}
+
+impl Real for f64 {
+    real_basics!();
+}
+
+impl Real for f32 {
+    real_basics!();
+}
