@@ -9,8 +9,10 @@
 
 pub mod dispatch;
 pub mod gemm;
+pub mod im2col;
 pub mod real;
 pub mod scalar;
+pub mod vector;
 
 pub use dispatch::{isa, Isa};
 pub use gemm::{MatMut, MatRef};

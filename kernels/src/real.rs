@@ -6,6 +6,7 @@
 
 use crate::gemm::{MatMut, MatRef};
 use crate::scalar;
+use crate::vector;
 use std::fmt::{Debug, Display};
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -193,6 +194,66 @@ impl Real for f64 {
     real_basics!();
 }
 
+/// f32 routes its hot kernels to the SIMD / multithreaded implementations.
 impl Real for f32 {
     real_basics!();
+    fn gemm(alpha: f32, a: MatRef<f32>, b: MatRef<f32>, beta: f32, c: MatMut<f32>) {
+        crate::gemm::gemm_f32(alpha, a, b, beta, c)
+    }
+    fn vexp(x: &[f32], y: &mut [f32]) {
+        vector::exp_f32(x, y)
+    }
+    fn vtanh(x: &[f32], y: &mut [f32]) {
+        vector::tanh_f32(x, y)
+    }
+    fn verf(x: &[f32], y: &mut [f32]) {
+        vector::erf_f32(x, y)
+    }
+    fn gelu_tanh(x: &[f32], y: &mut [f32]) {
+        vector::gelu_tanh_f32(x, y)
+    }
+    fn gelu_tanh_backward(x: &[f32], dy: &[f32], dx: &mut [f32]) {
+        vector::gelu_tanh_backward_f32(x, dy, dx)
+    }
+    fn gelu_erf(x: &[f32], y: &mut [f32]) {
+        vector::gelu_erf_f32(x, y)
+    }
+    fn gelu_erf_backward(x: &[f32], dy: &[f32], dx: &mut [f32]) {
+        vector::gelu_erf_backward_f32(x, dy, dx)
+    }
+    fn softmax_rows(x: &[f32], cols: usize, y: &mut [f32]) {
+        vector::softmax_rows_f32(x, cols, y)
+    }
+    fn softmax_rows_backward(y: &[f32], dy: &[f32], cols: usize, dx: &mut [f32]) {
+        vector::softmax_rows_backward_f32(y, dy, cols, dx)
+    }
+    fn layernorm_rows(
+        x: &[f32],
+        cols: usize,
+        eps: f32,
+        y: &mut [f32],
+        mean: &mut [f32],
+        rstd: &mut [f32],
+    ) {
+        vector::layernorm_rows_f32(x, cols, eps, y, mean, rstd)
+    }
+    fn layernorm_rows_backward(
+        x: &[f32],
+        mean: &[f32],
+        rstd: &[f32],
+        dxhat: &[f32],
+        cols: usize,
+        dx: &mut [f32],
+    ) {
+        vector::layernorm_rows_backward_f32(x, mean, rstd, dxhat, cols, dx)
+    }
+    fn sum(x: &[f32]) -> f32 {
+        vector::sum_f32(x)
+    }
+    fn max_of(x: &[f32]) -> f32 {
+        vector::max_f32(x)
+    }
+    fn dot(a: &[f32], b: &[f32]) -> f32 {
+        vector::dot_f32(a, b)
+    }
 }

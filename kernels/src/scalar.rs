@@ -47,13 +47,23 @@ const SQRT_2_OVER_PI: f64 = 0.797_884_560_802_865_4;
 const GELU_C: f64 = 0.044_715;
 
 pub fn gelu_tanh<T: Real>(x: &[T], y: &mut [T]) {
-    let (k, c, half) = (T::from_f64(SQRT_2_OVER_PI), T::from_f64(GELU_C), T::from_f64(0.5));
-    map(x, y, |v| half * v * (T::one() + (k * (v + c * v * v * v)).tanh()));
+    let (k, c, half) = (
+        T::from_f64(SQRT_2_OVER_PI),
+        T::from_f64(GELU_C),
+        T::from_f64(0.5),
+    );
+    map(x, y, |v| {
+        half * v * (T::one() + (k * (v + c * v * v * v)).tanh())
+    });
 }
 
 pub fn gelu_tanh_backward<T: Real>(x: &[T], dy: &[T], dx: &mut [T]) {
     assert!(x.len() == dy.len() && x.len() == dx.len());
-    let (k, c, half) = (T::from_f64(SQRT_2_OVER_PI), T::from_f64(GELU_C), T::from_f64(0.5));
+    let (k, c, half) = (
+        T::from_f64(SQRT_2_OVER_PI),
+        T::from_f64(GELU_C),
+        T::from_f64(0.5),
+    );
     let three = T::from_f64(3.0);
     for i in 0..x.len() {
         let v = x[i];
@@ -66,13 +76,19 @@ pub fn gelu_tanh_backward<T: Real>(x: &[T], dy: &[T], dx: &mut [T]) {
 }
 
 pub fn gelu_erf<T: Real>(x: &[T], y: &mut [T]) {
-    let (r, half) = (T::from_f64(std::f64::consts::FRAC_1_SQRT_2), T::from_f64(0.5));
+    let (r, half) = (
+        T::from_f64(std::f64::consts::FRAC_1_SQRT_2),
+        T::from_f64(0.5),
+    );
     map(x, y, |v| half * v * (T::one() + (v * r).erf()));
 }
 
 pub fn gelu_erf_backward<T: Real>(x: &[T], dy: &[T], dx: &mut [T]) {
     assert!(x.len() == dy.len() && x.len() == dx.len());
-    let (r, half) = (T::from_f64(std::f64::consts::FRAC_1_SQRT_2), T::from_f64(0.5));
+    let (r, half) = (
+        T::from_f64(std::f64::consts::FRAC_1_SQRT_2),
+        T::from_f64(0.5),
+    );
     let inv_sqrt_2pi = T::from_f64(0.398_942_280_401_432_7);
     for i in 0..x.len() {
         let v = x[i];
@@ -109,7 +125,11 @@ pub fn softmax_rows_backward<T: Real>(y: &[T], dy: &[T], cols: usize, dx: &mut [
     if cols == 0 {
         return;
     }
-    for ((yr, gr), dr) in y.chunks_exact(cols).zip(dy.chunks_exact(cols)).zip(dx.chunks_exact_mut(cols)) {
+    for ((yr, gr), dr) in y
+        .chunks_exact(cols)
+        .zip(dy.chunks_exact(cols))
+        .zip(dx.chunks_exact_mut(cols))
+    {
         let s = dot(yr, gr);
         for i in 0..cols {
             dr[i] += yr[i] * (gr[i] - s);
@@ -130,7 +150,11 @@ pub fn layernorm_rows<T: Real>(
         return;
     }
     let n = T::from_usize(cols);
-    for (r, (xr, yr)) in x.chunks_exact(cols).zip(y.chunks_exact_mut(cols)).enumerate() {
+    for (r, (xr, yr)) in x
+        .chunks_exact(cols)
+        .zip(y.chunks_exact_mut(cols))
+        .enumerate()
+    {
         let m = sum(xr) / n;
         let mut v = T::zero();
         for &a in xr {
@@ -157,8 +181,11 @@ pub fn layernorm_rows_backward<T: Real>(
         return;
     }
     let n = T::from_usize(cols);
-    for (r, ((xr, gr), dr)) in
-        x.chunks_exact(cols).zip(dxhat.chunks_exact(cols)).zip(dx.chunks_exact_mut(cols)).enumerate()
+    for (r, ((xr, gr), dr)) in x
+        .chunks_exact(cols)
+        .zip(dxhat.chunks_exact(cols))
+        .zip(dx.chunks_exact_mut(cols))
+        .enumerate()
     {
         let (m, rs) = (mean[r], rstd[r]);
         // term 1: mean of dxhat; term 2: mean of dxhat * xhat

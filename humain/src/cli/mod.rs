@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "humain", version, about = "HumAIN: human-aware implicit social robot navigation on a pure-Rust CPU engine")]
+#[command(
+    name = "humain",
+    version,
+    about = "HumAIN: human-aware implicit social robot navigation on a pure-Rust CPU engine"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,

@@ -43,7 +43,13 @@ impl<'a, T> MatRef<'a, T> {
             "MatRef {rows}x{cols} strides ({rs},{cs}) overruns a buffer of {}",
             data.len()
         );
-        MatRef { data, rows, cols, rs, cs }
+        MatRef {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
     }
     /// A dense row-major view.
     pub fn row_major(data: &'a [T], rows: usize, cols: usize) -> Self {
@@ -51,7 +57,13 @@ impl<'a, T> MatRef<'a, T> {
     }
     /// The transpose, as swapped strides.
     pub fn t(self) -> Self {
-        MatRef { data: self.data, rows: self.cols, cols: self.rows, rs: self.cs, cs: self.rs }
+        MatRef {
+            data: self.data,
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+        }
     }
     #[inline]
     pub fn at(&self, i: usize, j: usize) -> &T {
@@ -71,7 +83,13 @@ impl<'a, T> MatMut<'a, T> {
             (rows <= 1 || rs != 0) && (cols <= 1 || cs != 0),
             "MatMut with a zero stride would alias"
         );
-        MatMut { data, rows, cols, rs, cs }
+        MatMut {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
     }
     pub fn row_major(data: &'a mut [T], rows: usize, cols: usize) -> Self {
         Self::new(data, rows, cols, cols, 1)
@@ -93,4 +111,9 @@ pub(crate) fn check_dims<T>(a: &MatRef<T>, b: &MatRef<T>, c: &MatMut<T>) {
         c.rows,
         c.cols
     );
+}
+
+/// The f32 GEMM behind `f32::gemm`: C = alpha A B + beta C.
+pub fn gemm_f32(alpha: f32, a: MatRef<f32>, b: MatRef<f32>, beta: f32, c: MatMut<f32>) {
+    naive::gemm(alpha, a, b, beta, c)
 }

@@ -14,7 +14,11 @@ pub fn gemm<T: Real>(alpha: T, a: MatRef<T>, b: MatRef<T>, beta: T, mut c: MatMu
                 acc = acc + *a.at(i, p) * *b.at(p, j);
             }
             let out = c.at(i, j);
-            *out = if beta == T::zero() { alpha * acc } else { alpha * acc + beta * *out };
+            *out = if beta == T::zero() {
+                alpha * acc
+            } else {
+                alpha * acc + beta * *out
+            };
         }
     }
 }
