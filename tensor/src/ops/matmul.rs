@@ -1,0 +1,78 @@
+//! Matrix products through the kernels' GEMM. Strides go to the GEMM as they are, so a
+//! transposed operand costs no copy.
+//!
+//! a: [..., M, K], b: [..., K, N] -> [..., M, N], batch axes broadcast (NumPy rules).
+
+use crate::dtype::Elem;
+use crate::layout::{broadcast_shapes, for_each_indices, numel, Layout};
+use crate::tensor::check_same_dtype;
+use crate::{with_real, Error, Result, Tensor};
+use humain_kernels::{MatMut, MatRef};
+
+fn matmul_t<T: Elem>(
+    a: &Tensor,
+    b: &Tensor,
+    batch: &[usize],
+    m: usize,
+    k: usize,
+    n: usize,
+) -> Result<Tensor> {
+    let (ra, rb) = (a.rank(), b.rank());
+    // Batch-only layouts (each operand expanded to the common batch shape) give the offset
+    // of every matrix; the last two strides are the matrices' own.
+    let batch_layout = |t: &Tensor| -> Result<Layout> {
+        let r = t.rank();
+        Layout::new(
+            t.shape()[..r - 2].to_vec(),
+            t.layout().strides()[..r - 2].to_vec(),
+            t.layout().offset(),
+        )
+        .expand(batch)
+    };
+    let (la, lb) = (batch_layout(a)?, batch_layout(b)?);
+    let out_batch = Layout::contiguous(batch);
+    let (sa, sb) = (
+        T::slice(a.storage()).unwrap(),
+        T::slice(b.storage()).unwrap(),
+    );
+    let (a_rs, a_cs) = (a.layout().strides()[ra - 2], a.layout().strides()[ra - 1]);
+    let (b_rs, b_cs) = (b.layout().strides()[rb - 2], b.layout().strides()[rb - 1]);
+    let mut out = vec![T::zero(); numel(batch) * m * n];
+    let mut idx = 0usize;
+    for_each_indices([&la, &lb, &out_batch], |[oa, ob, _]| {
+        let am = MatRef::new(&sa[oa..], m, k, a_rs, a_cs);
+        let bm = MatRef::new(&sb[ob..], k, n, b_rs, b_cs);
+        let cm = MatMut::row_major(&mut out[idx * m * n..(idx + 1) * m * n], m, n);
+        T::gemm(T::one(), am, bm, T::zero(), cm);
+        idx += 1;
+    });
+    let mut shape = batch.to_vec();
+    shape.extend_from_slice(&[m, n]);
+    Tensor::from_vec(out, &shape)
+}
+
+impl Tensor {
+    /// Matrix product over the last two axes with broadcast batch axes.
+    pub fn matmul(&self, other: &Tensor) -> Result<Tensor> {
+        let dt = check_same_dtype("matmul", self, other)?;
+        let (ra, rb) = (self.rank(), other.rank());
+        if ra < 2 || rb < 2 {
+            return Err(Error::shape(
+                "matmul",
+                &[self.shape(), other.shape()],
+                "both operands need at least 2 axes",
+            ));
+        }
+        let (m, k) = (self.shape()[ra - 2], self.shape()[ra - 1]);
+        let (k2, n) = (other.shape()[rb - 2], other.shape()[rb - 1]);
+        if k != k2 {
+            return Err(Error::shape(
+                "matmul",
+                &[self.shape(), other.shape()],
+                format!("inner sizes {k} and {k2} differ"),
+            ));
+        }
+        let batch = broadcast_shapes("matmul", &self.shape()[..ra - 2], &other.shape()[..rb - 2])?;
+        with_real!(dt, "matmul", T => matmul_t::<T>(self, other, &batch, m, k, n))
+    }
+}
