@@ -25,8 +25,8 @@ impl Var {
         parents.extend(bias);
         Ok(Var::from_op("conv2d", y, &parents, move |g, needs| {
             let g = g.contiguous();
-            let dx = if needs[0] { Some(conv2d_input_grad(&g, &wv, x.shape(), &p)?) } else { None };
-                Some(conv2d_input_grad(&g, &wv, x.shape(), &p))
+            let dx = if needs[0] {
+                Some(conv2d_input_grad(&g, &wv, x.shape(), &p)?)
             } else {
                 None
             };
