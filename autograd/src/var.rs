@@ -184,3 +184,24 @@ impl Var {
             .is_some()
     }
 }
+
+/// Dropping the last handle of a long chain would recurse once per node (each node owns its
+/// parents); take the parents out iteratively instead so deep graphs cannot overflow the
+/// stack.
+impl Drop for Node {
+    fn drop(&mut self) {
+        let Some(gf) = self.grad_fn.get_mut().ok().and_then(|g| g.take()) else {
+            return;
+        };
+        let mut stack: Vec<Var> = gf.parents;
+        drop(gf.backward);
+        while let Some(v) = stack.pop() {
+            // Only a parent we hold the last reference to would be dropped recursively.
+            if let Ok(mut node) = Arc::try_unwrap(v.0) {
+                if let Some(g) = node.grad_fn.get_mut().ok().and_then(|g| g.take()) {
+                    stack.extend(g.parents);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,224 @@
+//! Forward values of tensor ops against direct definitions, and their errors.
+
+use humain_tensor::{Binary, Conv2dParams, DType, Error, Pool2d, Rng, Tensor};
+use proptest::prelude::*;
+
+fn rand(shape: &[usize], seed: u64, dt: DType) -> Tensor {
+    Rng::new(seed).uniform_tensor(shape, -1.0, 1.0, dt)
+}
+
+fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| (x - y).abs() <= tol * (1.0 + y.abs()))
+}
+
+/// The value at a multi-index of a row-major f64 buffer.
+fn at(v: &[f64], shape: &[usize], idx: &[usize]) -> f64 {
+    let mut o = 0;
+    for (d, i) in shape.iter().zip(idx) {
+        o = o * d + i;
+    }
+    v[o]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn matmul_matches_the_definition(b in 1usize..3, m in 1usize..9, k in 1usize..9, n in 1usize..9, ta in any::<bool>(), tb in any::<bool>(), bcast in any::<bool>(), f32_ in any::<bool>(), seed in any::<u64>()) {
+        let dt = if f32_ { DType::F32 } else { DType::F64 };
+        let sa = if ta { vec![b, k, m] } else { vec![b, m, k] };
+        let sb = if bcast { if tb { vec![n, k] } else { vec![k, n] } } else if tb { vec![b, n, k] } else { vec![b, k, n] };
+        let (a0, b0) = (rand(&sa, seed, dt), rand(&sb, seed ^ 7, dt));
+        let a = if ta { a0.transpose(-1, -2).unwrap() } else { a0.clone() };
+        let bm = if tb { b0.transpose(-1, -2).unwrap() } else { b0.clone() };
+        let y = a.matmul(&bm).unwrap();
+        prop_assert_eq!(y.shape(), &[b, m, n]);
+        let (av, bv) = (a.to_vec_f64(), bm.to_vec_f64());
+        let bshape = bm.shape().to_vec();
+        let mut want = vec![0.0; b * m * n];
+        for p in 0..b { for i in 0..m { for j in 0..n {
+            let mut s = 0.0;
+            for q in 0..k {
+                let bb = if bshape.len() == 2 { at(&bv, &bshape, &[q, j]) } else { at(&bv, &bshape, &[p, q, j]) };
+                s += at(&av, &[b, m, k], &[p, i, q]) * bb;
+            }
+            want[(p * m + i) * n + j] = s;
+        }}}
+        let tol = if f32_ { 1e-5 } else { 1e-12 };
+        prop_assert!(close(&y.to_vec_f64(), &want, tol));
+    }
+
+    #[test]
+    fn conv2d_matches_the_definition(b in 1usize..3, cg in 1usize..3, og in 1usize..3, g in 1usize..3, h in 1usize..8, w in 1usize..8, k in 1usize..4, s in 1usize..3, pad in 0usize..2, dil in 1usize..3, seed in any::<u64>()) {
+        prop_assume!(dil * (k - 1) + 1 <= h + 2 * pad && dil * (k - 1) + 1 <= w + 2 * pad);
+        let (c, o) = (cg * g, og * g);
+        let p = Conv2dParams { stride: (s, s), padding: (pad, pad), dilation: (dil, dil), groups: g };
+        let x = rand(&[b, c, h, w], seed, DType::F64);
+        let wt = rand(&[o, cg, k, k], seed ^ 3, DType::F64);
+        let y = x.conv2d(&wt, &p).unwrap();
+        let (oh, ow) = ((h + 2 * pad - dil * (k - 1) - 1) / s + 1, (w + 2 * pad - dil * (k - 1) - 1) / s + 1);
+        prop_assert_eq!(y.shape(), &[b, o, oh, ow]);
+        let (xv, wv, yv) = (x.to_vec_f64(), wt.to_vec_f64(), y.to_vec_f64());
+        for bi in 0..b { for oc in 0..o { for i in 0..oh { for j in 0..ow {
+            let grp = oc / og;
+            let mut acc = 0.0;
+            for ci in 0..cg { for ki in 0..k { for kj in 0..k {
+                let (yy, xx) = ((i * s + ki * dil) as isize - pad as isize, (j * s + kj * dil) as isize - pad as isize);
+                if yy >= 0 && xx >= 0 && (yy as usize) < h && (xx as usize) < w {
+                    acc += at(&xv, &[b, c, h, w], &[bi, grp * cg + ci, yy as usize, xx as usize]) * at(&wv, &[o, cg, k, k], &[oc, ci, ki, kj]);
+                }
+            }}}
+            prop_assert!((at(&yv, &[b, o, oh, ow], &[bi, oc, i, j]) - acc).abs() < 1e-12);
+        }}}}
+    }
+
+    #[test]
+    fn broadcasting_follows_numpy(r in 1usize..4, dims in prop::collection::vec(1usize..4, 3), ones in prop::collection::vec(any::<bool>(), 3), seed in any::<u64>()) {
+        let sa: Vec<usize> = dims[..r].to_vec();
+        let sb: Vec<usize> = sa.iter().zip(&ones).map(|(&d, &o)| if o { 1 } else { d }).collect();
+        let (a, b) = (rand(&sa, seed, DType::F64), rand(&sb, seed ^ 1, DType::F64));
+        let y = a.sub(&b).unwrap();
+        // The same as subtracting the explicitly expanded (and copied) tensor.
+        let be = b.expand(&sa).unwrap().contiguous();
+        prop_assert_eq!(y.to_vec_f64(), a.sub(&be).unwrap().to_vec_f64());
+        // Reduction back to b's shape is the adjoint of expand.
+        let s = y.sum_to(&sb).unwrap();
+        prop_assert_eq!(s.shape(), &sb[..]);
+        prop_assert!((s.sum_all().unwrap().item().unwrap() - y.sum_all().unwrap().item().unwrap()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn reductions_match_the_definition(shape in prop::collection::vec(1usize..5, 1..4), ax in 0usize..3, seed in any::<u64>()) {
+        let ax = ax % shape.len();
+        let x = rand(&shape, seed, DType::F64);
+        let v = x.to_vec_f64();
+        let outer: usize = shape[..ax].iter().product();
+        let inner: usize = shape[ax + 1..].iter().product();
+        let d = shape[ax];
+        let (sum, max, arg, lse) = (x.sum(&[ax as isize], false).unwrap().to_vec_f64(), x.max(ax as isize, false).unwrap().to_vec_f64(), x.argmax(ax as isize, false).unwrap().to_vec_f64(), x.logsumexp(ax as isize, false).unwrap().to_vec_f64());
+        for o in 0..outer { for i in 0..inner {
+            let col: Vec<f64> = (0..d).map(|j| v[(o * d + j) * inner + i]).collect();
+            let r = o * inner + i;
+            let m = col.iter().cloned().fold(f64::MIN, f64::max);
+            prop_assert!((sum[r] - col.iter().sum::<f64>()).abs() < 1e-12);
+            prop_assert_eq!(max[r], m);
+            prop_assert_eq!(col[arg[r] as usize], m);
+            prop_assert!((lse[r] - col.iter().map(|c| c.exp()).sum::<f64>().ln()).abs() < 1e-12);
+        }}
+    }
+}
+
+#[test]
+fn views_copy_nothing() {
+    let x = rand(&[4, 6], 1, DType::F32);
+    for v in [
+        x.transpose(0, 1).unwrap(),
+        x.narrow(1, 2, 3).unwrap(),
+        x.reshape(&[2, 12]).unwrap(),
+        x.unsqueeze(0).unwrap().expand(&[3, 4, 6]).unwrap(),
+        x.permute(&[1, 0]).unwrap(),
+    ] {
+        assert!(v.shares_storage(&x));
+    }
+    // A reshape of a non-contiguous view has to copy.
+    assert!(!x
+        .transpose(0, 1)
+        .unwrap()
+        .reshape(&[24])
+        .unwrap()
+        .shares_storage(&x));
+}
+
+#[test]
+fn shape_errors_name_the_op_and_both_shapes() {
+    let (a, b) = (
+        Tensor::zeros(&[2, 3], DType::F32),
+        Tensor::zeros(&[4, 5], DType::F32),
+    );
+    let e = a.matmul(&b).unwrap_err().to_string();
+    assert!(
+        e.contains("matmul") && e.contains("[2, 3]") && e.contains("[4, 5]"),
+        "{e}"
+    );
+    let e = a.add(&b).unwrap_err().to_string();
+    assert!(
+        e.contains("add") && e.contains("[2, 3]") && e.contains("[4, 5]"),
+        "{e}"
+    );
+    let e = a
+        .conv2d(&b, &Conv2dParams::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("conv2d"), "{e}");
+    assert!(matches!(a.reshape(&[7]), Err(Error::Shape { .. })));
+    assert!(matches!(a.narrow(1, 2, 2), Err(Error::Index { .. })));
+    assert!(matches!(a.sum(&[2], false), Err(Error::Index { .. })));
+}
+
+#[test]
+fn dtypes_must_match_and_half_types_only_store() {
+    let a = Tensor::ones(&[2], DType::F32);
+    let b = Tensor::ones(&[2], DType::F64);
+    assert!(matches!(a.add(&b), Err(Error::DTypeMismatch { .. })));
+    let h = a.to_dtype(DType::F16);
+    assert!(matches!(h.exp(), Err(Error::StorageOnly { .. })));
+    assert!(matches!(h.add(&h), Err(Error::StorageOnly { .. })));
+    for dt in [DType::F16, DType::BF16, DType::F64] {
+        let v = [0.5, -2.0, 1024.0, 3.25];
+        let t = Tensor::from_f64s(&v, &[4], DType::F32)
+            .unwrap()
+            .to_dtype(dt)
+            .to_dtype(DType::F32);
+        assert_eq!(
+            t.to_vec_f64(),
+            v.to_vec(),
+            "{dt:?} round trip of exactly representable values"
+        );
+    }
+}
+
+#[test]
+fn pooling_matches_the_definition() {
+    let x = Tensor::from_f64s(
+        &(0..16).map(|i| i as f64).collect::<Vec<_>>(),
+        &[1, 1, 4, 4],
+        DType::F64,
+    )
+    .unwrap();
+    let (m, arg) = x.max_pool2d(&Pool2d::new(2, 2, 0)).unwrap();
+    assert_eq!(m.to_vec_f64(), vec![5.0, 7.0, 13.0, 15.0]);
+    assert_eq!(arg, vec![5, 7, 13, 15]);
+    let a = x.avg_pool2d(&Pool2d::new(2, 2, 0)).unwrap();
+    assert_eq!(a.to_vec_f64(), vec![2.5, 4.5, 10.5, 12.5]);
+    assert_eq!(x.global_avg_pool2d().unwrap().to_vec_f64(), vec![7.5]);
+}
+
+#[test]
+fn where_masked_fill_concat_gather() {
+    let x = Tensor::from_f64s(&[1.0, 2.0, 3.0, 4.0], &[2, 2], DType::F64).unwrap();
+    let m = Tensor::from_f64s(&[1.0, 0.0], &[1, 2], DType::F64).unwrap();
+    assert_eq!(
+        x.masked_fill(&m, -1.0).unwrap().to_vec_f64(),
+        vec![-1.0, 2.0, -1.0, 4.0]
+    );
+    let c = Tensor::concat(&[&x, &x.mul_scalar(10.0).unwrap()], 1).unwrap();
+    assert_eq!(
+        c.to_vec_f64(),
+        vec![1.0, 2.0, 10.0, 20.0, 3.0, 4.0, 30.0, 40.0]
+    );
+    let i = Tensor::from_f64s(&[1.0, 1.0, 0.0, 1.0], &[2, 2], DType::F64).unwrap();
+    assert_eq!(
+        x.gather(1, &i).unwrap().to_vec_f64(),
+        vec![2.0, 2.0, 3.0, 4.0]
+    );
+    let bad = Tensor::from_f64s(&[2.0, 0.0, 0.0, 0.0], &[2, 2], DType::F64).unwrap();
+    assert!(x.gather(1, &bad).is_err());
+    assert!(x.binary(Binary::Gt, &m).is_ok());
+    assert_eq!(
+        x.index_select(0, &[1, 1, 0]).unwrap().to_vec_f64(),
+        vec![3.0, 4.0, 3.0, 4.0, 1.0, 2.0]
+    );
+}
