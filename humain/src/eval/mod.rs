@@ -1,0 +1,4 @@
+//! Evaluation: metrics and training-free baselines.
+
+pub mod baselines;
+pub mod metrics;
