@@ -1,0 +1,266 @@
+//! The polynomial approximations behind the vector exp, tanh, erf and GELU kernels, written
+//! once over [`Simd`] lanes.
+//!
+//! Coefficients are Chebyshev interpolants (near-minimax) derived by
+//! `python3 kernels/tools/fit_math.py`, which also prints the error of each rounded f32
+//! polynomial. The end-to-end bounds below are the ones the tests in `tests.rs` check
+//! against f64 references over random and special inputs (ulp = unit in the last place of
+//! the exact result):
+//!
+//! | function          | bound                                        |
+//! |-------------------|----------------------------------------------|
+//! | exp               | 2 ulp on normal results, 1 subnormal ulp below |
+//! | tanh              | 3 ulp                                        |
+//! | erf               | 3 ulp, and 1e-7 absolute                      |
+//! | Phi (normal cdf)  | 4 ulp relative for x > -14, absolute 1e-7     |
+//!
+//! (The measured maxima are smaller; see the test names for the exact numbers enforced.)
+
+use super::simd::Simd;
+
+/// Horner's rule with one FMA per coefficient; `c` highest degree first.
+#[inline(always)]
+unsafe fn poly<S: Simd>(x: S::V, c: &[f32]) -> S::V {
+    let mut acc = S::splat(c[0]);
+    for &k in &c[1..] {
+        acc = S::fma(acc, x, S::splat(k));
+    }
+    acc
+}
+
+// ---------------------------------------------------------------------------------------
+// exp
+//
+// e^x = 2^n e^r with n = round(x / ln 2) and r = x - n ln 2 in [-ln2/2, ln2/2], and
+// e^r = 1 + r + r^2 p(r) (the two leading terms exact, so p only carries the small part).
+// The scale 2^n is applied as two factors 2^n1 2^n2 so that n in [-150, 128] works without
+// overflowing the exponent field: results down in the subnormal range round once, at the
+// last multiply, and large inputs overflow to +inf naturally.
+
+/// (e^r - 1 - r) / r^2 on [-ln2/2, ln2/2], degree 5, f32 evaluation error 6.1e-8 relative.
+const EXP_P: [f32; 6] = [
+    0.000_198_909_8,
+    0.001_393_364_2,
+    0.008_333_31,
+    0.041_666_467,
+    0.166_666_67,
+    0.5,
+];
+/// ln 2 split so that n * LN2_HI is exact inside an FMA and LN2_LO carries the rest.
+const LN2_HI: f32 = 0.693_147_2;
+const LN2_LO: f32 = -1.904_654_3e-9;
+/// Above this e^x is +inf in f32 (e^88.7228 = f32::MAX); clamping a bit beyond keeps +inf.
+const EXP_MAX_ARG: f32 = 89.0;
+/// Below this e^x rounds to 0 (e^-103.97 is the smallest subnormal).
+const EXP_MIN_ARG: f32 = -104.0;
+
+#[inline(always)]
+pub(crate) unsafe fn exp<S: Simd>(x: S::V) -> S::V {
+    // Clamp with the limit first so a NaN x passes through (see `Simd::min`).
+    let x = S::max(S::splat(EXP_MIN_ARG), S::min(S::splat(EXP_MAX_ARG), x));
+    let n = S::round(S::mul(x, S::splat(std::f32::consts::LOG2_E)));
+    let r = S::fnma(n, S::splat(LN2_HI), x);
+    let r = S::fnma(n, S::splat(LN2_LO), r);
+    let p = poly::<S>(r, &EXP_P);
+    let er = S::add(S::fma(S::mul(r, r), p, r), S::splat(1.0));
+    // n in [-150, 128]: halves in [-75, 64], each a valid normal power of two.
+    let n1 = S::round(S::mul(n, S::splat(0.5)));
+    let n2 = S::sub(n, n1);
+    S::mul(S::mul(er, S::pow2i(n1)), S::pow2i(n2))
+}
+
+// ---------------------------------------------------------------------------------------
+// tanh
+//
+// |x| < 0.625: tanh x = x + x^3 p(x^2), accurate to the last bit near 0 (no cancellation).
+// Otherwise tanh|x| = 1 - 2 / (e^{2|x|} + 1): there tanh >= 0.55, so the subtraction loses
+// at most a bit, and it saturates to exactly 1 once e^{2|x|} is large (or +inf).
+
+/// (tanh(x)/x - 1) / x^2 in s = x^2 on [0, 0.625^2], degree 5, f32 error 8.7e-8 relative.
+const TANH_P: [f32; 6] = [
+    0.002_292_744_8,
+    -0.008_343_945,
+    0.021_768_918,
+    -0.053_959_258,
+    0.133_333_04,
+    -0.333_333_34,
+];
+const TANH_SMALL: f32 = 0.625;
+
+#[inline(always)]
+pub(crate) unsafe fn tanh<S: Simd>(x: S::V) -> S::V {
+    let a = S::abs(x);
+    let s = S::mul(x, x);
+    let small = S::fma(S::mul(x, s), poly::<S>(s, &TANH_P), x);
+    let e = exp::<S>(S::add(a, a));
+    let big = S::sub(
+        S::splat(1.0),
+        S::div(S::splat(2.0), S::add(e, S::splat(1.0))),
+    );
+    let big = S::or_bits(big, S::sign_bit(x));
+    S::select(S::lt(a, S::splat(TANH_SMALL)), small, big)
+}
+
+// ---------------------------------------------------------------------------------------
+// erf, and the normal cdf Phi
+//
+// |x| < 1: erf x = x p(x^2).
+// |x| >= 1: erfc x = e^{-x^2} q(t) with t = 1/(1 + x/2). q = e^{x^2} erfc x is smooth and
+// slowly varying (0.43 at 1, 0.055 at 10), and the map to t makes it nearly polynomial over
+// the whole tail [1, 10.1], beyond which e^{-x^2} underflows. Having erfc directly (not as
+// 1 - erf) is what gives Phi(x) = erfc(-x/sqrt2)/2 full relative accuracy far into the left
+// tail, where GELU-erf needs it. e^{-x^2} uses x^2 = hi + lo exactly (FMA), because the
+// rounding error of x^2 alone would be amplified by x^2 (1e-5 relative at x = 9).
+
+/// erf(x)/x in s = x^2 on [0, 1], degree 6, f32 error 1.2e-7 relative.
+const ERF_P: [f32; 7] = [
+    7.875_875e-5,
+    -0.000_801_686_43,
+    0.005_189_087,
+    -0.026_854_211,
+    0.112_835_94,
+    -0.376_126_26,
+    1.128_379_1,
+];
+/// e^{x^2} erfc(x) in t = 1/(1 + x/2), x in [1, 10.1], degree 8, f32 error 1.2e-7 relative.
+const ERFC_Q: [f32; 9] = [
+    0.074_468_66,
+    -0.164_023_43,
+    -0.004_220_061_5,
+    0.127_977_37,
+    0.147_444_26,
+    0.256_038_34,
+    0.280_453_68,
+    0.282_251_18,
+    -6.208_463e-6,
+];
+/// Where the tail fit ends; erfc(10.1) ~ 1e-46 is below every f32.
+const ERFC_MAX_ARG: f32 = 10.1;
+
+/// e^{-x^2} for x >= 0, with x^2 split exactly as hi + lo (see above).
+#[inline(always)]
+unsafe fn exp_neg_sq<S: Simd>(x: S::V) -> S::V {
+    let hi = S::mul(x, x);
+    let lo = S::fma(x, x, S::sub(S::splat(0.0), hi));
+    let e = exp::<S>(S::sub(S::splat(0.0), hi));
+    // e^{-hi-lo} = e^{-hi} (1 - lo), |lo| < 2^-24 hi.
+    S::fnma(e, lo, e)
+}
+
+/// q(t) = e^{a^2} erfc(a) for a >= 1 (larger a, incl. +inf, clamped to the end of the fit).
+/// Insensitive to rounding in a, unlike the e^{-a^2} factor, which callers compute.
+#[inline(always)]
+unsafe fn erfc_q<S: Simd>(a: S::V) -> S::V {
+    let a = S::min(S::splat(ERFC_MAX_ARG), a);
+    let t = S::div(S::splat(1.0), S::fma(a, S::splat(0.5), S::splat(1.0)));
+    poly::<S>(t, &ERFC_Q)
+}
+
+#[inline(always)]
+pub(crate) unsafe fn erf<S: Simd>(x: S::V) -> S::V {
+    let a = S::abs(x);
+    let small = S::mul(x, poly::<S>(S::mul(x, x), &ERF_P));
+    let erfc = S::mul(
+        exp_neg_sq::<S>(S::min(S::splat(ERFC_MAX_ARG), a)),
+        erfc_q::<S>(a),
+    );
+    let big = S::or_bits(S::sub(S::splat(1.0), erfc), S::sign_bit(x));
+    S::select(S::lt(a, S::splat(1.0)), small, big)
+}
+
+/// e^{-v^2/2}, from v itself (not from a rounded v/sqrt2) with v^2 = hi + lo split exactly.
+#[inline(always)]
+unsafe fn exp_neg_half_sq<S: Simd>(v: S::V) -> S::V {
+    // Beyond |v| = 14.5 the result (< e^-105) is exactly 0 in f32; clamping keeps v^2 finite.
+    let a = S::min(S::splat(14.5), S::abs(v));
+    let hi = S::mul(a, a);
+    let lo = S::fma(a, a, S::sub(S::splat(0.0), hi));
+    let e = exp::<S>(S::mul(hi, S::splat(-0.5)));
+    S::fnma(e, S::mul(lo, S::splat(0.5)), e)
+}
+
+/// Phi(v) = (1 + erf(v / sqrt 2)) / 2, the standard normal cdf, given e = e^{-v^2/2}.
+#[inline(always)]
+unsafe fn normal_cdf_with<S: Simd>(v: S::V, e: S::V) -> S::V {
+    let z = S::mul(v, S::splat(std::f32::consts::FRAC_1_SQRT_2));
+    let a = S::abs(z);
+    let half = S::splat(0.5);
+    // |z| < 1: 1/2 + z p(z^2) / 2.
+    let small = S::fma(S::mul(z, half), poly::<S>(S::mul(z, z), &ERF_P), half);
+    // |z| >= 1: erfc(|z|) / 2 is Phi(v) for v < 0 and 1 - Phi(v) for v > 0.
+    let tail = S::mul(S::mul(e, erfc_q::<S>(a)), half);
+    let big = S::select(S::lt(z, S::splat(0.0)), tail, S::sub(S::splat(1.0), tail));
+    S::select(S::lt(a, S::splat(1.0)), small, big)
+}
+
+/// 1 / sqrt(2 pi), the normal density at 0.
+const INV_SQRT_2PI: f32 = 0.398_942_3;
+
+#[cfg(test)]
+#[inline(always)]
+pub(crate) unsafe fn normal_cdf<S: Simd>(v: S::V) -> S::V {
+    normal_cdf_with::<S>(v, exp_neg_half_sq::<S>(v))
+}
+
+// ---------------------------------------------------------------------------------------
+// GELU
+//
+// tanh form: 0.5 v (1 + tanh u), u = sqrt(2/pi) (v + 0.044715 v^3). Since
+// 1 + tanh u = 2 / (1 + e^{-2u}), gelu = v / (1 + e^{-2u}): one exp, no cancellation for
+// negative v (the textbook form loses all digits of 1 + tanh u there).
+
+const SQRT_2_OVER_PI: f32 = 0.797_884_56;
+const GELU_C: f32 = 0.044_715;
+
+/// u = sqrt(2/pi) v (1 + c v^2).
+#[inline(always)]
+unsafe fn gelu_u<S: Simd>(v: S::V) -> S::V {
+    let w = S::mul(v, v);
+    S::mul(
+        S::mul(v, S::splat(SQRT_2_OVER_PI)),
+        S::fma(w, S::splat(GELU_C), S::splat(1.0)),
+    )
+}
+
+#[inline(always)]
+pub(crate) unsafe fn gelu_tanh<S: Simd>(v: S::V) -> S::V {
+    let u = gelu_u::<S>(v);
+    let e = exp::<S>(S::mul(u, S::splat(-2.0)));
+    S::div(v, S::add(S::splat(1.0), e))
+}
+
+/// d gelu_tanh / dv. With s = 1/(1 + e), e = e^{-2u} (so 0.5 (1 + tanh u) = s and
+/// 1 - tanh^2 u = 4 s e s):  d = s (1 + 2 v e s u'), u' = sqrt(2/pi) (1 + 3 c v^2).
+/// Where |2u| > 80 the derivative is 0 or 1 to f32 precision; those lanes are set exactly,
+/// which also keeps inf * 0 out of the formula for huge |v|.
+#[inline(always)]
+pub(crate) unsafe fn gelu_tanh_grad<S: Simd>(v: S::V) -> S::V {
+    let u = gelu_u::<S>(v);
+    let m2u = S::mul(u, S::splat(-2.0));
+    let lim = 80.0;
+    let e = exp::<S>(S::max(S::splat(-lim), S::min(S::splat(lim), m2u)));
+    let s = S::div(S::splat(1.0), S::add(S::splat(1.0), e));
+    let w = S::mul(v, v);
+    let du = S::mul(
+        S::splat(SQRT_2_OVER_PI),
+        S::fma(w, S::splat(3.0 * GELU_C), S::splat(1.0)),
+    );
+    let k = S::mul(S::mul(S::add(v, v), du), S::mul(e, s));
+    let d = S::mul(s, S::add(S::splat(1.0), k));
+    let d = S::select(S::gt(m2u, S::splat(lim)), S::splat(0.0), d);
+    S::select(S::lt(m2u, S::splat(-lim)), S::splat(1.0), d)
+}
+
+/// erf form: gelu = v Phi(v).
+#[inline(always)]
+pub(crate) unsafe fn gelu_erf<S: Simd>(v: S::V) -> S::V {
+    S::mul(v, normal_cdf_with::<S>(v, exp_neg_half_sq::<S>(v)))
+}
+
+/// d gelu_erf / dv = Phi(v) + v phi(v), phi(v) = e^{-v^2/2} / sqrt(2 pi).
+#[inline(always)]
+pub(crate) unsafe fn gelu_erf_grad<S: Simd>(v: S::V) -> S::V {
+    let e = exp_neg_half_sq::<S>(v);
+    let pdf = S::mul(e, S::splat(INV_SQRT_2PI));
+    S::fma(v, pdf, normal_cdf_with::<S>(v, e))
+}
