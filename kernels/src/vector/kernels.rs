@@ -7,7 +7,7 @@
 //! slice end. Lengths are asserted before any pointer arithmetic.
 
 use super::math;
-use super::simd::Simd;
+use super::simd::{Simd, MAX_LANES};
 use crate::scalar;
 
 /// y[i] = f(x[i]).
@@ -128,6 +128,14 @@ pub(crate) unsafe fn gelu_erf_backward<S: Simd>(x: &[f32], dy: &[f32], dx: &mut 
 
 const BLOCK: usize = 512;
 
+/// v with lanes k..LANES set to 0.
+#[inline(always)]
+unsafe fn keep_first<S: Simd>(v: S::V, k: usize) -> S::V {
+    let mut buf = [0.0f32; MAX_LANES];
+    S::store(buf.as_mut_ptr(), v);
+    S::load_tail(&buf[..k], 0.0)
+}
+
 /// Sum over one block (any length; ends in a tail), with per-element term f(a_i, b_i).
 #[inline(always)]
 unsafe fn block_sum2<S: Simd>(a: &[f32], b: &[f32], f: impl Fn(S::V, S::V, S::V) -> S::V) -> f32 {
@@ -149,8 +157,10 @@ unsafe fn block_sum2<S: Simd>(a: &[f32], b: &[f32], f: impl Fn(S::V, S::V, S::V)
         i += l;
     }
     if i < n {
-        // Zero-filled lanes contribute f(0, 0) = 0 for every term used here.
-        s1 = f(S::load_tail(&a[i..], 0.0), S::load_tail(&b[i..], 0.0), s1);
+        // The term of a zero-filled lane need not be 0 (e.g. (0 - mean)^2), so only the
+        // first n - i lanes of it are kept.
+        let t = f(S::load_tail(&a[i..], 0.0), S::load_tail(&b[i..], 0.0), z);
+        s1 = S::add(s1, keep_first::<S>(t, n - i));
     }
     S::reduce_add(S::add(S::add(s0, s1), S::add(s2, s3)))
 }
@@ -322,7 +332,7 @@ pub(crate) unsafe fn layernorm_rows<S: Simd>(
         let m = sum::<S>(xr) / n;
         let mv = S::splat(m);
         // Two passes (mean, then squared deviations): no cancellation for rows with a large
-        // mean, and a constant row gives variance exactly 0.
+        // mean, and a constant row gives a variance of only the mean's rounding squared.
         let var = sum2::<S>(
             xr,
             xr,

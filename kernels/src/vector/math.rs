@@ -89,16 +89,17 @@ const TANH_SMALL: f32 = 0.625;
 
 #[inline(always)]
 pub(crate) unsafe fn tanh<S: Simd>(x: S::V) -> S::V {
+    // Both branches on |x|, the sign put back last (which also keeps tanh(-0) = -0).
     let a = S::abs(x);
-    let s = S::mul(x, x);
-    let small = S::fma(S::mul(x, s), poly::<S>(s, &TANH_P), x);
+    let s = S::mul(a, a);
+    let small = S::fma(S::mul(a, s), poly::<S>(s, &TANH_P), a);
     let e = exp::<S>(S::add(a, a));
     let big = S::sub(
         S::splat(1.0),
         S::div(S::splat(2.0), S::add(e, S::splat(1.0))),
     );
-    let big = S::or_bits(big, S::sign_bit(x));
-    S::select(S::lt(a, S::splat(TANH_SMALL)), small, big)
+    let t = S::select(S::lt(a, S::splat(TANH_SMALL)), small, big);
+    S::or_bits(t, S::sign_bit(x))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -206,7 +207,7 @@ pub(crate) unsafe fn normal_cdf<S: Simd>(v: S::V) -> S::V {
 // GELU
 //
 // tanh form: 0.5 v (1 + tanh u), u = sqrt(2/pi) (v + 0.044715 v^3). Since
-// 1 + tanh u = 2 / (1 + e^{-2u}), gelu = v / (1 + e^{-2u}): one exp, no cancellation for
+// 0.5 (1 + tanh u) = sigmoid(2u), gelu = v sigmoid(2u): one exp, no cancellation for
 // negative v (the textbook form loses all digits of 1 + tanh u there).
 
 const SQRT_2_OVER_PI: f32 = 0.797_884_56;
@@ -222,33 +223,40 @@ unsafe fn gelu_u<S: Simd>(v: S::V) -> S::V {
     )
 }
 
+/// sigmoid(2u) and 1 - sigmoid(2u), from a = e^{-2|u|} in (0, 1]: never overflows, and
+/// underflows gracefully (through the subnormals) in the far tails.
 #[inline(always)]
-pub(crate) unsafe fn gelu_tanh<S: Simd>(v: S::V) -> S::V {
-    let u = gelu_u::<S>(v);
-    let e = exp::<S>(S::mul(u, S::splat(-2.0)));
-    S::div(v, S::add(S::splat(1.0), e))
+unsafe fn sigmoid2<S: Simd>(u: S::V) -> (S::V, S::V) {
+    let a = exp::<S>(S::mul(S::abs(u), S::splat(-2.0)));
+    let r = S::div(S::splat(1.0), S::add(S::splat(1.0), a));
+    let ar = S::mul(a, r);
+    let pos = S::gt(u, S::splat(0.0));
+    (S::select(pos, r, ar), S::select(pos, ar, r))
 }
 
-/// d gelu_tanh / dv. With s = 1/(1 + e), e = e^{-2u} (so 0.5 (1 + tanh u) = s and
-/// 1 - tanh^2 u = 4 s e s):  d = s (1 + 2 v e s u'), u' = sqrt(2/pi) (1 + 3 c v^2).
-/// Where |2u| > 80 the derivative is 0 or 1 to f32 precision; those lanes are set exactly,
-/// which also keeps inf * 0 out of the formula for huge |v|.
+#[inline(always)]
+pub(crate) unsafe fn gelu_tanh<S: Simd>(v: S::V) -> S::V {
+    S::mul(v, sigmoid2::<S>(gelu_u::<S>(v)).0)
+}
+
+/// d gelu_tanh / dv. With s = sigmoid(2u) = 0.5 (1 + tanh u), 1 - tanh^2 u = 4 s (1 - s):
+/// d = s (1 + 2 v (1 - s) u'), u' = sqrt(2/pi) (1 + 3 c v^2).
+/// Where |2u| > 200 the derivative is exactly 0 or 1 in f32 (the correction is below
+/// e^-190); those lanes are set, which keeps inf * 0 out of the formula for huge |v|.
 #[inline(always)]
 pub(crate) unsafe fn gelu_tanh_grad<S: Simd>(v: S::V) -> S::V {
     let u = gelu_u::<S>(v);
-    let m2u = S::mul(u, S::splat(-2.0));
-    let lim = 80.0;
-    let e = exp::<S>(S::max(S::splat(-lim), S::min(S::splat(lim), m2u)));
-    let s = S::div(S::splat(1.0), S::add(S::splat(1.0), e));
+    let (s, sc) = sigmoid2::<S>(u);
     let w = S::mul(v, v);
     let du = S::mul(
         S::splat(SQRT_2_OVER_PI),
         S::fma(w, S::splat(3.0 * GELU_C), S::splat(1.0)),
     );
-    let k = S::mul(S::mul(S::add(v, v), du), S::mul(e, s));
+    let k = S::mul(S::mul(S::add(v, v), du), sc);
     let d = S::mul(s, S::add(S::splat(1.0), k));
-    let d = S::select(S::gt(m2u, S::splat(lim)), S::splat(0.0), d);
-    S::select(S::lt(m2u, S::splat(-lim)), S::splat(1.0), d)
+    let lim = S::splat(100.0);
+    let d = S::select(S::lt(u, S::sub(S::splat(0.0), lim)), S::splat(0.0), d);
+    S::select(S::gt(u, lim), S::splat(1.0), d)
 }
 
 /// erf form: gelu = v Phi(v).

@@ -108,9 +108,6 @@ mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
-#[cfg(test)]
-mod tests;
-
 /// The path to run: `isa`, which must be one this CPU has (running an AVX-512 kernel on a
 /// CPU without it would be undefined behaviour, so this is a hard check).
 fn checked(isa: Isa) -> Isa {
@@ -299,3 +296,7 @@ pub fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
 pub fn dot_f32_with(isa: Isa, a: &[f32], b: &[f32]) -> f32 {
     dispatch!(isa, dot(a, b), scalar::dot(a, b))
 }
+
+// Last, so the `dispatch!` macro above is in scope there.
+#[cfg(test)]
+mod tests;
