@@ -11,13 +11,18 @@ pub fn map<T: Real>(x: &[T], y: &mut [T], f: impl Fn(T) -> T) {
 }
 
 /// erf(x) in f64 by its Taylor series near 0 and a continued fraction for erfc further out.
-/// Both are accurate to about 1e-15, which f64 gradient checks of GELU need.
+/// Both are accurate to about 1e-15 absolute (checked against 30-digit values in the tests),
+/// which f64 gradient checks of GELU need.
+///
+/// The switch is at 1.5: the alternating series cancels more the further out it is summed
+/// (it lost ~6e-15 near 2.5, where the switch used to be), while the continued fraction
+/// with 100 terms is already converged to the last bit at 1.5.
 pub fn erf_f64(x: f64) -> f64 {
     if x.is_nan() {
         return x;
     }
     let ax = x.abs();
-    let r = if ax < 2.5 {
+    let r = if ax < ERF_SWITCH {
         // erf(x) = 2/sqrt(pi) * sum_n (-1)^n x^(2n+1) / (n! (2n+1))
         let x2 = ax * ax;
         let mut term = ax;
@@ -33,15 +38,18 @@ pub fn erf_f64(x: f64) -> f64 {
         1.0
     } else {
         // erfc(x) = exp(-x^2)/sqrt(pi) * 1/(x + 1/2/(x + 1/(x + 3/2/(x + ...)))), evaluated
-        // bottom-up with enough terms for x >= 2.5.
+        // bottom-up with enough terms for x >= 1.5.
         let mut f = ax;
-        for k in (1..60).rev() {
+        for k in (1..100).rev() {
             f = ax + (k as f64 / 2.0) / f;
         }
         1.0 - (-ax * ax).exp() / (f * std::f64::consts::PI.sqrt())
     };
     r.copysign(x)
 }
+
+/// Where `erf_f64` changes from the series to the continued fraction.
+const ERF_SWITCH: f64 = 1.5;
 
 const SQRT_2_OVER_PI: f64 = 0.797_884_560_802_865_4;
 const GELU_C: f64 = 0.044_715;
@@ -240,4 +248,64 @@ pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
         s += a[i] * b[i];
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// erf at points spanning both branches, from 30-digit arithmetic (mpmath).
+    const ERF_TABLE: [(f64, f64); 13] = [
+        (1e-10, 1.128_379_167_095_512_6e-10),
+        (0.001, 0.001_128_378_790_969_236_4),
+        (0.5, 0.520_499_877_813_046_5),
+        (1.0, 0.842_700_792_949_714_9),
+        (1.5, 0.966_105_146_475_310_7),
+        (-1.5, -0.966_105_146_475_310_7),
+        (2.0, 0.995_322_265_018_952_7),
+        (2.5, 0.999_593_047_982_555),
+        (3.0, 0.999_977_909_503_001_4),
+        (4.0, 0.999_999_984_582_742_1),
+        (5.0, 0.999_999_999_998_462_5),
+        (5.9, 0.999_999_999_999_999_9),
+        (7.0, 1.0),
+    ];
+
+    #[test]
+    fn erf_f64_matches_known_values() {
+        for (x, want) in ERF_TABLE {
+            let got = erf_f64(x);
+            assert!((got - want).abs() <= 1e-15, "erf({x}) = {got}, want {want}");
+        }
+        assert!(erf_f64(f64::NAN).is_nan());
+        assert_eq!(erf_f64(f64::INFINITY), 1.0);
+        assert_eq!(erf_f64(f64::NEG_INFINITY), -1.0);
+        assert_eq!(erf_f64(-0.0).to_bits(), (-0.0f64).to_bits());
+    }
+
+    #[test]
+    fn erf_f64_is_continuous_at_the_switches() {
+        for s in [ERF_SWITCH, 2.5, 6.0] {
+            let below = erf_f64(s - 1e-12);
+            let above = erf_f64(s + 1e-12);
+            // erf' <= 2/sqrt(pi), so the true difference is below 2.3e-12.
+            assert!(
+                (above - below).abs() <= 2.3e-12 + 2e-15,
+                "{s}: {below} {above}"
+            );
+            assert!(above >= below, "{s}: not monotone: {below} {above}");
+        }
+    }
+
+    #[test]
+    fn erf_f64_is_odd_and_monotone() {
+        let mut prev = -1.0;
+        for i in -8000..=8000 {
+            let x = i as f64 / 1000.0;
+            let y = erf_f64(x);
+            assert_eq!(y, -erf_f64(-x));
+            assert!(y >= prev, "erf not monotone at {x}");
+            prev = y;
+        }
+    }
 }
