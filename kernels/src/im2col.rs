@@ -35,8 +35,99 @@ impl ConvGeom {
     }
 }
 
+/// The output columns oj whose input column jj = oj * stride + off lies in [0, w): a
+/// half-open range (empty if none), so the rest of an output row is padding.
+fn valid_cols(off: isize, stride: usize, w: usize, ow: usize) -> (usize, usize) {
+    let s = stride as isize;
+    let lo = if off >= 0 { 0 } else { (-off + s - 1) / s };
+    let last = w as isize - 1 - off; // largest oj * stride allowed
+    let hi = if last < 0 { 0 } else { last / s + 1 };
+    let hi = (hi as usize).min(ow);
+    ((lo as usize).min(hi), hi)
+}
+
 /// cols[(c, ki, kj), (oi, oj)] = input[c, oi*s + ki*d - p, oj*s + kj*d - p], 0 outside.
+///
+/// Row by row: each output row (fixed c, ki, kj, oi) is one input row sampled at a fixed
+/// stride, with zeros where the window hangs over the padding. So each is a zero fill, a
+/// copy (a memcpy at stride 1, a strided gather otherwise) and a zero fill, with no
+/// per-element bounds tests.
 pub fn im2col<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
+    let (oh, ow) = g.out_hw().expect("im2col: kernel does not fit");
+    assert_eq!(input.len(), g.c * g.h * g.w);
+    assert_eq!(cols.len(), g.c * g.kh * g.kw * oh * ow);
+    if oh * ow == 0 {
+        return;
+    }
+    let (s0, s1) = g.stride;
+    for (row, out) in cols.chunks_exact_mut(oh * ow).enumerate() {
+        let (c, ki, kj) = (row / (g.kh * g.kw), row / g.kw % g.kh, row % g.kw);
+        let off = (kj * g.dilation.1) as isize - g.pad.1 as isize;
+        let (lo, hi) = valid_cols(off, s1, g.w, ow);
+        let plane = &input[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for (oi, o) in out.chunks_exact_mut(ow).enumerate() {
+            let ii = (oi * s0 + ki * g.dilation.0) as isize - g.pad.0 as isize;
+            if ii < 0 || ii as usize >= g.h || lo == hi {
+                o.fill(T::zero());
+                continue;
+            }
+            let src = &plane[ii as usize * g.w..(ii as usize + 1) * g.w];
+            let j0 = (lo as isize * s1 as isize + off) as usize;
+            o[..lo].fill(T::zero());
+            if s1 == 1 {
+                o[lo..hi].copy_from_slice(&src[j0..j0 + (hi - lo)]);
+            } else {
+                for (d, &v) in o[lo..hi].iter_mut().zip(src[j0..].iter().step_by(s1)) {
+                    *d = v;
+                }
+            }
+            o[hi..].fill(T::zero());
+        }
+    }
+}
+
+/// The adjoint of im2col: input_grad += fold(cols). Same row decomposition as [`im2col`];
+/// contributions reach each input element in the same order as in [`col2im_reference`], so
+/// the results are identical.
+pub fn col2im<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
+    let (oh, ow) = g.out_hw().expect("col2im: kernel does not fit");
+    assert_eq!(input_grad.len(), g.c * g.h * g.w);
+    assert_eq!(cols.len(), g.c * g.kh * g.kw * oh * ow);
+    if oh * ow == 0 {
+        return;
+    }
+    let (s0, s1) = g.stride;
+    for (row, src_rows) in cols.chunks_exact(oh * ow).enumerate() {
+        let (c, ki, kj) = (row / (g.kh * g.kw), row / g.kw % g.kh, row % g.kw);
+        let off = (kj * g.dilation.1) as isize - g.pad.1 as isize;
+        let (lo, hi) = valid_cols(off, s1, g.w, ow);
+        if lo == hi {
+            continue;
+        }
+        let plane = &mut input_grad[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for (oi, src) in src_rows.chunks_exact(ow).enumerate() {
+            let ii = (oi * s0 + ki * g.dilation.0) as isize - g.pad.0 as isize;
+            if ii < 0 || ii as usize >= g.h {
+                continue;
+            }
+            let dst = &mut plane[ii as usize * g.w..(ii as usize + 1) * g.w];
+            let j0 = (lo as isize * s1 as isize + off) as usize;
+            if s1 == 1 {
+                for (d, &v) in dst[j0..j0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
+                    *d += v;
+                }
+            } else {
+                for (d, &v) in dst[j0..].iter_mut().step_by(s1).zip(&src[lo..hi]) {
+                    *d += v;
+                }
+            }
+        }
+    }
+}
+
+/// cols[(c, ki, kj), (oi, oj)] = input[c, oi*s + ki*d - p, oj*s + kj*d - p], 0 outside.
+/// The definition, as plain loops; [`im2col`] is tested against it.
+pub fn im2col_reference<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
     let (oh, ow) = g.out_hw().expect("im2col: kernel does not fit");
     assert_eq!(input.len(), g.c * g.h * g.w);
     assert_eq!(cols.len(), g.c * g.kh * g.kw * oh * ow);
@@ -63,8 +154,8 @@ pub fn im2col<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
     }
 }
 
-/// The adjoint of im2col: input_grad += fold(cols).
-pub fn col2im<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
+/// The definition of [`col2im`], as plain loops.
+pub fn col2im_reference<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
     let (oh, ow) = g.out_hw().expect("col2im: kernel does not fit");
     assert_eq!(input_grad.len(), g.c * g.h * g.w);
     assert_eq!(cols.len(), g.c * g.kh * g.kw * oh * ow);
@@ -88,6 +179,105 @@ pub fn col2im<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
                 }
                 row += 1;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn geom() -> impl Strategy<Value = ConvGeom> {
+        (
+            (1usize..4, 1usize..13, 1usize..13),
+            (1usize..5, 1usize..5),
+            (1usize..4, 1usize..4),
+            (0usize..4, 0usize..4),
+            (1usize..4, 1usize..4),
+        )
+            .prop_map(|((c, h, w), (kh, kw), stride, pad, dilation)| ConvGeom {
+                c,
+                h,
+                w,
+                kh,
+                kw,
+                stride,
+                pad,
+                dilation,
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        /// The fast paths equal the definitions exactly, for every geometry that fits.
+        #[test]
+        fn matches_reference(g in geom(), seed in any::<u64>()) {
+            prop_assume!(g.out_hw().is_some());
+            let (oh, ow) = g.out_hw().unwrap();
+            let mut r = seed | 1;
+            let mut next = move || {
+                r ^= r << 13;
+                r ^= r >> 7;
+                r ^= r << 17;
+                (r >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+            };
+            let input: Vec<f32> = (0..g.c * g.h * g.w).map(|_| next()).collect();
+            let n = g.c * g.kh * g.kw * oh * ow;
+            let (mut fast, mut slow) = (vec![f32::NAN; n], vec![f32::NAN; n]);
+            im2col(&g, &input, &mut fast);
+            im2col_reference(&g, &input, &mut slow);
+            prop_assert_eq!(&fast, &slow);
+
+            let cols: Vec<f32> = (0..n).map(|_| next()).collect();
+            let base: Vec<f32> = (0..input.len()).map(|_| next()).collect();
+            let (mut fast, mut slow) = (base.clone(), base);
+            col2im(&g, &cols, &mut fast);
+            col2im_reference(&g, &cols, &mut slow);
+            prop_assert_eq!(fast, slow);
+        }
+
+        /// col2im is the adjoint of im2col: <im2col(x), y> = <x, col2im(y)>.
+        #[test]
+        fn adjoint(g in geom()) {
+            prop_assume!(g.out_hw().is_some());
+            let (oh, ow) = g.out_hw().unwrap();
+            let x: Vec<f64> = (0..g.c * g.h * g.w).map(|i| (i as f64 * 0.37).sin()).collect();
+            let n = g.c * g.kh * g.kw * oh * ow;
+            let y: Vec<f64> = (0..n).map(|i| (i as f64 * 0.91).cos()).collect();
+            let mut cx = vec![0.0; n];
+            im2col(&g, &x, &mut cx);
+            let mut fy = vec![0.0; x.len()];
+            col2im(&g, &y, &mut fy);
+            let a: f64 = cx.iter().zip(&y).map(|(p, q)| p * q).sum();
+            let b: f64 = x.iter().zip(&fy).map(|(p, q)| p * q).sum();
+            prop_assert!((a - b).abs() <= 1e-9 * (1.0 + a.abs()), "{} vs {}", a, b);
+        }
+    }
+
+    #[test]
+    fn typical_layers() {
+        // 3x3 stride 1 pad 1, 3x3 stride 2 pad 1, 1x1, 7x7 stride 2 pad 3: the shapes that
+        // matter, at a realistic size.
+        for (k, s, p) in [(3, 1, 1), (3, 2, 1), (1, 1, 0), (7, 2, 3), (2, 2, 0)] {
+            let g = ConvGeom {
+                c: 3,
+                h: 20,
+                w: 23,
+                kh: k,
+                kw: k,
+                stride: (s, s),
+                pad: (p, p),
+                dilation: (1, 1),
+            };
+            let (oh, ow) = g.out_hw().unwrap();
+            let input: Vec<f32> = (0..g.c * g.h * g.w).map(|i| i as f32).collect();
+            let n = g.c * k * k * oh * ow;
+            let (mut fast, mut slow) = (vec![0.0; n], vec![0.0; n]);
+            im2col(&g, &input, &mut fast);
+            im2col_reference(&g, &input, &mut slow);
+            assert_eq!(fast, slow, "k {k} s {s} p {p}");
         }
     }
 }
