@@ -46,6 +46,21 @@ fn valid_cols(off: isize, stride: usize, w: usize, ow: usize) -> (usize, usize) 
     ((lo as usize).min(hi), hi)
 }
 
+/// dst[t] = src[S t]; `src` holds exactly the elements read. A constant stride lets the
+/// compiler use wide loads and shuffles instead of one element at a time.
+#[inline]
+fn gather<T: Copy, const S: usize>(dst: &mut [T], src: &[T]) {
+    for (d, c) in dst.iter_mut().zip(src.chunks(S)) {
+        *d = c[0];
+    }
+}
+
+fn gather_dyn<T: Copy>(dst: &mut [T], src: &[T], s: usize) {
+    for (d, &v) in dst.iter_mut().zip(src.iter().step_by(s)) {
+        *d = v;
+    }
+}
+
 /// cols[(c, ki, kj), (oi, oj)] = input[c, oi*s + ki*d - p, oj*s + kj*d - p], 0 outside.
 ///
 /// Row by row: each output row (fixed c, ki, kj, oi) is one input row sampled at a fixed
@@ -73,15 +88,21 @@ pub fn im2col<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
             }
             let src = &plane[ii as usize * g.w..(ii as usize + 1) * g.w];
             let j0 = (lo as isize * s1 as isize + off) as usize;
-            o[..lo].fill(T::zero());
-            if s1 == 1 {
-                o[lo..hi].copy_from_slice(&src[j0..j0 + (hi - lo)]);
-            } else {
-                for (d, &v) in o[lo..hi].iter_mut().zip(src[j0..].iter().step_by(s1)) {
-                    *d = v;
-                }
+            // Interior rows have no padding at all: skip the (call-sized) empty fills.
+            if lo > 0 {
+                o[..lo].fill(T::zero());
             }
-            o[hi..].fill(T::zero());
+            let len = hi - lo;
+            // Exactly the (len - 1) * s1 + 1 input elements that are read.
+            let src = &src[j0..j0 + (len - 1) * s1 + 1];
+            match s1 {
+                1 => o[lo..hi].copy_from_slice(src),
+                2 => gather::<T, 2>(&mut o[lo..hi], src),
+                _ => gather_dyn(&mut o[lo..hi], src, s1),
+            }
+            if hi < ow {
+                o[hi..].fill(T::zero());
+            }
         }
     }
 }

@@ -880,3 +880,21 @@ fn asking_for_a_missing_isa_panics() {
     let mut y = [0.0];
     exp_f32_with(Isa::Avx512, &[0.0], &mut y);
 }
+
+#[test]
+fn entry_points_use_the_detected_path() {
+    // The plain entry points are the `_with` versions at `isa()`, bit for bit.
+    let x: Vec<f32> = Rng(5).vec(1000, -10.0, 10.0);
+    let (mut a, mut b) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+    exp_f32(&x, &mut a);
+    exp_f32_with(isa(), &x, &mut b);
+    assert_eq!(a, b);
+    gelu_erf_f32(&x, &mut a);
+    gelu_erf_f32_with(isa(), &x, &mut b);
+    assert_eq!(a, b);
+    assert_eq!(sum_f32(&x).to_bits(), sum_f32_with(isa(), &x).to_bits());
+    let mut c = vec![0.0; x.len()];
+    <f32 as crate::Real>::vexp(&x, &mut c);
+    exp_f32(&x, &mut a);
+    assert_eq!(a, c);
+}
