@@ -3,18 +3,25 @@
 //!
 //! Coefficients are Chebyshev interpolants (near-minimax) derived by
 //! `python3 kernels/tools/fit_math.py`, which also prints the error of each rounded f32
-//! polynomial. The end-to-end bounds below are the ones the tests in `tests.rs` check
-//! against f64 references over random and special inputs (ulp = unit in the last place of
-//! the exact result):
+//! polynomial. The end-to-end bounds are the ones `tests.rs` enforces on both AVX2 and
+//! AVX-512 against f64 references, over dense sweeps, random values and special values
+//! (ulp = unit in the last place of the exact result, 2^-149 in the subnormal range);
+//! "measured" is the largest error the sweeps of `accuracy_report` found:
 //!
-//! | function          | bound                                        |
-//! |-------------------|----------------------------------------------|
-//! | exp               | 2 ulp on normal results, 1 subnormal ulp below |
-//! | tanh              | 3 ulp                                        |
-//! | erf               | 3 ulp, and 1e-7 absolute                      |
-//! | Phi (normal cdf)  | 4 ulp relative for x > -14, absolute 1e-7     |
+//! | function         | enforced bound                                  | measured  |
+//! |------------------|-------------------------------------------------|-----------|
+//! | exp              | 2 ulp, incl. subnormal results; exact 0 / +inf  | 0.96 ulp  |
+//! | tanh             | 3 ulp; exact +-1 saturation, tanh(-0) = -0      | 1.28 ulp  |
+//! | erf              | 3 ulp (so <= 1.8e-7 absolute)                   | 2.34 ulp  |
+//! | Phi (normal cdf) | 4 ulp + effect of a 2^-22 relative change of v  | 0.70 of it|
+//! | GELU tanh / erf, | 4 ulp + effect of a 2^-21 relative change of v  | <= 0.70   |
+//! | and their grads  | + 7e-43 absolute (subnormal results)            | of it     |
 //!
-//! (The measured maxima are smaller; see the test names for the exact numbers enforced.)
+//! The "change of v" term is there because u = k (v + c v^3) and v / sqrt 2 are rounded
+//! before the exp / erf: the result is then the exact function at a nearby input, which far
+//! in a tail (e.g. gelu(-9) ~ 1e-17) is many ulp but a tiny absolute error. The left tails
+//! are computed without cancellation (sigmoid form, erfc directly), so they keep their
+//! relative accuracy down to the subnormals instead of flushing to 0 as 1 + tanh, 1 + erf do.
 
 use super::simd::Simd;
 
@@ -47,7 +54,7 @@ const EXP_P: [f32; 6] = [
     0.5,
 ];
 /// ln 2 split so that n * LN2_HI is exact inside an FMA and LN2_LO carries the rest.
-const LN2_HI: f32 = 0.693_147_2;
+const LN2_HI: f32 = std::f32::consts::LN_2;
 const LN2_LO: f32 = -1.904_654_3e-9;
 /// Above this e^x is +inf in f32 (e^88.7228 = f32::MAX); clamping a bit beyond keeps +inf.
 const EXP_MAX_ARG: f32 = 89.0;
@@ -113,7 +120,9 @@ pub(crate) unsafe fn tanh<S: Simd>(x: S::V) -> S::V {
 // tail, where GELU-erf needs it. e^{-x^2} uses x^2 = hi + lo exactly (FMA), because the
 // rounding error of x^2 alone would be amplified by x^2 (1e-5 relative at x = 9).
 
-/// erf(x)/x in s = x^2 on [0, 1], degree 6, f32 error 1.2e-7 relative.
+/// erf(x)/x in s = x^2 on [0, 1], degree 6, f32 error 1.2e-7 relative. (The constant term
+/// is the fit's, one ulp from 2/sqrt(pi); the fit spreads its error that way.)
+#[allow(clippy::approx_constant)]
 const ERF_P: [f32; 7] = [
     7.875_875e-5,
     -0.000_801_686_43,
@@ -210,7 +219,7 @@ pub(crate) unsafe fn normal_cdf<S: Simd>(v: S::V) -> S::V {
 // 0.5 (1 + tanh u) = sigmoid(2u), gelu = v sigmoid(2u): one exp, no cancellation for
 // negative v (the textbook form loses all digits of 1 + tanh u there).
 
-const SQRT_2_OVER_PI: f32 = 0.797_884_56;
+const SQRT_2_OVER_PI: f32 = 0.797_884_6;
 const GELU_C: f32 = 0.044_715;
 
 /// u = sqrt(2/pi) v (1 + c v^2).
