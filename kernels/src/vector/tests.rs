@@ -799,8 +799,13 @@ fn row_kernels_all_lengths() {
     }
 }
 
+/// 64 cases keeps the suite quick; `PROPTEST_CASES=5000` runs a deeper search.
 fn cfg() -> ProptestConfig {
-    ProptestConfig::with_cases(64)
+    let cases = std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(64);
+    ProptestConfig::with_cases(cases)
 }
 
 proptest! {
