@@ -10,8 +10,13 @@
 use crate::dispatch::{self, isa, Isa};
 use crate::scalar;
 
+// Generic code instantiated only by the x86-64 modules below; elsewhere the scalar
+// definitions run and these are unused.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 mod kernels;
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 mod math;
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 mod simd;
 
 /// Defines, inside an ISA module, one `#[target_feature]` entry per kernel that inlines the
