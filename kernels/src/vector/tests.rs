@@ -903,3 +903,29 @@ fn entry_points_use_the_detected_path() {
     exp_f32(&x, &mut a);
     assert_eq!(a, c);
 }
+
+#[test]
+fn elementwise_results_are_identical_across_simd_paths() {
+    // AVX2 and AVX-512 run the same operation sequence per lane, so elementwise kernels give
+    // bit-identical results on either (reductions differ: their lane counts differ).
+    let isas = simd_isas();
+    if isas.len() < 2 {
+        return;
+    }
+    let mut x = grid(-20.0, 20.0, 20_000);
+    x.extend(Rng(3).vec(997, -100.0, 100.0));
+    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+    for u in unaries() {
+        let (mut a, mut b) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+        (u.kernel)(isas[0], &x, &mut a);
+        (u.kernel)(isas[1], &x, &mut b);
+        assert!(bits(&a) == bits(&b), "{}", u.name);
+    }
+    let dy = Rng(4).vec(x.len(), -1.0, 1.0);
+    for g in grads() {
+        let (mut a, mut b) = (vec![0.5; x.len()], vec![0.5; x.len()]);
+        (g.kernel)(isas[0], &x, &dy, &mut a);
+        (g.kernel)(isas[1], &x, &dy, &mut b);
+        assert!(bits(&a) == bits(&b), "{}", g.name);
+    }
+}
