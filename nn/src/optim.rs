@@ -1,0 +1,474 @@
+//! Optimisers (AdamW, SGD with momentum), gradient clipping by global norm, and learning
+//! rate schedules. An optimiser holds its parameters by name, so its state can be saved
+//! beside the model in a checkpoint and matched back by name.
+//!
+//! Updates run one pass per parameter over (param, grad, state) elements, in the
+//! parameter's dtype, and write the result back with `Var::set_value`. Parameters that have
+//! no gradient this step (frozen, or unused) are left alone, state included (as PyTorch).
+
+use humain_autograd::{Grads, Var};
+use humain_tensor::{with_real, Elem, Error, Result, Tensor};
+use std::collections::BTreeMap;
+
+/// What a checkpoint needs from an optimiser, and what a training loop drives.
+pub trait Optimizer {
+    fn step(&mut self, grads: &Grads) -> Result<()>;
+    fn lr(&self) -> f64;
+    fn set_lr(&mut self, lr: f64);
+    /// "adamw" or "sgd": checked on load.
+    fn kind(&self) -> &'static str;
+    /// State tensors by name (`exp_avg.<param>`, ...) and scalars as strings.
+    fn state(&self) -> (BTreeMap<String, Tensor>, BTreeMap<String, String>);
+    /// Restores `state()`; every name, shape and dtype problem is reported at once.
+    fn load_state(
+        &mut self,
+        tensors: &BTreeMap<String, Tensor>,
+        meta: &BTreeMap<String, String>,
+    ) -> Result<()>;
+}
+
+struct Slot {
+    name: String,
+    var: Var,
+    decay: bool,
+    /// Number of updates this parameter has had (its own bias-correction clock).
+    steps: u64,
+    /// AdamW: exp_avg and exp_avg_sq. SGD: momentum_buffer (in `a`).
+    a: Option<Tensor>,
+    b: Option<Tensor>,
+}
+
+fn slots(params: Vec<(String, Var)>) -> Vec<Slot> {
+    params
+        .into_iter()
+        .map(|(name, var)| Slot {
+            name,
+            var,
+            decay: true,
+            steps: 0,
+            a: None,
+            b: None,
+        })
+        .collect()
+}
+
+fn grad_for<'g>(grads: &'g Grads, s: &Slot, op: &'static str) -> Result<Option<Tensor>> {
+    let Some(g) = grads.get(&s.var) else {
+        return Ok(None);
+    };
+    if g.shape() != s.var.shape() {
+        return Err(Error::shape(
+            op,
+            &[s.var.shape(), g.shape()],
+            format!("gradient of {}", s.name),
+        ));
+    }
+    Ok(Some(g.to_dtype(s.var.dtype())))
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamWConfig {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub weight_decay: f64,
+}
+
+impl Default for AdamWConfig {
+    /// PyTorch's defaults (lr 1e-3, betas 0.9 / 0.999, eps 1e-8, weight decay 0.01).
+    fn default() -> Self {
+        AdamWConfig {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.01,
+        }
+    }
+}
+
+/// Adam with decoupled weight decay (Loshchilov & Hutter), as `torch.optim.AdamW`:
+///   p <- p (1 - lr wd)
+///   m <- b1 m + (1 - b1) g;  v <- b2 v + (1 - b2) g^2
+///   p <- p - lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
+pub struct AdamW {
+    pub cfg: AdamWConfig,
+    slots: Vec<Slot>,
+}
+
+fn adamw_pass<T: Elem>(
+    p: &Tensor,
+    g: &Tensor,
+    m: &Tensor,
+    v: &Tensor,
+    c: [f64; 7],
+) -> Result<[Tensor; 3]> {
+    let [lr, b1, b2, eps, wd, bc1, bc2] = c;
+    let (mut pv, gv) = (p.to_vec::<T>()?, g.values::<T>("adamw")?);
+    let (mut mv, mut vv) = (m.to_vec::<T>()?, v.to_vec::<T>()?);
+    let (decay, step) = (T::from_f64(1.0 - lr * wd), T::from_f64(lr / bc1));
+    let (b1, nb1, b2, nb2) = (
+        T::from_f64(b1),
+        T::from_f64(1.0 - b1),
+        T::from_f64(b2),
+        T::from_f64(1.0 - b2),
+    );
+    let (rbc2, eps) = (T::from_f64(1.0 / bc2.sqrt()), T::from_f64(eps));
+    for i in 0..pv.len() {
+        let gi = gv[i];
+        let mi = b1 * mv[i] + nb1 * gi;
+        let vi = b2 * vv[i] + nb2 * gi * gi;
+        pv[i] = pv[i] * decay - step * mi / (vi.sqrt() * rbc2 + eps);
+        mv[i] = mi;
+        vv[i] = vi;
+    }
+    let s = p.shape();
+    Ok([
+        Tensor::from_vec(pv, s)?,
+        Tensor::from_vec(mv, s)?,
+        Tensor::from_vec(vv, s)?,
+    ])
+}
+
+impl AdamW {
+    pub fn new(params: Vec<(String, Var)>, cfg: AdamWConfig) -> AdamW {
+        AdamW {
+            cfg,
+            slots: slots(params),
+        }
+    }
+    /// Turns weight decay off for the parameters `pred` selects (e.g. biases and norms:
+    /// `|name, v| v.rank() < 2`).
+    pub fn no_decay(mut self, pred: impl Fn(&str, &Var) -> bool) -> Self {
+        for s in &mut self.slots {
+            s.decay = !pred(&s.name, &s.var);
+        }
+        self
+    }
+}
+
+impl Optimizer for AdamW {
+    fn step(&mut self, grads: &Grads) -> Result<()> {
+        let c = self.cfg;
+        for s in &mut self.slots {
+            let Some(g) = grad_for(grads, s, "adamw")? else {
+                continue;
+            };
+            let p = s.var.value();
+            let zero = || Tensor::zeros(p.shape(), p.dtype());
+            let (m, v) = (
+                s.a.take().unwrap_or_else(zero),
+                s.b.take().unwrap_or_else(zero),
+            );
+            s.steps += 1;
+            let t = s.steps as i32;
+            let wd = if s.decay { c.weight_decay } else { 0.0 };
+            let k = [
+                c.lr,
+                c.beta1,
+                c.beta2,
+                c.eps,
+                wd,
+                1.0 - c.beta1.powi(t),
+                1.0 - c.beta2.powi(t),
+            ];
+            let [np, nm, nv] =
+                with_real!(p.dtype(), "adamw", T => adamw_pass::<T>(&p, &g, &m, &v, k))?;
+            s.var.set_value(np)?;
+            s.a = Some(nm);
+            s.b = Some(nv);
+        }
+        Ok(())
+    }
+    fn lr(&self) -> f64 {
+        self.cfg.lr
+    }
+    fn set_lr(&mut self, lr: f64) {
+        self.cfg.lr = lr
+    }
+    fn kind(&self) -> &'static str {
+        "adamw"
+    }
+    fn state(&self) -> (BTreeMap<String, Tensor>, BTreeMap<String, String>) {
+        save_slots(
+            &self.slots,
+            ["exp_avg", "exp_avg_sq"],
+            self.kind(),
+            self.cfg.lr,
+        )
+    }
+    fn load_state(
+        &mut self,
+        tensors: &BTreeMap<String, Tensor>,
+        meta: &BTreeMap<String, String>,
+    ) -> Result<()> {
+        load_slots(
+            &mut self.slots,
+            ["exp_avg", "exp_avg_sq"],
+            "adamw",
+            tensors,
+            meta,
+        )?;
+        if let Some(lr) = meta.get("lr").and_then(|s| s.parse().ok()) {
+            self.cfg.lr = lr;
+        }
+        Ok(())
+    }
+}
+
+fn save_slots(
+    slots: &[Slot],
+    names: [&str; 2],
+    kind: &str,
+    lr: f64,
+) -> (BTreeMap<String, Tensor>, BTreeMap<String, String>) {
+    let mut t = BTreeMap::new();
+    let mut m = BTreeMap::new();
+    m.insert("kind".to_string(), kind.to_string());
+    m.insert("lr".to_string(), format!("{lr:e}"));
+    for s in slots {
+        if s.steps == 0 {
+            continue;
+        }
+        m.insert(format!("step.{}", s.name), s.steps.to_string());
+        for (tag, st) in names.iter().zip([&s.a, &s.b]) {
+            if let Some(x) = st {
+                t.insert(format!("{tag}.{}", s.name), x.clone());
+            }
+        }
+    }
+    (t, m)
+}
+
+fn load_slots(
+    slots: &mut [Slot],
+    names: [&str; 2],
+    kind: &str,
+    tensors: &BTreeMap<String, Tensor>,
+    meta: &BTreeMap<String, String>,
+) -> Result<()> {
+    let mut problems = Vec::new();
+    if meta.get("kind").map(|s| s.as_str()) != Some(kind) {
+        problems.push(format!(
+            "optimizer kind {:?} in the file, {kind} here",
+            meta.get("kind")
+        ));
+    }
+    let mut known = std::collections::HashSet::new();
+    let mut new_state = Vec::new();
+    for s in slots.iter() {
+        let steps = match meta.get(&format!("step.{}", s.name)) {
+            None => 0,
+            Some(v) => match v.parse::<u64>() {
+                Ok(n) => n,
+                Err(_) => {
+                    problems.push(format!("step.{}: {v:?} is not a step count", s.name));
+                    0
+                }
+            },
+        };
+        let mut st = [None, None];
+        for (k, tag) in names.iter().enumerate() {
+            let key = format!("{tag}.{}", s.name);
+            if let Some(t) = tensors.get(&key) {
+                known.insert(key.clone());
+                if t.shape() != s.var.shape() {
+                    problems.push(format!(
+                        "{key}: shape {:?}, parameter is {:?}",
+                        t.shape(),
+                        s.var.shape()
+                    ));
+                } else {
+                    st[k] = Some(t.to_dtype(s.var.dtype()).contiguous());
+                }
+            }
+        }
+        new_state.push((steps, st));
+    }
+    for k in tensors.keys().filter(|k| !known.contains(*k)) {
+        problems.push(format!("{k}: no such optimizer parameter"));
+    }
+    if !problems.is_empty() {
+        return Err(Error::other("optimizer load_state", problems.join("; ")));
+    }
+    for (s, (steps, [a, b])) in slots.iter_mut().zip(new_state) {
+        s.steps = steps;
+        s.a = a;
+        s.b = b;
+    }
+    Ok(())
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SgdConfig {
+    pub lr: f64,
+    pub momentum: f64,
+    pub weight_decay: f64,
+    pub nesterov: bool,
+}
+
+/// SGD with momentum, as `torch.optim.SGD` (dampening 0): g <- g + wd p;
+/// buf <- momentum buf + g (buf = g on the first step); p <- p - lr (nesterov ? g +
+/// momentum buf : buf).
+pub struct Sgd {
+    pub cfg: SgdConfig,
+    slots: Vec<Slot>,
+}
+
+impl Sgd {
+    pub fn new(params: Vec<(String, Var)>, cfg: SgdConfig) -> Sgd {
+        Sgd {
+            cfg,
+            slots: slots(params),
+        }
+    }
+}
+
+fn sgd_pass<T: Elem>(
+    p: &Tensor,
+    g: &Tensor,
+    buf: Option<&Tensor>,
+    c: &SgdConfig,
+) -> Result<[Tensor; 2]> {
+    let mut pv = p.to_vec::<T>()?;
+    let gv = g.values::<T>("sgd")?;
+    let mut bv = match buf {
+        Some(b) => b.to_vec::<T>()?,
+        None => Vec::new(),
+    };
+    let first = bv.is_empty();
+    if first {
+        bv = vec![T::zero(); pv.len()];
+    }
+    let (lr, mo, wd) = (
+        T::from_f64(c.lr),
+        T::from_f64(c.momentum),
+        T::from_f64(c.weight_decay),
+    );
+    for i in 0..pv.len() {
+        let gi = gv[i] + wd * pv[i];
+        let b = if first { gi } else { mo * bv[i] + gi };
+        let d = if c.nesterov { gi + mo * b } else { b };
+        pv[i] = pv[i] - lr * d;
+        bv[i] = b;
+    }
+    Ok([
+        Tensor::from_vec(pv, p.shape())?,
+        Tensor::from_vec(bv, p.shape())?,
+    ])
+}
+
+impl Optimizer for Sgd {
+    fn step(&mut self, grads: &Grads) -> Result<()> {
+        let c = self.cfg;
+        for s in &mut self.slots {
+            let Some(g) = grad_for(grads, s, "sgd")? else {
+                continue;
+            };
+            let p = s.var.value();
+            let [np, nb] =
+                with_real!(p.dtype(), "sgd", T => sgd_pass::<T>(&p, &g, s.a.as_ref(), &c))?;
+            s.var.set_value(np)?;
+            s.steps += 1;
+            if c.momentum != 0.0 {
+                s.a = Some(nb);
+            }
+        }
+        Ok(())
+    }
+    fn lr(&self) -> f64 {
+        self.cfg.lr
+    }
+    fn set_lr(&mut self, lr: f64) {
+        self.cfg.lr = lr
+    }
+    fn kind(&self) -> &'static str {
+        "sgd"
+    }
+    fn state(&self) -> (BTreeMap<String, Tensor>, BTreeMap<String, String>) {
+        save_slots(
+            &self.slots,
+            ["momentum_buffer", "unused"],
+            self.kind(),
+            self.cfg.lr,
+        )
+    }
+    fn load_state(
+        &mut self,
+        tensors: &BTreeMap<String, Tensor>,
+        meta: &BTreeMap<String, String>,
+    ) -> Result<()> {
+        load_slots(
+            &mut self.slots,
+            ["momentum_buffer", "unused"],
+            "sgd",
+            tensors,
+            meta,
+        )?;
+        if let Some(lr) = meta.get("lr").and_then(|s| s.parse().ok()) {
+            self.cfg.lr = lr;
+        }
+        Ok(())
+    }
+}
+
+/// Scales the gradients of `params` so their global L2 norm is at most `max_norm`
+/// (`torch.nn.utils.clip_grad_norm_`: factor max_norm / (norm + 1e-6) when above).
+/// Returns the norm before clipping.
+pub fn clip_grad_norm(grads: &mut Grads, params: &[Var], max_norm: f64) -> Result<f64> {
+    let mut sq = 0.0;
+    for p in params {
+        if let Some(g) = grads.get(p) {
+            sq += g.to_vec_f64().iter().map(|x| x * x).sum::<f64>();
+        }
+    }
+    let norm = sq.sqrt();
+    let coef = max_norm / (norm + 1e-6);
+    if coef < 1.0 {
+        for p in params {
+            if let Some(g) = grads.get(p) {
+                let s = g.mul_scalar(coef)?;
+                grads.insert(p, s);
+            }
+        }
+    }
+    Ok(norm)
+}
+
+/// The learning rate as a function of the step (0-based).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LrSchedule {
+    Constant {
+        lr: f64,
+    },
+    /// Linear from lr / warmup up to lr over `warmup` steps, then cosine down to `min_lr` at
+    /// `total` steps (and `min_lr` after).
+    WarmupCosine {
+        lr: f64,
+        warmup: u64,
+        total: u64,
+        min_lr: f64,
+    },
+}
+
+impl LrSchedule {
+    pub fn lr_at(&self, step: u64) -> f64 {
+        match *self {
+            LrSchedule::Constant { lr } => lr,
+            LrSchedule::WarmupCosine {
+                lr,
+                warmup,
+                total,
+                min_lr,
+            } => {
+                if step < warmup {
+                    return lr * (step + 1) as f64 / warmup as f64;
+                }
+                let span = total.saturating_sub(warmup).max(1) as f64;
+                let t = ((step - warmup) as f64 / span).min(1.0);
+                min_lr + (lr - min_lr) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+}
