@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench_layers;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "humain",
@@ -21,11 +23,16 @@ pub enum Command {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum BenchCommand {}
+pub enum BenchCommand {
+    /// Forward + backward time of a teacher-sized attention block and the student ResNet.
+    Layers(bench_layers::LayersArgs),
+}
 
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Bench(b) => match b {},
+        Command::Bench(b) => match b {
+            BenchCommand::Layers(a) => bench_layers::run(&a),
+        },
     }
 }
