@@ -313,3 +313,12 @@ impl Init {
         Tensor::ones(shape, self.dtype)
     }
 }
+
+/// A list of modules is a module whose children are named 0, 1, ... (ModuleList).
+impl<M: Module> Module for Vec<M> {
+    fn visit(&self, v: &mut Visitor<'_>) {
+        for (i, m) in self.iter().enumerate() {
+            v.child(&i.to_string(), m);
+        }
+    }
+}

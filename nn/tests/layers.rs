@@ -574,3 +574,40 @@ fn train_eval_reaches_nested_layers() {
     r.train();
     assert!(r.layers[3][0].bn2.mode.is_training());
 }
+
+#[test]
+fn fused_batch_norm_matches_composed() {
+    use humain_nn::batch_norm::{batch_norm_train, batch_norm_train_composed};
+    let xs = x(&[3, 2, 3, 2], 11)
+        .mul_scalar(3.0)
+        .unwrap()
+        .add_scalar(1.0)
+        .unwrap();
+    let run = |fused: bool| {
+        let xv = Var::parameter(xs.clone());
+        let w = Var::parameter(x(&[2], 12).add_scalar(1.5).unwrap());
+        let b = Var::parameter(x(&[2], 13));
+        let (y, mean, var) = if fused {
+            batch_norm_train(&xv, &w, &b, 1e-5).unwrap()
+        } else {
+            let (y, m, v) = batch_norm_train_composed(&xv, &w, &b, 1e-5).unwrap();
+            (
+                y,
+                m.value().reshape(&[2]).unwrap(),
+                v.value().reshape(&[2]).unwrap(),
+            )
+        };
+        let g = weighted_sum(&y, 14).unwrap().backward().unwrap();
+        let mut out = vec![y.value().to_vec_f64(), mean.to_vec_f64(), var.to_vec_f64()];
+        for p in [&xv, &w, &b] {
+            out.push(g.get(p).unwrap().to_vec_f64());
+        }
+        out
+    };
+    let (f, c) = (run(true), run(false));
+    for (a, b) in f.iter().zip(&c) {
+        for (u, v) in a.iter().zip(b) {
+            assert!((u - v).abs() < 1e-10, "{u} vs {v}");
+        }
+    }
+}
