@@ -10,6 +10,36 @@
 //! - [`gradcheck`]: finite-difference checks of a whole module's parameters.
 //!
 //! Shape letters: B batch, T tokens, D width, h heads, C channels, H, W image size.
+//!
+//! ```
+//! use humain_autograd::Var;
+//! use humain_nn::*;
+//! use humain_tensor::{DType, Rng};
+//!
+//! // Build (f32; Init::f64 for gradient checks) and run a pre-LN block on [B, T, D].
+//! let block = TransformerBlock::new(&BlockConfig::new(8, 2), &mut Init::f32(0)).unwrap();
+//! let x = Var::constant(Rng::new(1).normal_tensor(&[2, 3, 8], 0.0, 1.0, DType::F32));
+//! let loss = block.forward(&x, None).unwrap().square().unwrap().mean_all().unwrap();
+//! assert_eq!(block.get("attn.q.weight").unwrap().shape(), [8, 8]);
+//!
+//! // One AdamW step on every trainable parameter.
+//! let mut opt = AdamW::new(block.trainable_parameters(), AdamWConfig::default());
+//! let mut grads = loss.backward().unwrap();
+//! clip_grad_norm(&mut grads, &block.parameters(), 1.0).unwrap();
+//! opt.step(&grads).unwrap();
+//!
+//! // Save model + optimiser + config atomically, then load into a fresh model.
+//! let path = std::env::temp_dir().join(format!("nn-doc-{}.safetensors", std::process::id()));
+//! let mut metadata = std::collections::BTreeMap::new();
+//! metadata.insert("config".to_string(), "{\"dim\": 8}".to_string());
+//! save_checkpoint(&path, &block, &SaveOptions { optimizer: Some(&opt), metadata, ..Default::default() }).unwrap();
+//! let fresh = TransformerBlock::new(&BlockConfig::new(8, 2), &mut Init::f32(7)).unwrap();
+//! let ckpt = Checkpoint::load(&path).unwrap();
+//! let report = ckpt.load_into(&fresh, LoadOptions::default()).unwrap(); // strict
+//! assert!(report.missing.is_empty() && report.unexpected.is_empty());
+//! ckpt.restore_optimizer(&mut opt).unwrap();
+//! # std::fs::remove_file(&path).unwrap();
+//! ```
 
 pub mod activation;
 pub mod attention;
