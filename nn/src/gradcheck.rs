@@ -75,7 +75,10 @@ where
             let err = (a - numeric).abs();
             rep.max_abs_err = rep.max_abs_err.max(err);
             rep.checked += 1;
-            if !(err <= tol.atol + tol.rtol * a.abs().max(numeric.abs())) {
+            // Negated on purpose: a NaN on either side fails the check.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            let bad = !(err <= tol.atol + tol.rtol * a.abs().max(numeric.abs()));
+            if bad {
                 return Err(Error::other(
                     "gradcheck",
                     format!(

@@ -52,7 +52,7 @@ fn slots(params: Vec<(String, Var)>) -> Vec<Slot> {
         .collect()
 }
 
-fn grad_for<'g>(grads: &'g Grads, s: &Slot, op: &'static str) -> Result<Option<Tensor>> {
+fn grad_for(grads: &Grads, s: &Slot, op: &'static str) -> Result<Option<Tensor>> {
     let Some(g) = grads.get(&s.var) else {
         return Ok(None);
     };
@@ -350,7 +350,7 @@ fn sgd_pass<T: Elem>(
         let gi = gv[i] + wd * pv[i];
         let b = if first { gi } else { mo * bv[i] + gi };
         let d = if c.nesterov { gi + mo * b } else { b };
-        pv[i] = pv[i] - lr * d;
+        pv[i] -= lr * d;
         bv[i] = b;
     }
     Ok([

@@ -416,13 +416,13 @@ fn pooling_layers() {
     let xs = x(&[2, 2, 4, 4], 1);
     humain_autograd::gradcheck::check(
         |v| MaxPool2d::new(2, 2, 0).forward(&v[0]),
-        &[xs.clone()],
+        std::slice::from_ref(&xs),
         Default::default(),
     )
     .unwrap();
     humain_autograd::gradcheck::check(
         |v| AvgPool2d::new(3, 1, 1).forward(&v[0]),
-        &[xs.clone()],
+        std::slice::from_ref(&xs),
         Default::default(),
     )
     .unwrap();
