@@ -322,3 +322,9 @@ impl<M: Module> Module for Vec<M> {
         }
     }
 }
+
+impl<M: Module + ?Sized> Module for Box<M> {
+    fn visit(&self, v: &mut Visitor<'_>) {
+        (**self).visit(v)
+    }
+}

@@ -611,3 +611,20 @@ fn fused_batch_norm_matches_composed() {
         }
     }
 }
+
+#[test]
+fn modules_are_send_and_sync_and_compose() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<ResNet>();
+    assert_send_sync::<TransformerBlock>();
+    assert_send_sync::<Vit>();
+    assert_send_sync::<AdamW>();
+    // Vec<M> is a ModuleList and Box<dyn Module> a module.
+    let blocks: Vec<Linear> = (0..2)
+        .map(|i| Linear::new(2, 2, true, &mut Init::f64(i)))
+        .collect();
+    let names: Vec<String> = blocks.named_parameters().into_iter().map(|p| p.0).collect();
+    assert_eq!(names, ["0.weight", "0.bias", "1.weight", "1.bias"]);
+    let boxed: Box<dyn Module> = Box::new(LayerNorm::new(3, 1e-5, &Init::f64(0)));
+    assert_eq!(boxed.num_parameters(), 6);
+}

@@ -191,3 +191,20 @@ pub fn run(a: &LayersArgs) -> Result<(), String> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::{run, Cli};
+    use clap::Parser;
+
+    #[test]
+    fn bench_layers_runs_at_batch_one() {
+        let cli = Cli::try_parse_from([
+            "humain", "bench", "layers", "--json", "--batch", "1", "--runs", "1", "--warmup", "0",
+        ])
+        .unwrap();
+        run(cli).unwrap();
+        let bad = Cli::try_parse_from(["humain", "bench", "layers", "--only", "gemm"]).unwrap();
+        assert!(run(bad).is_err());
+    }
+}
