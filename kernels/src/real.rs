@@ -70,7 +70,33 @@ pub trait Real:
     // GEMM.
     /// C = alpha A B + beta C. When beta is zero C is overwritten.
     fn gemm(alpha: Self, a: MatRef<Self>, b: MatRef<Self>, beta: Self, c: MatMut<Self>) {
-        crate::gemm::naive::gemm(alpha, a, b, beta, c)
+        crate::gemm::simple::gemm(alpha, a, b, beta, c)
+    }
+    /// Strided-batched GEMM: C_i = alpha A_i B_i + beta C_i for i < batch, where matrix i of
+    /// each operand starts at `data[i * batch_stride]`; a stride of 0 for A or B broadcasts.
+    #[allow(clippy::too_many_arguments)]
+    fn gemm_batched(
+        batch: usize,
+        alpha: Self,
+        a: MatRef<Self>,
+        a_batch_stride: usize,
+        b: MatRef<Self>,
+        b_batch_stride: usize,
+        beta: Self,
+        c: MatMut<Self>,
+        c_batch_stride: usize,
+    ) {
+        crate::gemm::gemm_batched(
+            batch,
+            alpha,
+            a,
+            a_batch_stride,
+            b,
+            b_batch_stride,
+            beta,
+            c,
+            c_batch_stride,
+        )
     }
 
     // Elementwise over contiguous slices (x and y of equal length).
@@ -199,6 +225,29 @@ impl Real for f32 {
     real_basics!();
     fn gemm(alpha: f32, a: MatRef<f32>, b: MatRef<f32>, beta: f32, c: MatMut<f32>) {
         crate::gemm::gemm_f32(alpha, a, b, beta, c)
+    }
+    fn gemm_batched(
+        batch: usize,
+        alpha: f32,
+        a: MatRef<f32>,
+        a_batch_stride: usize,
+        b: MatRef<f32>,
+        b_batch_stride: usize,
+        beta: f32,
+        c: MatMut<f32>,
+        c_batch_stride: usize,
+    ) {
+        crate::gemm::gemm_batched_f32(
+            batch,
+            alpha,
+            a,
+            a_batch_stride,
+            b,
+            b_batch_stride,
+            beta,
+            c,
+            c_batch_stride,
+        )
     }
     fn vexp(x: &[f32], y: &mut [f32]) {
         vector::exp_f32(x, y)

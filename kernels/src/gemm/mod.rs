@@ -2,8 +2,27 @@
 //!
 //! M, N, K: C is M x N, A is M x K, B is K x N. Any row/column strides, so a transposed
 //! operand is just swapped strides, never a copy.
+//!
+//! f32 goes through the packed, cache-blocked BLIS-style driver (`driver.rs`) with a
+//! microkernel picked at run time (`micro_avx512.rs`, `micro_avx2.rs`, `micro_scalar.rs`);
+//! f64 through the plain loop-ordered `simple.rs`; `naive.rs` is the definition both are
+//! tested against.
 
+pub mod batched;
+pub mod blocking;
+mod driver;
+pub mod micro_avx2;
+pub mod micro_avx512;
+pub mod micro_scalar;
 pub mod naive;
+pub mod pack;
+pub mod simple;
+
+pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
+
+use crate::dispatch::{self, Isa};
+use driver::{Dst, Kernel, Src};
+use std::sync::OnceLock;
 
 /// A read-only strided matrix: element (i, j) is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy, Debug)]
@@ -28,11 +47,39 @@ pub struct MatMut<'a, T> {
 
 /// The last element index a rows x cols view with these strides touches, plus one.
 fn extent(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
+    extent_checked(rows, cols, rs, cs).expect("matrix view extent overflows usize")
+}
+
+/// [`extent`], or None when it overflows (fields are public, so views built without `new`
+/// reach the GEMM unchecked: the fast paths check again before touching raw pointers).
+pub(crate) fn extent_checked(rows: usize, cols: usize, rs: usize, cs: usize) -> Option<usize> {
     if rows == 0 || cols == 0 {
-        0
+        Some(0)
     } else {
-        (rows - 1) * rs + (cols - 1) * cs + 1
+        (rows - 1)
+            .checked_mul(rs)?
+            .checked_add((cols - 1).checked_mul(cs)?)?
+            .checked_add(1)
     }
+}
+
+/// True when no two index tuples of a strided layout map to the same element: a sufficient
+/// test (sorted by stride, each stride exceeds the span of all smaller ones). Dims of
+/// length 1 are ignored. Pairs are (stride, len).
+pub(crate) fn injective(dims: &[(usize, usize)]) -> bool {
+    let mut d: Vec<(usize, usize)> = dims.iter().copied().filter(|&(_, n)| n > 1).collect();
+    d.sort_unstable();
+    let mut span = 0usize; // largest offset reachable with the smaller strides
+    for (s, n) in d {
+        if s <= span || s == 0 {
+            return false;
+        }
+        span = match s.checked_mul(n - 1).and_then(|x| x.checked_add(span)) {
+            Some(v) => v,
+            None => return false,
+        };
+    }
+    true
 }
 
 impl<'a, T> MatRef<'a, T> {
@@ -113,7 +160,178 @@ pub(crate) fn check_dims<T>(a: &MatRef<T>, b: &MatRef<T>, c: &MatMut<T>) {
     );
 }
 
-/// The f32 GEMM behind `f32::gemm`: C = alpha A B + beta C.
+/// The f32 GEMM behind `f32::gemm`: C = alpha A B + beta C, on the detected ISA path.
 pub fn gemm_f32(alpha: f32, a: MatRef<f32>, b: MatRef<f32>, beta: f32, c: MatMut<f32>) {
-    naive::gemm(alpha, a, b, beta, c)
+    gemm_f32_with(dispatch::isa(), alpha, a, b, beta, c)
+}
+
+/// [`gemm_f32`] on a chosen ISA path (capped at what the CPU has), so tests can run every
+/// path in one process. Multithreaded (feature `threads`) above a work threshold, with
+/// `rayon::current_num_threads()` threads at most.
+pub fn gemm_f32_with(
+    isa: Isa,
+    alpha: f32,
+    a: MatRef<f32>,
+    b: MatRef<f32>,
+    beta: f32,
+    c: MatMut<f32>,
+) {
+    gemm_f32_threads(isa, available_threads(), alpha, a, b, beta, c)
+}
+
+/// The threads the f32 GEMM may use: the current rayon pool's size (1 without `threads`).
+pub fn available_threads() -> usize {
+    #[cfg(feature = "threads")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "threads"))]
+    {
+        1
+    }
+}
+
+/// [`gemm_f32_with`] with at most `threads` threads (1: on the calling thread only).
+pub fn gemm_f32_threads(
+    isa: Isa,
+    threads: usize,
+    alpha: f32,
+    a: MatRef<f32>,
+    b: MatRef<f32>,
+    beta: f32,
+    c: MatMut<f32>,
+) {
+    check_dims(&a, &b, &c);
+    check_view(a.data.len(), a.rows, a.cols, a.rs, a.cs, "A");
+    check_view(b.data.len(), b.rows, b.cols, b.rs, b.cs, "B");
+    check_view(c.data.len(), c.rows, c.cols, c.rs, c.cs, "C");
+    let (m, n, k) = (c.rows, c.cols, a.cols);
+    let c_injective = injective(&[(c.rs, m), (c.cs, n)]);
+    let src = |x: &MatRef<f32>| Src {
+        ptr: x.data.as_ptr(),
+        rs: x.rs,
+        cs: x.cs,
+    };
+    let dst = Dst {
+        ptr: c.data.as_mut_ptr(),
+        rs: c.rs,
+        cs: c.cs,
+    };
+    // SAFETY: all three views were checked to lie inside their slices; C is a unique
+    // borrow, so it overlaps neither A nor B; threads only when C is injective.
+    unsafe {
+        gemm_raw(
+            isa,
+            if c_injective { threads } else { 1 },
+            m,
+            n,
+            k,
+            alpha,
+            src(&a),
+            src(&b),
+            beta,
+            dst,
+        )
+    }
+}
+
+/// Panics unless a rows x cols view with strides (rs, cs) lies inside `len` elements.
+pub(crate) fn check_view(len: usize, rows: usize, cols: usize, rs: usize, cs: usize, what: &str) {
+    let e = extent_checked(rows, cols, rs, cs);
+    assert!(
+        matches!(e, Some(e) if e <= len),
+        "gemm: {what} {rows}x{cols} strides ({rs},{cs}) overruns a buffer of {len}"
+    );
+}
+
+/// The microkernel and blocking for an ISA path, never one the CPU lacks.
+fn kernel(isa: Isa) -> &'static Kernel {
+    static KERNELS: [OnceLock<Kernel>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
+    let isa = isa.min(dispatch::detected());
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => KERNELS[2]
+            .get_or_init(|| Kernel::new(micro_avx512::MR, micro_avx512::NR, micro_avx512::run)),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => {
+            KERNELS[1].get_or_init(|| Kernel::new(micro_avx2::MR, micro_avx2::NR, micro_avx2::run))
+        }
+        _ => KERNELS[0]
+            .get_or_init(|| Kernel::new(micro_scalar::MR, micro_scalar::NR, micro_scalar::run)),
+    }
+}
+
+/// C[m x n] = alpha A B + beta C on raw views, on up to `threads` threads.
+///
+/// # Safety
+/// The views must be valid for m, n, k; C must not overlap A or B; when threads > 1 the
+/// elements of C must be pairwise distinct.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn gemm_raw(
+    isa: Isa,
+    threads: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 || alpha == 0.0 {
+        // No product term: C = beta C (and beta == 0 clears NaN).
+        for i in 0..m {
+            for j in 0..n {
+                let p = c.ptr.add(i * c.rs + j * c.cs);
+                *p = if beta == 0.0 { 0.0 } else { beta * *p };
+            }
+        }
+        return;
+    }
+    // The microkernels' vectors run along M and want C's unit stride there. For row-major C
+    // (cs == 1) compute the transpose instead: C^T (N x M) = B^T A^T, all by swapped strides.
+    let (m, n, a, b, c) = if c.rs != 1 && c.cs == 1 {
+        let t = |x: Src| Src {
+            ptr: x.ptr,
+            rs: x.cs,
+            cs: x.rs,
+        };
+        let ct = Dst {
+            ptr: c.ptr,
+            rs: c.cs,
+            cs: c.rs,
+        };
+        (n, m, t(b), t(a), ct)
+    } else {
+        (m, n, a, b, c)
+    };
+    let kern = kernel(isa);
+    let t = driver::threads_for(m, n, k, threads);
+    #[cfg(feature = "threads")]
+    if t > 1 {
+        return driver::gemm_par(kern, t, m, n, k, alpha, a, b, beta, c);
+    }
+    let _ = t;
+    driver::gemm_seq(kern, m, n, k, alpha, a, b, beta, c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn injectivity() {
+        assert!(injective(&[(3, 2), (1, 3)]));
+        assert!(injective(&[(1, 5), (5, 4)]));
+        assert!(!injective(&[(1, 2), (1, 2)]));
+        assert!(!injective(&[(0, 2), (1, 1)]));
+        assert!(injective(&[(0, 1), (0, 1)]));
+        // Heads interleaved in rows: (j: 1, D), (batch: D, H), (i: H * D, T).
+        assert!(injective(&[(1, 8), (8, 4), (32, 10)]));
+        assert!(!injective(&[(1, 8), (7, 4)]));
+    }
 }

@@ -1,0 +1,386 @@
+//! The blocked GEMM driver on raw strided pointers: the BLIS loop nest
+//! (nc, kc, pack B, mc, pack A, jr, ir, microkernel) on one thread, and the split of C into
+//! independent blocks for several threads.
+//!
+//! Shape letters: C is M x N, A is M x K, B is K x N. Here the microkernel's vectors run
+//! along M; the caller has already oriented the problem (see `mod.rs`).
+
+use super::blocking::{cache_sizes, Blocking};
+use super::pack::pack_panels;
+use std::cell::RefCell;
+
+/// A microkernel: computes an m x n (<= MR x NR) tile from packed panels into C.
+pub type MicroFn = unsafe fn(
+    k: usize,
+    pa: *const f32,
+    pb: *const f32,
+    c: *mut f32,
+    rs_c: usize,
+    cs_c: usize,
+    m: usize,
+    n: usize,
+    alpha: f32,
+    beta: f32,
+);
+
+#[derive(Clone, Copy)]
+pub struct Kernel {
+    pub mr: usize,
+    pub nr: usize,
+    pub run: MicroFn,
+    pub blocking: Blocking,
+}
+
+impl Kernel {
+    pub fn new(mr: usize, nr: usize, run: MicroFn) -> Kernel {
+        Kernel {
+            mr,
+            nr,
+            run,
+            blocking: Blocking::new(cache_sizes(), mr, nr),
+        }
+    }
+}
+
+/// A read-only strided operand: element (i, j) at `ptr[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+pub struct Src {
+    pub ptr: *const f32,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+/// The output: element (i, j) at `ptr[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+pub struct Dst {
+    pub ptr: *mut f32,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+// SAFETY: the threaded split hands each task a disjoint block of C (checked injective by the
+// caller) and shared read-only A and B, which the borrow of the caller's slices keeps alive.
+unsafe impl Send for Src {}
+unsafe impl Sync for Src {}
+unsafe impl Send for Dst {}
+unsafe impl Sync for Dst {}
+
+impl Src {
+    /// The same view moved `off` elements on (a batch member).
+    pub(crate) unsafe fn offset(self, off: usize) -> Src {
+        Src {
+            ptr: self.ptr.add(off),
+            ..self
+        }
+    }
+    unsafe fn at(self, i: usize, j: usize) -> Src {
+        Src {
+            ptr: self.ptr.add(i * self.rs + j * self.cs),
+            ..self
+        }
+    }
+}
+impl Dst {
+    /// The same view moved `off` elements on (a batch member).
+    pub(crate) unsafe fn offset(self, off: usize) -> Dst {
+        Dst {
+            ptr: self.ptr.add(off),
+            ..self
+        }
+    }
+    unsafe fn at(self, i: usize, j: usize) -> Dst {
+        Dst {
+            ptr: self.ptr.add(i * self.rs + j * self.cs),
+            ..self
+        }
+    }
+}
+
+/// Packing buffers, 64-byte aligned, reused across calls on the same thread (a 64^3 GEMM
+/// must not pay an allocation).
+struct Buffers {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+thread_local! {
+    static BUFFERS: RefCell<Buffers> = const { RefCell::new(Buffers { a: Vec::new(), b: Vec::new() }) };
+}
+
+/// A 64-byte aligned pointer to at least `len` floats inside `v` (grown if needed).
+fn aligned(v: &mut Vec<f32>, len: usize) -> *mut f32 {
+    if v.len() < len + 16 {
+        v.resize(len + 16, 0.0);
+    }
+    let p = v.as_mut_ptr();
+    let off = p.align_offset(64);
+    // SAFETY: off < 16 floats, and the vec has len + 16 elements.
+    unsafe { p.add(off.min(15)) }
+}
+
+/// C[m x n] = alpha A[m x k] B[k x n] + beta C on this thread. m, n, k > 0.
+///
+/// # Safety
+/// Every element the views address for these sizes must be valid (A, B readable, C
+/// writable) and C must not overlap A or B.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_seq(
+    kern: &Kernel,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    BUFFERS.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut bufs) => gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut bufs),
+        // Only if a caller re-entered on this thread (gemm_seq never does): fresh buffers.
+        Err(_) => {
+            let mut fresh = Buffers {
+                a: Vec::new(),
+                b: Vec::new(),
+            };
+            gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut fresh)
+        }
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_seq_in(
+    kern: &Kernel,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+    bufs: &mut Buffers,
+) {
+    let (mr, nr) = (kern.mr, kern.nr);
+    let kc_max = kern.blocking.kc_for(k);
+    let mc_max = kern.blocking.mc_for(m, mr);
+    let nc_max = kern.blocking.nc;
+    let pb = aligned(&mut bufs.b, kc_max * n.min(nc_max).next_multiple_of(nr));
+    let pa = aligned(&mut bufs.a, kc_max * m.min(mc_max).next_multiple_of(mr));
+
+    let mut jc = 0;
+    while jc < n {
+        let ncb = nc_max.min(n - jc);
+        let mut pc = 0;
+        while pc < k {
+            let kcb = kc_max.min(k - pc);
+            // The first K block applies the caller's beta; later blocks accumulate.
+            let beta_k = if pc == 0 { beta } else { 1.0 };
+            // B block: kcb x ncb, packed as panels of NR columns (its transpose's rows).
+            let bb = b.at(pc, jc);
+            match nr {
+                12 => pack_panels::<12>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
+                6 => pack_panels::<6>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
+                4 => pack_panels::<4>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
+                _ => unreachable!("no packing for NR = {nr}"),
+            }
+            let mut ic = 0;
+            while ic < m {
+                let mcb = mc_max.min(m - ic);
+                let ab = a.at(ic, pc);
+                match mr {
+                    32 => pack_panels::<32>(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa),
+                    16 => pack_panels::<16>(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa),
+                    8 => pack_panels::<8>(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa),
+                    _ => unreachable!("no packing for MR = {mr}"),
+                }
+                // jr outer, ir inner: one B micro-panel stays in L1 while the A panels of
+                // the block stream past it from L2.
+                let mut jr = 0;
+                while jr < ncb {
+                    let nn = nr.min(ncb - jr);
+                    let bp = pb.add(jr * kcb);
+                    let mut ir = 0;
+                    while ir < mcb {
+                        let mm = mr.min(mcb - ir);
+                        let cc = c.at(ic + ir, jc + jr);
+                        (kern.run)(
+                            kcb,
+                            pa.add(ir * kcb),
+                            bp,
+                            cc.ptr,
+                            cc.rs,
+                            cc.cs,
+                            mm,
+                            nn,
+                            alpha,
+                            beta_k,
+                        );
+                        ir += mr;
+                    }
+                    jr += nr;
+                }
+                ic += mcb;
+            }
+            pc += kcb;
+        }
+        jc += ncb;
+    }
+}
+
+/// Below this many flops per thread, another thread costs more (wake-up, a second packing
+/// of the shared operand) than it saves. About 25 us of one core's work.
+pub const MIN_FLOPS_PER_THREAD: f64 = 4.0e6;
+
+/// How many threads a problem of this size deserves, at most `avail`.
+pub fn threads_for(m: usize, n: usize, k: usize, avail: usize) -> usize {
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    ((flops / MIN_FLOPS_PER_THREAD) as usize).clamp(1, avail.max(1))
+}
+
+/// Splits C into a tm x tn grid of blocks (tm * tn = t), each a multiple of the tile, so
+/// that the largest block has the fewest tiles. Returns (tm, tn).
+pub fn grid(m: usize, n: usize, mr: usize, nr: usize, t: usize) -> (usize, usize) {
+    let (mt, nt) = (m.div_ceil(mr), n.div_ceil(nr));
+    let mut best = (1, 1, usize::MAX, usize::MAX);
+    for tm in 1..=t {
+        if t % tm != 0 {
+            continue;
+        }
+        let tn = t / tm;
+        if tm > mt || tn > nt {
+            continue;
+        }
+        let (bm, bn) = (mt.div_ceil(tm), nt.div_ceil(tn));
+        // Fewest tiles per block first; then the squarer block (less packing per flop).
+        let key = (bm * bn, bm * mr + bn * nr);
+        if key < (best.2, best.3) {
+            best = (tm, tn, key.0, key.1);
+        }
+    }
+    (best.0, best.1)
+}
+
+/// The same product on `t` threads: C is cut into a grid of blocks, each computed by
+/// [`gemm_seq`] with its own packing (A and B are shared read-only).
+///
+/// # Safety
+/// As [`gemm_seq`], and the elements of C must be pairwise distinct (no aliasing), since
+/// blocks are written concurrently.
+#[cfg(feature = "threads")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_par(
+    kern: &Kernel,
+    t: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    use rayon::prelude::*;
+    let (tm, tn) = grid(m, n, kern.mr, kern.nr, t);
+    if tm * tn <= 1 {
+        return gemm_seq(kern, m, n, k, alpha, a, b, beta, c);
+    }
+    let bm = m.div_ceil(kern.mr).div_ceil(tm) * kern.mr;
+    let bn = n.div_ceil(kern.nr).div_ceil(tn) * kern.nr;
+    (0..tm * tn).into_par_iter().for_each(|task| {
+        let (i0, j0) = ((task / tn) * bm, (task % tn) * bn);
+        if i0 >= m || j0 >= n {
+            return;
+        }
+        let (mm, nn) = (bm.min(m - i0), bn.min(n - j0));
+        // SAFETY: blocks are disjoint index ranges of an injective C.
+        unsafe {
+            gemm_seq(
+                kern,
+                mm,
+                nn,
+                k,
+                alpha,
+                a.at(i0, 0),
+                b.at(0, j0),
+                beta,
+                c.at(i0, j0),
+            )
+        };
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tiny blocks force several nc, kc and mc blocks (and partial ones) on small sizes.
+    #[test]
+    fn many_blocks_match_naive() {
+        use crate::gemm::{micro_scalar, naive, MatMut, MatRef};
+        let mut kernels = vec![Kernel::new(
+            micro_scalar::MR,
+            micro_scalar::NR,
+            micro_scalar::run,
+        )];
+        #[cfg(target_arch = "x86_64")]
+        {
+            use crate::dispatch::{detected, Isa};
+            if detected() >= Isa::Avx2 {
+                kernels.push(Kernel::new(16, 6, crate::gemm::micro_avx2::run));
+            }
+            if detected() >= Isa::Avx512 {
+                kernels.push(Kernel::new(32, 12, crate::gemm::micro_avx512::run));
+            }
+        }
+        let (m, n, k) = (101, 77, 53);
+        let a: Vec<f32> = (0..m * k).map(|x| ((x * 7 % 13) as f32) - 6.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|x| ((x * 5 % 11) as f32) - 5.0).collect();
+        let mut want = vec![0.0f32; m * n];
+        naive::gemm(
+            1.0,
+            MatRef::new(&a, m, k, 1, m),
+            MatRef::new(&b, k, n, n, 1),
+            0.0,
+            MatMut::new(&mut want, m, n, 1, m),
+        );
+        for mut kern in kernels {
+            kern.blocking = Blocking {
+                mc: 2 * kern.mr,
+                kc: 8,
+                nc: 3 * kern.nr,
+            };
+            let mut c = vec![f32::NAN; m * n];
+            let src_a = Src {
+                ptr: a.as_ptr(),
+                rs: 1,
+                cs: m,
+            };
+            let src_b = Src {
+                ptr: b.as_ptr(),
+                rs: n,
+                cs: 1,
+            };
+            let dst = Dst {
+                ptr: c.as_mut_ptr(),
+                rs: 1,
+                cs: m,
+            };
+            unsafe { gemm_seq(&kern, m, n, k, 1.0, src_a, src_b, 0.0, dst) };
+            // Small integers: every path is exact.
+            assert_eq!(c, want, "MR {} NR {}", kern.mr, kern.nr);
+        }
+    }
+
+    #[test]
+    fn grid_splits_the_long_side() {
+        assert_eq!(grid(64, 4096, 32, 12, 2), (1, 2));
+        assert_eq!(grid(4096, 64, 32, 12, 2), (2, 1));
+        assert_eq!(
+            grid(1024, 1024, 32, 12, 4).0 * grid(1024, 1024, 32, 12, 4).1,
+            4
+        );
+        assert_eq!(grid(8, 8, 32, 12, 2), (1, 1));
+    }
+}

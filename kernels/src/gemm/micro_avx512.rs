@@ -1,0 +1,149 @@
+//! The AVX-512 microkernel: a 32 x 12 register tile of C (MR = 32, NR = 12).
+//!
+//! Why 32 x 12: an FMA has 4 cycles latency and two FMA ports, so at least 8 (we want
+//! >= 12 for slack) independent accumulators must be in flight. 32 x 12 uses 2 x 12 = 24
+//! zmm accumulators + 2 for the A column + 1 for a B broadcast = 27 of the 32 registers.
+//! Per K step it loads 2 vectors of A and broadcasts 12 values of B (folded into the FMA
+//! as an embedded broadcast), i.e. 24 FMAs for 14 loads: within the 2 FMA + 2-3 load ports.
+//! Its flops per loaded element (32*12 / (32+12) = 8.7) beat the taller 48 x 8 (6.9).
+//!
+//! Vectors run along M (the tile's columns are 32 contiguous rows of C when C.rs == 1; the
+//! driver transposes the problem so that this holds for row-major C as well).
+//! Every edge size (M rest 1..32 via masks and 1 or 2 vectors, N rest 1..12 via a const
+//! generic) is its own monomorphised kernel, so edges waste no FMAs on padding columns.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+pub const MR: usize = 32;
+pub const NR: usize = 12;
+
+/// One tile: C[0..m, 0..NC] = alpha * Apanel * Bpanel + beta * C (beta == 0: overwrite).
+/// `pa` is a packed A panel (K steps of MR), `pb` a packed B panel (K steps of NR).
+///
+/// # Safety
+/// AVX-512F must be available; `pa` / `pb` must hold k * MR / k * NR elements; C must be
+/// writable for i < m <= 16 * MV, j < NC at `c[i * rs_c + j * cs_c]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile<const MV: usize, const NC: usize>(
+    k: usize,
+    pa: *const f32,
+    pb: *const f32,
+    c: *mut f32,
+    rs_c: usize,
+    cs_c: usize,
+    m: usize,
+    alpha: f32,
+    beta: f32,
+) {
+    let mut acc = [[_mm512_setzero_ps(); MV]; NC];
+    let mut pa = pa;
+    let mut pb = pb;
+    // Two K steps per iteration halves the loop overhead; the body is 2 x 24 FMAs.
+    let mut p = 0;
+    while p + 2 <= k {
+        for s in 0..2 {
+            let mut a = [_mm512_setzero_ps(); MV];
+            for v in 0..MV {
+                a[v] = _mm512_loadu_ps(pa.add(s * MR + v * 16));
+            }
+            for j in 0..NC {
+                let bj = _mm512_set1_ps(*pb.add(s * NR + j));
+                for v in 0..MV {
+                    acc[j][v] = _mm512_fmadd_ps(a[v], bj, acc[j][v]);
+                }
+            }
+        }
+        pa = pa.add(2 * MR);
+        pb = pb.add(2 * NR);
+        p += 2;
+    }
+    if p < k {
+        let mut a = [_mm512_setzero_ps(); MV];
+        for v in 0..MV {
+            a[v] = _mm512_loadu_ps(pa.add(v * 16));
+        }
+        for j in 0..NC {
+            let bj = _mm512_set1_ps(*pb.add(j));
+            for v in 0..MV {
+                acc[j][v] = _mm512_fmadd_ps(a[v], bj, acc[j][v]);
+            }
+        }
+    }
+
+    let va = _mm512_set1_ps(alpha);
+    if rs_c == 1 {
+        // Columns of the tile are contiguous in C: masked vector load/store for the M rest
+        // (masked-off lanes are neither read nor written, so nothing past the edge is touched).
+        let vb = _mm512_set1_ps(beta);
+        let mut masks = [0u16; MV];
+        for (v, mk) in masks.iter_mut().enumerate() {
+            let rest = m.saturating_sub(v * 16).min(16);
+            *mk = ((1u32 << rest) - 1) as u16;
+        }
+        for j in 0..NC {
+            let col = c.add(j * cs_c);
+            for v in 0..MV {
+                let mut r = _mm512_mul_ps(va, acc[j][v]);
+                if beta != 0.0 {
+                    let old = _mm512_maskz_loadu_ps(masks[v], col.add(v * 16));
+                    r = _mm512_fmadd_ps(vb, old, r);
+                }
+                _mm512_mask_storeu_ps(col.add(v * 16), masks[v], r);
+            }
+        }
+    } else {
+        let mut buf = [0f32; MR * NR];
+        for j in 0..NC {
+            for v in 0..MV {
+                _mm512_storeu_ps(buf.as_mut_ptr().add(j * MR + v * 16), acc[j][v]);
+            }
+        }
+        super::micro_scalar::store_strided(&buf, MR, m, NC, c, rs_c, cs_c, alpha, beta);
+    }
+}
+
+/// Runs the kernel specialised for this edge: m <= MR rows, n <= NR columns.
+///
+/// # Safety
+/// As [`tile`]; the caller has checked that the CPU has AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn run(
+    k: usize,
+    pa: *const f32,
+    pb: *const f32,
+    c: *mut f32,
+    rs_c: usize,
+    cs_c: usize,
+    m: usize,
+    n: usize,
+    alpha: f32,
+    beta: f32,
+) {
+    macro_rules! by_n {
+        ($mv:literal) => {
+            match n {
+                1 => tile::<$mv, 1>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                2 => tile::<$mv, 2>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                3 => tile::<$mv, 3>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                4 => tile::<$mv, 4>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                5 => tile::<$mv, 5>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                6 => tile::<$mv, 6>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                7 => tile::<$mv, 7>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                8 => tile::<$mv, 8>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                9 => tile::<$mv, 9>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                10 => tile::<$mv, 10>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                11 => tile::<$mv, 11>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                _ => tile::<$mv, 12>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+            }
+        };
+    }
+    if m > 16 {
+        by_n!(2)
+    } else {
+        by_n!(1)
+    }
+}

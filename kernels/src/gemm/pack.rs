@@ -1,0 +1,95 @@
+//! Packing: copies a strided block of A or B into the contiguous panel layout the
+//! microkernels read, zero-padding the last panel so edge tiles never read past the data.
+//!
+//! Packing is where the operand strides are absorbed: a transposed, column-major or padded
+//! operand costs one strided read here, and the microkernel only ever sees unit strides.
+
+/// Packs the `rows x cols` block at `src` (element (i, p) at `src[i * rs + p * cs]`) into
+/// panels of R rows: panel q holds rows q*R .. q*R+R, stored as `dst[q * cols * R + p * R + i]`.
+/// Rows past `rows` in the last panel are zero.
+///
+/// For A (mc x kc block) R = MR and (rs, cs) are A's strides. For B the same layout is the
+/// transpose: rows are B's columns (R = NR), cols are K, so (rs, cs) = (B.cs, B.rs).
+///
+/// # Safety
+/// Every (i, p) with i < rows, p < cols must be readable at `src`, and `dst` must have room
+/// for `rows.div_ceil(R) * R * cols` elements.
+pub unsafe fn pack_panels<const R: usize>(
+    src: *const f32,
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+    dst: *mut f32,
+) {
+    let mut q = 0;
+    while q * R < rows {
+        let r0 = q * R;
+        let rr = R.min(rows - r0);
+        let panel = dst.add(q * cols * R);
+        let base = src.add(r0 * rs);
+        if rr == R && rs == 1 {
+            // Each K step is R contiguous source values: a straight copy.
+            for p in 0..cols {
+                std::ptr::copy_nonoverlapping(base.add(p * cs), panel.add(p * R), R);
+            }
+        } else if rr == R && cs == 1 {
+            // Source rows are contiguous along K: transpose R rows at a time, reading each
+            // source row sequentially (the panel is small enough to stay in L1/L2).
+            let mut p0 = 0;
+            while p0 < cols {
+                let pw = 8.min(cols - p0);
+                for i in 0..R {
+                    let row = base.add(i * rs + p0);
+                    for p in 0..pw {
+                        *panel.add((p0 + p) * R + i) = *row.add(p);
+                    }
+                }
+                p0 += pw;
+            }
+        } else {
+            for p in 0..cols {
+                let out = panel.add(p * R);
+                for i in 0..rr {
+                    *out.add(i) = *base.add(i * rs + p * cs);
+                }
+                for i in rr..R {
+                    *out.add(i) = 0.0;
+                }
+            }
+        }
+        q += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check<const R: usize>(rows: usize, cols: usize, rs: usize, cs: usize) {
+        let len = (rows - 1) * rs + (cols - 1) * cs + 1;
+        let src: Vec<f32> = (0..len).map(|x| x as f32 + 1.0).collect();
+        let panels = rows.div_ceil(R);
+        let mut dst = vec![f32::NAN; panels * R * cols];
+        unsafe { pack_panels::<R>(src.as_ptr(), rows, cols, rs, cs, dst.as_mut_ptr()) };
+        for q in 0..panels {
+            for p in 0..cols {
+                for i in 0..R {
+                    let r = q * R + i;
+                    let want = if r < rows { src[r * rs + p * cs] } else { 0.0 };
+                    assert_eq!(dst[q * cols * R + p * R + i], want, "q{q} p{p} i{i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn packs_every_layout() {
+        for (rows, cols) in [(1, 1), (5, 3), (32, 17), (33, 9), (70, 20)] {
+            check::<8>(rows, cols, 1, rows); // column-major
+            check::<8>(rows, cols, cols, 1); // row-major
+            check::<12>(rows, cols, cols + 3, 1); // padded row-major
+            check::<32>(rows, cols, 2, 2 * rows + 1); // general strides
+        }
+    }
+}
