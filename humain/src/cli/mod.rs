@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench_gemm;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "humain",
@@ -21,11 +23,16 @@ pub enum Command {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum BenchCommand {}
+pub enum BenchCommand {
+    /// Our f32 GEMM against faer, GFLOP/s per shape and thread count.
+    Gemm(bench_gemm::GemmArgs),
+}
 
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Bench(b) => match b {},
+        Command::Bench(b) => match b {
+            BenchCommand::Gemm(args) => bench_gemm::run(args),
+        },
     }
 }

@@ -9,11 +9,13 @@ use super::blocking::{cache_sizes, Blocking};
 use super::pack::pack_panels;
 use std::cell::RefCell;
 
-/// A microkernel: computes an m x n (<= MR x NR) tile from packed panels into C.
+/// A microkernel: computes an m x n (<= MR x NR) tile from a packed A panel and either a
+/// packed B panel (`ldb == 0`) or B itself (unit K stride, columns `ldb` apart) into C.
 pub type MicroFn = unsafe fn(
     k: usize,
     pa: *const f32,
     pb: *const f32,
+    ldb: usize,
     c: *mut f32,
     rs_c: usize,
     cs_c: usize,
@@ -165,7 +167,12 @@ unsafe fn gemm_seq_in(
     let kc_max = kern.blocking.kc_for(k);
     let mc_max = kern.blocking.mc_for(m, mr);
     let nc_max = kern.blocking.nc;
-    let pb = aligned(&mut bufs.b, kc_max * n.min(nc_max).next_multiple_of(nr));
+    let in_place = read_b_in_place(m, mr, b);
+    let pb = if in_place {
+        std::ptr::null_mut()
+    } else {
+        aligned(&mut bufs.b, kc_max * n.min(nc_max).next_multiple_of(nr))
+    };
     let pa = aligned(&mut bufs.a, kc_max * m.min(mc_max).next_multiple_of(mr));
 
     let mut jc = 0;
@@ -176,13 +183,16 @@ unsafe fn gemm_seq_in(
             let kcb = kc_max.min(k - pc);
             // The first K block applies the caller's beta; later blocks accumulate.
             let beta_k = if pc == 0 { beta } else { 1.0 };
-            // B block: kcb x ncb, packed as panels of NR columns (its transpose's rows).
+            // B block: kcb x ncb, packed as panels of NR columns (its transpose's rows),
+            // unless the kernel can broadcast straight from B (see `read_b_in_place`).
             let bb = b.at(pc, jc);
-            match nr {
-                12 => pack_panels::<12>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
-                6 => pack_panels::<6>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
-                4 => pack_panels::<4>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
-                _ => unreachable!("no packing for NR = {nr}"),
+            if !in_place {
+                match nr {
+                    12 => pack_panels::<12>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
+                    6 => pack_panels::<6>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
+                    4 => pack_panels::<4>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
+                    _ => unreachable!("no packing for NR = {nr}"),
+                }
             }
             let mut ic = 0;
             while ic < m {
@@ -199,7 +209,11 @@ unsafe fn gemm_seq_in(
                 let mut jr = 0;
                 while jr < ncb {
                     let nn = nr.min(ncb - jr);
-                    let bp = pb.add(jr * kcb);
+                    let (bp, ldb) = if in_place {
+                        (bb.ptr.add(jr * bb.cs), bb.cs)
+                    } else {
+                        (pb.add(jr * kcb) as *const f32, 0)
+                    };
                     let mut ir = 0;
                     while ir < mcb {
                         let mm = mr.min(mcb - ir);
@@ -208,6 +222,7 @@ unsafe fn gemm_seq_in(
                             kcb,
                             pa.add(ir * kcb),
                             bp,
+                            ldb,
                             cc.ptr,
                             cc.rs,
                             cc.cs,
@@ -226,6 +241,27 @@ unsafe fn gemm_seq_in(
         }
         jc += ncb;
     }
+}
+
+/// Whether the microkernel should broadcast B's values straight from B instead of a packed
+/// copy. Possible when B's K stride is 1 (each column a contiguous run: for row-major
+/// A B = C this is the user's A, see `mod.rs`). Packing B transposes it, about as costly
+/// per element as the FMAs that one element feeds when M is small; it pays only when
+/// many M tiles reuse the packed panel (packed panels also avoid the cache-set conflicts of
+/// NR columns a power-of-two stride apart).
+fn read_b_in_place(m: usize, mr: usize, b: Src) -> bool {
+    let mode = b_mode();
+    b.rs == 1 && b.cs != 0 && (mode == 2 || (mode == 0 && m <= 16 * mr))
+}
+
+/// Experiment knob HUMAIN_GEMM_B=packed|inplace (default: the heuristic).
+fn b_mode() -> u8 {
+    static MODE: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
+    *MODE.get_or_init(|| match std::env::var("HUMAIN_GEMM_B").ok().as_deref() {
+        Some("packed") => 1,
+        Some("inplace") => 2,
+        _ => 0,
+    })
 }
 
 /// Below this many flops per thread, another thread costs more (wake-up, a second packing
@@ -334,42 +370,46 @@ mod tests {
                 kernels.push(Kernel::new(32, 12, crate::gemm::micro_avx512::run));
             }
         }
-        let (m, n, k) = (101, 77, 53);
-        let a: Vec<f32> = (0..m * k).map(|x| ((x * 7 % 13) as f32) - 6.0).collect();
-        let b: Vec<f32> = (0..k * n).map(|x| ((x * 5 % 11) as f32) - 5.0).collect();
-        let mut want = vec![0.0f32; m * n];
-        naive::gemm(
-            1.0,
-            MatRef::new(&a, m, k, 1, m),
-            MatRef::new(&b, k, n, n, 1),
-            0.0,
-            MatMut::new(&mut want, m, n, 1, m),
-        );
-        for mut kern in kernels {
-            kern.blocking = Blocking {
-                mc: 2 * kern.mr,
-                kc: 8,
-                nc: 3 * kern.nr,
-            };
-            let mut c = vec![f32::NAN; m * n];
-            let src_a = Src {
-                ptr: a.as_ptr(),
-                rs: 1,
-                cs: m,
-            };
-            let src_b = Src {
-                ptr: b.as_ptr(),
-                rs: n,
-                cs: 1,
-            };
-            let dst = Dst {
-                ptr: c.as_mut_ptr(),
-                rs: 1,
-                cs: m,
-            };
-            unsafe { gemm_seq(&kern, m, n, k, 1.0, src_a, src_b, 0.0, dst) };
-            // Small integers: every path is exact.
-            assert_eq!(c, want, "MR {} NR {}", kern.mr, kern.nr);
+        // (101, 77, 53) packs B; (20, 77, 53) with a K-contiguous B reads it in place.
+        for (m, n, k, b_k_contig) in [(101, 77, 53, false), (20, 77, 53, true)] {
+            let a: Vec<f32> = (0..m * k).map(|x| ((x * 7 % 13) as f32) - 6.0).collect();
+            let b: Vec<f32> = (0..k * n).map(|x| ((x * 5 % 11) as f32) - 5.0).collect();
+            let (brs, bcs) = if b_k_contig { (1, k) } else { (n, 1) };
+            let mut want = vec![0.0f32; m * n];
+            naive::gemm(
+                1.0,
+                MatRef::new(&a, m, k, 1, m),
+                MatRef::new(&b, k, n, brs, bcs),
+                0.0,
+                MatMut::new(&mut want, m, n, 1, m),
+            );
+            for kern in &kernels {
+                let mut kern = *kern;
+                kern.blocking = Blocking {
+                    mc: 2 * kern.mr,
+                    kc: 8,
+                    nc: 3 * kern.nr,
+                };
+                let mut c = vec![f32::NAN; m * n];
+                let src_a = Src {
+                    ptr: a.as_ptr(),
+                    rs: 1,
+                    cs: m,
+                };
+                let src_b = Src {
+                    ptr: b.as_ptr(),
+                    rs: brs,
+                    cs: bcs,
+                };
+                let dst = Dst {
+                    ptr: c.as_mut_ptr(),
+                    rs: 1,
+                    cs: m,
+                };
+                unsafe { gemm_seq(&kern, m, n, k, 1.0, src_a, src_b, 0.0, dst) };
+                // Small integers: every path is exact.
+                assert_eq!(c, want, "MR {} NR {} m {m}", kern.mr, kern.nr);
+            }
         }
     }
 

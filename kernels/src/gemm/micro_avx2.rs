@@ -21,10 +21,11 @@ pub const NR: usize = 6;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile<const MV: usize, const NC: usize>(
+unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
     k: usize,
     pa: *const f32,
     pb: *const f32,
+    ldb: usize,
     c: *mut f32,
     rs_c: usize,
     cs_c: usize,
@@ -35,19 +36,21 @@ unsafe fn tile<const MV: usize, const NC: usize>(
     let mut acc = [[_mm256_setzero_ps(); MV]; NC];
     let mut pa = pa;
     let mut pb = pb;
+    // B(p, j) at pb[p * bk + j * bj]: packed, or B itself when its K stride is 1.
+    let (bk, bj) = if PACKED_B { (NR, 1) } else { (1, ldb) };
     for _ in 0..k {
         let mut a = [_mm256_setzero_ps(); MV];
         for v in 0..MV {
             a[v] = _mm256_loadu_ps(pa.add(v * 8));
         }
         for j in 0..NC {
-            let bj = _mm256_broadcast_ss(&*pb.add(j));
+            let bv = _mm256_broadcast_ss(&*pb.add(j * bj));
             for v in 0..MV {
-                acc[j][v] = _mm256_fmadd_ps(a[v], bj, acc[j][v]);
+                acc[j][v] = _mm256_fmadd_ps(a[v], bv, acc[j][v]);
             }
         }
         pa = pa.add(MR);
-        pb = pb.add(NR);
+        pb = pb.add(bk);
     }
 
     let va = _mm256_set1_ps(alpha);
@@ -93,6 +96,7 @@ pub unsafe fn run(
     k: usize,
     pa: *const f32,
     pb: *const f32,
+    ldb: usize,
     c: *mut f32,
     rs_c: usize,
     cs_c: usize,
@@ -102,20 +106,21 @@ pub unsafe fn run(
     beta: f32,
 ) {
     macro_rules! by_n {
-        ($mv:literal) => {
+        ($mv:literal, $pk:literal) => {
             match n {
-                1 => tile::<$mv, 1>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                2 => tile::<$mv, 2>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                3 => tile::<$mv, 3>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                4 => tile::<$mv, 4>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                5 => tile::<$mv, 5>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                _ => tile::<$mv, 6>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                1 => tile::<$mv, 1, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                2 => tile::<$mv, 2, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                3 => tile::<$mv, 3, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                4 => tile::<$mv, 4, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                5 => tile::<$mv, 5, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                _ => tile::<$mv, 6, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
             }
         };
     }
-    if m > 8 {
-        by_n!(2)
-    } else {
-        by_n!(1)
+    match (m > 8, ldb == 0) {
+        (true, true) => by_n!(2, true),
+        (true, false) => by_n!(2, false),
+        (false, true) => by_n!(1, true),
+        (false, false) => by_n!(1, false),
     }
 }

@@ -19,7 +19,8 @@ pub const MR: usize = 32;
 pub const NR: usize = 12;
 
 /// One tile: C[0..m, 0..NC] = alpha * Apanel * Bpanel + beta * C (beta == 0: overwrite).
-/// `pa` is a packed A panel (K steps of MR), `pb` a packed B panel (K steps of NR).
+/// `pa` is a packed A panel (K steps of MR); `pb` a packed B panel (K steps of NR) when
+/// PACKED_B, else B itself with unit K stride and column stride `ldb`.
 ///
 /// # Safety
 /// AVX-512F must be available; `pa` / `pb` must hold k * MR / k * NR elements; C must be
@@ -27,10 +28,11 @@ pub const NR: usize = 12;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile<const MV: usize, const NC: usize>(
+unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
     k: usize,
     pa: *const f32,
     pb: *const f32,
+    ldb: usize,
     c: *mut f32,
     rs_c: usize,
     cs_c: usize,
@@ -41,6 +43,9 @@ unsafe fn tile<const MV: usize, const NC: usize>(
     let mut acc = [[_mm512_setzero_ps(); MV]; NC];
     let mut pa = pa;
     let mut pb = pb;
+    // B(p, j) at pb[p * bk + j * bj]: a packed panel, or B itself when its K stride is 1
+    // (broadcasts can read any address, so a K-contiguous B needs no packing).
+    let (bk, bj) = if PACKED_B { (NR, 1) } else { (1, ldb) };
     // Two K steps per iteration halves the loop overhead; the body is 2 x 24 FMAs.
     let mut p = 0;
     while p + 2 <= k {
@@ -50,14 +55,14 @@ unsafe fn tile<const MV: usize, const NC: usize>(
                 a[v] = _mm512_loadu_ps(pa.add(s * MR + v * 16));
             }
             for j in 0..NC {
-                let bj = _mm512_set1_ps(*pb.add(s * NR + j));
+                let bv = _mm512_set1_ps(*pb.add(s * bk + j * bj));
                 for v in 0..MV {
-                    acc[j][v] = _mm512_fmadd_ps(a[v], bj, acc[j][v]);
+                    acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
                 }
             }
         }
         pa = pa.add(2 * MR);
-        pb = pb.add(2 * NR);
+        pb = pb.add(2 * bk);
         p += 2;
     }
     if p < k {
@@ -66,9 +71,9 @@ unsafe fn tile<const MV: usize, const NC: usize>(
             a[v] = _mm512_loadu_ps(pa.add(v * 16));
         }
         for j in 0..NC {
-            let bj = _mm512_set1_ps(*pb.add(j));
+            let bv = _mm512_set1_ps(*pb.add(j * bj));
             for v in 0..MV {
-                acc[j][v] = _mm512_fmadd_ps(a[v], bj, acc[j][v]);
+                acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
             }
         }
     }
@@ -115,6 +120,7 @@ pub unsafe fn run(
     k: usize,
     pa: *const f32,
     pb: *const f32,
+    ldb: usize,
     c: *mut f32,
     rs_c: usize,
     cs_c: usize,
@@ -124,26 +130,27 @@ pub unsafe fn run(
     beta: f32,
 ) {
     macro_rules! by_n {
-        ($mv:literal) => {
+        ($mv:literal, $pk:literal) => {
             match n {
-                1 => tile::<$mv, 1>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                2 => tile::<$mv, 2>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                3 => tile::<$mv, 3>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                4 => tile::<$mv, 4>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                5 => tile::<$mv, 5>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                6 => tile::<$mv, 6>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                7 => tile::<$mv, 7>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                8 => tile::<$mv, 8>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                9 => tile::<$mv, 9>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                10 => tile::<$mv, 10>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                11 => tile::<$mv, 11>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
-                _ => tile::<$mv, 12>(k, pa, pb, c, rs_c, cs_c, m, alpha, beta),
+                1 => tile::<$mv, 1, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                2 => tile::<$mv, 2, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                3 => tile::<$mv, 3, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                4 => tile::<$mv, 4, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                5 => tile::<$mv, 5, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                6 => tile::<$mv, 6, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                7 => tile::<$mv, 7, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                8 => tile::<$mv, 8, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                9 => tile::<$mv, 9, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                10 => tile::<$mv, 10, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                11 => tile::<$mv, 11, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                _ => tile::<$mv, 12, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
             }
         };
     }
-    if m > 16 {
-        by_n!(2)
-    } else {
-        by_n!(1)
+    match (m > 16, ldb == 0) {
+        (true, true) => by_n!(2, true),
+        (true, false) => by_n!(2, false),
+        (false, true) => by_n!(1, true),
+        (false, false) => by_n!(1, false),
     }
 }

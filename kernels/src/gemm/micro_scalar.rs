@@ -34,6 +34,7 @@ pub unsafe fn store_strided(
 }
 
 /// One tile of at most MR x NR: C[0..m, 0..n] = alpha * Apanel * Bpanel + beta * C.
+/// `pb` is a packed B panel when `ldb == 0`, else B itself (unit K stride, columns ldb apart).
 ///
 /// # Safety
 /// `pa` / `pb` must hold k * MR / k * NR elements; C must be writable for i < m, j < n.
@@ -42,6 +43,7 @@ pub unsafe fn run(
     k: usize,
     pa: *const f32,
     pb: *const f32,
+    ldb: usize,
     c: *mut f32,
     rs_c: usize,
     cs_c: usize,
@@ -51,12 +53,25 @@ pub unsafe fn run(
     beta: f32,
 ) {
     let a = std::slice::from_raw_parts(pa, k * MR);
-    let b = std::slice::from_raw_parts(pb, k * NR);
     let mut acc = [[0f32; MR]; NR];
-    for (ap, bp) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
-        for j in 0..NR {
-            for i in 0..MR {
-                acc[j][i] += ap[i] * bp[j];
+    if ldb == 0 {
+        // Packed B: K steps of NR.
+        let b = std::slice::from_raw_parts(pb, k * NR);
+        for (ap, bp) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
+            for j in 0..NR {
+                for i in 0..MR {
+                    acc[j][i] += ap[i] * bp[j];
+                }
+            }
+        }
+    } else {
+        // B itself: unit K stride, columns ldb apart, only n of them valid.
+        for (p, ap) in a.chunks_exact(MR).enumerate() {
+            for j in 0..n {
+                let bv = *pb.add(p + j * ldb);
+                for i in 0..MR {
+                    acc[j][i] += ap[i] * bv;
+                }
             }
         }
     }

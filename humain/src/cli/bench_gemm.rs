@@ -1,0 +1,240 @@
+//! `humain bench gemm [--json] [--threads N]`: our f32 GEMM against faer's, measured in the
+//! same run, interleaved sample by sample so that machine noise hits both alike.
+//!
+//! Shape letters: C is M x N, A is M x K, B is K x N (all row-major here).
+//! Reproduce: `cargo run --release -p humain -- bench gemm --json`.
+
+use clap::Args;
+use humain_kernels::gemm::{gemm_f32, MatMut, MatRef};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+#[derive(Args, Debug)]
+pub struct GemmArgs {
+    /// Print a JSON array instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Only this thread count (default: 1 and 2).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Samples per implementation per configuration (the median is reported).
+    #[arg(long, default_value_t = 15)]
+    pub samples: usize,
+    /// Only this shape, as MxNxK (default: the issue's list).
+    #[arg(long)]
+    pub shape: Option<String>,
+}
+
+fn parse_shape(s: &str) -> Result<(usize, usize, usize), String> {
+    let v: Vec<usize> = s
+        .split('x')
+        .map(|x| x.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("--shape {s}: {e}"))?;
+    match v[..] {
+        [m, n, k] if m > 0 && n > 0 && k > 0 => Ok((m, n, k)),
+        _ => Err(format!("--shape {s}: want MxNxK, e.g. 64x64x64")),
+    }
+}
+
+/// The shapes (M, N, K) of the issue: square sizes and the transformer / conv-like ones.
+const SHAPES: [(usize, usize, usize); 11] = [
+    (64, 64, 64),
+    (256, 256, 256),
+    (512, 512, 512),
+    (1024, 1024, 1024),
+    (2048, 2048, 2048),
+    (48, 384, 384),
+    (96, 1536, 384),
+    (96, 384, 1536),
+    (600, 128, 128),
+    (4096, 64, 576),
+    (64, 4096, 576),
+];
+
+/// Estimated single-core AVX-512 f32 FMA peak of this (Sapphire Rapids-class) machine:
+/// 2 FMA ports x 16 lanes x 2 flops x ~3.3 GHz. An estimate, not a measurement.
+const PEAK_GFLOPS_PER_CORE_ESTIMATE: f64 = 211.0;
+
+#[derive(Serialize, Debug)]
+struct Row {
+    m: usize,
+    n: usize,
+    k: usize,
+    threads: usize,
+    ours_gflops: f64,
+    faer_gflops: f64,
+    ratio: f64,
+    /// ours / peak_gflops_estimate.
+    peak_fraction: f64,
+    /// 211 GFLOP/s x threads: an estimated, not measured, AVX-512 FMA peak.
+    peak_gflops_estimate: f64,
+    /// Largest |ours - faer| over C, and the tolerance it passed.
+    max_abs_diff: f64,
+}
+
+fn fill(len: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed ^ 0x9e37_79b9_7f4a_7c15;
+    (0..len)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Result<Row, String> {
+    let a = fill(m * k, 1);
+    let b = fill(k * n, 2);
+    let mut c_ours = vec![0f32; m * n];
+    let mut c_faer = vec![0f32; m * n];
+    let par = if threads == 1 {
+        faer::Par::Seq
+    } else {
+        faer::Par::rayon(threads)
+    };
+    let mut ours = || {
+        gemm_f32(
+            1.0,
+            MatRef::row_major(&a, m, k),
+            MatRef::row_major(&b, k, n),
+            0.0,
+            MatMut::row_major(&mut c_ours, m, n),
+        )
+    };
+    let mut theirs = || {
+        faer::linalg::matmul::matmul(
+            faer::MatMut::from_row_major_slice_mut(&mut c_faer, m, n),
+            faer::Accum::Replace,
+            faer::MatRef::from_row_major_slice(&a, m, k),
+            faer::MatRef::from_row_major_slice(&b, k, n),
+            1.0f32,
+            par,
+        )
+    };
+    // Warm-up (page faults, packing buffers, thread wake-up) and a time estimate.
+    let t0 = Instant::now();
+    ours();
+    theirs();
+    ours();
+    theirs();
+    let once = t0.elapsed().as_secs_f64() / 4.0;
+    // Each sample repeats the call until about 20 ms have passed, so that timer resolution
+    // and per-call jitter do not dominate small shapes.
+    let reps = ((0.02 / once.max(1e-9)).ceil() as usize).max(1);
+    let flops = 2.0 * m as f64 * n as f64 * k as f64 * reps as f64;
+    let time = |f: &mut dyn FnMut()| {
+        let t = Instant::now();
+        for _ in 0..reps {
+            f();
+        }
+        let dt = t.elapsed().max(Duration::from_nanos(1)).as_secs_f64();
+        flops / dt / 1e9
+    };
+    let (mut g_ours, mut g_faer) = (Vec::new(), Vec::new());
+    for s in 0..samples {
+        // Alternate which goes first, so neither always runs on a warmer machine.
+        if s % 2 == 0 {
+            g_ours.push(time(&mut ours));
+            g_faer.push(time(&mut theirs));
+        } else {
+            g_faer.push(time(&mut theirs));
+            g_ours.push(time(&mut ours));
+        }
+    }
+    drop(ours);
+    drop(theirs);
+    // A wrong fast GEMM is worthless: both must agree (values in [-1, 1], K-term sums).
+    let max_abs_diff = c_ours
+        .iter()
+        .zip(&c_faer)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .fold(0.0, f64::max);
+    let tol = 4e-6 * k as f64;
+    if !(max_abs_diff <= tol) {
+        return Err(format!(
+            "gemm {m}x{n}x{k} on {threads} threads: ours and faer differ by {max_abs_diff} (tol {tol})"
+        ));
+    }
+    let (o, f) = (median(g_ours), median(g_faer));
+    Ok(Row {
+        m,
+        n,
+        k,
+        threads,
+        ours_gflops: o,
+        faer_gflops: f,
+        ratio: o / f,
+        peak_fraction: o / (PEAK_GFLOPS_PER_CORE_ESTIMATE * threads as f64),
+        peak_gflops_estimate: PEAK_GFLOPS_PER_CORE_ESTIMATE * threads as f64,
+        max_abs_diff,
+    })
+}
+
+pub fn run(args: GemmArgs) -> Result<(), String> {
+    let thread_counts = match args.threads {
+        Some(0) => return Err("--threads must be at least 1".into()),
+        Some(t) => vec![t],
+        None => vec![1, 2],
+    };
+    let shapes = match &args.shape {
+        Some(s) => vec![parse_shape(s)?],
+        None => SHAPES.to_vec(),
+    };
+    let mut rows = Vec::new();
+    for &t in &thread_counts {
+        // Our GEMM takes its thread count from the pool it runs in; faer gets the same.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .map_err(|e| format!("thread pool: {e}"))?;
+        for &(m, n, k) in &shapes {
+            let row = pool.install(|| measure(m, n, k, t, args.samples.max(1)))?;
+            if !args.json {
+                eprintln!(
+                    "{m:>5} x {n:>5} x {k:>5}  t={t}  ours {:>7.1}  faer {:>7.1}  ratio {:.2}",
+                    row.ours_gflops, row.faer_gflops, row.ratio
+                );
+            }
+            rows.push(row);
+        }
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
+        );
+    } else {
+        println!(
+            "{:>5} {:>5} {:>5} {:>7} {:>12} {:>12} {:>7} {:>10}",
+            "M", "N", "K", "threads", "ours GF/s", "faer GF/s", "ratio", "peak~"
+        );
+        for r in &rows {
+            println!(
+                "{:>5} {:>5} {:>5} {:>7} {:>12.1} {:>12.1} {:>7.2} {:>9.0}%",
+                r.m,
+                r.n,
+                r.k,
+                r.threads,
+                r.ours_gflops,
+                r.faer_gflops,
+                r.ratio,
+                100.0 * r.peak_fraction
+            );
+        }
+        println!("peak~: ours / (211 GFLOP/s x threads), 211 being an estimated one-core peak");
+    }
+    Ok(())
+}
