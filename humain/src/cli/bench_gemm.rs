@@ -69,6 +69,9 @@ struct Row {
     peak_fraction: f64,
     /// 211 GFLOP/s x threads: an estimated, not measured, AVX-512 FMA peak.
     peak_gflops_estimate: f64,
+    /// The best sample of each (less sensitive to other processes on a shared machine).
+    ours_best_gflops: f64,
+    faer_best_gflops: f64,
     /// Largest |ours - faer| over C, and the tolerance it passed.
     max_abs_diff: f64,
 }
@@ -168,6 +171,8 @@ fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Resu
             "gemm {m}x{n}x{k} on {threads} threads: ours and faer differ by {max_abs_diff} (tol {tol})"
         ));
     }
+    let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    let (ob, fb) = (best(&g_ours), best(&g_faer));
     let (o, f) = (median(g_ours), median(g_faer));
     Ok(Row {
         m,
@@ -179,6 +184,8 @@ fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Resu
         ratio: o / f,
         peak_fraction: o / (PEAK_GFLOPS_PER_CORE_ESTIMATE * threads as f64),
         peak_gflops_estimate: PEAK_GFLOPS_PER_CORE_ESTIMATE * threads as f64,
+        ours_best_gflops: ob,
+        faer_best_gflops: fb,
         max_abs_diff,
     })
 }
@@ -204,8 +211,8 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
             let row = pool.install(|| measure(m, n, k, t, args.samples.max(1)))?;
             if !args.json {
                 eprintln!(
-                    "{m:>5} x {n:>5} x {k:>5}  t={t}  ours {:>7.1}  faer {:>7.1}  ratio {:.2}",
-                    row.ours_gflops, row.faer_gflops, row.ratio
+                    "{m:>5} x {n:>5} x {k:>5}  t={t}  ours {:>7.1}  faer {:>7.1}  ratio {:.2}  (best {:.1} / {:.1})",
+                    row.ours_gflops, row.faer_gflops, row.ratio, row.ours_best_gflops, row.faer_best_gflops
                 );
             }
             rows.push(row);

@@ -181,7 +181,7 @@ pub fn gemm_batched_f32_with(
             .for_each(|i| one(i, 1));
         return;
     }
-    let _ = (all_injective, total);
+    let _ = (all_injective, total, per_matrix);
     for i in 0..batch {
         one(i, if c_injective { avail } else { 1 });
     }

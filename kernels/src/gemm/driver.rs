@@ -276,6 +276,7 @@ pub fn threads_for(m: usize, n: usize, k: usize, avail: usize) -> usize {
 
 /// Splits C into a tm x tn grid of blocks (tm * tn = t), each a multiple of the tile, so
 /// that the largest block has the fewest tiles. Returns (tm, tn).
+#[cfg_attr(not(feature = "threads"), allow(dead_code))]
 pub fn grid(m: usize, n: usize, mr: usize, nr: usize, t: usize) -> (usize, usize) {
     let (mt, nt) = (m.div_ceil(mr), n.div_ceil(nr));
     let mut best = (1, 1, usize::MAX, usize::MAX);
