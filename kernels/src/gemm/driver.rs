@@ -268,6 +268,10 @@ fn b_mode() -> u8 {
 /// of the shared operand) than it saves. About 25 us of one core's work.
 pub const MIN_FLOPS_PER_THREAD: f64 = 4.0e6;
 
+/// Blocks beyond one per thread only when each keeps at least this much work (~0.3 ms).
+#[cfg(feature = "threads")]
+const MIN_FLOPS_PER_BLOCK: f64 = 5.0e7;
+
 /// How many threads a problem of this size deserves, at most `avail`.
 pub fn threads_for(m: usize, n: usize, k: usize, avail: usize) -> usize {
     let flops = 2.0 * m as f64 * n as f64 * k as f64;
@@ -319,7 +323,21 @@ pub unsafe fn gemm_par(
     c: Dst,
 ) {
     use rayon::prelude::*;
-    let (tm, tn) = grid(m, n, kern.mr, kern.nr, t);
+    // Large products get 2 or 4 blocks per thread, so that when a core is busy with another
+    // process (or just slower) the idle threads steal the rest instead of waiting. Each
+    // block packs its own copy of the shared operand, so small products keep one per thread.
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    let per_thread = if flops >= 4.0 * t as f64 * MIN_FLOPS_PER_BLOCK {
+        4
+    } else if flops >= 2.0 * t as f64 * MIN_FLOPS_PER_BLOCK {
+        2
+    } else {
+        1
+    };
+    let (mut tm, mut tn) = grid(m, n, kern.mr, kern.nr, t * per_thread);
+    if tm * tn <= 1 {
+        (tm, tn) = grid(m, n, kern.mr, kern.nr, t);
+    }
     if tm * tn <= 1 {
         return gemm_seq(kern, m, n, k, alpha, a, b, beta, c);
     }
