@@ -54,25 +54,30 @@ pub unsafe fn run(
 ) {
     let a = std::slice::from_raw_parts(pa, k * MR);
     let mut acc = [[0f32; MR]; NR];
+    // Fixed-size arrays and constant trip counts throughout, so LLVM keeps `acc` in
+    // registers and vectorises the i loop.
+    let mut step = |ap: &[f32], bv: &[f32; NR]| {
+        let ap: &[f32; MR] = ap.try_into().unwrap();
+        for j in 0..NR {
+            for i in 0..MR {
+                acc[j][i] += ap[i] * bv[j];
+            }
+        }
+    };
     if ldb == 0 {
         // Packed B: K steps of NR.
         let b = std::slice::from_raw_parts(pb, k * NR);
         for (ap, bp) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
-            for j in 0..NR {
-                for i in 0..MR {
-                    acc[j][i] += ap[i] * bp[j];
-                }
-            }
+            step(ap, bp.try_into().unwrap());
         }
     } else {
-        // B itself: unit K stride, columns ldb apart, only n of them valid.
+        // B itself: unit K stride, columns ldb apart, only n of them valid (the rest 0).
         for (p, ap) in a.chunks_exact(MR).enumerate() {
-            for j in 0..n {
-                let bv = *pb.add(p + j * ldb);
-                for i in 0..MR {
-                    acc[j][i] += ap[i] * bv;
-                }
+            let mut bv = [0f32; NR];
+            for (j, x) in bv.iter_mut().enumerate().take(n) {
+                *x = *pb.add(p + j * ldb);
             }
+            step(ap, &bv);
         }
     }
     store_strided(acc.as_flattened(), MR, m, n, c, rs_c, cs_c, alpha, beta);
