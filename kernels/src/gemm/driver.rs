@@ -6,7 +6,7 @@
 //! along M; the caller has already oriented the problem (see `mod.rs`).
 
 use super::blocking::{cache_sizes, Blocking};
-use super::pack::pack_panels;
+use super::pack::PackFn;
 use std::cell::RefCell;
 
 /// A microkernel: computes an m x n (<= MR x NR) tile from a packed A panel and either a
@@ -25,20 +25,26 @@ pub type MicroFn = unsafe fn(
     beta: f32,
 );
 
+/// One ISA path: its microkernel, the packing routines for its MR / NR (A into MR-row
+/// panels, B into NR-column panels) and the block sizes.
 #[derive(Clone, Copy)]
 pub struct Kernel {
     pub mr: usize,
     pub nr: usize,
     pub run: MicroFn,
+    pub pack_a: PackFn,
+    pub pack_b: PackFn,
     pub blocking: Blocking,
 }
 
 impl Kernel {
-    pub fn new(mr: usize, nr: usize, run: MicroFn) -> Kernel {
+    pub fn new(mr: usize, nr: usize, run: MicroFn, pack_a: PackFn, pack_b: PackFn) -> Kernel {
         Kernel {
             mr,
             nr,
             run,
+            pack_a,
+            pack_b,
             blocking: Blocking::new(cache_sizes(), mr, nr),
         }
     }
@@ -187,23 +193,13 @@ unsafe fn gemm_seq_in(
             // unless the kernel can broadcast straight from B (see `read_b_in_place`).
             let bb = b.at(pc, jc);
             if !in_place {
-                match nr {
-                    12 => pack_panels::<12>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
-                    6 => pack_panels::<6>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
-                    4 => pack_panels::<4>(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb),
-                    _ => unreachable!("no packing for NR = {nr}"),
-                }
+                (kern.pack_b)(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb);
             }
             let mut ic = 0;
             while ic < m {
                 let mcb = mc_max.min(m - ic);
                 let ab = a.at(ic, pc);
-                match mr {
-                    32 => pack_panels::<32>(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa),
-                    16 => pack_panels::<16>(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa),
-                    8 => pack_panels::<8>(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa),
-                    _ => unreachable!("no packing for MR = {mr}"),
-                }
+                (kern.pack_a)(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa);
                 // jr outer, ir inner: one B micro-panel stays in L1 while the A panels of
                 // the block stream past it from L2.
                 let mut jr = 0;
@@ -373,22 +369,14 @@ mod tests {
     /// Tiny blocks force several nc, kc and mc blocks (and partial ones) on small sizes.
     #[test]
     fn many_blocks_match_naive() {
-        use crate::gemm::{micro_scalar, naive, MatMut, MatRef};
-        let mut kernels = vec![Kernel::new(
-            micro_scalar::MR,
-            micro_scalar::NR,
-            micro_scalar::run,
-        )];
-        #[cfg(target_arch = "x86_64")]
-        {
-            use crate::dispatch::{detected, Isa};
-            if detected() >= Isa::Avx2 {
-                kernels.push(Kernel::new(16, 6, crate::gemm::micro_avx2::run));
-            }
-            if detected() >= Isa::Avx512 {
-                kernels.push(Kernel::new(32, 12, crate::gemm::micro_avx512::run));
-            }
-        }
+        use crate::dispatch::{detected, Isa};
+        use crate::gemm::{naive, MatMut, MatRef};
+        // Every path's real kernel and packing, with tiny block sizes.
+        let kernels: Vec<Kernel> = [Isa::Scalar, Isa::Avx2, Isa::Avx512]
+            .into_iter()
+            .filter(|&i| i <= detected())
+            .map(|i| *crate::gemm::kernel(i))
+            .collect();
         // (101, 77, 53) packs B; (20, 77, 53) with a K-contiguous B reads it in place.
         for (m, n, k, b_k_contig) in [(101, 77, 53, false), (20, 77, 53, true)] {
             let a: Vec<f32> = (0..m * k).map(|x| ((x * 7 % 13) as f32) - 6.0).collect();

@@ -245,19 +245,42 @@ pub(crate) fn check_view(len: usize, rows: usize, cols: usize, rs: usize, cs: us
 }
 
 /// The microkernel and blocking for an ISA path, never one the CPU lacks.
-fn kernel(isa: Isa) -> &'static Kernel {
+pub(crate) fn kernel(isa: Isa) -> &'static Kernel {
     static KERNELS: [OnceLock<Kernel>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
     let isa = isa.min(dispatch::detected());
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => KERNELS[2]
-            .get_or_init(|| Kernel::new(micro_avx512::MR, micro_avx512::NR, micro_avx512::run)),
+        Isa::Avx512 => KERNELS[2].get_or_init(|| {
+            use micro_avx512::{MR, NR};
+            Kernel::new(
+                MR,
+                NR,
+                micro_avx512::run,
+                pack::pack_panels_avx512::<MR>,
+                pack::pack_panels_avx512::<NR>,
+            )
+        }),
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => {
-            KERNELS[1].get_or_init(|| Kernel::new(micro_avx2::MR, micro_avx2::NR, micro_avx2::run))
-        }
-        _ => KERNELS[0]
-            .get_or_init(|| Kernel::new(micro_scalar::MR, micro_scalar::NR, micro_scalar::run)),
+        Isa::Avx2 => KERNELS[1].get_or_init(|| {
+            use micro_avx2::{MR, NR};
+            Kernel::new(
+                MR,
+                NR,
+                micro_avx2::run,
+                pack::pack_panels_avx2::<MR>,
+                pack::pack_panels_avx2::<NR>,
+            )
+        }),
+        _ => KERNELS[0].get_or_init(|| {
+            use micro_scalar::{MR, NR};
+            Kernel::new(
+                MR,
+                NR,
+                micro_scalar::run,
+                pack::pack_panels::<MR>,
+                pack::pack_panels::<NR>,
+            )
+        }),
     }
 }
 

@@ -14,6 +14,7 @@
 /// # Safety
 /// Every (i, p) with i < rows, p < cols must be readable at `src`, and `dst` must have room
 /// for `rows.div_ceil(R) * R * cols` elements.
+#[inline(always)]
 pub unsafe fn pack_panels<const R: usize>(
     src: *const f32,
     rows: usize,
@@ -22,6 +23,31 @@ pub unsafe fn pack_panels<const R: usize>(
     cs: usize,
     dst: *mut f32,
 ) {
+    if rs == 1 && rows >= R {
+        // Unit stride along the panel rows: walk K outermost, so that each source column
+        // (all `rows` values of one K step) is read as one sequential run. Panel by panel
+        // would instead jump a whole column stride per K step, which the hardware
+        // prefetchers do not follow (a 64 x 4096 x 576 product spent a third of its time
+        // here that way).
+        let full = rows / R;
+        for p in 0..cols {
+            let col = src.add(p * cs);
+            for q in 0..full {
+                std::ptr::copy_nonoverlapping(col.add(q * R), dst.add(q * cols * R + p * R), R);
+            }
+        }
+        if full * R < rows {
+            pack_panels::<R>(
+                src.add(full * R),
+                rows - full * R,
+                cols,
+                rs,
+                cs,
+                dst.add(full * cols * R),
+            );
+        }
+        return;
+    }
     let mut q = 0;
     while q * R < rows {
         let r0 = q * R;
@@ -60,6 +86,44 @@ pub unsafe fn pack_panels<const R: usize>(
         }
         q += 1;
     }
+}
+
+/// A packing routine as the driver calls it (same arguments as [`pack_panels`]).
+pub type PackFn = unsafe fn(*const f32, usize, usize, usize, usize, *mut f32);
+
+/// [`pack_panels`] compiled for AVX-512: the copies become 64-byte moves (the portable build
+/// only has 16-byte SSE2 ones).
+///
+/// # Safety
+/// As [`pack_panels`], and the CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn pack_panels_avx512<const R: usize>(
+    src: *const f32,
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+    dst: *mut f32,
+) {
+    pack_panels::<R>(src, rows, cols, rs, cs, dst)
+}
+
+/// [`pack_panels`] compiled for AVX2 (32-byte moves).
+///
+/// # Safety
+/// As [`pack_panels`], and the CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub unsafe fn pack_panels_avx2<const R: usize>(
+    src: *const f32,
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+    dst: *mut f32,
+) {
+    pack_panels::<R>(src, rows, cols, rs, cs, dst)
 }
 
 #[cfg(test)]
