@@ -157,16 +157,16 @@ fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Resu
             g_ours.push(time(&mut ours));
         }
     }
-    drop(ours);
-    drop(theirs);
     // A wrong fast GEMM is worthless: both must agree (values in [-1, 1], K-term sums).
+    // (f64::max would skip a NaN, so non-finite output is checked on its own.)
     let max_abs_diff = c_ours
         .iter()
         .zip(&c_faer)
         .map(|(x, y)| (x - y).abs() as f64)
         .fold(0.0, f64::max);
     let tol = 4e-6 * k as f64;
-    if !(max_abs_diff <= tol) {
+    let finite = c_ours.iter().all(|x| x.is_finite());
+    if !finite || max_abs_diff > tol {
         return Err(format!(
             "gemm {m}x{n}x{k} on {threads} threads: ours and faer differ by {max_abs_diff} (tol {tol})"
         ));

@@ -9,6 +9,7 @@ use super::{check_dims, check_view, driver, injective, Dst, MatMut, MatRef, Src}
 use crate::dispatch::{self, Isa};
 use crate::Real;
 
+#[allow(clippy::too_many_arguments)]
 /// Panics unless `batch` copies of the view, `stride` apart, fit in `len` elements.
 fn check_batch(
     len: usize,

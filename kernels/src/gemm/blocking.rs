@@ -127,9 +127,9 @@ mod tests {
     fn blocks_are_sane() {
         for cs in [CacheSizes::DEFAULT, cache_sizes()] {
             let b = Blocking::new(cs, 32, 12);
-            assert!(b.kc >= 64 && b.kc <= 512 && b.kc % 8 == 0);
-            assert!(b.mc >= 32 && b.mc % 32 == 0);
-            assert!(b.nc >= 12 && b.nc % 12 == 0);
+            assert!(b.kc >= 64 && b.kc <= 512 && b.kc.is_multiple_of(8));
+            assert!(b.mc >= 32 && b.mc.is_multiple_of(32));
+            assert!(b.nc >= 12 && b.nc.is_multiple_of(12));
             for k in [1, 7, 64, 300, 513, 600, 4000] {
                 let kc = b.kc_for(k);
                 assert!(kc >= 1 && kc <= b.kc.max(4));

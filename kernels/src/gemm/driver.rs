@@ -281,7 +281,7 @@ pub fn grid(m: usize, n: usize, mr: usize, nr: usize, t: usize) -> (usize, usize
     let (mt, nt) = (m.div_ceil(mr), n.div_ceil(nr));
     let mut best = (1, 1, usize::MAX, usize::MAX);
     for tm in 1..=t {
-        if t % tm != 0 {
+        if !t.is_multiple_of(tm) {
             continue;
         }
         let tn = t / tm;

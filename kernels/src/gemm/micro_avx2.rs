@@ -7,6 +7,9 @@
 //!
 //! Vectors run along M, as in the AVX-512 kernel; every edge size is monomorphised.
 
+// Index loops over the register tile read as the math does (acc[j][v] += a[v] * b[j]).
+#![allow(clippy::needless_range_loop)]
+
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 

@@ -1,16 +1,19 @@
 //! The AVX-512 microkernel: a 32 x 12 register tile of C (MR = 32, NR = 12).
 //!
-//! Why 32 x 12: an FMA has 4 cycles latency and two FMA ports, so at least 8 (we want
-//! >= 12 for slack) independent accumulators must be in flight. 32 x 12 uses 2 x 12 = 24
-//! zmm accumulators + 2 for the A column + 1 for a B broadcast = 27 of the 32 registers.
-//! Per K step it loads 2 vectors of A and broadcasts 12 values of B (folded into the FMA
-//! as an embedded broadcast), i.e. 24 FMAs for 14 loads: within the 2 FMA + 2-3 load ports.
+//! Why 32 x 12: an FMA has 4 cycles latency and two FMA ports, so at least 8 independent
+//! accumulators must be in flight, and we want 12 or more for slack. 32 x 12 uses
+//! 2 x 12 = 24 zmm accumulators + 2 for the A column + 1 for a B broadcast = 27 of the 32
+//! registers. Per K step it loads 2 vectors of A and broadcasts 12 values of B: 24 FMAs
+//! (12 cycles on 2 ports) for 14 loads (under 5 cycles on 3 load ports).
 //! Its flops per loaded element (32*12 / (32+12) = 8.7) beat the taller 48 x 8 (6.9).
 //!
 //! Vectors run along M (the tile's columns are 32 contiguous rows of C when C.rs == 1; the
 //! driver transposes the problem so that this holds for row-major C as well).
 //! Every edge size (M rest 1..32 via masks and 1 or 2 vectors, N rest 1..12 via a const
 //! generic) is its own monomorphised kernel, so edges waste no FMAs on padding columns.
+
+// Index loops over the register tile read as the math does (acc[j][v] += a[v] * b[j]).
+#![allow(clippy::needless_range_loop)]
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;

@@ -11,7 +11,7 @@ pub fn gemm<T: Real>(alpha: T, a: MatRef<T>, b: MatRef<T>, beta: T, mut c: MatMu
         for j in 0..c.cols {
             let mut acc = T::zero();
             for p in 0..a.cols {
-                acc = acc + *a.at(i, p) * *b.at(p, j);
+                acc += *a.at(i, p) * *b.at(p, j);
             }
             let out = c.at(i, j);
             *out = if beta == T::zero() {
