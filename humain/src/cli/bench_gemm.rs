@@ -18,7 +18,7 @@ pub struct GemmArgs {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Samples per implementation per configuration (the median is reported).
-    #[arg(long, default_value_t = 15)]
+    #[arg(long, default_value_t = 21)]
     pub samples: usize,
     /// Only this shape, as MxNxK (default: the list).
     #[arg(long)]
@@ -134,9 +134,10 @@ fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Resu
     ours();
     theirs();
     let once = t0.elapsed().as_secs_f64() / 4.0;
-    // Each sample repeats the call until about 20 ms have passed, so that timer resolution
-    // and per-call jitter do not dominate small shapes.
-    let reps = ((0.02 / once.max(1e-9)).ceil() as usize).max(1);
+    // Each sample repeats the call for about 4 ms: long against timer resolution and
+    // per-call jitter, short against the scheduler's time slice, so that on a shared
+    // machine most samples run uninterrupted and the median reflects the code.
+    let reps = ((0.004 / once.max(1e-9)).ceil() as usize).max(1);
     let flops = 2.0 * m as f64 * n as f64 * k as f64 * reps as f64;
     let time = |f: &mut dyn FnMut()| {
         let t = Instant::now();

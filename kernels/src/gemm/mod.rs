@@ -161,6 +161,9 @@ pub(crate) fn check_dims<T>(a: &MatRef<T>, b: &MatRef<T>, c: &MatMut<T>) {
 }
 
 /// The f32 GEMM behind `f32::gemm`: C = alpha A B + beta C, on the detected ISA path.
+///
+/// As in BLAS, beta == 0 means C is only written (NaN or garbage in C does not leak), and
+/// alpha == 0 (or K == 0) means A and B are not read: C = beta C.
 pub fn gemm_f32(alpha: f32, a: MatRef<f32>, b: MatRef<f32>, beta: f32, c: MatMut<f32>) {
     gemm_f32_with(dispatch::isa(), alpha, a, b, beta, c)
 }
