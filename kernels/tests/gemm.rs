@@ -469,3 +469,114 @@ fn real_trait_routes_and_pool_size_is_respected() {
         }
     }
 }
+
+#[test]
+fn threaded_is_correct_and_deterministic_at_any_strides() {
+    // Big enough to be split across threads; every thread count must give the same bits
+    // (each element's K sum runs in the same order whatever block it falls in).
+    use humain_kernels::gemm::gemm_f32_with;
+    let layouts = [
+        (Layout::RowMajor, Layout::RowMajor, Layout::RowMajor),
+        (Layout::ColMajor, Layout::PaddedRows(3), Layout::ColMajor),
+        (Layout::General, Layout::PaddedCols(2), Layout::General),
+        (
+            Layout::PaddedRows(1),
+            Layout::ColMajor,
+            Layout::PaddedRows(5),
+        ),
+    ];
+    for (li, &(la, lb, lc)) in layouts.iter().enumerate() {
+        let t = case(301, 203, 257, la, lb, lc, false, 40 + li as u64);
+        let want = reference(&t, 0.75, -1.5);
+        for isa in isas() {
+            let mut outs = Vec::new();
+            for threads in [1, 2, 3, 4] {
+                let mut c = t.c.clone();
+                gemm_f32_threads(
+                    isa,
+                    threads,
+                    0.75,
+                    MatRef::new(&t.a, t.m, t.k, t.ars, t.acs),
+                    MatRef::new(&t.b, t.k, t.n, t.brs, t.bcs),
+                    -1.5,
+                    MatMut::new(&mut c, t.m, t.n, t.crs, t.ccs),
+                );
+                compare(
+                    &c,
+                    &want,
+                    &t.c,
+                    &t,
+                    0.75,
+                    -1.5,
+                    &format!("{} x{threads}", isa.name()),
+                );
+                outs.push(c);
+            }
+            // The public `_with` entry (pool-sized thread count) agrees too.
+            let mut c = t.c.clone();
+            gemm_f32_with(
+                isa,
+                0.75,
+                MatRef::new(&t.a, t.m, t.k, t.ars, t.acs),
+                MatRef::new(&t.b, t.k, t.n, t.brs, t.bcs),
+                -1.5,
+                MatMut::new(&mut c, t.m, t.n, t.crs, t.ccs),
+            );
+            outs.push(c);
+            for o in &outs[1..] {
+                assert!(
+                    o.iter()
+                        .zip(&outs[0])
+                        .all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{}: thread counts disagree bitwise (layouts {li})",
+                    isa.name()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn batched_in_parallel_over_the_batch() {
+    // Many small products: split over the batch (each on one thread), in a 3-thread pool.
+    // C interleaves the members in its rows (row stride h * n, batch stride n), A is shared.
+    let (h, m, n, k) = (32, 64, 48, 80);
+    let a = fill(m * k, 11);
+    let b = fill(h * k * n, 12);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
+    for isa in isas() {
+        let mut c = vec![f32::NAN; m * h * n];
+        pool.install(|| {
+            gemm_batched_f32_with(
+                isa,
+                h,
+                1.0,
+                MatRef::row_major(&a, m, k),
+                0,
+                MatRef::row_major(&b, k, n),
+                k * n,
+                0.0,
+                MatMut::new(&mut c, m, n, h * n, 1),
+                n,
+            )
+        });
+        for bi in 0..h {
+            for i in 0..m {
+                for j in 0..n {
+                    let want: f64 = (0..k)
+                        .map(|p| a[i * k + p] as f64 * b[bi * k * n + p * n + j] as f64)
+                        .sum();
+                    let got = c[i * h * n + bi * n + j] as f64;
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "{} batch {bi} ({i},{j})",
+                        isa.name()
+                    );
+                }
+            }
+        }
+    }
+}
