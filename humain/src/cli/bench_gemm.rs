@@ -20,6 +20,9 @@ pub struct GemmArgs {
     /// Samples per implementation per configuration (the median is reported).
     #[arg(long, default_value_t = 21)]
     pub samples: usize,
+    /// Print every sample's GFLOP/s to stderr.
+    #[arg(long)]
+    pub print_samples: bool,
     /// Only this shape, as MxNxK (default: the list).
     #[arg(long)]
     pub shape: Option<String>,
@@ -98,7 +101,14 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Result<Row, String> {
+fn measure(
+    m: usize,
+    n: usize,
+    k: usize,
+    threads: usize,
+    samples: usize,
+    print_samples: bool,
+) -> Result<Row, String> {
     let a = fill(m * k, 1);
     let b = fill(k * n, 2);
     let mut c_ours = vec![0f32; m * n];
@@ -172,6 +182,19 @@ fn measure(m: usize, n: usize, k: usize, threads: usize, samples: usize) -> Resu
             "gemm {m}x{n}x{k} on {threads} threads: ours and faer differ by {max_abs_diff} (tol {tol})"
         ));
     }
+    if print_samples {
+        // On a shared machine samples are multimodal (a full core, half, a third...): this
+        // shows which mode the median landed in.
+        let r = |v: &[f64]| v.iter().map(|x| x.round() as i64).collect::<Vec<_>>();
+        eprintln!(
+            "{m}x{n}x{k} t={threads} ours GFLOP/s samples {:?}",
+            r(&g_ours)
+        );
+        eprintln!(
+            "{m}x{n}x{k} t={threads} faer GFLOP/s samples {:?}",
+            r(&g_faer)
+        );
+    }
     let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     let (ob, fb) = (best(&g_ours), best(&g_faer));
     let (o, f) = (median(g_ours), median(g_faer));
@@ -209,7 +232,8 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
             .build()
             .map_err(|e| format!("thread pool: {e}"))?;
         for &(m, n, k) in &shapes {
-            let row = pool.install(|| measure(m, n, k, t, args.samples.max(1)))?;
+            let row =
+                pool.install(|| measure(m, n, k, t, args.samples.max(1), args.print_samples))?;
             if !args.json {
                 eprintln!(
                     "{m:>5} x {n:>5} x {k:>5}  t={t}  ours {:>7.1}  faer {:>7.1}  ratio {:.2}  (best {:.1} / {:.1})",
