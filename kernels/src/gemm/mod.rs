@@ -6,7 +6,18 @@
 //! f32 goes through the packed, cache-blocked BLIS-style driver (`driver.rs`) with a
 //! microkernel picked at run time (`micro_avx512.rs`, `micro_avx2.rs`, `micro_scalar.rs`);
 //! f64 through the plain loop-ordered `simple.rs`; `naive.rs` is the definition both are
-//! tested against.
+//! tested against (`kernels/tests/gemm.rs`, on every ISA path in one process).
+//!
+//! The f32 path, in order:
+//! - `gemm_f32_with` checks the views (all three must lie inside their slices);
+//! - `gemm_raw` turns a row-major C into its transpose (C^T = B^T A^T, by strides) so the
+//!   microkernel's vectors always run along C's unit stride;
+//! - above a work threshold (`driver::threads_for`) C is cut into blocks for rayon
+//!   (`driver::gemm_par`); small products stay on the calling thread;
+//! - each block runs the BLIS loops (`driver::gemm_seq`), packing through `pack.rs`, with
+//!   block sizes from the cache sizes (`blocking.rs`).
+//!
+//! Speed against faer: `cargo run --release -p humain -- bench gemm --json`.
 
 pub mod batched;
 pub mod blocking;
