@@ -274,28 +274,31 @@ pub fn threads_for(m: usize, n: usize, k: usize, avail: usize) -> usize {
     ((flops / MIN_FLOPS_PER_THREAD) as usize).clamp(1, avail.max(1))
 }
 
-/// Splits C into a tm x tn grid of blocks (tm * tn = t), each a multiple of the tile, so
-/// that the largest block has the fewest tiles. Returns (tm, tn).
+/// Splits C into a tm x tn grid of blocks (tm * tn = t), each a multiple of the tile.
+/// Among the splits whose largest block is within 5% of the fewest tiles (the critical
+/// path), the one reading the least operand data: each block reads its rows of A and its
+/// columns of B, so the grid reads (tn * M + tm * N) * K elements in all. (64 x 4096 with
+/// 4 blocks: 1 x 4 reads the large B once, 2 x 2 twice.) Returns (tm, tn).
 #[cfg_attr(not(feature = "threads"), allow(dead_code))]
 pub fn grid(m: usize, n: usize, mr: usize, nr: usize, t: usize) -> (usize, usize) {
     let (mt, nt) = (m.div_ceil(mr), n.div_ceil(nr));
-    let mut best = (1, 1, usize::MAX, usize::MAX);
-    for tm in 1..=t {
-        if !t.is_multiple_of(tm) {
-            continue;
-        }
-        let tn = t / tm;
-        if tm > mt || tn > nt {
-            continue;
-        }
-        let (bm, bn) = (mt.div_ceil(tm), nt.div_ceil(tn));
-        // Fewest tiles per block first; then the squarer block (less packing per flop).
-        let key = (bm * bn, bm * mr + bn * nr);
-        if key < (best.2, best.3) {
-            best = (tm, tn, key.0, key.1);
-        }
-    }
-    (best.0, best.1)
+    let options: Vec<(usize, usize, usize, usize)> = (1..=t)
+        .filter(|&tm| t.is_multiple_of(tm))
+        .map(|tm| (tm, t / tm))
+        .filter(|&(tm, tn)| tm <= mt && tn <= nt)
+        .map(|(tm, tn)| {
+            let tiles = mt.div_ceil(tm) * nt.div_ceil(tn);
+            (tm, tn, tiles, tn * m + tm * n)
+        })
+        .collect();
+    let Some(fewest) = options.iter().map(|o| o.2).min() else {
+        return (1, 1);
+    };
+    options
+        .iter()
+        .filter(|o| o.2 * 100 <= fewest * 105)
+        .min_by_key(|o| o.3)
+        .map_or((1, 1), |o| (o.0, o.1))
 }
 
 /// The same product on `t` threads: C is cut into a grid of blocks, each computed by
@@ -429,5 +432,8 @@ mod tests {
             4
         );
         assert_eq!(grid(8, 8, 32, 12, 2), (1, 1));
+        // Narrow M, wide N: cut N only, so the wide operand is read once.
+        assert_eq!(grid(64, 4096, 32, 12, 4), (1, 4));
+        assert_eq!(grid(4096, 64, 32, 12, 4), (4, 1));
     }
 }
