@@ -9,11 +9,15 @@ use super::blocking::{cache_sizes, Blocking};
 use super::pack::PackFn;
 use std::cell::RefCell;
 
-/// A microkernel: computes an m x n (<= MR x NR) tile from a packed A panel and either a
+/// A microkernel: computes an m x n (<= MR x NR) tile from a packed A panel (first filled
+/// from `a_src`, A itself with unit M stride and K stride `lda`, when `lda != 0`: only for
+/// m == MR) and either a
 /// packed B panel (`ldb == 0`) or B itself (unit K stride, columns `ldb` apart) into C.
 pub type MicroFn = unsafe fn(
     k: usize,
     pa: *const f32,
+    a_src: *const f32,
+    lda: usize,
     pb: *const f32,
     ldb: usize,
     c: *mut f32,
@@ -34,6 +38,8 @@ pub struct Kernel {
     pub run: MicroFn,
     pub pack_a: PackFn,
     pub pack_b: PackFn,
+    /// Whether `run` packs full A panels itself during its K loop (see `micro_avx512.rs`).
+    pub fuses_a: bool,
     pub blocking: Blocking,
 }
 
@@ -45,6 +51,7 @@ impl Kernel {
             run,
             pack_a,
             pack_b,
+            fuses_a: false,
             blocking: Blocking::new(cache_sizes(), mr, nr),
         }
     }
@@ -199,7 +206,31 @@ unsafe fn gemm_seq_in(
             while ic < m {
                 let mcb = mc_max.min(m - ic);
                 let ab = a.at(ic, pc);
-                (kern.pack_a)(ab.ptr, mcb, kcb, ab.rs, ab.cs, pa);
+                // With a unit M stride the kernel packs full A panels itself on the first B
+                // micro-panel's pass (A read once); only a partial last panel is packed here.
+                // Not for long K strides: the kernel walks a panel K step by K step, a new
+                // page each step past 4 KiB, which the prefetchers do not follow (the
+                // separate packing walks A sequentially instead; 64 x 4096 x 576 lost 15%).
+                // And only when K is one block: measured +15% at 48 x 384 x 384, but -10% at
+                // 96 x 384 x 1536 (three K blocks), for a reason not yet understood.
+                let fuse = kern.fuses_a
+                    && ab.rs == 1
+                    && ab.cs != 0
+                    && ab.cs <= MAX_FUSED_A_STRIDE
+                    && kcb == k
+                    && fuse_mode();
+                let pack_from = if fuse { mcb / mr * mr } else { 0 };
+                if pack_from < mcb {
+                    let src = ab.ptr.add(pack_from * ab.rs);
+                    (kern.pack_a)(
+                        src,
+                        mcb - pack_from,
+                        kcb,
+                        ab.rs,
+                        ab.cs,
+                        pa.add(pack_from * kcb),
+                    );
+                }
                 // jr outer, ir inner: one B micro-panel stays in L1 while the A panels of
                 // the block stream past it from L2.
                 let mut jr = 0;
@@ -214,9 +245,16 @@ unsafe fn gemm_seq_in(
                     while ir < mcb {
                         let mm = mr.min(mcb - ir);
                         let cc = c.at(ic + ir, jc + jr);
+                        let (a_src, lda) = if jr == 0 && ir < pack_from {
+                            (ab.ptr.add(ir), ab.cs)
+                        } else {
+                            (std::ptr::null(), 0)
+                        };
                         (kern.run)(
                             kcb,
                             pa.add(ir * kcb),
+                            a_src,
+                            lda,
                             bp,
                             ldb,
                             cc.ptr,
@@ -248,6 +286,15 @@ unsafe fn gemm_seq_in(
 fn read_b_in_place(m: usize, mr: usize, b: Src) -> bool {
     let mode = b_mode();
     b.rs == 1 && b.cs != 0 && (mode == 2 || (mode == 0 && m <= 16 * mr))
+}
+
+/// The longest K stride of A (in elements: 2 KiB) for which the kernel packs A itself.
+const MAX_FUSED_A_STRIDE: usize = 512;
+
+/// Experiment knob HUMAIN_GEMM_FUSE_A=0 turns fused A packing off.
+fn fuse_mode() -> bool {
+    static MODE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *MODE.get_or_init(|| std::env::var("HUMAIN_GEMM_FUSE_A").map_or(true, |v| v != "0"))
 }
 
 /// Experiment knob HUMAIN_GEMM_B=packed|inplace (default: the heuristic).

@@ -98,6 +98,8 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
 pub unsafe fn run(
     k: usize,
     pa: *const f32,
+    a_src: *const f32,
+    lda: usize,
     pb: *const f32,
     ldb: usize,
     c: *mut f32,
@@ -108,6 +110,12 @@ pub unsafe fn run(
     alpha: f32,
     beta: f32,
 ) {
+    // This kernel's `Kernel` never asks for fused packing; honour it anyway by copying.
+    if lda != 0 {
+        for p in 0..k {
+            std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR);
+        }
+    }
     macro_rules! by_n {
         ($mv:literal, $pk:literal) => {
             match n {

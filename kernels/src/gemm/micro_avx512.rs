@@ -22,7 +22,8 @@ pub const MR: usize = 32;
 pub const NR: usize = 12;
 
 /// One tile: C[0..m, 0..NC] = alpha * Apanel * Bpanel + beta * C (beta == 0: overwrite).
-/// `pa` is a packed A panel (K steps of MR); `pb` a packed B panel (K steps of NR) when
+/// `pa` is a packed A panel (K steps of MR), which FUSE_A first fills from `a_src` (A
+/// itself: unit M stride, K stride `lda`) while computing; `pb` a packed B panel (K steps of NR) when
 /// PACKED_B, else B itself with unit K stride and column stride `ldb`.
 ///
 /// # Safety
@@ -31,9 +32,11 @@ pub const NR: usize = 12;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
+unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool, const FUSE_A: bool>(
     k: usize,
     pa: *const f32,
+    a_src: *const f32,
+    lda: usize,
     pb: *const f32,
     ldb: usize,
     c: *mut f32,
@@ -49,34 +52,60 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
     // B(p, j) at pb[p * bk + j * bj]: a packed panel, or B itself when its K stride is 1
     // (broadcasts can read any address, so a K-contiguous B needs no packing).
     let (bk, bj) = if PACKED_B { (NR, 1) } else { (1, ldb) };
-    // Two K steps per iteration halves the loop overhead; the body is 2 x 24 FMAs.
-    let mut p = 0;
-    while p + 2 <= k {
-        for s in 0..2 {
+    if FUSE_A {
+        // The first tile to use this A panel reads A itself (unit M stride, K stride lda)
+        // and writes the packed panel on the way: A is read once instead of twice (pack,
+        // then compute). One K step per iteration keeps register pressure as in the loop
+        // below (the packed stores go after the FMAs).
+        let mut src = a_src;
+        let dst = pa as *mut f32;
+        for p in 0..k {
             let mut a = [_mm512_setzero_ps(); MV];
             for v in 0..MV {
-                a[v] = _mm512_loadu_ps(pa.add(s * MR + v * 16));
+                a[v] = _mm512_loadu_ps(src.add(v * 16));
             }
             for j in 0..NC {
-                let bv = _mm512_set1_ps(*pb.add(s * bk + j * bj));
+                let bv = _mm512_set1_ps(*pb.add(j * bj));
                 for v in 0..MV {
                     acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
                 }
             }
-        }
-        pa = pa.add(2 * MR);
-        pb = pb.add(2 * bk);
-        p += 2;
-    }
-    if p < k {
-        let mut a = [_mm512_setzero_ps(); MV];
-        for v in 0..MV {
-            a[v] = _mm512_loadu_ps(pa.add(v * 16));
-        }
-        for j in 0..NC {
-            let bv = _mm512_set1_ps(*pb.add(j * bj));
             for v in 0..MV {
-                acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                _mm512_storeu_ps(dst.add(p * MR + v * 16), a[v]);
+            }
+            src = src.add(lda);
+            pb = pb.add(bk);
+        }
+    } else {
+        // Two K steps per iteration halves the loop overhead; the body is 2 x 24 FMAs.
+        let mut p = 0;
+        while p + 2 <= k {
+            for s in 0..2 {
+                let mut a = [_mm512_setzero_ps(); MV];
+                for v in 0..MV {
+                    a[v] = _mm512_loadu_ps(pa.add(s * MR + v * 16));
+                }
+                for j in 0..NC {
+                    let bv = _mm512_set1_ps(*pb.add(s * bk + j * bj));
+                    for v in 0..MV {
+                        acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                    }
+                }
+            }
+            pa = pa.add(2 * MR);
+            pb = pb.add(2 * bk);
+            p += 2;
+        }
+        if p < k {
+            let mut a = [_mm512_setzero_ps(); MV];
+            for v in 0..MV {
+                a[v] = _mm512_loadu_ps(pa.add(v * 16));
+            }
+            for j in 0..NC {
+                let bv = _mm512_set1_ps(*pb.add(j * bj));
+                for v in 0..MV {
+                    acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                }
             }
         }
     }
@@ -122,6 +151,8 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
 pub unsafe fn run(
     k: usize,
     pa: *const f32,
+    a_src: *const f32,
+    lda: usize,
     pb: *const f32,
     ldb: usize,
     c: *mut f32,
@@ -133,27 +164,55 @@ pub unsafe fn run(
     beta: f32,
 ) {
     macro_rules! by_n {
-        ($mv:literal, $pk:literal) => {
+        ($mv:literal, $pk:literal, $fa:literal) => {
             match n {
-                1 => tile::<$mv, 1, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                2 => tile::<$mv, 2, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                3 => tile::<$mv, 3, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                4 => tile::<$mv, 4, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                5 => tile::<$mv, 5, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                6 => tile::<$mv, 6, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                7 => tile::<$mv, 7, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                8 => tile::<$mv, 8, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                9 => tile::<$mv, 9, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                10 => tile::<$mv, 10, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                11 => tile::<$mv, 11, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                _ => tile::<$mv, 12, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                1 => tile::<$mv, 1, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                2 => tile::<$mv, 2, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                3 => tile::<$mv, 3, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                4 => tile::<$mv, 4, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                5 => tile::<$mv, 5, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                6 => tile::<$mv, 6, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                7 => tile::<$mv, 7, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                8 => tile::<$mv, 8, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                9 => tile::<$mv, 9, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                10 => tile::<$mv, 10, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                11 => tile::<$mv, 11, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
+                _ => tile::<$mv, 12, $pk, $fa>(
+                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                ),
             }
         };
     }
-    match (m > 16, ldb == 0) {
-        (true, true) => by_n!(2, true),
-        (true, false) => by_n!(2, false),
-        (false, true) => by_n!(1, true),
-        (false, false) => by_n!(1, false),
+    // Fused A packing comes only with full panels (m == MR), as the driver asks for it.
+    debug_assert!(lda == 0 || m == MR);
+    match (m > 16, ldb == 0, lda != 0) {
+        (true, true, true) => by_n!(2, true, true),
+        (true, false, true) => by_n!(2, false, true),
+        (true, true, false) => by_n!(2, true, false),
+        (true, false, false) => by_n!(2, false, false),
+        (false, true, _) => by_n!(1, true, false),
+        (false, false, _) => by_n!(1, false, false),
     }
 }

@@ -42,6 +42,8 @@ pub unsafe fn store_strided(
 pub unsafe fn run(
     k: usize,
     pa: *const f32,
+    a_src: *const f32,
+    lda: usize,
     pb: *const f32,
     ldb: usize,
     c: *mut f32,
@@ -52,6 +54,12 @@ pub unsafe fn run(
     alpha: f32,
     beta: f32,
 ) {
+    // This kernel's `Kernel` never asks for fused packing; honour it anyway by copying.
+    if lda != 0 {
+        for p in 0..k {
+            std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR);
+        }
+    }
     let a = std::slice::from_raw_parts(pa, k * MR);
     let mut acc = [[0f32; MR]; NR];
     // Fixed-size arrays and constant trip counts throughout, so LLVM keeps `acc` in

@@ -266,13 +266,16 @@ pub(crate) fn kernel(isa: Isa) -> &'static Kernel {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => KERNELS[2].get_or_init(|| {
             use micro_avx512::{MR, NR};
-            Kernel::new(
-                MR,
-                NR,
-                micro_avx512::run,
-                pack::pack_panels_avx512::<MR>,
-                pack::pack_panels_avx512::<NR>,
-            )
+            Kernel {
+                fuses_a: true,
+                ..Kernel::new(
+                    MR,
+                    NR,
+                    micro_avx512::run,
+                    pack::pack_panels_avx512::<MR>,
+                    pack::pack_panels_avx512::<NR>,
+                )
+            }
         }),
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => KERNELS[1].get_or_init(|| {
