@@ -72,6 +72,9 @@ struct Row {
     peak_fraction: f64,
     /// 211 GFLOP/s x threads: an estimated, not measured, AVX-512 FMA peak.
     peak_gflops_estimate: f64,
+    /// Median over samples of ours / faer, each pair measured back to back: on a shared
+    /// machine the two of a pair mostly see the same load, so this is steadier than `ratio`.
+    paired_ratio_median: f64,
     /// The best sample of each (less sensitive to other processes on a shared machine).
     ours_best_gflops: f64,
     faer_best_gflops: f64,
@@ -197,6 +200,7 @@ fn measure(
     }
     let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     let (ob, fb) = (best(&g_ours), best(&g_faer));
+    let paired = median(g_ours.iter().zip(&g_faer).map(|(o, f)| o / f).collect());
     let (o, f) = (median(g_ours), median(g_faer));
     Ok(Row {
         m,
@@ -208,6 +212,7 @@ fn measure(
         ratio: o / f,
         peak_fraction: o / (PEAK_GFLOPS_PER_CORE_ESTIMATE * threads as f64),
         peak_gflops_estimate: PEAK_GFLOPS_PER_CORE_ESTIMATE * threads as f64,
+        paired_ratio_median: paired,
         ours_best_gflops: ob,
         faer_best_gflops: fb,
         max_abs_diff,
@@ -236,8 +241,8 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
                 pool.install(|| measure(m, n, k, t, args.samples.max(1), args.print_samples))?;
             if !args.json {
                 eprintln!(
-                    "{m:>5} x {n:>5} x {k:>5}  t={t}  ours {:>7.1}  faer {:>7.1}  ratio {:.2}  (best {:.1} / {:.1})",
-                    row.ours_gflops, row.faer_gflops, row.ratio, row.ours_best_gflops, row.faer_best_gflops
+                    "{m:>5} x {n:>5} x {k:>5}  t={t}  ours {:>7.1}  faer {:>7.1}  ratio {:.2}  paired {:.2}  (best {:.1} / {:.1})",
+                    row.ours_gflops, row.faer_gflops, row.ratio, row.paired_ratio_median, row.ours_best_gflops, row.faer_best_gflops
                 );
             }
             rows.push(row);
@@ -250,12 +255,12 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
         );
     } else {
         println!(
-            "{:>5} {:>5} {:>5} {:>7} {:>12} {:>12} {:>7} {:>10}",
-            "M", "N", "K", "threads", "ours GF/s", "faer GF/s", "ratio", "peak~"
+            "{:>5} {:>5} {:>5} {:>7} {:>12} {:>12} {:>7} {:>7} {:>10}",
+            "M", "N", "K", "threads", "ours GF/s", "faer GF/s", "ratio", "paired", "peak~"
         );
         for r in &rows {
             println!(
-                "{:>5} {:>5} {:>5} {:>7} {:>12.1} {:>12.1} {:>7.2} {:>9.0}%",
+                "{:>5} {:>5} {:>5} {:>7} {:>12.1} {:>12.1} {:>7.2} {:>7.2} {:>9.0}%",
                 r.m,
                 r.n,
                 r.k,
@@ -263,6 +268,7 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
                 r.ours_gflops,
                 r.faer_gflops,
                 r.ratio,
+                r.paired_ratio_median,
                 100.0 * r.peak_fraction
             );
         }
