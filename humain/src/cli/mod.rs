@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench_gemm;
 pub mod bench_layers;
 
 #[derive(Parser, Debug)]
@@ -24,6 +25,8 @@ pub enum Command {
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
+    /// Our f32 GEMM against faer, GFLOP/s per shape and thread count.
+    Gemm(bench_gemm::GemmArgs),
     /// Forward + backward time of a teacher-sized attention block and the student ResNet.
     Layers(bench_layers::LayersArgs),
 }
@@ -32,6 +35,7 @@ pub enum BenchCommand {
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Bench(b) => match b {
+            BenchCommand::Gemm(args) => bench_gemm::run(args),
             BenchCommand::Layers(a) => bench_layers::run(&a),
         },
     }
