@@ -105,47 +105,70 @@ impl ConvShape {
     }
 }
 
-/// The column matrix of image `b`, group `g`: [C/G*KH*KW, OH*OW]. For a 1x1 stride-1
-/// convolution it is the input itself, so no copy is made.
-fn columns<'a, T: Elem>(
-    s: &ConvShape,
-    x: &'a [T],
-    b: usize,
-    g: usize,
-    buf: &'a mut Vec<T>,
-) -> &'a [T] {
-    let hw = s.geom.h * s.geom.w;
-    let start = (b * s.c + g * s.cg()) * hw;
-    let img = &x[start..start + s.cg() * hw];
-    if s.is_pointwise() {
-        return img;
+/// The "wide" column matrix of group `g` for the whole batch: [C/G*KH*KW, B*OH*OW], image
+/// b's columns at b*OH*OW. One GEMM per group then covers every image (large N, so the
+/// GEMM's blocking and threads pay off), where a GEMM per image would be small.
+fn wide_columns<T: Elem>(s: &ConvShape, x: &[T], g: usize) -> Vec<T> {
+    let (hw, ohw, kd) = (s.geom.h * s.geom.w, s.oh * s.ow, s.kdim());
+    let n = s.b * ohw;
+    let mut wide = vec![T::zero(); kd * n];
+    let mut one = vec![T::zero(); if s.is_pointwise() { 0 } else { kd * ohw }];
+    for b in 0..s.b {
+        let start = (b * s.c + g * s.cg()) * hw;
+        let img = &x[start..start + s.cg() * hw];
+        let cols: &[T] = if s.is_pointwise() {
+            img
+        } else {
+            im2col(&s.geom, img, &mut one);
+            &one
+        };
+        for r in 0..kd {
+            wide[r * n + b * ohw..r * n + (b + 1) * ohw]
+                .copy_from_slice(&cols[r * ohw..(r + 1) * ohw]);
+        }
     }
-    buf.resize(s.kdim() * s.oh * s.ow, T::zero());
-    im2col(&s.geom, img, buf);
-    buf
+    wide
 }
 
 fn conv2d_t<T: Elem>(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let (xv, wv) = (x.values::<T>("conv2d")?, w.values::<T>("conv2d")?);
     let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
+    let n = s.b * ohw;
     let mut y = vec![T::zero(); s.b * s.o * ohw];
-    let mut buf = Vec::new();
-    for b in 0..s.b {
-        for g in 0..s.g {
-            let cols = columns(s, &xv, b, g, &mut buf);
-            let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd);
-            let start = (b * s.o + g * og) * ohw;
-            let ym = MatMut::row_major(&mut y[start..start + og * ohw], og, ohw);
-            T::gemm(
-                T::one(),
-                wm,
-                MatRef::row_major(cols, kd, ohw),
-                T::zero(),
-                ym,
-            );
+    let mut yg = vec![T::zero(); og * n];
+    for g in 0..s.g {
+        let cols = wide_columns(s, &xv, g);
+        let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd);
+        T::gemm(
+            T::one(),
+            wm,
+            MatRef::row_major(&cols, kd, n),
+            T::zero(),
+            MatMut::row_major(&mut yg, og, n),
+        );
+        // [OG, B, OHW] -> y[B, O, OHW]
+        for b in 0..s.b {
+            for o in 0..og {
+                let dst = (b * s.o + g * og + o) * ohw;
+                y[dst..dst + ohw].copy_from_slice(&yg[o * n + b * ohw..o * n + (b + 1) * ohw]);
+            }
         }
     }
     Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow])
+}
+
+/// dy[B, O, OHW] of group g as [OG, B*OHW].
+fn wide_grad<T: Elem>(s: &ConvShape, dy: &[T], g: usize) -> Vec<T> {
+    let (og, ohw) = (s.og(), s.oh * s.ow);
+    let n = s.b * ohw;
+    let mut out = vec![T::zero(); og * n];
+    for b in 0..s.b {
+        for o in 0..og {
+            let src = (b * s.o + g * og + o) * ohw;
+            out[o * n + b * ohw..o * n + (b + 1) * ohw].copy_from_slice(&dy[src..src + ohw]);
+        }
+    }
+    out
 }
 
 impl Tensor {
@@ -157,7 +180,8 @@ impl Tensor {
     }
 }
 
-/// dx for y = conv2d(x, w): per image and group, dcols = W^T dy, then col2im.
+/// dx for y = conv2d(x, w): per group, dcols = W^T dy over the whole batch, then col2im
+/// per image.
 pub fn conv2d_input_grad(
     dy: &Tensor,
     w: &Tensor,
@@ -168,20 +192,24 @@ pub fn conv2d_input_grad(
     with_real!(w.dtype(), "conv2d backward", T => {
         let (dyv, wv) = (dy.values::<T>("conv2d backward")?, w.values::<T>("conv2d backward")?);
         let (og, kd, ohw, hw) = (s.og(), s.kdim(), s.oh * s.ow, s.geom.h * s.geom.w);
+        let n = s.b * ohw;
         let mut dx = vec![T::zero(); s.b * s.c * hw];
-        let mut dcols = vec![T::zero(); kd * ohw];
-        for b in 0..s.b {
-            for g in 0..s.g {
-                let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd).t();
-                let start = (b * s.o + g * og) * ohw;
-                let dym = MatRef::row_major(&dyv[start..start + og * ohw], og, ohw);
+        let mut dcols = vec![T::zero(); kd * n];
+        let mut one = vec![T::zero(); kd * ohw];
+        for g in 0..s.g {
+            let dyg = wide_grad(&s, &dyv, g);
+            let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd).t();
+            T::gemm(T::one(), wm, MatRef::row_major(&dyg, og, n), T::zero(), MatMut::row_major(&mut dcols, kd, n));
+            for b in 0..s.b {
+                for r in 0..kd {
+                    one[r * ohw..(r + 1) * ohw].copy_from_slice(&dcols[r * n + b * ohw..r * n + (b + 1) * ohw]);
+                }
                 let xs = (b * s.c + g * s.cg()) * hw;
                 let dximg = &mut dx[xs..xs + s.cg() * hw];
                 if s.is_pointwise() {
-                    T::gemm(T::one(), wm, dym, T::zero(), MatMut::row_major(dximg, kd, ohw));
+                    dximg.copy_from_slice(&one);
                 } else {
-                    T::gemm(T::one(), wm, dym, T::zero(), MatMut::row_major(&mut dcols, kd, ohw));
-                    col2im(&s.geom, &dcols, dximg);
+                    col2im(&s.geom, &one, dximg);
                 }
             }
         }
@@ -189,7 +217,7 @@ pub fn conv2d_input_grad(
     })
 }
 
-/// dw for y = conv2d(x, w): the sum over images of dy cols^T, per group.
+/// dw for y = conv2d(x, w): per group one GEMM, dy [OG, B*OHW] x cols^T [B*OHW, KD].
 pub fn conv2d_weight_grad(
     dy: &Tensor,
     x: &Tensor,
@@ -200,16 +228,13 @@ pub fn conv2d_weight_grad(
     with_real!(x.dtype(), "conv2d backward", T => {
         let (dyv, xv) = (dy.values::<T>("conv2d backward")?, x.values::<T>("conv2d backward")?);
         let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
+        let n = s.b * ohw;
         let mut dw = vec![T::zero(); s.o * kd];
-        let mut buf = Vec::new();
-        for b in 0..s.b {
-            for g in 0..s.g {
-                let cols = columns(&s, &xv, b, g, &mut buf);
-                let start = (b * s.o + g * og) * ohw;
-                let dym = MatRef::row_major(&dyv[start..start + og * ohw], og, ohw);
-                let dwm = MatMut::row_major(&mut dw[g * og * kd..(g + 1) * og * kd], og, kd);
-                T::gemm(T::one(), dym, MatRef::row_major(cols, kd, ohw).t(), T::one(), dwm);
-            }
+        for g in 0..s.g {
+            let cols = wide_columns(&s, &xv, g);
+            let dyg = wide_grad(&s, &dyv, g);
+            let dwm = MatMut::row_major(&mut dw[g * og * kd..(g + 1) * og * kd], og, kd);
+            T::gemm(T::one(), MatRef::row_major(&dyg, og, n), MatRef::row_major(&cols, kd, n).t(), T::zero(), dwm);
         }
         Tensor::from_vec(dw, w_shape)
     })
