@@ -38,6 +38,21 @@ fn matmul_t<T: Elem>(
     let (a_rs, a_cs) = (a.layout().strides()[ra - 2], a.layout().strides()[ra - 1]);
     let (b_rs, b_cs) = (b.layout().strides()[rb - 2], b.layout().strides()[rb - 1]);
     let mut out = vec![T::zero(); numel(batch) * m * n];
+    // One strided-batched GEMM when each operand's batch axes collapse to a single stride
+    // (the usual case: contiguous batches, or a broadcast operand with stride 0). The
+    // kernel threads over the batch, which many small matrices (attention) need.
+    if let (Some(bsa), Some(bsb)) = (uniform_stride(&la), uniform_stride(&lb)) {
+        let nb = numel(batch);
+        if nb > 0 && m * n > 0 {
+            let am = MatRef::new(&sa[la.offset()..], m, k, a_rs, a_cs);
+            let bm = MatRef::new(&sb[lb.offset()..], k, n, b_rs, b_cs);
+            let cm = MatMut::row_major(&mut out, m, n);
+            T::gemm_batched(nb, T::one(), am, bsa, bm, bsb, T::zero(), cm, m * n);
+        }
+        let mut shape = batch.to_vec();
+        shape.extend_from_slice(&[m, n]);
+        return Tensor::from_vec(out, &shape);
+    }
     let mut idx = 0usize;
     for_each_indices([&la, &lb, &out_batch], |[oa, ob, _]| {
         let am = MatRef::new(&sa[oa..], m, k, a_rs, a_cs);
@@ -75,4 +90,27 @@ impl Tensor {
         let batch = broadcast_shapes("matmul", &self.shape()[..ra - 2], &other.shape()[..rb - 2])?;
         with_real!(dt, "matmul", T => matmul_t::<T>(self, other, &batch, m, k, n))
     }
+}
+
+/// The single stride between consecutive matrices when a batch layout's axes collapse
+/// (row-major over the non-unit axes, or all broadcast); None otherwise.
+fn uniform_stride(l: &Layout) -> Option<usize> {
+    let dims: Vec<(usize, usize)> = l
+        .shape()
+        .iter()
+        .zip(l.strides())
+        .filter(|(&d, _)| d > 1)
+        .map(|(&d, &s)| (d, s))
+        .collect();
+    let Some(&(_, inner)) = dims.last() else {
+        return Some(0);
+    };
+    let mut expect = inner;
+    for &(d, s) in dims.iter().rev() {
+        if s != expect {
+            return None;
+        }
+        expect = s * d;
+    }
+    Some(inner)
 }
