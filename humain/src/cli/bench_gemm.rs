@@ -179,6 +179,20 @@ fn measure(
         .map(|(x, y)| (x - y).abs() as f64)
         .fold(0.0, f64::max);
     let tol = 4e-6 * k as f64;
+    // And both against an f64 dot product at a few spread-out entries, so that agreeing
+    // with faer cannot hide a shared mistake (e.g. an untouched output buffer).
+    let probe_ok = (0..16).all(|t| {
+        let (i, j) = ((t * 7919) % m, (t * 104_729 + 3) % n);
+        let want: f64 = (0..k)
+            .map(|p| a[i * k + p] as f64 * b[p * n + j] as f64)
+            .sum();
+        (c_ours[i * n + j] as f64 - want).abs() <= tol
+    });
+    if !probe_ok {
+        return Err(format!(
+            "gemm {m}x{n}x{k} on {threads} threads: ours differs from an f64 reference"
+        ));
+    }
     let finite = c_ours.iter().all(|x| x.is_finite());
     if !finite || max_abs_diff > tol {
         return Err(format!(
