@@ -1,0 +1,131 @@
+//! The Sensorimotor Student: plans from images and the goal alone.
+//!
+//! B batch, T frames, D_s width, D teacher width, P future steps.
+//! 1. a ResNet turns each frame into one token [B, T, D_s];
+//! 2. tokens [CLS, frame_1..frame_T, goal] + learned positions, two pre-LN blocks;
+//! 3. phi(CLS) = Linear(D_s -> D): the projected CLS, distilled towards the teacher latent;
+//! 4. head MLP(D -> 128 -> 2P) on phi(CLS).
+//!
+//! The per-frame CNN is separate from the rest, so a deployed planner can keep a ring
+//! buffer of frame tokens and pay one CNN pass per new frame.
+
+use super::config::ModelConfig;
+use humain_autograd::Var;
+use humain_nn::{
+    Activation, BlockConfig, Init, Linear, Mlp, Module, ResNet, ResNetConfig, TransformerBlock,
+    Visitor,
+};
+use humain_tensor::{Error, Result};
+
+pub struct StudentOutput {
+    /// [B, P, 2]
+    pub traj: Var,
+    /// [B, D]: phi(z_s), in the teacher's latent space.
+    pub projected: Var,
+}
+
+pub struct Student {
+    pub config: ModelConfig,
+    pub cnn: ResNet,
+    /// [1, 1, D_s]
+    pub cls: Var,
+    /// [1, T + 2, D_s]
+    pub pos_embed: Var,
+    pub goal_mlp: Mlp,
+    pub blocks: Vec<TransformerBlock>,
+    pub projector: Linear,
+    pub head: Mlp,
+}
+
+impl Student {
+    pub fn new(config: &ModelConfig, init: &mut Init) -> Result<Student> {
+        config.validate().map_err(|e| Error::other("student", e))?;
+        let s = &config.student;
+        let w = &s.widths;
+        let cnn_cfg = ResNetConfig {
+            in_channels: 3,
+            stem_channels: s.stem,
+            stem_stride: 2,
+            stages: vec![(w[0], 1, 1), (w[1], 2, 1), (w[2], 2, 1), (w[3], 2, 1)],
+            out_dim: Some(s.dim),
+        };
+        let tn = |shape: &[usize], init: &mut Init| {
+            Var::parameter(init.trunc_normal(shape, 0.0, 0.02, -2.0, 2.0))
+        };
+        let block = BlockConfig::new(s.dim, s.heads).dropout(s.dropout);
+        Ok(Student {
+            config: config.clone(),
+            cnn: ResNet::new(&cnn_cfg, init)?,
+            cls: tn(&[1, 1, s.dim], init),
+            pos_embed: tn(&[1, config.t_obs + 2, s.dim], init),
+            goal_mlp: Mlp::new(&[2, s.dim, s.dim], Activation::Gelu, init),
+            blocks: (0..s.blocks)
+                .map(|_| TransformerBlock::new(&block, init))
+                .collect::<Result<_>>()?,
+            projector: Linear::new(s.dim, config.teacher.dim, true, init),
+            head: Mlp::new(
+                &[config.teacher.dim, s.head_hidden, 2 * config.t_pred],
+                Activation::Gelu,
+                init,
+            ),
+        })
+    }
+
+    /// One token per frame: [F, 3, H, W] -> [F, D_s].
+    pub fn frame_tokens(&self, frames: &Var) -> Result<Var> {
+        self.cnn.forward(frames)
+    }
+
+    /// From frame tokens [B, T, D_s] and the goal [B, 2].
+    pub fn plan_from_tokens(&self, tokens: &Var, goal: &Var) -> Result<StudentOutput> {
+        let c = &self.config;
+        let (t, ds) = (c.t_obs, c.student.dim);
+        let s = tokens.shape().to_vec();
+        if s.len() != 3 || s[1] != t || s[2] != ds {
+            return Err(Error::shape(
+                "student",
+                &[&s],
+                format!("frame tokens must be [B, {t}, {ds}]"),
+            ));
+        }
+        let b = s[0];
+        let cls = self.cls.expand(&[b, 1, ds])?;
+        let goal = self.goal_mlp.forward(goal)?.reshape(&[b, 1, ds])?;
+        let mut x = Var::concat(&[&cls, tokens, &goal], 1)?.add(&self.pos_embed)?;
+        for blk in &self.blocks {
+            x = blk.forward(&x, None)?;
+        }
+        let z = x.narrow(1, 0, 1)?.reshape(&[b, ds])?;
+        let projected = self.projector.forward(&z)?;
+        let traj = self.head.forward(&projected)?.reshape(&[b, c.t_pred, 2])?;
+        Ok(StudentOutput { traj, projected })
+    }
+
+    /// images [B, T, 3, H, W], goal [B, 2].
+    pub fn forward(&self, images: &Var, goal: &Var) -> Result<StudentOutput> {
+        let s = images.shape().to_vec();
+        let (t, hw) = (self.config.t_obs, self.config.image_size);
+        if s.len() != 5 || s[1] != t || s[2] != 3 || s[3] != hw || s[4] != hw {
+            return Err(Error::shape(
+                "student",
+                &[&s],
+                format!("images must be [B, {t}, 3, {hw}, {hw}]"),
+            ));
+        }
+        let b = s[0];
+        let tokens = self.frame_tokens(&images.reshape(&[b * t, 3, hw, hw])?)?;
+        self.plan_from_tokens(&tokens.reshape(&[b, t, self.config.student.dim])?, goal)
+    }
+}
+
+impl Module for Student {
+    fn visit(&self, v: &mut Visitor<'_>) {
+        v.child("cnn", &self.cnn);
+        v.param("cls_token", &self.cls);
+        v.param("pos_embed", &self.pos_embed);
+        v.child("goal_mlp", &self.goal_mlp);
+        v.children("blocks", &self.blocks);
+        v.child("projector", &self.projector);
+        v.child("head", &self.head);
+    }
+}
