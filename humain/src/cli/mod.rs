@@ -1,5 +1,8 @@
 //! The `humain` command line: one file per subcommand; `main.rs` only dispatches.
 
+pub mod data;
+pub mod gen;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -15,6 +18,11 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Generate a dataset split from the synthetic social-navigation world.
+    Gen(gen::GenArgs),
+    /// Validate and inspect datasets.
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// Benchmarks that print machine-readable JSON.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -26,6 +34,8 @@ pub enum BenchCommand {}
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Gen(a) => gen::run(a),
+        Command::Data(d) => data::run(d),
         Command::Bench(b) => match b {},
     }
 }

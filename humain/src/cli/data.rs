@@ -1,0 +1,218 @@
+//! `humain data check` and `humain data show`.
+
+use crate::data::{show, Dataset};
+use crate::world::geom::wrap;
+use clap::{Args, Subcommand};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Subcommand, Debug)]
+pub enum DataCommand {
+    /// Validate a dataset (every file, every image) and print statistics.
+    Check(CheckArgs),
+    /// Draw one sample: its frames beside a top-down view and the humans' skeletons.
+    Show(ShowArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// Dataset directory.
+    pub dir: PathBuf,
+    /// Print the statistics as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ShowArgs {
+    /// Dataset directory.
+    pub dir: PathBuf,
+    /// Sample index.
+    #[arg(long, default_value_t = 0)]
+    pub sample: usize,
+    /// Output PNG file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// What `data check` reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct Stats {
+    pub dir: String,
+    pub format_version: u32,
+    pub split: String,
+    pub episodes: usize,
+    pub samples: usize,
+    pub frames: usize,
+    pub images: usize,
+    pub layouts: std::collections::BTreeMap<String, usize>,
+    /// Mean humans within `human_range_m` of the robot at t0 (all present, not capped at M).
+    pub mean_humans_within_range: f64,
+    pub human_range_m: f32,
+    /// Mean humans visible in a frame's image (over observed frames of every sample).
+    pub mean_visible_humans_per_frame: f64,
+    /// Share of samples whose heading changes by more than `turn_threshold_rad` over the
+    /// window (observed and future frames).
+    pub turn_share: f64,
+    pub turn_threshold_rad: f32,
+    /// Mean robot speed over the future window (m/s).
+    pub mean_speed: f64,
+    /// Mean distance to the goal (m) and share of samples whose goal is the episode's end.
+    pub mean_goal_distance: f64,
+    /// Decoding every sample's images and labels on one thread.
+    pub loader_samples_per_second_one_thread: f64,
+    pub seconds: f64,
+}
+
+pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
+    let start = Instant::now();
+    let ds = Dataset::open(dir).map_err(|e| e.to_string())?;
+    let m = ds.manifest().clone();
+    // Decode every stored frame any sample needs (in parallel) to catch bad PNGs.
+    let mut frames: Vec<(usize, usize)> = Vec::new();
+    for i in 0..ds.len() {
+        let [e, t0, g] = ds.row(i).unwrap();
+        frames.extend((t0 + 1 - m.t_obs..=t0).map(|f| (e, f)));
+        frames.push((e, g));
+    }
+    frames.sort_unstable();
+    frames.dedup();
+    frames
+        .par_iter()
+        .try_for_each(|&(e, f)| ds.frame_rgb(e, f).map(|_| ()))
+        .map_err(|e| e.to_string())?;
+    // Read every sample on this thread (timed), gathering statistics.
+    let t = Instant::now();
+    let (mut near, mut turns, mut speed, mut vis, mut goal_d) =
+        (0usize, 0usize, 0.0f64, 0usize, 0.0f64);
+    for i in 0..ds.len() {
+        let s = ds.sample(i).map_err(|e| e.to_string())?;
+        let ep = ds.episode(s.episode).unwrap();
+        let k_n = ep.humans;
+        let r0 = &ep.robot_pose[s.t0 * 3..s.t0 * 3 + 3];
+        near += (0..k_n)
+            .filter(|&k| {
+                let o = (s.t0 * k_n + k) * 2;
+                ep.human_present[s.t0 * k_n + k] == 1
+                    && ((ep.human_pos[o] - r0[0]).powi(2) + (ep.human_pos[o + 1] - r0[1]).powi(2))
+                        .sqrt()
+                        <= m.labels.human_range_m
+            })
+            .count();
+        let first = s.t0 + 1 - m.t_obs;
+        vis += (first..=s.t0)
+            .map(|f| {
+                ep.human_visible[f * k_n..(f + 1) * k_n]
+                    .iter()
+                    .filter(|&&v| v == 1)
+                    .count()
+            })
+            .sum::<usize>();
+        let y0 = ep.robot_pose[first * 3 + 2];
+        let change = (first..=s.t0 + m.t_pred)
+            .map(|f| wrap(ep.robot_pose[f * 3 + 2] - y0).abs())
+            .fold(0.0f32, f32::max);
+        if change > m.labels.turn_threshold_rad {
+            turns += 1;
+        }
+        let last = &s.future[(m.t_pred - 1) * 2..];
+        let mut path = 0.0f64;
+        let mut prev = (0.0f32, 0.0f32);
+        for p in 0..m.t_pred {
+            let q = (s.future[p * 2], s.future[p * 2 + 1]);
+            path += (((q.0 - prev.0).powi(2) + (q.1 - prev.1).powi(2)) as f64).sqrt();
+            prev = q;
+        }
+        let _ = last;
+        speed += path / (m.t_pred as f64 / m.rate_hz as f64);
+        goal_d += ((s.goal[0].powi(2) + s.goal[1].powi(2)) as f64).sqrt();
+    }
+    let load_s = t.elapsed().as_secs_f64();
+    let n = ds.len().max(1) as f64;
+    let mut layouts = std::collections::BTreeMap::new();
+    for e in &m.episodes {
+        *layouts.entry(e.layout.clone()).or_insert(0) += 1;
+    }
+    Ok(Stats {
+        dir: dir.display().to_string(),
+        format_version: m.version,
+        split: m.split.clone(),
+        episodes: m.episodes.len(),
+        samples: ds.len(),
+        frames: m.counts.frames,
+        images: m.counts.images,
+        layouts,
+        mean_humans_within_range: near as f64 / n,
+        human_range_m: m.labels.human_range_m,
+        mean_visible_humans_per_frame: vis as f64 / (n * m.t_obs as f64),
+        turn_share: turns as f64 / n,
+        turn_threshold_rad: m.labels.turn_threshold_rad,
+        mean_speed: speed / n,
+        mean_goal_distance: goal_d / n,
+        loader_samples_per_second_one_thread: ds.len() as f64 / load_s.max(1e-9),
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+pub fn run(c: DataCommand) -> Result<(), String> {
+    match c {
+        DataCommand::Check(a) => {
+            let s = check(&a.dir)?;
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?
+                );
+            } else {
+                println!(
+                    "{}: ok (format version {}, split {})",
+                    s.dir, s.format_version, s.split
+                );
+                println!(
+                    "  episodes {}  samples {}  frames {}  images {}",
+                    s.episodes, s.samples, s.frames, s.images
+                );
+                println!("  layouts {:?}", s.layouts);
+                println!(
+                    "  mean humans within {} m at t0: {:.2}; visible per frame: {:.2}",
+                    s.human_range_m, s.mean_humans_within_range, s.mean_visible_humans_per_frame
+                );
+                println!(
+                    "  samples with a turn (> {:.2} rad): {:.1}%;  mean speed {:.2} m/s;  mean goal distance {:.1} m",
+                    s.turn_threshold_rad,
+                    100.0 * s.turn_share,
+                    s.mean_speed,
+                    s.mean_goal_distance
+                );
+                println!(
+                    "  loader: {:.0} decoded samples/s on one thread; check took {:.1} s",
+                    s.loader_samples_per_second_one_thread, s.seconds
+                );
+            }
+            Ok(())
+        }
+        DataCommand::Show(a) => {
+            let ds = Dataset::open(&a.dir).map_err(|e| e.to_string())?;
+            if a.sample >= ds.len() {
+                return Err(format!(
+                    "--sample {} is out of range: {} has {} samples",
+                    a.sample,
+                    a.dir.display(),
+                    ds.len()
+                ));
+            }
+            let cv = show::sample_sheet(&ds, a.sample).map_err(|e| e.to_string())?;
+            crate::world::write_png(&a.out, &cv.px, cv.w, cv.h)?;
+            let [e, t0, g] = ds.row(a.sample).unwrap();
+            println!(
+                "wrote {} (sample {}: episode {e}, frames {}..={t0}, goal frame {g})",
+                a.out.display(),
+                a.sample,
+                t0 + 1 - ds.manifest().t_obs
+            );
+            Ok(())
+        }
+    }
+}
