@@ -243,7 +243,7 @@ impl Default for GenConfig {
             t_pred: 12,
             max_humans: 10,
             episode_seconds: 45.0,
-            window_stride: 2,
+            window_stride: 3,
             goal_distance_m: 15.0,
             filter: FilterConfig::default(),
             layouts: vec![
@@ -340,7 +340,7 @@ impl Default for RobotConfig {
             front_per_speed: 0.6,
             w_progress: 1.0,
             w_track: 0.6,
-            w_social: 6.0,
+            w_social: 4.0,
             w_smooth: 0.4,
             w_wall: 8.0,
             noise_turn: 0.06,
@@ -373,7 +373,7 @@ impl Default for LookConfig {
             sky_top: [110, 160, 220],
             sky_horizon: [200, 220, 235],
             palette: "base".into(),
-            supersample: false,
+            supersample: true,
         }
     }
 }
@@ -412,7 +412,7 @@ impl GenConfig {
             sky_top: [150, 150, 160],
             sky_horizon: [210, 205, 200],
             palette: "ood".into(),
-            supersample: false,
+            supersample: true,
         };
         c
     }

@@ -146,6 +146,8 @@ fn hash2(x: i32, y: i32) -> f32 {
 
 struct Static<'a> {
     layout: &'a Layout,
+    /// Walls not entirely behind the camera (culled once per frame).
+    walls: Vec<super::layout::Wall>,
     look: &'a LookConfig,
     ga: [f32; 3],
     gb: [f32; 3],
@@ -183,7 +185,7 @@ impl Static<'_> {
         }
         let o2 = v2(o.x, o.y);
         let d2 = v2(d.x, d.y);
-        for w in &self.layout.walls {
+        for w in &self.walls {
             let e = w.b - w.a;
             let den = d2.cross(e);
             if den.abs() < 1e-9 {
@@ -366,8 +368,19 @@ pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figur
     hi.cx = cam.cx * ss as f32;
     hi.cy = cam.cy * ss as f32;
     let (w, h) = (hi.width, hi.height);
+    let walls = layout
+        .walls
+        .iter()
+        .filter(|w| {
+            let a = hi.to_cam(v3(w.a.x, w.a.y, 0.0)).z;
+            let b = hi.to_cam(v3(w.b.x, w.b.y, 0.0)).z;
+            a > -0.5 || b > -0.5
+        })
+        .copied()
+        .collect();
     let st = Static {
         layout,
+        walls,
         look,
         ga: c(look.ground_a),
         gb: c(look.ground_b),
@@ -503,7 +516,6 @@ pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figur
             out_depth[y * ow + x] = depth[(y * ss) * w + x * ss];
         }
     }
-    let _ = v3;
     Frame {
         width: ow,
         height: oh,
