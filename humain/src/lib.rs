@@ -1,6 +1,11 @@
 //! HumAIN: human-aware implicit social robot navigation, built on the humain-rs engine.
+//!
+//! Data flows one way: `world` writes a dataset; `data` reads it into batches; `model`
+//! maps batches to plans; `train` and `eval` drive models over batches; `cli` wires them.
 
 pub mod cli;
+pub mod data;
 pub mod eval;
 pub mod model;
 pub mod report;
+pub mod world;
