@@ -8,4 +8,5 @@ pub mod data;
 pub mod eval;
 pub mod model;
 pub mod report;
+pub mod train;
 pub mod world;

@@ -1,7 +1,10 @@
 //! The `humain` command line: one file per subcommand; `main.rs` only dispatches.
 
 pub mod data;
+pub mod demo;
+pub mod eval;
 pub mod gen;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -18,6 +21,13 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// The whole pipeline on embedded defaults: data, teacher, student, evaluation, report.
+    Demo(demo::DemoArgs),
+    /// Train the teacher or the student.
+    #[command(subcommand)]
+    Train(train::TrainCommand),
+    /// Evaluate models (ADE, FDE, AOE and more) on a dataset.
+    Eval(eval::EvalArgs),
     /// Generate a dataset split from the synthetic social-navigation world.
     Gen(gen::GenArgs),
     /// Validate and inspect datasets.
@@ -34,6 +44,9 @@ pub enum BenchCommand {}
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Train(t) => train::run(t),
+        Command::Eval(a) => eval::run(a),
         Command::Gen(a) => gen::run(a),
         Command::Data(d) => data::run(d),
         Command::Bench(b) => match b {},

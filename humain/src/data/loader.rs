@@ -132,8 +132,13 @@ impl Dataset {
         shuffle_seed: Option<u64>,
         prefetch: usize,
     ) -> Batches {
+        self.batches_in_order(epoch_order(self.len(), shuffle_seed), batch_size, prefetch)
+    }
+
+    /// The batches of the samples `order`, in that order (a subset, e.g. a validation
+    /// split, or a shuffled subset for an epoch).
+    pub fn batches_in_order(&self, order: Vec<usize>, batch_size: usize, prefetch: usize) -> Batches {
         let batch_size = batch_size.max(1);
-        let order = epoch_order(self.len(), shuffle_seed);
         let n_batches = order.len().div_ceil(batch_size);
         let (tx, rx) = mpsc::sync_channel(prefetch.max(1));
         let ds = self.clone();

@@ -2,6 +2,7 @@
 //! encoder, the Oracle Teacher and the Sensorimotor Student, and their losses.
 
 pub mod backbone;
+pub mod bundle;
 pub mod config;
 pub mod human_encoder;
 pub mod loss;

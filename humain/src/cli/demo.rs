@@ -1,0 +1,174 @@
+//! `humain demo`: the whole system on embedded defaults. Generates train, test and OOD
+//! data, trains the teacher, distills the student, trains the same student without
+//! distillation, evaluates all of them and constant velocity on test and OOD, prints the
+//! table and writes a Markdown report with figures.
+
+use super::eval::evaluate;
+use super::train::{train_student, train_teacher, Common, StudentArgs, TeacherArgs};
+use crate::eval::run::EvalReport;
+use crate::report::canvas::{Canvas, BLACK, PALETTE, WHITE};
+use crate::world::{self, GenConfig, Split};
+use clap::Args;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// The small version CI runs: tiny models, small data, a few minutes.
+    #[arg(long)]
+    pub quick: bool,
+    /// Where data, models and the report go.
+    #[arg(long, default_value = "humain-demo")]
+    pub out: PathBuf,
+    /// Print {"test": <eval json>, "ood": <eval json>} on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The sizes of one demo run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DemoScale {
+    pub config: &'static str,
+    pub train_samples: usize,
+    pub test_samples: usize,
+    pub ood_samples: usize,
+    pub teacher_epochs: usize,
+    pub student_epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+}
+
+impl DemoScale {
+    pub fn quick() -> DemoScale {
+        DemoScale { config: "tiny", train_samples: 480, test_samples: 160, ood_samples: 160, teacher_epochs: 12, student_epochs: 12, batch_size: 32, lr: 1e-3 }
+    }
+    /// The paper's SCAND training set has about 8.7k windows; this keeps its ratio of test
+    /// to train and scales the counts to what trains in about an hour on two cores.
+    pub fn full() -> DemoScale {
+        DemoScale { config: "base", train_samples: 3000, test_samples: 600, ood_samples: 600, teacher_epochs: 20, student_epochs: 20, batch_size: 32, lr: 3e-4 }
+    }
+}
+
+fn gen_split(dir: &Path, split: Split, samples: usize, seed: u64, image: usize, verbose: bool) -> Result<(), String> {
+    if dir.join("manifest.json").exists() {
+        if verbose {
+            eprintln!("demo: reusing {}", dir.display());
+        }
+        return Ok(());
+    }
+    let mut cfg = GenConfig::for_split(split);
+    cfg.camera.width = image;
+    cfg.camera.height = image;
+    let mut progress = |_: &world::Progress| {};
+    let s = world::generate(&cfg, split, samples, seed, dir, &mut progress)?;
+    if verbose {
+        eprintln!("demo: generated {} {} samples ({} images) in {:.1}s", s.samples, s.split, s.images, s.seconds);
+    }
+    Ok(())
+}
+
+/// A grouped bar chart of ADE per method, one group per split.
+fn ade_chart(reports: &[(&str, &EvalReport)], path: &Path) -> Result<(), String> {
+    let (w, h) = (640u32, 360u32);
+    let mut c = Canvas::new(w, h, WHITE);
+    let names: Vec<&String> = reports[0].1.methods.keys().collect();
+    let max = reports.iter().flat_map(|(_, r)| r.methods.values().map(|m| m.ade.mean)).fold(0.0f64, f64::max).max(1e-6);
+    let (left, bottom, top) = (60i64, 40i64, 40i64);
+    let ph = h as i64 - top - bottom;
+    let group_w = (w as i64 - left - 20) / reports.len() as i64;
+    let bar_w = (group_w - 30) / names.len().max(1) as i64;
+    c.text(left, 10, "ADE (m), lower is better", 2, BLACK);
+    for (g, (split, r)) in reports.iter().enumerate() {
+        let x0 = left + g as i64 * group_w + 15;
+        for (i, n) in names.iter().enumerate() {
+            let v = r.methods.get(*n).map(|m| m.ade.mean).unwrap_or(0.0);
+            let bh = (v / max * ph as f64) as i64;
+            let x = x0 + i as i64 * bar_w;
+            c.fill_rect(x, top + ph - bh, x + bar_w - 4, top + ph, PALETTE[i % PALETTE.len()]);
+            c.text(x, top + ph - bh - 10, &format!("{v:.2}"), 1, BLACK);
+        }
+        c.text(x0 + group_w / 2 - 20, top + ph + 8, split, 1, BLACK);
+    }
+    for (i, n) in names.iter().enumerate() {
+        let y = top + 4 + i as i64 * 12;
+        c.fill_rect(w as i64 - 190, y, w as i64 - 180, y + 8, PALETTE[i % PALETTE.len()]);
+        c.text(w as i64 - 175, y, n, 1, BLACK);
+    }
+    c.save_png(path)
+}
+
+fn markdown_table(r: &EvalReport) -> String {
+    let mut s = String::from("| method | ADE (m) | FDE (m) | AOE (rad) | ADE@1s | ADE@2s | min dist to human (m) | near-miss < 0.5 m |\n|---|---|---|---|---|---|---|---|\n");
+    for (n, m) in &r.methods {
+        let _ = writeln!(
+            s,
+            "| {n} | {:.3} ± {:.3} | {:.3} ± {:.3} | {:.3} ± {:.3} | {:.3} | {:.3} | {:.2} | {:.1}% |",
+            m.ade.mean, m.ade.std, m.fde.mean, m.fde.std, m.aoe.mean, m.aoe.std, m.ade_1s.mean, m.ade_2s.mean, m.min_human_distance.mean, 100.0 * m.near_miss_rate
+        );
+    }
+    s
+}
+
+pub fn run(a: DemoArgs) -> Result<(), String> {
+    let scale = if a.quick { DemoScale::quick() } else { DemoScale::full() };
+    let verbose = true;
+    let start = Instant::now();
+    let config = crate::model::ModelConfig::resolve(scale.config)?;
+    let out = &a.out;
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let data = |s: &str| out.join("data").join(s);
+    gen_split(&data("train"), Split::Train, scale.train_samples, 1, config.image_size, verbose)?;
+    gen_split(&data("test"), Split::Test, scale.test_samples, 2, config.image_size, verbose)?;
+    gen_split(&data("ood"), Split::Ood, scale.ood_samples, 3, config.image_size, verbose)?;
+    let t_data = start.elapsed().as_secs_f64();
+
+    let common = |name: &str, epochs: usize| Common {
+        data: data("train"),
+        out: out.join(format!("{name}.safetensors")),
+        epochs,
+        batch_size: scale.batch_size,
+        lr: scale.lr,
+        seed: 0,
+        resume: false,
+        threads: None,
+    };
+    let teacher_path = out.join("teacher.safetensors");
+    train_teacher(&TeacherArgs { common: common("teacher", scale.teacher_epochs), variant: "full".into(), config: scale.config.into() })?;
+    train_student(&StudentArgs { common: common("student", scale.student_epochs), teacher: Some(teacher_path.clone()), lambda: 1.0, config: None })?;
+    train_student(&StudentArgs { common: common("student-nodistill", scale.student_epochs), teacher: None, lambda: 0.0, config: Some(scale.config.into()) })?;
+    let t_train = start.elapsed().as_secs_f64() - t_data;
+
+    let models: Vec<(String, PathBuf)> = ["teacher", "student", "student-nodistill"].iter().map(|n| (n.to_string(), out.join(format!("{n}.safetensors")))).collect();
+    let test = evaluate(&data("test"), &models, true, scale.batch_size)?;
+    let ood = evaluate(&data("ood"), &models, true, scale.batch_size)?;
+    let total = start.elapsed().as_secs_f64();
+
+    eprint!("\n{}\n{}", test.table(), ood.table());
+    ade_chart(&[("test", &test), ("ood", &ood)], &out.join("ade.png"))?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# HumAIN demo report\n");
+    let _ = writeln!(
+        md,
+        "Scale: `{}` configuration; {} train, {} test and {} OOD samples of the synthetic world at {}x{} px; \
+         teacher {} epochs, students {} epochs, batch {}, peak learning rate {}. \
+         Data {:.0} s, training {:.0} s, total {:.0} s on this machine.\n",
+        scale.config, scale.train_samples, scale.test_samples, scale.ood_samples, config.image_size, config.image_size,
+        scale.teacher_epochs, scale.student_epochs, scale.batch_size, scale.lr, t_data, t_train, total
+    );
+    let _ = writeln!(md, "Reproduce: `humain demo{} --out {}`.\n", if a.quick { " --quick" } else { "" }, out.display());
+    let _ = writeln!(md, "## Test split ({} samples)\n\n{}", test.samples, markdown_table(&test));
+    let _ = writeln!(md, "## OOD split ({} samples)\n\n{}", ood.samples, markdown_table(&ood));
+    let _ = writeln!(md, "![ADE per method](ade.png)\n\n## Training curves\n");
+    for n in ["teacher", "student", "student-nodistill"] {
+        let _ = writeln!(md, "![{n} loss]({n}.loss.png)\n");
+    }
+    let _ = writeln!(md, "The constant-velocity baseline extrapolates the robot's last observed step. \
+        `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0).");
+    std::fs::write(out.join("report.md"), md).map_err(|e| format!("cannot write report: {e}"))?;
+    eprintln!("demo: report in {} ({:.0} s)", out.join("report.md").display(), total);
+    if a.json {
+        println!("{}", serde_json::json!({ "test": test, "ood": ood }));
+    }
+    Ok(())
+}

@@ -1,0 +1,108 @@
+//! Training the Oracle Teacher: trajectory MSE on privileged inputs (plus the humans'
+//! future MSE for the `hum` variant). The frozen backbone's tokens are computed once per
+//! sample and cached, so epochs pay only for the teacher.
+
+use super::batch::{check_dataset, ModelBatch};
+use super::cache::SampleCache;
+use super::fit::Task;
+use crate::data::loader::Batch;
+use crate::data::Dataset;
+use crate::model::backbone::Backbone;
+use crate::model::bundle::{teacher_metadata, TeacherModel};
+use crate::model::loss::{masked_mse, mse};
+use crate::model::{ModelConfig, Teacher, TeacherInput, TeacherOutput, Variant};
+use humain_autograd::Var;
+use humain_nn::Module;
+use humain_tensor::Tensor;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+pub struct TeacherTask {
+    pub model: TeacherModel,
+    pub vis: SampleCache,
+    pub verbose: bool,
+}
+
+/// Backbone tokens of a batch's frames: [B, T, N, Dv].
+pub fn visual_tokens(backbone: &Backbone, b: &ModelBatch, c: &ModelConfig) -> Result<Tensor, String> {
+    let tok = backbone.tokens(&b.frames()).map_err(|e| e.to_string())?;
+    let s = tok.shape().to_vec();
+    tok.reshape(&[b.size, c.t_obs, s[1], s[2]]).map_err(|e| e.to_string())
+}
+
+/// The teacher's inputs for a batch, given its visual tokens.
+pub fn teacher_input(b: &ModelBatch, vis: Tensor) -> TeacherInput {
+    TeacherInput {
+        vis: Var::constant(vis),
+        robot: Var::constant(b.robot.clone()),
+        goal: Var::constant(b.goal.clone()),
+        keypoints: Var::constant(b.keypoints.clone()),
+        pos: Var::constant(b.pos.clone()),
+        facing: Var::constant(b.facing.clone()),
+        present: b.present.clone(),
+    }
+}
+
+/// Runs the teacher (with the backbone) on a batch.
+pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput, String> {
+    let vis = visual_tokens(&m.backbone, b, &m.teacher.config)?;
+    m.teacher.forward(&teacher_input(b, vis)).map_err(|e| e.to_string())
+}
+
+impl TeacherTask {
+    pub fn new(config: &ModelConfig, variant: Variant, seed: u64) -> Result<TeacherTask, String> {
+        let mut init = humain_nn::Init::f32(seed);
+        let teacher = Teacher::new(config, variant, &mut init).map_err(|e| e.to_string())?;
+        let backbone = Backbone::new_default(config, humain_tensor::DType::F32).map_err(|e| e.to_string())?;
+        Ok(TeacherTask { model: TeacherModel { teacher, backbone }, vis: SampleCache::default(), verbose: true })
+    }
+}
+
+impl Task for TeacherTask {
+    fn name(&self) -> String {
+        "teacher".into()
+    }
+    fn module(&self) -> &dyn Module {
+        &self.model
+    }
+    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<(), String> {
+        let c = self.model.teacher.config.clone();
+        check_dataset(ds, &c)?;
+        let start = Instant::now();
+        for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
+            let b = self.convert(&b.map_err(|e| e.to_string())?)?;
+            let v = visual_tokens(&self.model.backbone, &b, &c)?;
+            self.vis.insert_batch(&b, &v).map_err(|e| e.to_string())?;
+        }
+        if self.verbose {
+            eprintln!("teacher: cached backbone tokens of {} samples in {:.1}s", self.vis.len(), start.elapsed().as_secs_f64());
+        }
+        Ok(())
+    }
+    fn loss(&self, b: &ModelBatch) -> Result<(Var, Vec<(&'static str, f64)>), String> {
+        let vis = if self.vis.contains(b) {
+            self.vis.gather(b).map_err(|e| e.to_string())?
+        } else {
+            visual_tokens(&self.model.backbone, b, &self.model.teacher.config)?
+        };
+        let out = self.model.teacher.forward(&teacher_input(b, vis)).map_err(|e| e.to_string())?;
+        let traj = mse(&out.traj, &Var::constant(b.future.clone())).map_err(|e| e.to_string())?;
+        match &out.human_future {
+            Some(h) => {
+                let hum = masked_mse(h, &Var::constant(b.human_future.clone()), &b.human_future_mask).map_err(|e| e.to_string())?;
+                let (lt, lh) = (traj.value().item().unwrap_or(f64::NAN), hum.value().item().unwrap_or(f64::NAN));
+                Ok((traj.add(&hum).map_err(|e| e.to_string())?, vec![("traj", lt), ("hum", lh)]))
+            }
+            None => {
+                let lt = traj.value().item().unwrap_or(f64::NAN);
+                Ok((traj, vec![("traj", lt)]))
+            }
+        }
+    }
+    fn metadata(&self) -> BTreeMap<String, String> {
+        teacher_metadata(&self.model.teacher.config, self.model.teacher.variant)
+    }
+    fn convert(&self, b: &Batch) -> Result<ModelBatch, String> {
+        ModelBatch::from_batch(b, &self.model.teacher.config)
+    }
+}
