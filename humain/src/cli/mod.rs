@@ -8,6 +8,8 @@ pub mod train;
 
 use clap::{Parser, Subcommand};
 
+pub mod bench_gemm;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "humain",
@@ -39,7 +41,10 @@ pub enum Command {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum BenchCommand {}
+pub enum BenchCommand {
+    /// Our f32 GEMM against faer, GFLOP/s per shape and thread count.
+    Gemm(bench_gemm::GemmArgs),
+}
 
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
@@ -49,6 +54,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Eval(a) => eval::run(a),
         Command::Gen(a) => gen::run(a),
         Command::Data(d) => data::run(d),
-        Command::Bench(b) => match b {},
+        Command::Bench(b) => match b {
+            BenchCommand::Gemm(args) => bench_gemm::run(args),
+        },
     }
 }

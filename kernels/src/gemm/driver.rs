@@ -1,0 +1,486 @@
+//! The blocked GEMM driver on raw strided pointers: the BLIS loop nest
+//! (nc, kc, pack B, mc, pack A, jr, ir, microkernel) on one thread, and the split of C into
+//! independent blocks for several threads.
+//!
+//! Shape letters: C is M x N, A is M x K, B is K x N. Here the microkernel's vectors run
+//! along M; the caller has already oriented the problem (see `mod.rs`).
+
+use super::blocking::{cache_sizes, Blocking};
+use super::pack::PackFn;
+use std::cell::RefCell;
+
+/// A microkernel: computes an m x n (<= MR x NR) tile from a packed A panel (first filled
+/// from `a_src`, A itself with unit M stride and K stride `lda`, when `lda != 0`: only for
+/// m == MR) and either a
+/// packed B panel (`ldb == 0`) or B itself (unit K stride, columns `ldb` apart) into C.
+pub type MicroFn = unsafe fn(
+    k: usize,
+    pa: *const f32,
+    a_src: *const f32,
+    lda: usize,
+    pb: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    rs_c: usize,
+    cs_c: usize,
+    m: usize,
+    n: usize,
+    alpha: f32,
+    beta: f32,
+);
+
+/// One ISA path: its microkernel, the packing routines for its MR / NR (A into MR-row
+/// panels, B into NR-column panels) and the block sizes.
+#[derive(Clone, Copy)]
+pub struct Kernel {
+    pub mr: usize,
+    pub nr: usize,
+    pub run: MicroFn,
+    pub pack_a: PackFn,
+    pub pack_b: PackFn,
+    /// Whether `run` packs full A panels itself during its K loop (see `micro_avx512.rs`).
+    pub fuses_a: bool,
+    pub blocking: Blocking,
+}
+
+impl Kernel {
+    pub fn new(mr: usize, nr: usize, run: MicroFn, pack_a: PackFn, pack_b: PackFn) -> Kernel {
+        Kernel {
+            mr,
+            nr,
+            run,
+            pack_a,
+            pack_b,
+            fuses_a: false,
+            blocking: Blocking::new(cache_sizes(), mr, nr),
+        }
+    }
+}
+
+/// A read-only strided operand: element (i, j) at `ptr[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+pub struct Src {
+    pub ptr: *const f32,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+/// The output: element (i, j) at `ptr[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+pub struct Dst {
+    pub ptr: *mut f32,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+// SAFETY: the threaded split hands each task a disjoint block of C (checked injective by the
+// caller) and shared read-only A and B, which the borrow of the caller's slices keeps alive.
+unsafe impl Send for Src {}
+unsafe impl Sync for Src {}
+unsafe impl Send for Dst {}
+unsafe impl Sync for Dst {}
+
+impl Src {
+    /// The same view moved `off` elements on (a batch member).
+    pub(crate) unsafe fn offset(self, off: usize) -> Src {
+        Src {
+            ptr: self.ptr.add(off),
+            ..self
+        }
+    }
+    unsafe fn at(self, i: usize, j: usize) -> Src {
+        Src {
+            ptr: self.ptr.add(i * self.rs + j * self.cs),
+            ..self
+        }
+    }
+}
+impl Dst {
+    /// The same view moved `off` elements on (a batch member).
+    pub(crate) unsafe fn offset(self, off: usize) -> Dst {
+        Dst {
+            ptr: self.ptr.add(off),
+            ..self
+        }
+    }
+    unsafe fn at(self, i: usize, j: usize) -> Dst {
+        Dst {
+            ptr: self.ptr.add(i * self.rs + j * self.cs),
+            ..self
+        }
+    }
+}
+
+/// Packing buffers, 64-byte aligned, reused across calls on the same thread (a 64^3 GEMM
+/// must not pay an allocation).
+struct Buffers {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+thread_local! {
+    static BUFFERS: RefCell<Buffers> = const { RefCell::new(Buffers { a: Vec::new(), b: Vec::new() }) };
+}
+
+/// A 64-byte aligned pointer to at least `len` floats inside `v` (grown if needed).
+fn aligned(v: &mut Vec<f32>, len: usize) -> *mut f32 {
+    if v.len() < len + 16 {
+        v.resize(len + 16, 0.0);
+    }
+    let p = v.as_mut_ptr();
+    let off = p.align_offset(64);
+    // SAFETY: off < 16 floats, and the vec has len + 16 elements.
+    unsafe { p.add(off.min(15)) }
+}
+
+/// C[m x n] = alpha A[m x k] B[k x n] + beta C on this thread. m, n, k > 0.
+///
+/// # Safety
+/// Every element the views address for these sizes must be valid (A, B readable, C
+/// writable) and C must not overlap A or B.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_seq(
+    kern: &Kernel,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    BUFFERS.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut bufs) => gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut bufs),
+        // Only if a caller re-entered on this thread (gemm_seq never does): fresh buffers.
+        Err(_) => {
+            let mut fresh = Buffers {
+                a: Vec::new(),
+                b: Vec::new(),
+            };
+            gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut fresh)
+        }
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_seq_in(
+    kern: &Kernel,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+    bufs: &mut Buffers,
+) {
+    let (mr, nr) = (kern.mr, kern.nr);
+    let kc_max = kern.blocking.kc_for(k);
+    let mc_max = kern.blocking.mc_for(m, mr);
+    let nc_max = kern.blocking.nc;
+    let in_place = read_b_in_place(m, mr, b);
+    let pb = if in_place {
+        std::ptr::null_mut()
+    } else {
+        aligned(&mut bufs.b, kc_max * n.min(nc_max).next_multiple_of(nr))
+    };
+    let pa = aligned(&mut bufs.a, kc_max * m.min(mc_max).next_multiple_of(mr));
+
+    let mut jc = 0;
+    while jc < n {
+        let ncb = nc_max.min(n - jc);
+        let mut pc = 0;
+        while pc < k {
+            let kcb = kc_max.min(k - pc);
+            // The first K block applies the caller's beta; later blocks accumulate.
+            let beta_k = if pc == 0 { beta } else { 1.0 };
+            // B block: kcb x ncb, packed as panels of NR columns (its transpose's rows),
+            // unless the kernel can broadcast straight from B (see `read_b_in_place`).
+            let bb = b.at(pc, jc);
+            if !in_place {
+                (kern.pack_b)(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb);
+            }
+            let mut ic = 0;
+            while ic < m {
+                let mcb = mc_max.min(m - ic);
+                let ab = a.at(ic, pc);
+                // With a unit M stride the kernel packs full A panels itself on the first B
+                // micro-panel's pass (A read once); only a partial last panel is packed here.
+                // Not for long K strides: the kernel walks a panel K step by K step, a new
+                // page each step past 4 KiB, which the prefetchers do not follow (the
+                // separate packing walks A sequentially instead; 64 x 4096 x 576 lost 15%).
+                // And only when K is one block: measured +15% at 48 x 384 x 384, but -10% at
+                // 96 x 384 x 1536 (three K blocks), for a reason not yet understood.
+                let fuse = kern.fuses_a
+                    && ab.rs == 1
+                    && ab.cs != 0
+                    && ab.cs <= MAX_FUSED_A_STRIDE
+                    && kcb == k
+                    && fuse_mode();
+                let pack_from = if fuse { mcb / mr * mr } else { 0 };
+                if pack_from < mcb {
+                    let src = ab.ptr.add(pack_from * ab.rs);
+                    (kern.pack_a)(
+                        src,
+                        mcb - pack_from,
+                        kcb,
+                        ab.rs,
+                        ab.cs,
+                        pa.add(pack_from * kcb),
+                    );
+                }
+                // jr outer, ir inner: one B micro-panel stays in L1 while the A panels of
+                // the block stream past it from L2.
+                let mut jr = 0;
+                while jr < ncb {
+                    let nn = nr.min(ncb - jr);
+                    let (bp, ldb) = if in_place {
+                        (bb.ptr.add(jr * bb.cs), bb.cs)
+                    } else {
+                        (pb.add(jr * kcb) as *const f32, 0)
+                    };
+                    let mut ir = 0;
+                    while ir < mcb {
+                        let mm = mr.min(mcb - ir);
+                        let cc = c.at(ic + ir, jc + jr);
+                        let (a_src, lda) = if jr == 0 && ir < pack_from {
+                            (ab.ptr.add(ir), ab.cs)
+                        } else {
+                            (std::ptr::null(), 0)
+                        };
+                        (kern.run)(
+                            kcb,
+                            pa.add(ir * kcb),
+                            a_src,
+                            lda,
+                            bp,
+                            ldb,
+                            cc.ptr,
+                            cc.rs,
+                            cc.cs,
+                            mm,
+                            nn,
+                            alpha,
+                            beta_k,
+                        );
+                        ir += mr;
+                    }
+                    jr += nr;
+                }
+                ic += mcb;
+            }
+            pc += kcb;
+        }
+        jc += ncb;
+    }
+}
+
+/// Whether the microkernel should broadcast B's values straight from B instead of a packed
+/// copy. Possible when B's K stride is 1 (each column a contiguous run: for row-major
+/// A B = C this is the user's A, see `mod.rs`). Packing B transposes it, about as costly
+/// per element as the FMAs that one element feeds when M is small; it pays only when
+/// many M tiles reuse the packed panel (packed panels also avoid the cache-set conflicts of
+/// NR columns a power-of-two stride apart).
+fn read_b_in_place(m: usize, mr: usize, b: Src) -> bool {
+    let mode = b_mode();
+    b.rs == 1 && b.cs != 0 && (mode == 2 || (mode == 0 && m <= 16 * mr))
+}
+
+/// The longest K stride of A (in elements: 2 KiB) for which the kernel packs A itself.
+const MAX_FUSED_A_STRIDE: usize = 512;
+
+/// Experiment knob HUMAIN_GEMM_FUSE_A=0 turns fused A packing off.
+fn fuse_mode() -> bool {
+    static MODE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *MODE.get_or_init(|| std::env::var("HUMAIN_GEMM_FUSE_A").map_or(true, |v| v != "0"))
+}
+
+/// Experiment knob HUMAIN_GEMM_B=packed|inplace (default: the heuristic).
+fn b_mode() -> u8 {
+    static MODE: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
+    *MODE.get_or_init(|| match std::env::var("HUMAIN_GEMM_B").ok().as_deref() {
+        Some("packed") => 1,
+        Some("inplace") => 2,
+        _ => 0,
+    })
+}
+
+/// Below this many flops per thread, another thread costs more (wake-up, a second packing
+/// of the shared operand) than it saves. About 25 us of one core's work.
+pub const MIN_FLOPS_PER_THREAD: f64 = 4.0e6;
+
+/// Blocks beyond one per thread only when each keeps at least this much work (~0.3 ms).
+#[cfg(feature = "threads")]
+const MIN_FLOPS_PER_BLOCK: f64 = 5.0e7;
+
+/// How many threads a problem of this size deserves, at most `avail`.
+pub fn threads_for(m: usize, n: usize, k: usize, avail: usize) -> usize {
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    ((flops / MIN_FLOPS_PER_THREAD) as usize).clamp(1, avail.max(1))
+}
+
+/// Splits C into a tm x tn grid of blocks (tm * tn = t), each a multiple of the tile.
+/// Among the splits whose largest block is within 5% of the fewest tiles (the critical
+/// path), the one reading the least operand data: each block reads its rows of A and its
+/// columns of B, so the grid reads (tn * M + tm * N) * K elements in all. (64 x 4096 with
+/// 4 blocks: 1 x 4 reads the large B once, 2 x 2 twice.) Returns (tm, tn).
+#[cfg_attr(not(feature = "threads"), allow(dead_code))]
+pub fn grid(m: usize, n: usize, mr: usize, nr: usize, t: usize) -> (usize, usize) {
+    let (mt, nt) = (m.div_ceil(mr), n.div_ceil(nr));
+    let options: Vec<(usize, usize, usize, usize)> = (1..=t)
+        .filter(|&tm| t.is_multiple_of(tm))
+        .map(|tm| (tm, t / tm))
+        .filter(|&(tm, tn)| tm <= mt && tn <= nt)
+        .map(|(tm, tn)| {
+            let tiles = mt.div_ceil(tm) * nt.div_ceil(tn);
+            (tm, tn, tiles, tn * m + tm * n)
+        })
+        .collect();
+    let Some(fewest) = options.iter().map(|o| o.2).min() else {
+        return (1, 1);
+    };
+    options
+        .iter()
+        .filter(|o| o.2 * 100 <= fewest * 105)
+        .min_by_key(|o| o.3)
+        .map_or((1, 1), |o| (o.0, o.1))
+}
+
+/// The same product on `t` threads: C is cut into a grid of blocks, each computed by
+/// [`gemm_seq`] with its own packing (A and B are shared read-only).
+///
+/// # Safety
+/// As [`gemm_seq`], and the elements of C must be pairwise distinct (no aliasing), since
+/// blocks are written concurrently.
+#[cfg(feature = "threads")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_par(
+    kern: &Kernel,
+    t: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    use rayon::prelude::*;
+    // Large products get 2 or 4 blocks per thread, so that when a core is busy with another
+    // process (or just slower) the idle threads steal the rest instead of waiting. Each
+    // block packs its own copy of the shared operand, so small products keep one per thread.
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    let per_thread = if flops >= 4.0 * t as f64 * MIN_FLOPS_PER_BLOCK {
+        4
+    } else if flops >= 2.0 * t as f64 * MIN_FLOPS_PER_BLOCK {
+        2
+    } else {
+        1
+    };
+    let (mut tm, mut tn) = grid(m, n, kern.mr, kern.nr, t * per_thread);
+    if tm * tn <= 1 {
+        (tm, tn) = grid(m, n, kern.mr, kern.nr, t);
+    }
+    if tm * tn <= 1 {
+        return gemm_seq(kern, m, n, k, alpha, a, b, beta, c);
+    }
+    let bm = m.div_ceil(kern.mr).div_ceil(tm) * kern.mr;
+    let bn = n.div_ceil(kern.nr).div_ceil(tn) * kern.nr;
+    (0..tm * tn).into_par_iter().for_each(|task| {
+        let (i0, j0) = ((task / tn) * bm, (task % tn) * bn);
+        if i0 >= m || j0 >= n {
+            return;
+        }
+        let (mm, nn) = (bm.min(m - i0), bn.min(n - j0));
+        // SAFETY: blocks are disjoint index ranges of an injective C.
+        unsafe {
+            gemm_seq(
+                kern,
+                mm,
+                nn,
+                k,
+                alpha,
+                a.at(i0, 0),
+                b.at(0, j0),
+                beta,
+                c.at(i0, j0),
+            )
+        };
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tiny blocks force several nc, kc and mc blocks (and partial ones) on small sizes.
+    #[test]
+    fn many_blocks_match_naive() {
+        use crate::dispatch::{detected, Isa};
+        use crate::gemm::{naive, MatMut, MatRef};
+        // Every path's real kernel and packing, with tiny block sizes.
+        let kernels: Vec<Kernel> = [Isa::Scalar, Isa::Avx2, Isa::Avx512]
+            .into_iter()
+            .filter(|&i| i <= detected())
+            .map(|i| *crate::gemm::kernel(i))
+            .collect();
+        // (101, 77, 53) packs B; (20, 77, 53) with a K-contiguous B reads it in place.
+        for (m, n, k, b_k_contig) in [(101, 77, 53, false), (20, 77, 53, true)] {
+            let a: Vec<f32> = (0..m * k).map(|x| ((x * 7 % 13) as f32) - 6.0).collect();
+            let b: Vec<f32> = (0..k * n).map(|x| ((x * 5 % 11) as f32) - 5.0).collect();
+            let (brs, bcs) = if b_k_contig { (1, k) } else { (n, 1) };
+            let mut want = vec![0.0f32; m * n];
+            naive::gemm(
+                1.0,
+                MatRef::new(&a, m, k, 1, m),
+                MatRef::new(&b, k, n, brs, bcs),
+                0.0,
+                MatMut::new(&mut want, m, n, 1, m),
+            );
+            for kern in &kernels {
+                let mut kern = *kern;
+                kern.blocking = Blocking {
+                    mc: 2 * kern.mr,
+                    kc: 8,
+                    nc: 3 * kern.nr,
+                };
+                let mut c = vec![f32::NAN; m * n];
+                let src_a = Src {
+                    ptr: a.as_ptr(),
+                    rs: 1,
+                    cs: m,
+                };
+                let src_b = Src {
+                    ptr: b.as_ptr(),
+                    rs: brs,
+                    cs: bcs,
+                };
+                let dst = Dst {
+                    ptr: c.as_mut_ptr(),
+                    rs: 1,
+                    cs: m,
+                };
+                unsafe { gemm_seq(&kern, m, n, k, 1.0, src_a, src_b, 0.0, dst) };
+                // Small integers: every path is exact.
+                assert_eq!(c, want, "MR {} NR {} m {m}", kern.mr, kern.nr);
+            }
+        }
+    }
+
+    #[test]
+    fn grid_splits_the_long_side() {
+        assert_eq!(grid(64, 4096, 32, 12, 2), (1, 2));
+        assert_eq!(grid(4096, 64, 32, 12, 2), (2, 1));
+        assert_eq!(
+            grid(1024, 1024, 32, 12, 4).0 * grid(1024, 1024, 32, 12, 4).1,
+            4
+        );
+        assert_eq!(grid(8, 8, 32, 12, 2), (1, 1));
+        // Narrow M, wide N: cut N only, so the wide operand is read once.
+        assert_eq!(grid(64, 4096, 32, 12, 4), (1, 4));
+        assert_eq!(grid(4096, 64, 32, 12, 4), (4, 1));
+    }
+}
