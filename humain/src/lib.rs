@@ -7,6 +7,7 @@ pub mod cli;
 pub mod data;
 pub mod eval;
 pub mod model;
+pub mod plan;
 pub mod report;
 pub mod train;
 pub mod world;

@@ -41,16 +41,41 @@ pub struct DemoScale {
 
 impl DemoScale {
     pub fn quick() -> DemoScale {
-        DemoScale { config: "tiny", train_samples: 480, test_samples: 160, ood_samples: 160, teacher_epochs: 12, student_epochs: 12, batch_size: 32, lr: 1e-3 }
+        DemoScale {
+            config: "tiny",
+            train_samples: 480,
+            test_samples: 160,
+            ood_samples: 160,
+            teacher_epochs: 12,
+            student_epochs: 12,
+            batch_size: 32,
+            lr: 1e-3,
+        }
     }
     /// The paper's SCAND training set has about 8.7k windows; this keeps its ratio of test
     /// to train and scales the counts to what trains in about an hour on two cores.
     pub fn full() -> DemoScale {
-        DemoScale { config: "base", train_samples: 3000, test_samples: 600, ood_samples: 600, teacher_epochs: 20, student_epochs: 20, batch_size: 32, lr: 3e-4 }
+        DemoScale {
+            config: "base",
+            train_samples: 3000,
+            test_samples: 600,
+            ood_samples: 600,
+            teacher_epochs: 20,
+            student_epochs: 20,
+            batch_size: 32,
+            lr: 3e-4,
+        }
     }
 }
 
-fn gen_split(dir: &Path, split: Split, samples: usize, seed: u64, image: usize, verbose: bool) -> Result<(), String> {
+fn gen_split(
+    dir: &Path,
+    split: Split,
+    samples: usize,
+    seed: u64,
+    image: usize,
+    verbose: bool,
+) -> Result<(), String> {
     if dir.join("manifest.json").exists() {
         if verbose {
             eprintln!("demo: reusing {}", dir.display());
@@ -63,7 +88,10 @@ fn gen_split(dir: &Path, split: Split, samples: usize, seed: u64, image: usize, 
     let mut progress = |_: &world::Progress| {};
     let s = world::generate(&cfg, split, samples, seed, dir, &mut progress)?;
     if verbose {
-        eprintln!("demo: generated {} {} samples ({} images) in {:.1}s", s.samples, s.split, s.images, s.seconds);
+        eprintln!(
+            "demo: generated {} {} samples ({} images) in {:.1}s",
+            s.samples, s.split, s.images, s.seconds
+        );
     }
     Ok(())
 }
@@ -73,8 +101,12 @@ fn ade_chart(reports: &[(&str, &EvalReport)], path: &Path) -> Result<(), String>
     let (w, h) = (640u32, 360u32);
     let mut c = Canvas::new(w, h, WHITE);
     let names: Vec<&String> = reports[0].1.methods.keys().collect();
-    let max = reports.iter().flat_map(|(_, r)| r.methods.values().map(|m| m.ade.mean)).fold(0.0f64, f64::max).max(1e-6);
-    let (left, bottom, top) = (60i64, 40i64, 40i64);
+    let max = reports
+        .iter()
+        .flat_map(|(_, r)| r.methods.values().map(|m| m.ade.mean))
+        .fold(0.0f64, f64::max)
+        .max(1e-6);
+    let (left, bottom, top) = (60i64, 40i64, 64i64);
     let ph = h as i64 - top - bottom;
     let group_w = (w as i64 - left - 20) / reports.len() as i64;
     let bar_w = (group_w - 30) / names.len().max(1) as i64;
@@ -85,15 +117,23 @@ fn ade_chart(reports: &[(&str, &EvalReport)], path: &Path) -> Result<(), String>
             let v = r.methods.get(*n).map(|m| m.ade.mean).unwrap_or(0.0);
             let bh = (v / max * ph as f64) as i64;
             let x = x0 + i as i64 * bar_w;
-            c.fill_rect(x, top + ph - bh, x + bar_w - 4, top + ph, PALETTE[i % PALETTE.len()]);
+            c.fill_rect(
+                x,
+                top + ph - bh,
+                x + bar_w - 4,
+                top + ph,
+                PALETTE[i % PALETTE.len()],
+            );
             c.text(x, top + ph - bh - 10, &format!("{v:.2}"), 1, BLACK);
         }
         c.text(x0 + group_w / 2 - 20, top + ph + 8, split, 1, BLACK);
     }
+    // Legend in one row under the title, clear of the bars.
+    let mut x = left;
     for (i, n) in names.iter().enumerate() {
-        let y = top + 4 + i as i64 * 12;
-        c.fill_rect(w as i64 - 190, y, w as i64 - 180, y + 8, PALETTE[i % PALETTE.len()]);
-        c.text(w as i64 - 175, y, n, 1, BLACK);
+        c.fill_rect(x, 32, x + 10, 40, PALETTE[i % PALETTE.len()]);
+        c.text(x + 14, 32, n, 1, BLACK);
+        x += 24 + Canvas::text_width(n, 1);
     }
     c.save_png(path)
 }
@@ -111,16 +151,41 @@ fn markdown_table(r: &EvalReport) -> String {
 }
 
 pub fn run(a: DemoArgs) -> Result<(), String> {
-    let scale = if a.quick { DemoScale::quick() } else { DemoScale::full() };
+    let scale = if a.quick {
+        DemoScale::quick()
+    } else {
+        DemoScale::full()
+    };
     let verbose = true;
     let start = Instant::now();
     let config = crate::model::ModelConfig::resolve(scale.config)?;
     let out = &a.out;
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let data = |s: &str| out.join("data").join(s);
-    gen_split(&data("train"), Split::Train, scale.train_samples, 1, config.image_size, verbose)?;
-    gen_split(&data("test"), Split::Test, scale.test_samples, 2, config.image_size, verbose)?;
-    gen_split(&data("ood"), Split::Ood, scale.ood_samples, 3, config.image_size, verbose)?;
+    gen_split(
+        &data("train"),
+        Split::Train,
+        scale.train_samples,
+        1,
+        config.image_size,
+        verbose,
+    )?;
+    gen_split(
+        &data("test"),
+        Split::Test,
+        scale.test_samples,
+        2,
+        config.image_size,
+        verbose,
+    )?;
+    gen_split(
+        &data("ood"),
+        Split::Ood,
+        scale.ood_samples,
+        3,
+        config.image_size,
+        verbose,
+    )?;
     let t_data = start.elapsed().as_secs_f64();
 
     let common = |name: &str, epochs: usize| Common {
@@ -134,12 +199,29 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         threads: None,
     };
     let teacher_path = out.join("teacher.safetensors");
-    train_teacher(&TeacherArgs { common: common("teacher", scale.teacher_epochs), variant: "full".into(), config: scale.config.into() })?;
-    train_student(&StudentArgs { common: common("student", scale.student_epochs), teacher: Some(teacher_path.clone()), lambda: 1.0, config: None })?;
-    train_student(&StudentArgs { common: common("student-nodistill", scale.student_epochs), teacher: None, lambda: 0.0, config: Some(scale.config.into()) })?;
+    train_teacher(&TeacherArgs {
+        common: common("teacher", scale.teacher_epochs),
+        variant: "full".into(),
+        config: scale.config.into(),
+    })?;
+    train_student(&StudentArgs {
+        common: common("student", scale.student_epochs),
+        teacher: Some(teacher_path.clone()),
+        lambda: 1.0,
+        config: None,
+    })?;
+    train_student(&StudentArgs {
+        common: common("student-nodistill", scale.student_epochs),
+        teacher: None,
+        lambda: 0.0,
+        config: Some(scale.config.into()),
+    })?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
-    let models: Vec<(String, PathBuf)> = ["teacher", "student", "student-nodistill"].iter().map(|n| (n.to_string(), out.join(format!("{n}.safetensors")))).collect();
+    let models: Vec<(String, PathBuf)> = ["teacher", "student", "student-nodistill"]
+        .iter()
+        .map(|n| (n.to_string(), out.join(format!("{n}.safetensors"))))
+        .collect();
     let test = evaluate(&data("test"), &models, true, scale.batch_size)?;
     let ood = evaluate(&data("ood"), &models, true, scale.batch_size)?;
     let total = start.elapsed().as_secs_f64();
@@ -156,9 +238,24 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         scale.config, scale.train_samples, scale.test_samples, scale.ood_samples, config.image_size, config.image_size,
         scale.teacher_epochs, scale.student_epochs, scale.batch_size, scale.lr, t_data, t_train, total
     );
-    let _ = writeln!(md, "Reproduce: `humain demo{} --out {}`.\n", if a.quick { " --quick" } else { "" }, out.display());
-    let _ = writeln!(md, "## Test split ({} samples)\n\n{}", test.samples, markdown_table(&test));
-    let _ = writeln!(md, "## OOD split ({} samples)\n\n{}", ood.samples, markdown_table(&ood));
+    let _ = writeln!(
+        md,
+        "Reproduce: `humain demo{} --out {}`.\n",
+        if a.quick { " --quick" } else { "" },
+        out.display()
+    );
+    let _ = writeln!(
+        md,
+        "## Test split ({} samples)\n\n{}",
+        test.samples,
+        markdown_table(&test)
+    );
+    let _ = writeln!(
+        md,
+        "## OOD split ({} samples)\n\n{}",
+        ood.samples,
+        markdown_table(&ood)
+    );
     let _ = writeln!(md, "![ADE per method](ade.png)\n\n## Training curves\n");
     for n in ["teacher", "student", "student-nodistill"] {
         let _ = writeln!(md, "![{n} loss]({n}.loss.png)\n");
@@ -166,7 +263,11 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     let _ = writeln!(md, "The constant-velocity baseline extrapolates the robot's last observed step. \
         `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0).");
     std::fs::write(out.join("report.md"), md).map_err(|e| format!("cannot write report: {e}"))?;
-    eprintln!("demo: report in {} ({:.0} s)", out.join("report.md").display(), total);
+    eprintln!(
+        "demo: report in {} ({:.0} s)",
+        out.join("report.md").display(),
+        total
+    );
     if a.json {
         println!("{}", serde_json::json!({ "test": test, "ood": ood }));
     }

@@ -27,11 +27,19 @@ pub struct EvalArgs {
 }
 
 fn stem(p: &Path) -> String {
-    p.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string()
+    p.file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("model")
+        .to_string()
 }
 
 /// Scores named models (and the baseline) on one dataset.
-pub fn evaluate(data: &Path, models: &[(String, PathBuf)], baseline: bool, batch_size: usize) -> Result<EvalReport, String> {
+pub fn evaluate(
+    data: &Path,
+    models: &[(String, PathBuf)],
+    baseline: bool,
+    batch_size: usize,
+) -> Result<EvalReport, String> {
     let ds = Dataset::open(data).map_err(|e| e.to_string())?;
     let rate = ds.manifest().rate_hz as f64;
     let mut methods = BTreeMap::new();
@@ -41,16 +49,26 @@ pub fn evaluate(data: &Path, models: &[(String, PathBuf)], baseline: bool, batch
         methods.insert(name.clone(), p.summary(rate));
     }
     if baseline {
-        methods.insert("constant-velocity".to_string(), predict(&Method::ConstantVelocity, &ds, batch_size)?.summary(rate));
+        methods.insert(
+            "constant-velocity".to_string(),
+            predict(&Method::ConstantVelocity, &ds, batch_size)?.summary(rate),
+        );
     }
-    Ok(EvalReport { split: ds.manifest().split.clone(), samples: ds.len(), methods })
+    Ok(EvalReport {
+        split: ds.manifest().split.clone(),
+        samples: ds.len(),
+        methods,
+    })
 }
 
 pub fn run(a: EvalArgs) -> Result<(), String> {
     let models: Vec<(String, PathBuf)> = a.model.iter().map(|p| (stem(p), p.clone())).collect();
     let r = evaluate(&a.data, &models, !a.no_baseline, a.batch_size)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
+        );
     } else {
         print!("{}", r.table());
     }

@@ -4,6 +4,7 @@ pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod gen;
+pub mod infer;
 pub mod train;
 
 use clap::{Parser, Subcommand};
@@ -30,6 +31,8 @@ pub enum Command {
     Train(train::TrainCommand),
     /// Evaluate models (ADE, FDE, AOE and more) on a dataset.
     Eval(eval::EvalArgs),
+    /// Plan with a trained student from six frames and a goal.
+    Infer(infer::InferArgs),
     /// Generate a dataset split from the synthetic social-navigation world.
     Gen(gen::GenArgs),
     /// Validate and inspect datasets.
@@ -52,6 +55,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Demo(a) => demo::run(a),
         Command::Train(t) => train::run(t),
         Command::Eval(a) => eval::run(a),
+        Command::Infer(a) => infer::run(a),
         Command::Gen(a) => gen::run(a),
         Command::Data(d) => data::run(d),
         Command::Bench(b) => match b {

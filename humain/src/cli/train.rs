@@ -93,11 +93,17 @@ fn summary(name: &str, r: &TrainReport) {
     }
 }
 
-pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R, String> {
+pub fn with_threads<R: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> R + Send,
+) -> Result<R, String> {
     match threads {
         None => Ok(f()),
         Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build().map_err(|e| e.to_string())?;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n.max(1))
+                .build()
+                .map_err(|e| e.to_string())?;
             Ok(pool.install(f))
         }
     }
@@ -118,7 +124,9 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
     let teacher = match &a.teacher {
         Some(p) => match load_model(p)? {
             LoadedModel::Teacher(t) => Some(t),
-            LoadedModel::Student(_) => return Err(format!("--teacher {} is a student checkpoint", p.display())),
+            LoadedModel::Student(_) => {
+                return Err(format!("--teacher {} is a student checkpoint", p.display()))
+            }
         },
         None => None,
     };
@@ -135,7 +143,11 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
         (None, None) => return Err("give --teacher FILE (or --config with --lambda 0)".into()),
     };
     let mut task = StudentTask::new(&config, teacher, a.lambda, a.common.seed)?;
-    let name = if a.lambda == 0.0 { "student-nodistill" } else { "student" };
+    let name = if a.lambda == 0.0 {
+        "student-nodistill"
+    } else {
+        "student"
+    };
     let r = fit(&mut task, &ds, &a.common.options())?;
     summary(name, &r);
     Ok(r)
@@ -143,7 +155,11 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
 
 pub fn run(cmd: TrainCommand) -> Result<(), String> {
     match cmd {
-        TrainCommand::Teacher(a) => with_threads(a.common.threads, || train_teacher(&a))?.map(|_| ()),
-        TrainCommand::Student(a) => with_threads(a.common.threads, || train_student(&a))?.map(|_| ()),
+        TrainCommand::Teacher(a) => {
+            with_threads(a.common.threads, || train_teacher(&a))?.map(|_| ())
+        }
+        TrainCommand::Student(a) => {
+            with_threads(a.common.threads, || train_student(&a))?.map(|_| ())
+        }
     }
 }

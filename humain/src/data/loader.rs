@@ -137,7 +137,12 @@ impl Dataset {
 
     /// The batches of the samples `order`, in that order (a subset, e.g. a validation
     /// split, or a shuffled subset for an epoch).
-    pub fn batches_in_order(&self, order: Vec<usize>, batch_size: usize, prefetch: usize) -> Batches {
+    pub fn batches_in_order(
+        &self,
+        order: Vec<usize>,
+        batch_size: usize,
+        prefetch: usize,
+    ) -> Batches {
         let batch_size = batch_size.max(1);
         let n_batches = order.len().div_ceil(batch_size);
         let (tx, rx) = mpsc::sync_channel(prefetch.max(1));

@@ -28,10 +28,15 @@ impl Predictions {
     fn push_batch(&mut self, b: &ModelBatch, pred: &[f64]) {
         let p = b.future.shape()[1];
         let m = b.human_future.shape()[1];
-        let (truth, hf, hm) = (b.future.to_vec_f64(), b.human_future.to_vec_f64(), b.human_future_mask.to_vec_f64());
+        let (truth, hf, hm) = (
+            b.future.to_vec_f64(),
+            b.human_future.to_vec_f64(),
+            b.human_future_mask.to_vec_f64(),
+        );
         for i in 0..b.size {
             self.pred.push(points(&pred[i * 2 * p..(i + 1) * 2 * p], p));
-            self.truth.push(points(&truth[i * 2 * p..(i + 1) * 2 * p], p));
+            self.truth
+                .push(points(&truth[i * 2 * p..(i + 1) * 2 * p], p));
             let humans = (0..m)
                 .map(|h| {
                     (0..p)
@@ -47,7 +52,11 @@ impl Predictions {
     }
     pub fn summary(&self, rate_hz: f64) -> MetricSummary {
         let s: Vec<Scored> = (0..self.pred.len())
-            .map(|i| Scored { pred: &self.pred[i], truth: &self.truth[i], humans: &self.humans[i] })
+            .map(|i| Scored {
+                pred: &self.pred[i],
+                truth: &self.truth[i],
+                humans: &self.humans[i],
+            })
             .collect();
         summarise(&s, rate_hz)
     }
@@ -82,22 +91,33 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
         let b = b.map_err(|e| e.to_string())?;
         let mb = ModelBatch::from_batch(&b, &cfg)?;
         let pred: Vec<f64> = match method {
-            Method::Model(LoadedModel::Teacher(t)) => no_grad(|| run_teacher(t, &mb))?.traj.value().to_vec_f64(),
-            Method::Model(LoadedModel::Student(s)) => no_grad(|| s.forward(&Var::constant(mb.images.clone()), &Var::constant(mb.goal.clone())))
-                .map_err(|e| e.to_string())?
-                .traj
-                .value()
-                .to_vec_f64(),
+            Method::Model(LoadedModel::Teacher(t)) => {
+                no_grad(|| run_teacher(t, &mb))?.traj.value().to_vec_f64()
+            }
+            Method::Model(LoadedModel::Student(s)) => no_grad(|| {
+                s.forward(
+                    &Var::constant(mb.images.clone()),
+                    &Var::constant(mb.goal.clone()),
+                )
+            })
+            .map_err(|e| e.to_string())?
+            .traj
+            .value()
+            .to_vec_f64(),
             Method::ConstantVelocity => {
                 let h = mb.robot.to_vec_f64();
                 let t = cfg.t_obs;
                 (0..mb.size)
                     .flat_map(|i| {
-                        let hist: Vec<[f64; 4]> = (0..t).map(|k| {
-                            let o = (i * t + k) * 4;
-                            [h[o], h[o + 1], h[o + 2], h[o + 3]]
-                        }).collect();
-                        constant_velocity(&hist, cfg.t_pred).into_iter().flat_map(|p| p.into_iter())
+                        let hist: Vec<[f64; 4]> = (0..t)
+                            .map(|k| {
+                                let o = (i * t + k) * 4;
+                                [h[o], h[o + 1], h[o + 2], h[o + 3]]
+                            })
+                            .collect();
+                        constant_velocity(&hist, cfg.t_pred)
+                            .into_iter()
+                            .flat_map(|p| p.into_iter())
                     })
                     .collect()
             }
@@ -119,11 +139,21 @@ impl EvalReport {
     /// A fixed-width table, one method a row.
     pub fn table(&self) -> String {
         let mut s = format!("split {} ({} samples)\n", self.split, self.samples);
-        s.push_str(&format!("{:<20} {:>15} {:>15} {:>15} {:>9}\n", "method", "ADE (m)", "FDE (m)", "AOE (rad)", "near-miss"));
+        s.push_str(&format!(
+            "{:<20} {:>15} {:>15} {:>15} {:>9}\n",
+            "method", "ADE (m)", "FDE (m)", "AOE (rad)", "near-miss"
+        ));
         for (name, m) in &self.methods {
             s.push_str(&format!(
                 "{:<20} {:>7.3} ± {:<5.3} {:>7.3} ± {:<5.3} {:>7.3} ± {:<5.3} {:>8.1}%\n",
-                name, m.ade.mean, m.ade.std, m.fde.mean, m.fde.std, m.aoe.mean, m.aoe.std, 100.0 * m.near_miss_rate
+                name,
+                m.ade.mean,
+                m.ade.std,
+                m.fde.mean,
+                m.fde.std,
+                m.aoe.mean,
+                m.aoe.std,
+                100.0 * m.near_miss_rate
             ));
         }
         s

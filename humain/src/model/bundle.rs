@@ -42,8 +42,18 @@ impl LoadedModel {
 pub fn teacher_metadata(c: &ModelConfig, variant: Variant) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     m.insert("model".into(), "teacher".into());
-    m.insert("variant".into(), serde_json::to_value(variant).unwrap().as_str().unwrap_or("full").to_string());
-    m.insert("config".into(), serde_json::to_string(c).expect("config serialises"));
+    m.insert(
+        "variant".into(),
+        serde_json::to_value(variant)
+            .unwrap()
+            .as_str()
+            .unwrap_or("full")
+            .to_string(),
+    );
+    m.insert(
+        "config".into(),
+        serde_json::to_string(c).expect("config serialises"),
+    );
     m
 }
 
@@ -51,22 +61,37 @@ pub fn student_metadata(c: &ModelConfig, lambda: f64) -> BTreeMap<String, String
     let mut m = BTreeMap::new();
     m.insert("model".into(), "student".into());
     m.insert("lambda".into(), lambda.to_string());
-    m.insert("config".into(), serde_json::to_string(c).expect("config serialises"));
+    m.insert(
+        "config".into(),
+        serde_json::to_string(c).expect("config serialises"),
+    );
     m
 }
 
 /// Reads a checkpoint and rebuilds its model from the metadata, loading every tensor
 /// strictly (any missing, unexpected or mis-shaped tensor is reported).
 pub fn load_model(path: &Path) -> Result<LoadedModel, String> {
-    let ck = Checkpoint::load(path).map_err(|e| format!("cannot read model {}: {e}", path.display()))?;
-    let meta = |k: &str| ck.metadata.get(k).cloned().ok_or_else(|| format!("{} is not a humain model checkpoint (no '{k}' in its metadata)", path.display()));
-    let config: ModelConfig = serde_json::from_str(&meta("config")?).map_err(|e| format!("{}: bad config metadata: {e}", path.display()))?;
+    let ck =
+        Checkpoint::load(path).map_err(|e| format!("cannot read model {}: {e}", path.display()))?;
+    let meta = |k: &str| {
+        ck.metadata.get(k).cloned().ok_or_else(|| {
+            format!(
+                "{} is not a humain model checkpoint (no '{k}' in its metadata)",
+                path.display()
+            )
+        })
+    };
+    let config: ModelConfig = serde_json::from_str(&meta("config")?)
+        .map_err(|e| format!("{}: bad config metadata: {e}", path.display()))?;
     let mut init = Init::new(0, DType::F32);
     let err = |e: humain_tensor::Error| format!("{}: {e}", path.display());
     let model = match meta("model")?.as_str() {
         "teacher" => {
             let variant = Variant::parse(&meta("variant")?)?;
-            let m = TeacherModel { teacher: Teacher::new(&config, variant, &mut init).map_err(err)?, backbone: Backbone::new_default(&config, DType::F32).map_err(err)? };
+            let m = TeacherModel {
+                teacher: Teacher::new(&config, variant, &mut init).map_err(err)?,
+                backbone: Backbone::new_default(&config, DType::F32).map_err(err)?,
+            };
             ck.load_into(&m, LoadOptions::default()).map_err(err)?;
             LoadedModel::Teacher(m)
         }

@@ -54,10 +54,16 @@ pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<(), String> {
         bad.push(format!("T_pred {} (model {})", m.t_pred, c.t_pred));
     }
     if m.max_humans != c.max_humans {
-        bad.push(format!("max humans {} (model {})", m.max_humans, c.max_humans));
+        bad.push(format!(
+            "max humans {} (model {})",
+            m.max_humans, c.max_humans
+        ));
     }
     if m.image.width != c.image_size || m.image.height != c.image_size {
-        bad.push(format!("images {}x{} (model {}x{})", m.image.width, m.image.height, c.image_size, c.image_size));
+        bad.push(format!(
+            "images {}x{} (model {}x{})",
+            m.image.width, m.image.height, c.image_size, c.image_size
+        ));
     }
     if m.keypoints.len() != 30 {
         bad.push(format!("{} keypoints (model 30)", m.keypoints.len()));
@@ -96,7 +102,9 @@ impl ModelBatch {
     /// The frames flattened for a per-frame network: [B T, 3, H, W].
     pub fn frames(&self) -> Tensor {
         let s = self.images.shape();
-        self.images.reshape(&[s[0] * s[1], s[2], s[3], s[4]]).expect("contiguous")
+        self.images
+            .reshape(&[s[0] * s[1], s[2], s[3], s[4]])
+            .expect("contiguous")
     }
 }
 

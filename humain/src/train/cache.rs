@@ -36,7 +36,11 @@ impl SampleCache {
         let rows: Vec<&Tensor> = b
             .indices
             .iter()
-            .map(|i| self.map.get(i).ok_or_else(|| Error::other("cache", format!("sample {i} was never cached"))))
+            .map(|i| {
+                self.map
+                    .get(i)
+                    .ok_or_else(|| Error::other("cache", format!("sample {i} was never cached")))
+            })
             .collect::<Result<_>>()?;
         Tensor::stack(&rows, 0)
     }

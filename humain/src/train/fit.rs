@@ -13,7 +13,10 @@ use super::batch::ModelBatch;
 use crate::data::Dataset;
 use crate::report::plot::{LineChart, Series};
 use humain_autograd::Var;
-use humain_nn::{clip_grad_norm, save_checkpoint, AdamW, AdamWConfig, Checkpoint, LoadOptions, LrSchedule, Module, ModuleExt, Optimizer, SaveOptions};
+use humain_nn::{
+    clip_grad_norm, save_checkpoint, AdamW, AdamWConfig, Checkpoint, LoadOptions, LrSchedule,
+    Module, ModuleExt, Optimizer, SaveOptions,
+};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -25,7 +28,8 @@ pub trait Task {
     fn name(&self) -> String;
     fn module(&self) -> &dyn Module;
     /// One-time work over the samples the loop will use (frozen caches).
-    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<(), String>;
+    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize)
+        -> Result<(), String>;
     /// The loss of a batch, and named parts of it for the log.
     fn loss(&self, b: &ModelBatch) -> Result<(Var, Vec<(&'static str, f64)>), String>;
     /// Written into every checkpoint's metadata (the config, the variant, ...).
@@ -116,7 +120,12 @@ fn fmt_secs(s: f64) -> String {
 }
 
 /// Mean loss over a set of samples, without a graph and with dropout off.
-pub fn evaluate_loss(task: &dyn Task, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<f64, String> {
+pub fn evaluate_loss(
+    task: &dyn Task,
+    ds: &Dataset,
+    indices: &[usize],
+    batch_size: usize,
+) -> Result<f64, String> {
     if indices.is_empty() {
         return Ok(f64::NAN);
     }
@@ -126,7 +135,11 @@ pub fn evaluate_loss(task: &dyn Task, ds: &Dataset, indices: &[usize], batch_siz
     let mut n = 0usize;
     for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
         let b = task.convert(&b.map_err(|e| e.to_string())?)?;
-        let l = humain_autograd::no_grad(|| task.loss(&b))?.0.value().item().map_err(|e| e.to_string())?;
+        let l = humain_autograd::no_grad(|| task.loss(&b))?
+            .0
+            .value()
+            .item()
+            .map_err(|e| e.to_string())?;
         sum += l * b.size as f64;
         n += b.size;
     }
@@ -137,7 +150,10 @@ pub fn evaluate_loss(task: &dyn Task, ds: &Dataset, indices: &[usize], batch_siz
 fn write_log(path: &Path, rows: &[EpochLog]) -> Result<(), String> {
     let mut s = String::from("epoch,step,train_loss,val_loss,lr,seconds\n");
     for r in rows {
-        s.push_str(&format!("{},{},{:.6e},{:.6e},{:.6e},{:.2}\n", r.epoch, r.step, r.train_loss, r.val_loss, r.lr, r.seconds));
+        s.push_str(&format!(
+            "{},{},{:.6e},{:.6e},{:.6e},{:.2}\n",
+            r.epoch, r.step, r.train_loss, r.val_loss, r.lr, r.seconds
+        ));
     }
     std::fs::write(path, s).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
@@ -148,8 +164,17 @@ fn plot_log(path: &Path, title: &str, rows: &[EpochLog]) -> Result<(), String> {
         x_label: "epoch".into(),
         y_label: "loss".into(),
         series: vec![
-            Series { name: "train".into(), points: rows.iter().map(|r| (r.epoch as f64, r.train_loss)).collect() },
-            Series { name: "validation".into(), points: rows.iter().map(|r| (r.epoch as f64, r.val_loss)).collect() },
+            Series {
+                name: "train".into(),
+                points: rows
+                    .iter()
+                    .map(|r| (r.epoch as f64, r.train_loss))
+                    .collect(),
+            },
+            Series {
+                name: "validation".into(),
+                points: rows.iter().map(|r| (r.epoch as f64, r.val_loss)).collect(),
+            },
         ],
         log_y: true,
     };
@@ -158,7 +183,9 @@ fn plot_log(path: &Path, title: &str, rows: &[EpochLog]) -> Result<(), String> {
 
 /// Parses the loss log back (for --resume).
 fn read_log(path: &Path) -> Vec<EpochLog> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Vec::new() };
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
     text.lines()
         .skip(1)
         .filter_map(|l| {
@@ -181,11 +208,15 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
         return Err("epochs and batch size must be at least 1".into());
     }
     if let Some(dir) = opts.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     }
     let (train_idx, val_idx) = split_indices(ds.len(), opts.val_fraction, opts.seed);
     if train_idx.is_empty() {
-        return Err(format!("dataset {} has no samples to train on", ds.dir().display()));
+        return Err(format!(
+            "dataset {} has no samples to train on",
+            ds.dir().display()
+        ));
     }
     let name = task.name();
     let mut all: Vec<usize> = train_idx.clone();
@@ -202,25 +233,50 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
     };
     let params = task.module().trainable_parameters();
     let param_vars: Vec<Var> = params.iter().map(|(_, v)| v.clone()).collect();
-    let mut opt = AdamW::new(params, AdamWConfig { lr: opts.lr, weight_decay: opts.weight_decay, ..Default::default() })
-        .no_decay(|n, v| v.rank() <= 1 || n.ends_with("embed") || n.contains("token"));
+    let mut opt = AdamW::new(
+        params,
+        AdamWConfig {
+            lr: opts.lr,
+            weight_decay: opts.weight_decay,
+            ..Default::default()
+        },
+    )
+    .no_decay(|n, v| v.rank() <= 1 || n.ends_with("embed") || n.contains("token"));
 
-    let (last_path, log_path, png_path) = (sibling(&opts.out, "last.safetensors"), sibling(&opts.out, "log.csv"), sibling(&opts.out, "loss.png"));
+    let (last_path, log_path, png_path) = (
+        sibling(&opts.out, "last.safetensors"),
+        sibling(&opts.out, "log.csv"),
+        sibling(&opts.out, "loss.png"),
+    );
     let mut logs: Vec<EpochLog> = Vec::new();
     let mut start_epoch = 0;
     let mut step: u64 = 0;
     let mut best_val = f64::INFINITY;
     if opts.resume {
-        let ck = Checkpoint::load(&last_path).map_err(|e| format!("--resume: cannot read {}: {e}", last_path.display()))?;
-        ck.load_into(task.module(), LoadOptions::default()).map_err(|e| format!("--resume: {}: {e}", last_path.display()))?;
-        ck.restore_optimizer(&mut opt).map_err(|e| format!("--resume: {}: {e}", last_path.display()))?;
-        let get = |k: &str| ck.metadata.get(k).cloned().ok_or_else(|| format!("--resume: {} lacks '{k}'", last_path.display()));
+        let ck = Checkpoint::load(&last_path)
+            .map_err(|e| format!("--resume: cannot read {}: {e}", last_path.display()))?;
+        ck.load_into(task.module(), LoadOptions::default())
+            .map_err(|e| format!("--resume: {}: {e}", last_path.display()))?;
+        ck.restore_optimizer(&mut opt)
+            .map_err(|e| format!("--resume: {}: {e}", last_path.display()))?;
+        let get = |k: &str| {
+            ck.metadata
+                .get(k)
+                .cloned()
+                .ok_or_else(|| format!("--resume: {} lacks '{k}'", last_path.display()))
+        };
         start_epoch = get("epoch")?.parse::<usize>().map_err(|e| e.to_string())?;
         step = get("step")?.parse::<u64>().map_err(|e| e.to_string())?;
         best_val = get("best_val")?.parse::<f64>().unwrap_or(f64::INFINITY);
-        logs = read_log(&log_path).into_iter().filter(|r| r.epoch <= start_epoch).collect();
+        logs = read_log(&log_path)
+            .into_iter()
+            .filter(|r| r.epoch <= start_epoch)
+            .collect();
         if opts.verbose {
-            eprintln!("{name}: resumed from {} after epoch {start_epoch} (step {step})", last_path.display());
+            eprintln!(
+                "{name}: resumed from {} after epoch {start_epoch} (step {step})",
+                last_path.display()
+            );
         }
     }
 
@@ -238,7 +294,8 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
             let (loss, _parts) = task.loss(&b)?;
             let l = loss.value().item().map_err(|e| e.to_string())?;
             let mut grads = loss.backward().map_err(|e| e.to_string())?;
-            let norm = clip_grad_norm(&mut grads, &param_vars, opts.clip_norm).map_err(|e| e.to_string())?;
+            let norm = clip_grad_norm(&mut grads, &param_vars, opts.clip_norm)
+                .map_err(|e| e.to_string())?;
             if !l.is_finite() || !norm.is_finite() {
                 return Err(format!(
                     "{name}: the loss became {} at epoch {epoch}, step {step} (gradient norm {norm}); stopped. \
@@ -253,7 +310,9 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
             sum += l * b.size as f64;
             count += b.size;
             seen += b.size;
-            if opts.verbose && (last_print.elapsed().as_secs_f64() > 2.0 || i as u64 + 1 == steps_per_epoch) {
+            if opts.verbose
+                && (last_print.elapsed().as_secs_f64() > 2.0 || i as u64 + 1 == steps_per_epoch)
+            {
                 let rate = seen as f64 / started.elapsed().as_secs_f64().max(1e-9);
                 let left = (total - step) as f64 * opts.batch_size as f64 / rate.max(1e-9);
                 eprintln!(
@@ -269,8 +328,19 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
             }
         }
         let train_loss = sum / count.max(1) as f64;
-        let val_loss = if val_idx.is_empty() { train_loss } else { evaluate_loss(task, ds, &val_idx, opts.batch_size)? };
-        logs.push(EpochLog { epoch, step, train_loss, val_loss, lr: opt.lr(), seconds: t_epoch.elapsed().as_secs_f64() });
+        let val_loss = if val_idx.is_empty() {
+            train_loss
+        } else {
+            evaluate_loss(task, ds, &val_idx, opts.batch_size)?
+        };
+        logs.push(EpochLog {
+            epoch,
+            step,
+            train_loss,
+            val_loss,
+            lr: opt.lr(),
+            seconds: t_epoch.elapsed().as_secs_f64(),
+        });
         let mut meta = task.metadata();
         meta.insert("epoch".into(), epoch.to_string());
         meta.insert("step".into(), step.to_string());
@@ -281,15 +351,33 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
         meta.insert("best_val".into(), best_val.to_string());
         meta.insert("val_loss".into(), val_loss.to_string());
         if improved {
-            save_checkpoint(&opts.out, task.module(), &SaveOptions { metadata: meta.clone(), ..Default::default() })
-                .map_err(|e| format!("cannot save {}: {e}", opts.out.display()))?;
+            save_checkpoint(
+                &opts.out,
+                task.module(),
+                &SaveOptions {
+                    metadata: meta.clone(),
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| format!("cannot save {}: {e}", opts.out.display()))?;
         }
-        save_checkpoint(&last_path, task.module(), &SaveOptions { metadata: meta, optimizer: Some(&opt), ..Default::default() })
-            .map_err(|e| format!("cannot save {}: {e}", last_path.display()))?;
+        save_checkpoint(
+            &last_path,
+            task.module(),
+            &SaveOptions {
+                metadata: meta,
+                optimizer: Some(&opt),
+                ..Default::default()
+            },
+        )
+        .map_err(|e| format!("cannot save {}: {e}", last_path.display()))?;
         write_log(&log_path, &logs)?;
         plot_log(&png_path, &format!("{name} loss"), &logs)?;
         if opts.verbose {
-            eprintln!("{name} epoch {epoch}: train {train_loss:.4}, validation {val_loss:.4}{}", if improved { " (best, saved)" } else { "" });
+            eprintln!(
+                "{name} epoch {epoch}: train {train_loss:.4}, validation {val_loss:.4}{}",
+                if improved { " (best, saved)" } else { "" }
+            );
         }
         let _ = std::io::stderr().flush();
     }

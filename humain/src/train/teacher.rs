@@ -24,10 +24,15 @@ pub struct TeacherTask {
 }
 
 /// Backbone tokens of a batch's frames: [B, T, N, Dv].
-pub fn visual_tokens(backbone: &Backbone, b: &ModelBatch, c: &ModelConfig) -> Result<Tensor, String> {
+pub fn visual_tokens(
+    backbone: &Backbone,
+    b: &ModelBatch,
+    c: &ModelConfig,
+) -> Result<Tensor, String> {
     let tok = backbone.tokens(&b.frames()).map_err(|e| e.to_string())?;
     let s = tok.shape().to_vec();
-    tok.reshape(&[b.size, c.t_obs, s[1], s[2]]).map_err(|e| e.to_string())
+    tok.reshape(&[b.size, c.t_obs, s[1], s[2]])
+        .map_err(|e| e.to_string())
 }
 
 /// The teacher's inputs for a batch, given its visual tokens.
@@ -46,15 +51,22 @@ pub fn teacher_input(b: &ModelBatch, vis: Tensor) -> TeacherInput {
 /// Runs the teacher (with the backbone) on a batch.
 pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput, String> {
     let vis = visual_tokens(&m.backbone, b, &m.teacher.config)?;
-    m.teacher.forward(&teacher_input(b, vis)).map_err(|e| e.to_string())
+    m.teacher
+        .forward(&teacher_input(b, vis))
+        .map_err(|e| e.to_string())
 }
 
 impl TeacherTask {
     pub fn new(config: &ModelConfig, variant: Variant, seed: u64) -> Result<TeacherTask, String> {
         let mut init = humain_nn::Init::f32(seed);
         let teacher = Teacher::new(config, variant, &mut init).map_err(|e| e.to_string())?;
-        let backbone = Backbone::new_default(config, humain_tensor::DType::F32).map_err(|e| e.to_string())?;
-        Ok(TeacherTask { model: TeacherModel { teacher, backbone }, vis: SampleCache::default(), verbose: true })
+        let backbone =
+            Backbone::new_default(config, humain_tensor::DType::F32).map_err(|e| e.to_string())?;
+        Ok(TeacherTask {
+            model: TeacherModel { teacher, backbone },
+            vis: SampleCache::default(),
+            verbose: true,
+        })
     }
 }
 
@@ -65,7 +77,12 @@ impl Task for TeacherTask {
     fn module(&self) -> &dyn Module {
         &self.model
     }
-    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<(), String> {
+    fn prepare(
+        &mut self,
+        ds: &Dataset,
+        indices: &[usize],
+        batch_size: usize,
+    ) -> Result<(), String> {
         let c = self.model.teacher.config.clone();
         check_dataset(ds, &c)?;
         let start = Instant::now();
@@ -75,7 +92,11 @@ impl Task for TeacherTask {
             self.vis.insert_batch(&b, &v).map_err(|e| e.to_string())?;
         }
         if self.verbose {
-            eprintln!("teacher: cached backbone tokens of {} samples in {:.1}s", self.vis.len(), start.elapsed().as_secs_f64());
+            eprintln!(
+                "teacher: cached backbone tokens of {} samples in {:.1}s",
+                self.vis.len(),
+                start.elapsed().as_secs_f64()
+            );
         }
         Ok(())
     }
@@ -85,13 +106,28 @@ impl Task for TeacherTask {
         } else {
             visual_tokens(&self.model.backbone, b, &self.model.teacher.config)?
         };
-        let out = self.model.teacher.forward(&teacher_input(b, vis)).map_err(|e| e.to_string())?;
+        let out = self
+            .model
+            .teacher
+            .forward(&teacher_input(b, vis))
+            .map_err(|e| e.to_string())?;
         let traj = mse(&out.traj, &Var::constant(b.future.clone())).map_err(|e| e.to_string())?;
         match &out.human_future {
             Some(h) => {
-                let hum = masked_mse(h, &Var::constant(b.human_future.clone()), &b.human_future_mask).map_err(|e| e.to_string())?;
-                let (lt, lh) = (traj.value().item().unwrap_or(f64::NAN), hum.value().item().unwrap_or(f64::NAN));
-                Ok((traj.add(&hum).map_err(|e| e.to_string())?, vec![("traj", lt), ("hum", lh)]))
+                let hum = masked_mse(
+                    h,
+                    &Var::constant(b.human_future.clone()),
+                    &b.human_future_mask,
+                )
+                .map_err(|e| e.to_string())?;
+                let (lt, lh) = (
+                    traj.value().item().unwrap_or(f64::NAN),
+                    hum.value().item().unwrap_or(f64::NAN),
+                );
+                Ok((
+                    traj.add(&hum).map_err(|e| e.to_string())?,
+                    vec![("traj", lt), ("hum", lh)],
+                ))
             }
             None => {
                 let lt = traj.value().item().unwrap_or(f64::NAN);
