@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 /// A small, quick configuration: short episodes and 48x48 images.
 fn tiny() -> GenConfig {
     let mut c = GenConfig::default();
-    c.episode_seconds = 12.0;
+    c.episode_seconds = 14.0;
+    c.goal_distance_m = 6.0;
     c.camera.width = 48;
     c.camera.height = 48;
     c.crowd.max_people = 14;
@@ -106,17 +107,15 @@ fn projected_pelvis_falls_on_pixels_of_that_human() {
                 {
                     continue;
                 }
-                let i = v as usize * frame.width + u as usize;
                 checked += 1;
-                if frame.ids[i] == k as u16 + 1 {
+                let (id, depth) = (frame.id_at(u, v).unwrap(), frame.depth_at(u, v).unwrap());
+                if id == k as u16 + 1 {
                     matched += 1;
                 } else {
                     // Only something nearer may cover the pelvis (occlusion), never something behind.
                     assert!(
-                        frame.depth[i] < z,
-                        "seed {seed} frame {f} human {k}: pelvis pixel shows id {} at depth {} behind the pelvis ({z})",
-                        frame.ids[i],
-                        frame.depth[i]
+                        depth < z,
+                        "seed {seed} frame {f} human {k}: pelvis ray shows id {id} at depth {depth} behind the pelvis ({z})"
                     );
                 }
             }
@@ -176,22 +175,22 @@ fn a_lone_person_is_drawn_where_the_labels_say() {
         }],
     );
     let (u, v, _) = cam.project(pose.kp[skeleton::kp::PELVIS]).unwrap();
-    let i = v as usize * frame.width + u as usize;
-    assert_eq!(frame.ids[i], 1);
-    // The pixel has the trousers' or shirt's hue (shaded), not the ground's.
+    assert_eq!(frame.id_at(u, v), Some(1));
+    // Mid-torso shows the shirt's hue (shaded), not the ground's.
+    let mid = (pose.kp[skeleton::kp::PELVIS] + pose.kp[skeleton::kp::CHEST]) * 0.5;
+    let (mu, mv, _) = cam.project(mid).unwrap();
+    let i = mv as usize * frame.width + mu as usize;
     let px = &frame.rgb[i * 3..i * 3 + 3];
-    let close = |c: [f32; 3]| {
-        (0..3).all(|ch| (px[ch] as f32 - c[ch] * (px[0] as f32 + 1.0) / (c[0] + 1.0)).abs() < 40.0)
-    };
-    assert!(
-        close(outfit.trousers) || close(outfit.shirt),
-        "pelvis pixel {px:?}"
-    );
+    let shirt = outfit.shirt;
+    let ratio = |a: f32, b: f32| (a + 8.0) / (b + 8.0);
+    let same_hue = (0..3)
+        .all(|ch| (ratio(px[ch] as f32, px[0] as f32) - ratio(shirt[ch], shirt[0])).abs() < 0.35);
+    assert!(same_hue, "mid-torso pixel {px:?}, shirt {shirt:?}");
     // The head is drawn above the pelvis; with the person facing the camera, the face shows.
     let (hu, hv, _) = cam.project(pose.kp[skeleton::kp::NOSE]).unwrap();
     assert!(hv < v);
-    assert_eq!(frame.ids[hv as usize * frame.width + hu as usize], 1);
-    let ids_count = frame.ids.iter().filter(|&&x| x == 1).count();
+    assert_eq!(frame.id_at(hu, hv), Some(1));
+    let ids_count = frame.ids.iter().filter(|&&x| x == 1).count() / (frame.ss * frame.ss);
     assert!(ids_count > 20, "person covers {ids_count} pixels");
 }
 
@@ -205,7 +204,7 @@ fn head_errors(cfg: &GenConfig) -> (f32, f32, f32) {
     let mut rng = Rng::new(11);
     let layout = Layout::build(world::LayoutKind::Plaza, &cfg.layout, &mut rng);
     let people = pedestrians::spawn(&layout, cfg, &mut rng);
-    let track = pedestrians::simulate(&layout, people, cfg, 600);
+    let track = pedestrians::simulate(&layout, people, cfg, 600, None);
     let h = skeleton::path_headings(&track);
     let g = skeleton::integrate_gait(&track, &cfg.gait);
     let lead = (1.0 / track.dt) as usize;
@@ -259,7 +258,7 @@ fn control_has_no_lean_before_starts_and_no_short_steps_before_stops() {
         let mut rng = Rng::new(5);
         let layout = Layout::build(world::LayoutKind::Plaza, &c.layout, &mut rng);
         let people = pedestrians::spawn(&layout, &c, &mut rng);
-        let track = pedestrians::simulate(&layout, people, &c, 600);
+        let track = pedestrians::simulate(&layout, people, &c, 600, None);
         let g = skeleton::integrate_gait(&track, &c.gait);
         let mut max_extra_lean = 0.0f32;
         let mut min_amp = 1.0f32;
@@ -297,7 +296,9 @@ fn filters_keep_exactly_what_they_should() {
         while t0 + cfg.t_pred < ep.frames {
             let near = ep.humans_within(t0, cfg.filter.human_range_m) > 0;
             let turn = episode::heading_change(&ep.robot, t0 + 1 - cfg.t_obs, t0 + cfg.t_pred);
-            if near && turn > cfg.filter.min_heading_change_rad {
+            let g = episode::goal_frame(&ep.robot, t0, cfg.goal_distance_m);
+            let full = episode::reaches(&ep.robot, t0, g, cfg.goal_distance_m);
+            if near && turn > cfg.filter.min_heading_change_rad && full {
                 expected.push(t0);
             }
             t0 += cfg.window_stride;

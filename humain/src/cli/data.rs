@@ -61,6 +61,9 @@ pub struct Stats {
     pub mean_speed: f64,
     /// Mean distance to the goal (m) and share of samples whose goal is the episode's end.
     pub mean_goal_distance: f64,
+    /// Share of samples in which a human comes within 0.5 m of the robot (centre to pelvis)
+    /// during the observed or future window: near-collisions of the expert.
+    pub close_call_share: f64,
     /// Decoding every sample's images and labels on one thread.
     pub loader_samples_per_second_one_thread: f64,
     pub seconds: f64,
@@ -87,6 +90,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
     let t = Instant::now();
     let (mut near, mut turns, mut speed, mut vis, mut goal_d) =
         (0usize, 0usize, 0.0f64, 0usize, 0.0f64);
+    let mut close = 0usize;
     for i in 0..ds.len() {
         let s = ds.sample(i).map_err(|e| e.to_string())?;
         let ep = ds.episode(s.episode).unwrap();
@@ -102,6 +106,16 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
             })
             .count();
         let first = s.t0 + 1 - m.t_obs;
+        let close_call = (first..=s.t0 + m.t_pred).any(|f| {
+            let r = &ep.robot_pose[f * 3..f * 3 + 2];
+            (0..k_n).any(|k| {
+                let o = (f * k_n + k) * 2;
+                ep.human_present[f * k_n + k] == 1
+                    && (ep.human_pos[o] - r[0]).powi(2) + (ep.human_pos[o + 1] - r[1]).powi(2)
+                        < 0.25
+            })
+        });
+        close += close_call as usize;
         vis += (first..=s.t0)
             .map(|f| {
                 ep.human_visible[f * k_n..(f + 1) * k_n]
@@ -151,6 +165,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
         turn_threshold_rad: m.labels.turn_threshold_rad,
         mean_speed: speed / n,
         mean_goal_distance: goal_d / n,
+        close_call_share: close as f64 / n,
         loader_samples_per_second_one_thread: ds.len() as f64 / load_s.max(1e-9),
         seconds: start.elapsed().as_secs_f64(),
     })
@@ -185,6 +200,10 @@ pub fn run(c: DataCommand) -> Result<(), String> {
                     100.0 * s.turn_share,
                     s.mean_speed,
                     s.mean_goal_distance
+                );
+                println!(
+                    "  samples with a human within 0.5 m of the robot: {:.1}%",
+                    100.0 * s.close_call_share
                 );
                 println!(
                     "  loader: {:.0} decoded samples/s on one thread; check took {:.1} s",

@@ -85,6 +85,9 @@ pub struct FilterConfig {
     /// Keep a window only if the robot's heading changes by more than this (radians) over
     /// the window (largest |yaw(t) - yaw(t0 - T_obs + 1)| over the T_obs + T_pred frames).
     pub min_heading_change_rad: f32,
+    /// Keep a window only if the robot travels the full goal distance before the episode
+    /// ends (otherwise the goal would be the episode's end, closer than 15 m).
+    pub require_full_goal: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -242,7 +245,7 @@ impl Default for GenConfig {
             t_obs: 6,
             t_pred: 12,
             max_humans: 10,
-            episode_seconds: 45.0,
+            episode_seconds: 60.0,
             window_stride: 3,
             goal_distance_m: 15.0,
             filter: FilterConfig::default(),
@@ -267,6 +270,7 @@ impl Default for FilterConfig {
         FilterConfig {
             human_range_m: 15.0,
             min_heading_change_rad: 0.10,
+            require_full_goal: true,
         }
     }
 }
@@ -335,7 +339,7 @@ impl Default for RobotConfig {
             speed_samples: 7,
             turn_samples: 11,
             space_front: 1.0,
-            space_back: 0.45,
+            space_back: 0.6,
             space_side: 0.55,
             front_per_speed: 0.6,
             w_progress: 1.0,

@@ -4,7 +4,7 @@
 use super::camera::Camera;
 use super::config::{GenConfig, Split};
 use super::expert::{self, RobotState};
-use super::geom::wrap;
+use super::geom::{wrap, V2};
 use super::layout::Layout;
 use super::pedestrians::{self, CrowdTrack};
 use super::render::{self, Figure, Frame, Outfit};
@@ -93,6 +93,17 @@ pub fn goal_frame(robot: &[[f32; 3]], t0: usize, dist: f32) -> usize {
     robot.len() - 1
 }
 
+/// Whether the path from t0 to frame g is at least `dist` long.
+pub fn reaches(robot: &[[f32; 3]], t0: usize, g: usize, dist: f32) -> bool {
+    let len: f32 = (t0 + 1..=g)
+        .map(|f| {
+            ((robot[f][0] - robot[f - 1][0]).powi(2) + (robot[f][1] - robot[f - 1][1]).powi(2))
+                .sqrt()
+        })
+        .sum();
+    len >= dist
+}
+
 /// Simulates one episode; None when the layout gives no usable route.
 pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
     let mut rng = Rng::new(seed);
@@ -113,16 +124,23 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
     let sim_steps = frames_max * spf + lead_steps;
     let people = pedestrians::spawn(&layout, cfg, &mut rng);
     let route = expert::plan_route(&layout, cfg.robot.max_speed * cfg.episode_seconds, &mut rng)?;
-    let crowd: CrowdTrack = pedestrians::simulate(&layout, people, cfg, sim_steps);
+    // Two passes: the expert plans on the futures people intend (their motion without the
+    // robot: the operator's anticipation), then people move again, also giving way to the
+    // robot's actual path. Labels come from the second pass.
+    let intended: CrowdTrack = pedestrians::simulate(&layout, people.clone(), cfg, sim_steps, None);
     let drive: Vec<RobotState> = expert::drive(
         &layout,
         &route,
-        &crowd,
+        &intended,
         &cfg.robot,
         cfg.sim_dt,
         frames_max * spf,
         &mut rng,
     );
+    let robot_path: Vec<V2> = (0..sim_steps)
+        .map(|s| drive[s.min(drive.len() - 1)].pos)
+        .collect();
+    let crowd = pedestrians::simulate(&layout, people, cfg, sim_steps, Some(&robot_path));
     let frames = (drive.len() + spf - 1) / spf;
     if frames < cfg.t_obs + cfg.t_pred + 1 {
         return None;
@@ -175,9 +193,13 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
         let first = t0 + 1 - cfg.t_obs;
         let near = ep.humans_within(t0, cfg.filter.human_range_m) > 0;
         let turn = heading_change(&ep.robot, first, t0 + cfg.t_pred);
-        if near && turn > cfg.filter.min_heading_change_rad {
-            ep.samples
-                .push((t0, goal_frame(&ep.robot, t0, cfg.goal_distance_m)));
+        let goal = goal_frame(&ep.robot, t0, cfg.goal_distance_m);
+        let full_goal = reaches(&ep.robot, t0, goal, cfg.goal_distance_m);
+        if near
+            && turn > cfg.filter.min_heading_change_rad
+            && (full_goal || !cfg.filter.require_full_goal)
+        {
+            ep.samples.push((t0, goal));
         }
         t0 += cfg.window_stride;
     }
@@ -197,15 +219,8 @@ pub fn project_pelvis(
 /// Whether person k is visible at frame f: the pixel under their projected pelvis shows them.
 pub fn visible_in(frame: &Frame, cam: &Camera, pose: &Pose, k: usize) -> bool {
     match cam.project(pose.kp[kp::PELVIS]) {
-        Some((u, v, _))
-            if u >= 0.0
-                && v >= 0.0
-                && (u as usize) < frame.width
-                && (v as usize) < frame.height =>
-        {
-            frame.ids[v as usize * frame.width + u as usize] == k as u16 + 1
-        }
-        _ => false,
+        Some((u, v, _)) => frame.id_at(u, v) == Some(k as u16 + 1),
+        None => false,
     }
 }
 

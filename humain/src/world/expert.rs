@@ -321,8 +321,8 @@ fn rollout_cost(
             let e =
                 0.5 * (along * along / (sx * sx) + side * side / (cfg.space_side * cfg.space_side));
             social += disc * (-e).exp();
-            if dist2 < (cfg.radius + 0.3) * (cfg.radius + 0.3) {
-                social += 20.0 * disc;
+            if dist2 < (cfg.radius + 0.4) * (cfg.radius + 0.4) {
+                social += 40.0 * disc;
             }
         }
     }

@@ -10,6 +10,9 @@ use super::layout::Layout;
 use super::rng::Rng;
 use super::social_force::{self, Agent};
 
+/// People keep more room from the robot than from each other.
+pub const ROBOT_STRENGTH: f32 = 2.0;
+
 /// What a person intends, fixed at spawn.
 #[derive(Clone, Debug)]
 pub struct Person {
@@ -157,8 +160,15 @@ pub fn random_walk(layout: &Layout, start: usize, len: usize, rng: &mut Rng) -> 
     walk
 }
 
-/// Simulates the crowd for `steps` steps of `cfg.sim_dt`.
-pub fn simulate(layout: &Layout, people: Vec<Person>, cfg: &GenConfig, steps: usize) -> CrowdTrack {
+/// Simulates the crowd for `steps` steps of `cfg.sim_dt`. With `robot` (its position at
+/// every step) people also give way to the robot, which the model cannot move.
+pub fn simulate(
+    layout: &Layout,
+    people: Vec<Person>,
+    cfg: &GenConfig,
+    steps: usize,
+    robot: Option<&[V2]>,
+) -> CrowdTrack {
     let dt = cfg.sim_dt;
     let n = people.len();
     let mut agents: Vec<Agent> = people
@@ -172,8 +182,20 @@ pub fn simulate(layout: &Layout, people: Vec<Person>, cfg: &GenConfig, steps: us
             },
             desired: V2::default(),
             active: true,
+            strength: 1.0,
+            pinned: false,
         })
         .collect();
+    if let Some(r) = robot {
+        agents.push(Agent {
+            pos: r.first().copied().unwrap_or_default(),
+            vel: V2::default(),
+            desired: V2::default(),
+            active: !r.is_empty(),
+            strength: ROBOT_STRENGTH,
+            pinned: true,
+        });
+    }
     // Per-person state: next waypoint index, remaining wait, current standing facing.
     let mut next: Vec<usize> = vec![1; n];
     let mut wait: Vec<f32> = people.iter().map(|p| p.initial_wait).collect();
@@ -226,14 +248,22 @@ pub fn simulate(layout: &Layout, people: Vec<Person>, cfg: &GenConfig, steps: us
                 agents[i].desired = (target - agents[i].pos).normalized() * p.speed;
             }
         }
+        if let Some(r) = robot {
+            if !r.is_empty() {
+                let s = pos.len().min(r.len() - 1);
+                let prev = r[s.saturating_sub(1)];
+                agents[n].pos = r[s];
+                agents[n].vel = (r[s] - prev) * (1.0 / dt);
+            }
+        }
         social_force::step(&mut agents, layout, &cfg.crowd, dt);
         for i in 0..n {
             if agents[i].vel.norm() > 0.3 && wait[i] <= 0.0 {
                 facing[i] = agents[i].vel.angle();
             }
         }
-        pos.push(agents.iter().map(|a| a.pos).collect());
-        vel.push(agents.iter().map(|a| a.vel).collect());
+        pos.push(agents[..n].iter().map(|a| a.pos).collect());
+        vel.push(agents[..n].iter().map(|a| a.vel).collect());
         fac.push(facing.clone());
     }
     CrowdTrack {

@@ -112,10 +112,31 @@ pub struct Frame {
     pub height: usize,
     /// H x W x 3, row-major.
     pub rgb: Vec<u8>,
-    /// H x W: 0 = background, k + 1 = person with id k.
+    /// Supersampling factor s: `ids` and `depth` are (s H) x (s W), one entry per ray.
+    pub ss: usize,
+    /// sH x sW: 0 = background, k + 1 = person with id k.
     pub ids: Vec<u16>,
-    /// H x W depth along the camera axis (m); infinity for sky.
+    /// sH x sW depth along the camera axis (m); infinity for sky.
     pub depth: Vec<f32>,
+}
+
+impl Frame {
+    fn sub_index(&self, u: f32, v: f32) -> Option<usize> {
+        let (x, y) = ((u * self.ss as f32).floor(), (v * self.ss as f32).floor());
+        let (w, h) = (self.width * self.ss, self.height * self.ss);
+        if x < 0.0 || y < 0.0 || x as usize >= w || y as usize >= h {
+            return None;
+        }
+        Some(y as usize * w + x as usize)
+    }
+    /// The id (0 = none, k + 1 = person k) of the ray through image point (u, v) in pixels.
+    pub fn id_at(&self, u: f32, v: f32) -> Option<u16> {
+        self.sub_index(u, v).map(|i| self.ids[i])
+    }
+    /// The depth of the ray through image point (u, v).
+    pub fn depth_at(&self, u: f32, v: f32) -> Option<f32> {
+        self.sub_index(u, v).map(|i| self.depth[i])
+    }
 }
 
 const LIGHT: V3 = V3 {
@@ -358,7 +379,7 @@ fn figure_prims(f: &Figure) -> Vec<Prim> {
 }
 
 /// Renders one frame. With `look.supersample` the image is rendered at twice the size and
-/// averaged 2x2 (the id and depth buffers take the top-left sample of each 2x2 block).
+/// averaged 2x2 (the id and depth buffers keep every sample: see [`Frame::id_at`]).
 pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figure]) -> Frame {
     let ss = if look.supersample { 2 } else { 1 };
     let mut hi = *cam;
@@ -494,8 +515,6 @@ pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figur
     // Resolve to the output size.
     let (ow, oh) = (cam.width, cam.height);
     let mut rgb = vec![0u8; ow * oh * 3];
-    let mut out_ids = vec![0u16; ow * oh];
-    let mut out_depth = vec![0.0f32; ow * oh];
     for y in 0..oh {
         for x in 0..ow {
             let mut acc = [0.0f32; 3];
@@ -512,15 +531,14 @@ pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figur
             for ch in 0..3 {
                 rgb[o + ch] = (acc[ch] / n).round().clamp(0.0, 255.0) as u8;
             }
-            out_ids[y * ow + x] = ids[(y * ss) * w + x * ss];
-            out_depth[y * ow + x] = depth[(y * ss) * w + x * ss];
         }
     }
     Frame {
         width: ow,
         height: oh,
         rgb,
-        ids: out_ids,
-        depth: out_depth,
+        ss,
+        ids,
+        depth,
     }
 }

@@ -24,6 +24,12 @@ pub struct Agent {
     pub desired: V2,
     /// Whether the agent is in the scene (absent agents exert and feel no force).
     pub active: bool,
+    /// Scale of the repulsion this agent exerts (1 for people; people keep more room
+    /// from a robot).
+    pub strength: f32,
+    /// Pinned agents (the robot, which follows its own trajectory) exert force but are not
+    /// moved by the model.
+    pub pinned: bool,
 }
 
 /// The acceleration of agent `i`.
@@ -48,7 +54,7 @@ pub fn acceleration(i: usize, agents: &[Agent], layout: &Layout, c: &CrowdConfig
         // cos of the angle between my heading and the direction to the other person.
         let cos_phi = -n.dot(heading);
         let w = c.anisotropy + (1.0 - c.anisotropy) * (1.0 + cos_phi) * 0.5;
-        let mag = c.person_a * ((2.0 * BODY_RADIUS - dist) / c.person_b).exp() * w;
+        let mag = c.person_a * o.strength * ((2.0 * BODY_RADIUS - dist) / c.person_b).exp() * w;
         acc = acc + n * mag;
         // Body contact: a stiff push to keep bodies from overlapping.
         if dist < 2.0 * BODY_RADIUS {
@@ -68,7 +74,7 @@ pub fn acceleration(i: usize, agents: &[Agent], layout: &Layout, c: &CrowdConfig
 pub fn step(agents: &mut [Agent], layout: &Layout, c: &CrowdConfig, dt: f32) {
     let acc: Vec<V2> = (0..agents.len())
         .map(|i| {
-            if agents[i].active {
+            if agents[i].active && !agents[i].pinned {
                 acceleration(i, agents, layout, c)
             } else {
                 V2::default()
@@ -76,7 +82,7 @@ pub fn step(agents: &mut [Agent], layout: &Layout, c: &CrowdConfig, dt: f32) {
         })
         .collect();
     for (a, f) in agents.iter_mut().zip(acc) {
-        if !a.active {
+        if !a.active || a.pinned {
             continue;
         }
         let mut v = a.vel + f * dt;
@@ -120,6 +126,8 @@ mod tests {
             vel: v2(0.0, 0.0),
             desired: v2(1.3, 0.0),
             active: true,
+            strength: 1.0,
+            pinned: false,
         }];
         // After tau the speed is about (1 - 1/e) of the desired speed.
         let steps = (c.tau / 0.01).round() as usize;
@@ -147,15 +155,50 @@ mod tests {
                 vel: v2(0.0, 0.0),
                 desired: v2(0.0, 0.0),
                 active: true,
+                strength: 1.0,
+                pinned: false,
             },
             Agent {
                 pos: v2(10.6, 10.0),
                 vel: v2(0.0, 0.0),
                 desired: v2(0.0, 0.0),
                 active: true,
+                strength: 1.0,
+                pinned: false,
             },
         ];
         assert!(acceleration(0, &a, &layout, &c).x < -0.5);
         assert!(acceleration(1, &a, &layout, &c).x > 0.5);
+    }
+
+    #[test]
+    fn a_pinned_robot_pushes_people_but_does_not_move() {
+        let lc = LayoutConfig {
+            boxes: [0, 0],
+            ..LayoutConfig::default()
+        };
+        let layout = Layout::build(LayoutKind::Plaza, &lc, &mut Rng::new(1));
+        let c = CrowdConfig::default();
+        let mut a = vec![
+            Agent {
+                pos: v2(10.0, 10.0),
+                vel: v2(0.0, 0.0),
+                desired: v2(0.0, 0.0),
+                active: true,
+                strength: 1.0,
+                pinned: false,
+            },
+            Agent {
+                pos: v2(10.6, 10.0),
+                vel: v2(0.0, 0.0),
+                desired: v2(0.0, 0.0),
+                active: true,
+                strength: 2.0,
+                pinned: true,
+            },
+        ];
+        step(&mut a, &layout, &c, 0.05);
+        assert!(a[0].pos.x < 10.0);
+        assert_eq!(a[1].pos, v2(10.6, 10.0));
     }
 }
