@@ -343,3 +343,85 @@ fn rollout_cost(
         + cfg.w_wall * wall / horizon_steps as f32
         + cfg.w_smooth * smooth
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::config::{LayoutConfig, LayoutKind, RobotConfig};
+    use crate::world::pedestrians::{CrowdTrack, Person};
+
+    /// One person crossing the robot's straight route from its right to its left, timed to
+    /// reach the route just before the robot does.
+    fn crossing(delay_s: f32) -> (Layout, Route, CrowdTrack) {
+        let lc = LayoutConfig {
+            boxes: [0, 0],
+            plaza_size_m: [30.0, 30.0],
+            ..LayoutConfig::default()
+        };
+        let layout = Layout::build(LayoutKind::Plaza, &lc, &mut Rng::new(0));
+        let route = Route::new(vec![v2(3.0, 15.0), v2(27.0, 15.0)]);
+        let dt = 0.05;
+        let steps = 600;
+        let mut pos = Vec::new();
+        let mut vel = Vec::new();
+        for s in 0..steps {
+            let t = s as f32 * dt;
+            // Crosses y = 15 at x = 9 at time 4.6 s + delay.
+            let y = 15.0 + 1.3 * (t - 4.6 - delay_s);
+            pos.push(vec![v2(9.0, y)]);
+            vel.push(vec![v2(0.0, 1.3)]);
+        }
+        let person = Person {
+            route: vec![v2(9.0, 0.0)],
+            stops: vec![0.0],
+            speed: 1.3,
+            initial_wait: 0.0,
+            stand_facing: 1.57,
+            lateral: 0.0,
+            height: 1.75,
+            look: 0,
+        };
+        let crowd = CrowdTrack {
+            people: vec![person],
+            pos,
+            vel,
+            stand_facing: vec![vec![1.57]; steps],
+            dt,
+        };
+        (layout, route, crowd)
+    }
+
+    #[test]
+    fn the_expert_passes_behind_a_crossing_person_and_keeps_its_distance() {
+        for delay in [-0.5f32, 0.0, 0.5] {
+            let (layout, route, crowd) = crossing(delay);
+            let mut cfg = RobotConfig::default();
+            cfg.noise_turn = 0.0;
+            cfg.noise_speed = 0.0;
+            let d = drive(&layout, &route, &crowd, &cfg, 0.05, 500, &mut Rng::new(1));
+            // Where is the person when the robot crosses their line (x = 9)?
+            let s = d
+                .iter()
+                .position(|st| st.pos.x >= 9.0)
+                .expect("robot never reached x = 9");
+            let person_y = crowd.pos[s][0].y;
+            let robot_y = d[s].pos.y;
+            assert!(
+                person_y > robot_y + 0.5,
+                "delay {delay}: robot crossed in front of the person (person y {person_y}, robot y {robot_y})"
+            );
+            let min_d = d
+                .iter()
+                .enumerate()
+                .map(|(i, st)| (st.pos - crowd.pos[i][0]).norm())
+                .fold(f32::INFINITY, f32::min);
+            assert!(min_d > 0.7, "delay {delay}: came within {min_d} m");
+            // And it gets there: the route is followed afterwards.
+            assert!(
+                d.last().unwrap().pos.x > 20.0,
+                "delay {delay}: stopped at {:?}",
+                d.last().unwrap().pos
+            );
+        }
+    }
+}
