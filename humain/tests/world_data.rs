@@ -262,24 +262,26 @@ fn control_has_no_lean_before_starts_and_no_short_steps_before_stops() {
         let g = skeleton::integrate_gait(&track, &c.gait);
         let mut max_extra_lean = 0.0f32;
         let mut min_amp = 1.0f32;
+        let mut max_prestep = 0.0f32;
         for s in 0..track.pos.len() {
             for i in 0..track.people.len() {
                 let v = track.vel[s][i].norm();
                 max_extra_lean = max_extra_lean.max(g.lean[s][i] - 0.05 * (v / 1.3).min(1.5));
                 min_amp = min_amp.min(g.amp[s][i]);
+                max_prestep = max_prestep.max(g.prestep[s][i]);
             }
         }
-        (max_extra_lean, min_amp)
+        (max_extra_lean, min_amp, max_prestep)
     };
-    let (lean, amp) = run(world::GaitConfig::default());
+    let (lean, amp, pre) = run(world::GaitConfig::default());
     assert!(
-        lean > 0.1 && amp < 0.8,
-        "default: lean {lean}, step amplitude {amp}"
+        lean > 0.1 && amp < 0.8 && pre > 0.5,
+        "default: lean {lean}, step amplitude {amp}, first step {pre}"
     );
-    let (lean, amp) = run(world::GaitConfig::control());
+    let (lean, amp, pre) = run(world::GaitConfig::control());
     assert!(
-        lean.abs() < 1e-6 && (amp - 1.0).abs() < 1e-6,
-        "control: lean {lean}, step amplitude {amp}"
+        lean.abs() < 1e-6 && (amp - 1.0).abs() < 1e-6 && pre == 0.0,
+        "control: lean {lean}, step amplitude {amp}, first step {pre}"
     );
 }
 
@@ -582,5 +584,62 @@ fn a_config_file_overrides_the_preset_and_ood_differs() {
     assert!(humain::cli::gen::load_config(&p, &ood)
         .unwrap_err()
         .contains("c.json"));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn cli_gen_check_and_show() {
+    let dir = tmp("cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("tiny.json");
+    std::fs::write(
+        &cfg,
+        r#"{"episode_seconds": 14, "goal_distance_m": 6, "camera": {"width": 48, "height": 48}, "crowd": {"max_people": 14}}"#,
+    )
+    .unwrap();
+    let data = dir.join("data");
+    let bin = env!("CARGO_BIN_EXE_humain");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "humain {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let d = data.to_str().unwrap();
+    let s = run(&[
+        "gen",
+        "--out",
+        d,
+        "--split",
+        "test",
+        "--samples",
+        "4",
+        "--seed",
+        "2",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--json",
+    ]);
+    let summary: serde_json::Value = serde_json::from_str(&s).unwrap();
+    assert_eq!(summary["samples"], 4);
+    let s = run(&["data", "check", d, "--json"]);
+    let stats: serde_json::Value = serde_json::from_str(&s).unwrap();
+    assert_eq!(stats["samples"], 4);
+    assert!(stats["mean_humans_within_range"].as_f64().unwrap() >= 1.0);
+    let png = dir.join("show.png");
+    run(&[
+        "data",
+        "show",
+        d,
+        "--sample",
+        "3",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    let img = image::open(&png).unwrap();
+    assert!(img.width() > 400 && img.height() > 200);
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -177,6 +177,9 @@ pub struct Gait {
     pub amp: Vec<Vec<f32>>,
     /// Forward lean (rad).
     pub lean: Vec<Vec<f32>>,
+    /// Amplitude (0..1) of the small first step a standing person takes just before
+    /// walking off (0 for the control).
+    pub prestep: Vec<Vec<f32>>,
 }
 
 fn stride_length(height: f32, speed: f32) -> f32 {
@@ -194,6 +197,7 @@ pub fn integrate_gait(track: &CrowdTrack, g: &GaitConfig) -> Gait {
     let mut phase = vec![vec![0.0f32; n]; steps];
     let mut amp = vec![vec![1.0f32; n]; steps];
     let mut lean = vec![vec![0.0f32; n]; steps];
+    let mut prestep = vec![vec![0.0f32; n]; steps];
     for i in 0..n {
         let h = track.people[i].height;
         let mut ph = (track.people[i].look % 628) as f32 / 100.0;
@@ -210,20 +214,32 @@ pub fn integrate_gait(track: &CrowdTrack, g: &GaitConfig) -> Gait {
             }
             // Before a start: the greatest speed over the coming start_lead_s.
             let mut l = 0.05 * (v / 1.3).min(1.5);
+            let mut pre = 0.0;
             if start_k > 0 && v < 0.6 {
                 let vmax = (s..=s + start_k).map(|k| speed(k, i)).fold(0.0, f32::max);
-                l += g.start_lean_rad * ((vmax - v) / 0.8).clamp(0.0, 1.0);
+                let ramp = ((vmax - v) / 0.8).clamp(0.0, 1.0);
+                l += g.start_lean_rad * ramp;
+                pre = ramp;
             }
             let stride = stride_length(h, v) * a;
             if v > 0.05 {
                 ph += std::f32::consts::TAU * v / stride * dt;
+            } else if pre > 0.0 {
+                // The first step: the legs start to swing before the body moves.
+                ph += std::f32::consts::TAU * 0.9 * pre * dt;
             }
+            prestep[s][i] = pre;
             phase[s][i] = ph % std::f32::consts::TAU;
             amp[s][i] = a;
             lean[s][i] = l;
         }
     }
-    Gait { phase, amp, lean }
+    Gait {
+        phase,
+        amp,
+        lean,
+        prestep,
+    }
 }
 
 /// The pose of person `i` at step `s`.
@@ -262,7 +278,7 @@ pub fn pose(
     let (ft, lt) = horiz(torso_yaw);
     let (fh, lh) = horiz(head_yaw);
     // Swing amplitude grows with speed; zero when standing.
-    let walk = (v / 1.3).clamp(0.0, 1.3).powf(0.7) * a;
+    let walk = ((v / 1.3).clamp(0.0, 1.3).powf(0.7) * a).max(0.35 * gait.prestep[s][i]);
     let thigh_amp = 0.42 * walk;
     let (thigh, shin) = (0.45 * k, 0.43 * k);
     let leg = |side: f32| -> (V3, V3, f32) {
