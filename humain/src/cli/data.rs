@@ -64,6 +64,11 @@ pub struct Stats {
     /// Share of samples in which a human comes within 0.5 m of the robot (centre to pelvis)
     /// during the observed or future window: near-collisions of the expert.
     pub close_call_share: f64,
+    /// How much the pose tells about the future beyond the motion: over walking humans at
+    /// t0, the partial correlation between the head's yaw relative to the direction of
+    /// motion and the turn the path makes over the next second, given the turn it made over
+    /// the last quarter second. Near 0 in the control world.
+    pub head_lead_correlation: f64,
     /// Decoding every sample's images and labels on one thread.
     pub loader_samples_per_second_one_thread: f64,
     pub seconds: f64,
@@ -91,6 +96,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
     let (mut near, mut turns, mut speed, mut vis, mut goal_d) =
         (0usize, 0usize, 0.0f64, 0usize, 0.0f64);
     let mut close = 0usize;
+    let mut lead_pairs: Vec<(f64, f64, f64)> = Vec::new();
     for i in 0..ds.len() {
         let s = ds.sample(i).map_err(|e| e.to_string())?;
         let ep = ds.episode(s.episode).unwrap();
@@ -116,6 +122,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
             })
         });
         close += close_call as usize;
+        lead_pairs.extend(head_lead_pairs(ep, &m.keypoints, s.t0, m.rate_hz));
         vis += (first..=s.t0)
             .map(|f| {
                 ep.human_visible[f * k_n..(f + 1) * k_n]
@@ -166,9 +173,96 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
         mean_speed: speed / n,
         mean_goal_distance: goal_d / n,
         close_call_share: close as f64 / n,
+        head_lead_correlation: partial_correlation(&lead_pairs),
         loader_samples_per_second_one_thread: ds.len() as f64 / load_s.max(1e-9),
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// (head yaw - motion heading at t0, path turn over the next second, path turn over the
+/// last quarter second) for walking humans.
+fn head_lead_pairs(
+    ep: &crate::data::format::EpisodeArrays,
+    names: &[String],
+    t0: usize,
+    rate: f32,
+) -> Vec<(f64, f64, f64)> {
+    let idx = |n: &str| names.iter().position(|k| k == n);
+    let (Some(nose), Some(le), Some(re)) = (idx("nose"), idx("left_ear"), idx("right_ear")) else {
+        return Vec::new();
+    };
+    let (k_n, j_n) = (ep.humans, names.len());
+    let ahead = rate.round().max(1.0) as usize;
+    if t0 < 2 || t0 + ahead + 1 >= ep.frames {
+        return Vec::new();
+    }
+    let pos = |f: usize, k: usize| {
+        let o = (f * k_n + k) * 2;
+        (ep.human_pos[o], ep.human_pos[o + 1])
+    };
+    let heading = |a: usize, b: usize, k: usize| {
+        let (p, q) = (pos(a, k), pos(b, k));
+        let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+        ((dx * dx + dy * dy).sqrt(), dy.atan2(dx))
+    };
+    let mut out = Vec::new();
+    for k in 0..k_n {
+        if (t0 - 2..=t0 + ahead + 1).any(|f| ep.human_present[f * k_n + k] == 0) {
+            continue;
+        }
+        let (d_now, h_now) = heading(t0 - 1, t0, k);
+        let (d_prev, h_prev) = heading(t0 - 2, t0 - 1, k);
+        let (d_fut, h_fut) = heading(t0 + ahead, t0 + ahead + 1, k);
+        // Walking now and later (0.25 s steps of at least 0.15 m).
+        if d_now < 0.15 || d_fut < 0.15 || d_prev < 0.15 {
+            continue;
+        }
+        let kp = |j: usize| {
+            let o = ((t0 * k_n + k) * j_n + j) * 3;
+            (ep.human_keypoints[o], ep.human_keypoints[o + 1])
+        };
+        let (n, l, r) = (kp(nose), kp(le), kp(re));
+        let head = (n.1 - (l.1 + r.1) * 0.5).atan2(n.0 - (l.0 + r.0) * 0.5);
+        out.push((
+            wrap(head - h_now) as f64,
+            wrap(h_fut - h_now) as f64,
+            wrap(h_now - h_prev) as f64,
+        ));
+    }
+    out
+}
+
+fn pearson(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    if x.len() < 3 {
+        return 0.0;
+    }
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx) * (a - mx);
+        syy += (b - my) * (b - my);
+    }
+    if sxx <= 0.0 || syy <= 0.0 {
+        0.0
+    } else {
+        sxy / (sxx * syy).sqrt()
+    }
+}
+
+/// Partial correlation of x and y given z.
+fn partial_correlation(p: &[(f64, f64, f64)]) -> f64 {
+    let x: Vec<f64> = p.iter().map(|a| a.0).collect();
+    let y: Vec<f64> = p.iter().map(|a| a.1).collect();
+    let z: Vec<f64> = p.iter().map(|a| a.2).collect();
+    let (rxy, rxz, ryz) = (pearson(&x, &y), pearson(&x, &z), pearson(&y, &z));
+    let d = ((1.0 - rxz * rxz) * (1.0 - ryz * ryz)).sqrt();
+    if d < 1e-9 {
+        0.0
+    } else {
+        (rxy - rxz * ryz) / d
+    }
 }
 
 pub fn run(c: DataCommand) -> Result<(), String> {
@@ -200,6 +294,10 @@ pub fn run(c: DataCommand) -> Result<(), String> {
                     100.0 * s.turn_share,
                     s.mean_speed,
                     s.mean_goal_distance
+                );
+                println!(
+                    "  head lead: partial correlation of head yaw vs motion with the next second's turn: {:.2}",
+                    s.head_lead_correlation
                 );
                 println!(
                     "  samples with a human within 0.5 m of the robot: {:.1}%",

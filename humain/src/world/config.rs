@@ -154,8 +154,12 @@ pub struct GaitConfig {
     /// Before stopping the steps shorten, starting this long ahead (s), by up to this share.
     pub stop_lead_s: f32,
     pub stop_shortening: f32,
-    /// Random glances of the head unrelated to intent (rad, standard deviation).
+    /// Random glances of the head unrelated to intent (rad, amplitude of a slow sway with a
+    /// period of 4-9 s per person).
     pub glance_rad: f32,
+    /// People differ: each person's lead times are scaled by a factor uniform in
+    /// [1 - spread, 1 + spread].
+    pub lead_spread: f32,
 }
 
 impl GaitConfig {
@@ -172,6 +176,7 @@ impl GaitConfig {
             stop_lead_s: 0.0,
             stop_shortening: 0.0,
             glance_rad: GaitConfig::default().glance_rad,
+            lead_spread: GaitConfig::default().lead_spread,
         }
     }
 }
@@ -323,7 +328,8 @@ impl Default for GaitConfig {
             start_lean_rad: 0.22,
             stop_lead_s: 1.0,
             stop_shortening: 0.6,
-            glance_rad: 0.08,
+            glance_rad: 0.2,
+            lead_spread: 0.4,
         }
     }
 }

@@ -140,7 +140,7 @@ pub struct Pose {
 }
 
 /// The path heading of every person at every step: the direction of motion when walking,
-/// the standing facing otherwise, unwrapped and lightly smoothed (0.3 s window).
+/// the standing facing otherwise, unwrapped and lightly smoothed (the last 0.25 s).
 pub fn path_headings(track: &CrowdTrack) -> Vec<Vec<f32>> {
     let steps = track.pos.len();
     let n = track.people.len();
@@ -159,10 +159,12 @@ pub fn path_headings(track: &CrowdTrack) -> Vec<Vec<f32>> {
             raw.push(a);
             last = a;
         }
-        let w = 3usize;
+        // A trailing window: the heading at step s depends on the past only, so that in the
+        // control world the pose shows nothing of the future.
+        let w = 4usize;
         for s in 0..steps {
             let lo = s.saturating_sub(w);
-            let hi = (s + w).min(steps - 1);
+            let hi = s;
             let m: f32 = raw[lo..=hi].iter().sum::<f32>() / (hi - lo + 1) as f32;
             h[s][i] = m;
         }
@@ -255,7 +257,10 @@ pub fn pose(
 ) -> Pose {
     let steps = track.pos.len();
     let dt = track.dt;
-    let at = |lead: f32| headings[(s + (lead / dt).round() as usize).min(steps - 1)][i];
+    // This person's lead factor (people differ in how early their body shows intent).
+    let u = ((track.people[i].look >> 24) & 0xFF) as f32 / 255.0;
+    let factor = 1.0 + g.lead_spread.clamp(0.0, 1.0) * (2.0 * u - 1.0);
+    let at = |lead: f32| headings[(s + (lead * factor / dt).round() as usize).min(steps - 1)][i];
     let h_now = headings[s][i];
     let torso_yaw = h_now + g.torso_gain * wrap(at(g.torso_lead_s) - h_now);
     let mut head_yaw = h_now + g.head_gain * wrap(at(g.head_lead_s) - h_now) + glance;
