@@ -61,6 +61,8 @@ pub struct Stats {
     pub mean_speed: f64,
     /// Mean distance to the goal (m) and share of samples whose goal is the episode's end.
     pub mean_goal_distance: f64,
+    /// Share of samples in which the robot moves less than 0.5 m over the future window.
+    pub stationary_share: f64,
     /// Share of samples in which a human comes within 0.5 m of the robot (centre to pelvis)
     /// during the observed or future window: near-collisions of the expert.
     pub close_call_share: f64,
@@ -96,6 +98,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
     let (mut near, mut turns, mut speed, mut vis, mut goal_d) =
         (0usize, 0usize, 0.0f64, 0usize, 0.0f64);
     let mut close = 0usize;
+    let mut stationary = 0usize;
     let mut lead_pairs: Vec<(f64, f64, f64)> = Vec::new();
     for i in 0..ds.len() {
         let s = ds.sample(i).map_err(|e| e.to_string())?;
@@ -148,6 +151,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
         }
         let _ = last;
         speed += path / (m.t_pred as f64 / m.rate_hz as f64);
+        stationary += (path < 0.5) as usize;
         goal_d += ((s.goal[0].powi(2) + s.goal[1].powi(2)) as f64).sqrt();
     }
     let load_s = t.elapsed().as_secs_f64();
@@ -173,6 +177,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
         mean_speed: speed / n,
         mean_goal_distance: goal_d / n,
         close_call_share: close as f64 / n,
+        stationary_share: stationary as f64 / n,
         head_lead_correlation: partial_correlation(&lead_pairs),
         loader_samples_per_second_one_thread: ds.len() as f64 / load_s.max(1e-9),
         seconds: start.elapsed().as_secs_f64(),
@@ -298,6 +303,10 @@ pub fn run(c: DataCommand) -> Result<(), String> {
                 println!(
                     "  head lead: partial correlation of head yaw vs motion with the next second's turn: {:.2}",
                     s.head_lead_correlation
+                );
+                println!(
+                    "  samples in which the robot moves < 0.5 m: {:.1}%",
+                    100.0 * s.stationary_share
                 );
                 println!(
                     "  samples with a human within 0.5 m of the robot: {:.1}%",

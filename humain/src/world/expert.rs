@@ -195,7 +195,7 @@ pub fn drive(
         if progress_log.len() > window
             && s_now - progress_log[progress_log.len() - 1 - window] < 0.5
         {
-            out.truncate(out.len().saturating_sub(window / 2));
+            out.truncate(out.len().saturating_sub(window));
             break;
         }
         // Candidate commands.
@@ -274,9 +274,8 @@ fn rollout_cost(
     crowd_steps: usize,
 ) -> f32 {
     let mut st = st0;
-    // Progress is measured toward a carrot 4 m ahead on the route.
+    // A carrot 4 m ahead on the route, which the robot should face.
     let carrot = route.point_at(s_now + 4.0);
-    let d_start = (st0.pos - carrot).norm();
     let mut social = 0.0f32;
     let mut wall = 0.0f32;
     let mut track = 0.0f32;
@@ -326,7 +325,14 @@ fn rollout_cost(
             }
         }
     }
-    let progress = (d_start - (st.pos - carrot).norm()) / (cfg.max_speed * cfg.horizon_s);
+    // Progress: arc length gained along the route (projection searched near the robot's
+    // current arc length only, so corners and nearby parts of the route cannot jump it).
+    let (s_end, _, _) = route.project(
+        st.pos,
+        s_now - 1.0,
+        s_now + cfg.max_speed * cfg.horizon_s + 1.5,
+    );
+    let progress = (s_end - s_now) / (cfg.max_speed * cfg.horizon_s);
     let smooth =
         ((vc - prev_v) / cfg.max_speed).powi(2) + ((wc - prev_w) / cfg.max_turn_rate).powi(2);
     // Facing the carrot at the end (lets the robot turn in place when the route turns back).

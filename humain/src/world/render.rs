@@ -413,12 +413,19 @@ pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figur
     let mut col = vec![[0.0f32; 3]; w * h];
     let mut depth = vec![f32::INFINITY; w * h];
     let mut ids = vec![0u16; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let d = hi.ray(x as f32 + 0.5, y as f32 + 0.5);
-            let (cc, t) = st.shade(hi.origin, d);
-            col[y * w + x] = cc;
-            depth[y * w + x] = t;
+    // The static world is shaded once per output pixel (at its centre) and shared by the
+    // pixel's samples; people, whose edges matter most, get every sample.
+    for y in 0..cam.height {
+        for x in 0..cam.width {
+            let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5);
+            let (cc, t) = st.shade(cam.origin, d);
+            for sy in 0..ss {
+                for sx in 0..ss {
+                    let i = (y * ss + sy) * w + x * ss + sx;
+                    col[i] = cc;
+                    depth[i] = t;
+                }
+            }
         }
     }
     let light = LIGHT.normalized();
