@@ -46,37 +46,29 @@ pub struct Batch {
 
 impl Batch {
     pub fn stack(samples: &[Sample]) -> Batch {
-        let cat_f = |f: &dyn Fn(&Sample) -> &[f32]| {
-            samples
-                .iter()
-                .flat_map(|s| f(s).iter().copied())
-                .collect::<Vec<f32>>()
-        };
-        let cat_u = |f: &dyn Fn(&Sample) -> &[u8]| {
-            samples
-                .iter()
-                .flat_map(|s| f(s).iter().copied())
-                .collect::<Vec<u8>>()
-        };
+        fn cat<T: Copy>(samples: &[Sample], f: impl Fn(&Sample) -> &[T]) -> Vec<T> {
+            let mut out = Vec::with_capacity(samples.iter().map(|s| f(s).len()).sum());
+            for s in samples {
+                out.extend_from_slice(f(s));
+            }
+            out
+        }
         Batch {
             size: samples.len(),
             indices: samples.iter().map(|s| s.index).collect(),
-            images: cat_f(&|s| &s.images),
-            robot_history: cat_f(&|s| &s.robot_history),
-            human_keypoints: cat_f(&|s| &s.human_keypoints),
-            human_pos: cat_f(&|s| &s.human_pos),
-            human_facing: cat_f(&|s| &s.human_facing),
-            human_mask: cat_u(&|s| &s.human_mask),
-            human_visible: cat_u(&|s| &s.human_visible),
-            track_ids: samples
-                .iter()
-                .flat_map(|s| s.track_ids.iter().copied())
-                .collect(),
-            human_future: cat_f(&|s| &s.human_future),
-            human_future_mask: cat_u(&|s| &s.human_future_mask),
-            goal: samples.iter().flat_map(|s| s.goal).collect(),
+            images: cat(samples, |s| &s.images),
+            robot_history: cat(samples, |s| &s.robot_history),
+            human_keypoints: cat(samples, |s| &s.human_keypoints),
+            human_pos: cat(samples, |s| &s.human_pos),
+            human_facing: cat(samples, |s| &s.human_facing),
+            human_mask: cat(samples, |s| &s.human_mask),
+            human_visible: cat(samples, |s| &s.human_visible),
+            track_ids: cat(samples, |s| &s.track_ids),
+            human_future: cat(samples, |s| &s.human_future),
+            human_future_mask: cat(samples, |s| &s.human_future_mask),
+            goal: cat(samples, |s| &s.goal),
             goal_frame: samples.iter().map(|s| s.goal_frame).collect(),
-            future: cat_f(&|s| &s.future),
+            future: cat(samples, |s| &s.future),
         }
     }
 }
