@@ -85,6 +85,9 @@ pub struct FilterConfig {
     /// Keep a window only if the robot's heading changes by more than this (radians) over
     /// the window (largest |yaw(t) - yaw(t0 - T_obs + 1)| over the T_obs + T_pred frames).
     pub min_heading_change_rad: f32,
+    /// Keep a window only if the robot travels the full goal distance before the episode
+    /// ends (otherwise the goal would be the episode's end, closer than 15 m).
+    pub require_full_goal: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -151,8 +154,12 @@ pub struct GaitConfig {
     /// Before stopping the steps shorten, starting this long ahead (s), by up to this share.
     pub stop_lead_s: f32,
     pub stop_shortening: f32,
-    /// Random glances of the head unrelated to intent (rad, standard deviation).
+    /// Random glances of the head unrelated to intent (rad, amplitude of a slow sway with a
+    /// period of 4-9 s per person).
     pub glance_rad: f32,
+    /// People differ: each person's lead times are scaled by a factor uniform in
+    /// [1 - spread, 1 + spread].
+    pub lead_spread: f32,
 }
 
 impl GaitConfig {
@@ -169,6 +176,7 @@ impl GaitConfig {
             stop_lead_s: 0.0,
             stop_shortening: 0.0,
             glance_rad: GaitConfig::default().glance_rad,
+            lead_spread: GaitConfig::default().lead_spread,
         }
     }
 }
@@ -242,7 +250,7 @@ impl Default for GenConfig {
             t_obs: 6,
             t_pred: 12,
             max_humans: 10,
-            episode_seconds: 45.0,
+            episode_seconds: 60.0,
             window_stride: 3,
             goal_distance_m: 15.0,
             filter: FilterConfig::default(),
@@ -267,6 +275,7 @@ impl Default for FilterConfig {
         FilterConfig {
             human_range_m: 15.0,
             min_heading_change_rad: 0.10,
+            require_full_goal: true,
         }
     }
 }
@@ -319,7 +328,8 @@ impl Default for GaitConfig {
             start_lean_rad: 0.22,
             stop_lead_s: 1.0,
             stop_shortening: 0.6,
-            glance_rad: 0.08,
+            glance_rad: 0.2,
+            lead_spread: 0.4,
         }
     }
 }
@@ -335,7 +345,7 @@ impl Default for RobotConfig {
             speed_samples: 7,
             turn_samples: 11,
             space_front: 1.0,
-            space_back: 0.45,
+            space_back: 0.6,
             space_side: 0.55,
             front_per_speed: 0.6,
             w_progress: 1.0,
