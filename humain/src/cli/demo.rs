@@ -52,16 +52,17 @@ impl DemoScale {
             lr: 1e-3,
         }
     }
-    /// The paper's SCAND training set has about 8.7k windows; this keeps its ratio of test
-    /// to train and scales the counts to what trains in about an hour on two cores.
+    /// Scaled to about an hour on two cores from measured step times (student
+    /// forward+backward about 3.6 s per batch of 32 at 96x96, `humain bench layers`): two
+    /// students of 8 epochs over 2,000 samples dominate.
     pub fn full() -> DemoScale {
         DemoScale {
             config: "base",
-            train_samples: 3000,
-            test_samples: 600,
-            ood_samples: 600,
+            train_samples: 2000,
+            test_samples: 400,
+            ood_samples: 400,
             teacher_epochs: 20,
-            student_epochs: 20,
+            student_epochs: 8,
             batch_size: 32,
             lr: 3e-4,
         }
