@@ -198,6 +198,14 @@ pub fn drive(
             out.truncate(out.len().saturating_sub(window));
             break;
         }
+        // People who can matter within the horizon: the robot covers at most
+        // max_speed * horizon, a person (speed capped at 2.6 m/s) 2.6 * horizon, and the
+        // social cost is cut off at 5 m.
+        let reach = (cfg.max_speed + 2.6) * cfg.horizon_s + 5.0;
+        let cs_now = step.min(crowd_steps - 1);
+        let near: Vec<usize> = (0..crowd.people.len())
+            .filter(|&i| (crowd.pos[cs_now][i] - st.pos).norm() < reach)
+            .collect();
         // Candidate commands.
         let mut best = (f32::INFINITY, cmd_v, cmd_w);
         for iv in 0..cfg.speed_samples {
@@ -209,6 +217,7 @@ pub fn drive(
                     layout,
                     route,
                     crowd,
+                    &near,
                     cfg,
                     st,
                     s_now,
@@ -260,6 +269,7 @@ fn rollout_cost(
     layout: &Layout,
     route: &Route,
     crowd: &CrowdTrack,
+    near: &[usize],
     cfg: &RobotConfig,
     st0: RobotState,
     s_now: f32,
@@ -296,7 +306,7 @@ fn rollout_cost(
         // People at the matching future time.
         let cs = (step + k * sub).min(crowd_steps - 1);
         let disc = 1.0 - 0.5 * k as f32 / horizon_steps as f32;
-        for i in 0..crowd.people.len() {
+        for &i in near {
             let p = crowd.pos[cs][i];
             let d = st.pos - p;
             let dist2 = d.dot(d);

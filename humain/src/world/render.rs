@@ -435,6 +435,15 @@ pub fn render(cam: &Camera, layout: &Layout, look: &LookConfig, figures: &[Figur
         if pc.z < -1.5 || pc.z > 45.0 {
             continue;
         }
+        // Outside the field of view (a person fits in a 1.2 m sphere around the pelvis).
+        let half_w = hi.width as f32 * 0.5 / hi.f;
+        let half_h = hi.height as f32 * 0.5 / hi.f;
+        let slack = 1.2 * (1.0 + half_w * half_w).sqrt();
+        if pc.x.abs() > pc.z * half_w + slack
+            || pc.y.abs() > pc.z * half_h + 1.2 * (1.0 + half_h * half_h).sqrt()
+        {
+            continue;
+        }
         for (pi, mut prim) in figure_prims(f).into_iter().enumerate() {
             // Every primitive covers at least a fraction of a pixel (the torso 0.75 px, so the
             // pelvis pixel always shows its person), as a camera integrating over the pixel
