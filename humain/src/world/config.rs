@@ -238,8 +238,12 @@ pub struct LookConfig {
     pub sky_horizon: [u8; 3],
     /// Clothing palette name: "base" or "ood".
     pub palette: String,
-    /// Render with 2x2 supersampling (smoother, 4x slower).
+    /// Render people with 2x2 supersampling (smoother edges; the static scene is shaded
+    /// once per pixel either way).
     pub supersample: bool,
+    /// Per-episode variation: every colour is scaled per channel by a factor in
+    /// [1 - jitter, 1 + jitter] and the tile size by one in the same range.
+    pub jitter: f32,
 }
 
 impl Default for GenConfig {
@@ -384,7 +388,32 @@ impl Default for LookConfig {
             sky_horizon: [200, 220, 235],
             palette: "base".into(),
             supersample: true,
+            jitter: 0.12,
         }
+    }
+}
+
+impl LookConfig {
+    /// This look with per-episode colour and texture variation drawn from `rng`.
+    pub fn jittered(&self, rng: &mut super::rng::Rng) -> LookConfig {
+        let j = self.jitter.clamp(0.0, 0.9);
+        let mut c = self.clone();
+        for col in [
+            &mut c.ground_a,
+            &mut c.ground_b,
+            &mut c.wall,
+            &mut c.box_color,
+            &mut c.sky_top,
+            &mut c.sky_horizon,
+        ] {
+            for ch in col.iter_mut() {
+                *ch = (*ch as f32 * rng.range(1.0 - j, 1.0 + j))
+                    .round()
+                    .clamp(0.0, 255.0) as u8;
+            }
+        }
+        c.tile_m *= rng.range(1.0 - j, 1.0 + j);
+        c
     }
 }
 
@@ -423,6 +452,7 @@ impl GenConfig {
             sky_horizon: [210, 205, 200],
             palette: "ood".into(),
             supersample: true,
+            jitter: 0.12,
         };
         c
     }

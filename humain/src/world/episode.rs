@@ -2,7 +2,7 @@
 //! the data rate, and the windows (samples) that pass the paper's filter.
 
 use super::camera::Camera;
-use super::config::{GenConfig, Split};
+use super::config::{GenConfig, LookConfig, Split};
 use super::expert::{self, RobotState};
 use super::geom::{wrap, V2};
 use super::layout::Layout;
@@ -14,6 +14,8 @@ use super::skeleton::{self, kp, Pose, J};
 /// A simulated episode at the data rate (F frames, K people), in world coordinates.
 pub struct Episode {
     pub layout: Layout,
+    /// Colours and textures of this episode (the config's look with per-episode jitter).
+    pub look: LookConfig,
     pub frames: usize,
     /// F x (x, y, yaw)
     pub robot: Vec<[f32; 3]>,
@@ -60,10 +62,10 @@ impl Episode {
             .map(|k| Figure {
                 id: k as u16,
                 pose: &self.poses[f][k],
-                outfit: Outfit::from_look(self.looks[k], &cfg.look.palette),
+                outfit: Outfit::from_look(self.looks[k], &self.look.palette),
             })
             .collect();
-        render::render(&cam, &self.layout, &cfg.look, &figures)
+        render::render(&cam, &self.layout, &self.look, &figures)
     }
 }
 
@@ -109,6 +111,7 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
     let mut rng = Rng::new(seed);
     let kind = cfg.layouts[rng.below(cfg.layouts.len())];
     let layout = Layout::build(kind, &cfg.layout, &mut rng);
+    let look = cfg.look.jittered(&mut rng);
     let spf = cfg.steps_per_frame();
     let frames_max = (cfg.episode_seconds * cfg.rate_hz) as usize;
     let g = &cfg.gait;
@@ -180,6 +183,7 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
     let present = vec![vec![1u8; k_n]; frames];
     let mut ep = Episode {
         layout,
+        look,
         frames,
         robot,
         robot_speed,
