@@ -144,7 +144,7 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
         .map(|s| drive[s.min(drive.len() - 1)].pos)
         .collect();
     let crowd = pedestrians::simulate(&layout, people, cfg, sim_steps, Some(&robot_path));
-    let frames = (drive.len() + spf - 1) / spf;
+    let frames = drive.len().div_ceil(spf);
     if frames < cfg.t_obs + cfg.t_pred + 1 {
         return None;
     }

@@ -9,6 +9,7 @@
 //!   the faster they walk) than behind, so the cheapest way past a crossing person is
 //!   behind them, and the side that interferes least is chosen for yielding;
 //! - wall clearance; smoothness (change of command).
+//!
 //! Small Ornstein-Uhlenbeck operator noise perturbs the executed command.
 
 use super::config::RobotConfig;
@@ -411,9 +412,11 @@ mod tests {
     fn the_expert_passes_behind_a_crossing_person_and_keeps_its_distance() {
         for delay in [-0.5f32, 0.0, 0.5] {
             let (layout, route, crowd) = crossing(delay);
-            let mut cfg = RobotConfig::default();
-            cfg.noise_turn = 0.0;
-            cfg.noise_speed = 0.0;
+            let cfg = RobotConfig {
+                noise_turn: 0.0,
+                noise_speed: 0.0,
+                ..RobotConfig::default()
+            };
             let d = drive(&layout, &route, &crowd, &cfg, 0.05, 500, &mut Rng::new(1));
             // Where is the person when the robot crosses their line (x = 9)?
             let s = d

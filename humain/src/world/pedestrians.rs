@@ -55,9 +55,7 @@ pub fn spawn(layout: &Layout, cfg: &GenConfig, rng: &mut Rng) -> Vec<Person> {
         .clamp(c.min_people, c.max_people);
     while people.len() < target {
         let standing = rng.chance(c.standing_share);
-        let group = if standing {
-            2 + rng.below(2)
-        } else if rng.chance(c.group_prob) {
+        let group = if standing || rng.chance(c.group_prob) {
             2 + rng.below(2)
         } else {
             1
@@ -95,7 +93,10 @@ pub fn spawn(layout: &Layout, cfg: &GenConfig, rng: &mut Rng) -> Vec<Person> {
                 let a = std::f32::consts::TAU * g as f32 / group as f32 + rng.range(-0.3, 0.3);
                 (V2::from_angle(a) * 0.6, a + std::f32::consts::PI)
             } else {
-                (V2::default(), rng.range(-3.14, 3.14))
+                (
+                    V2::default(),
+                    rng.range(-std::f32::consts::PI, std::f32::consts::PI),
+                )
             };
             let lateral = if standing || group == 1 {
                 0.0

@@ -47,7 +47,7 @@ pub fn acceleration(i: usize, agents: &[Agent], layout: &Layout, c: &CrowdConfig
         }
         let d = me.pos - o.pos;
         let dist = d.norm();
-        if dist > 6.0 || dist < 1e-6 {
+        if !(1e-6..=6.0).contains(&dist) {
             continue;
         }
         let n = d * (1.0 / dist);
