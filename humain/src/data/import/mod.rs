@@ -3,12 +3,13 @@
 //! - [`pickle`]: Python pickles, data only (dicts, lists, numbers, strings, NumPy arrays);
 //!   never runs code.
 //! - [`rosbag`]: ROS 1 bag files (format 2.0), plus decoders of `sensor_msgs/CompressedImage`
-//!   and `nav_msgs/Odometry` and a small writer of uncompressed bags.
+//!   and `nav_msgs/Odometry` and a small writer of bags; [`lz4`] decodes its LZ4 chunks.
 //! - [`tracks`]: recorded pedestrian tracks (ETH/UCY text files, TrajNet++ ndjson).
 //!
 //! Every reader refuses bad input with an error saying what and where; none panics or
 //! allocates more than its input justifies.
 
+pub mod lz4;
 pub mod pickle;
 pub mod rosbag;
 pub mod tracks;

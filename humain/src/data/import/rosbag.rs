@@ -12,9 +12,11 @@
 //! message's bytes are read when the message is asked for. Each chunk is read whole once
 //! during the scan. Messages come out in time order (ties in file order).
 //!
-//! Accepted: uncompressed chunks (`compression=none`). Refused with an error naming the
-//! byte offset of the record: `bz2`/`lz4` and any other compression (decompress the bag with
-//! `rosbag decompress` first), unknown record ops, records that run past the end of the
+//! Accepted: uncompressed chunks (`compression=none`) and LZ4 chunks (`compression=lz4`,
+//! decoded by our own [`super::lz4`]; a message in an LZ4 chunk is read by decompressing its
+//! chunk again, with the last chunk cached, so reading in time order decompresses each chunk
+//! about once). Refused with an error naming the byte offset of the record: `bz2` and any
+//! other compression (`rosbag decompress` the bag first), unknown record ops, records that run past the end of the
 //! file or of their chunk, missing or malformed header fields, messages on connections
 //! that are never defined, a bag header whose counts disagree with what the file holds.
 //! Lengths are checked against the bytes that exist before anything is allocated; record
@@ -25,6 +27,9 @@ use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
+use std::rc::Rc;
+
+use super::lz4;
 
 pub const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
 /// Largest record header accepted (real ones are a few hundred bytes).
@@ -116,9 +121,13 @@ pub struct Connection {
 pub struct MessageRef {
     pub conn: u32,
     pub time: Time,
-    /// Byte offset of the serialised message in the file.
+    /// Byte offset of the serialised message in the file; for a message inside a
+    /// compressed chunk, the offset of that chunk's record.
     pub offset: u64,
     pub len: u32,
+    /// For a message inside a compressed chunk: (chunk number, offset in the decompressed
+    /// chunk).
+    in_chunk: Option<(u32, u32)>,
 }
 
 /// One message with its serialised bytes.
@@ -143,6 +152,10 @@ pub struct Bag {
     by_id: HashMap<u32, usize>,
     messages: Vec<MessageRef>,
     chunk_count: usize,
+    /// Compressed chunks: (record offset, data offset, data length, uncompressed size).
+    packed: Vec<(u64, u64, u64, usize)>,
+    /// The last decompressed chunk.
+    cache: RefCell<Option<(u32, Rc<Vec<u8>>)>>,
 }
 
 impl fmt::Debug for Bag {
@@ -304,6 +317,8 @@ impl Bag {
             by_id: HashMap::new(),
             messages: Vec::new(),
             chunk_count: 0,
+            packed: Vec::new(),
+            cache: RefCell::new(None),
         }
     }
 
@@ -344,10 +359,44 @@ impl Bag {
 
     /// The bytes of one message.
     pub fn read(&self, m: &MessageRef) -> Result<Vec<u8>, BagError> {
-        self.read_at(m.offset, m.len as u64).map_err(|mut e| {
+        let r = match m.in_chunk {
+            None => self.read_at(m.offset, m.len as u64),
+            Some((chunk, off)) => self.unpacked(chunk).map(|d| {
+                // Offsets were checked against the decompressed chunk during the scan.
+                d[off as usize..off as usize + m.len as usize].to_vec()
+            }),
+        };
+        r.map_err(|mut e| {
             e.path = self.path.clone();
             e
         })
+    }
+
+    /// A compressed chunk's records, decompressed (the last one is cached).
+    fn unpacked(&self, chunk: u32) -> Result<Rc<Vec<u8>>, BagError> {
+        if let Some((c, d)) = &*self.cache.borrow() {
+            if *c == chunk {
+                return Ok(d.clone());
+            }
+        }
+        let (at, data_at, data_len, size) = self.packed[chunk as usize];
+        let raw = self.read_at(data_at, data_len)?;
+        let d = Rc::new(lz4::decompress_frames(&raw, size).map_err(|e| BagError {
+            path: None,
+            offset: at,
+            message: format!("chunk: {e}"),
+        })?);
+        if d.len() != size {
+            return err(
+                at,
+                format!(
+                    "lz4 chunk decompresses to {} bytes, its header says {size}",
+                    d.len()
+                ),
+            );
+        }
+        *self.cache.borrow_mut() = Some((chunk, d.clone()));
+        Ok(d)
     }
 
     /// All messages in time order, bytes read as they are reached.
@@ -527,30 +576,42 @@ impl Bag {
                 OP_CHUNK => {
                     self.chunk_count += 1;
                     let comp = rec.fields.string("compression")?;
-                    if comp != "none" {
-                        return err(
-                            at,
-                            format!(
-                                "chunk compressed with '{comp}' is not supported (only uncompressed \
-                                 bags are read; run `rosbag decompress` on the bag first)"
-                            ),
-                        );
-                    }
                     let size = rec.fields.u32("size")? as u64;
-                    if size != rec.data_len {
-                        return err(
-                            at,
-                            format!(
-                                "uncompressed chunk says size={size} but holds {} bytes",
-                                rec.data_len
-                            ),
-                        );
+                    if size as usize > MAX_CHUNK || rec.data_len as usize > MAX_CHUNK {
+                        return err(at, format!("chunk of {size} bytes is too large"));
                     }
-                    if rec.data_len as usize > MAX_CHUNK {
-                        return err(at, format!("chunk of {} bytes is too large", rec.data_len));
+                    match comp.as_str() {
+                        "none" => {
+                            if size != rec.data_len {
+                                return err(
+                                    at,
+                                    format!(
+                                        "uncompressed chunk says size={size} but holds {} bytes",
+                                        rec.data_len
+                                    ),
+                                );
+                            }
+                            let data = self.read_at(rec.data_at, rec.data_len)?;
+                            self.scan_chunk(&data, rec.data_at, None, at, &mut order)?;
+                        }
+                        "lz4" => {
+                            let n = self.packed.len() as u32;
+                            self.packed
+                                .push((at, rec.data_at, rec.data_len, size as usize));
+                            let data = self.unpacked(n)?;
+                            self.scan_chunk(&data, rec.data_at, Some(n), at, &mut order)?;
+                        }
+                        _ => {
+                            return err(
+                                at,
+                                format!(
+                                    "chunk compressed with '{comp}' is not supported (only \
+                                     'none' and 'lz4' are read; run `rosbag decompress` on \
+                                     the bag first)"
+                                ),
+                            )
+                        }
                     }
-                    let data = self.read_at(rec.data_at, rec.data_len)?;
-                    self.scan_chunk(&data, rec.data_at, at, &mut order)?;
                 }
                 OP_CONNECTION => {
                     let data = self.read_at(rec.data_at, rec.data_len)?;
@@ -565,6 +626,7 @@ impl Bag {
                         time: rec.fields.time("time")?,
                         offset: rec.data_at,
                         len: rec.data_len as u32,
+                        in_chunk: None,
                     });
                 }
                 OP_INDEX_DATA => {
@@ -658,11 +720,14 @@ impl Bag {
         Ok(())
     }
 
-    /// Records inside an uncompressed chunk: connections and messages only.
+    /// Records inside a chunk (`data`, decompressed): connections and messages only.
+    /// Offsets in errors are those of the chunk's data in the file plus the offset in the
+    /// (decompressed) data.
     fn scan_chunk(
         &mut self,
         data: &[u8],
         data_at: u64,
+        packed: Option<u32>,
         chunk_at: u64,
         order: &mut Vec<MessageRef>,
     ) -> Result<(), BagError> {
@@ -704,8 +769,12 @@ impl Bag {
                 OP_MSG_DATA => order.push(MessageRef {
                     conn: fields.u32("conn")?,
                     time: fields.time("time")?,
-                    offset: data_at + d0 as u64,
+                    offset: match packed {
+                        None => data_at + d0 as u64,
+                        Some(_) => chunk_at,
+                    },
                     len: dl as u32,
+                    in_chunk: packed.map(|c| (c, d0 as u32)),
                 }),
                 other => {
                     return err(
@@ -756,6 +825,7 @@ pub struct BagWriter {
     index: BTreeMap<u32, Vec<(Time, u32)>>,
     infos: Vec<ChunkInfo>,
     chunk_size: usize,
+    lz4: bool,
 }
 
 impl Default for BagWriter {
@@ -785,7 +855,15 @@ impl BagWriter {
             index: BTreeMap::new(),
             infos: Vec::new(),
             chunk_size: chunk_size.max(1),
+            lz4: false,
         }
+    }
+
+    /// Write chunks with `compression=lz4`, as LZ4 frames of stored blocks: valid LZ4 that
+    /// every reader accepts, but not smaller (we have no compressor).
+    pub fn lz4_stored_chunks(mut self) -> BagWriter {
+        self.lz4 = true;
+        self
     }
 
     /// Declare a connection; returns its id.
@@ -865,9 +943,13 @@ impl BagWriter {
         let pos = self.out.len() as u64;
         let mut h = Vec::new();
         field(&mut h, "op", &[OP_CHUNK]);
-        field(&mut h, "compression", b"none");
+        let comp: &[u8] = if self.lz4 { b"lz4" } else { b"none" };
+        field(&mut h, "compression", comp);
         field(&mut h, "size", &(self.chunk.len() as u32).to_le_bytes());
-        let chunk = std::mem::take(&mut self.chunk);
+        let mut chunk = std::mem::take(&mut self.chunk);
+        if self.lz4 {
+            chunk = lz4::frame_stored(&chunk);
+        }
         record(&mut self.out, &h, &chunk);
         let mut counts = BTreeMap::new();
         for (conn, entries) in std::mem::take(&mut self.index) {

@@ -41,7 +41,10 @@ fn odom(i: u32) -> Odometry {
 /// A bag of 12 images (4 Hz) and 30 odometry messages (10 Hz), written out of time order
 /// and with a small chunk size so that it has several chunks.
 fn sample_bag(chunk_size: usize) -> Vec<u8> {
-    let mut w = BagWriter::with_chunk_size(chunk_size);
+    sample_bag_with(BagWriter::with_chunk_size(chunk_size))
+}
+
+fn sample_bag_with(mut w: BagWriter) -> Vec<u8> {
     let ci = w.add_connection(
         IMAGE_TOPIC,
         CompressedImage::TYPE,
@@ -236,6 +239,27 @@ fn corrupt_bags_are_errors_saying_what_and_where() {
     assert!(e.contains("sensor_msgs/CompressedImage"), "{e}");
 }
 
+#[test]
+fn lz4_chunks() {
+    let plain = Bag::from_bytes(sample_bag(2000)).unwrap();
+    let want: Vec<Message> = plain.messages().collect::<Result<_, _>>().unwrap();
+    let packed = sample_bag_with(BagWriter::with_chunk_size(2000).lz4_stored_chunks());
+    assert!(find(&packed, b"compression=lz4").is_some());
+    let bag = Bag::from_bytes(packed.clone()).unwrap();
+    assert_eq!(bag.chunk_count(), plain.chunk_count());
+    assert_eq!(bag.connections(), plain.connections());
+    let got: Vec<Message> = bag.messages().collect::<Result<_, _>>().unwrap();
+    assert_eq!(got, want);
+    // A corrupted byte inside an LZ4 chunk: the frame's checksum catches it, and the error
+    // names the chunk record.
+    let mut b = packed.clone();
+    let i = FIRST_RECORD + 300;
+    b[i] ^= 0x55;
+    let e = Bag::from_bytes(b).unwrap_err();
+    assert_eq!(e.offset, FIRST_RECORD as u64, "{e}");
+    assert!(e.message.contains("lz4"), "{e}");
+}
+
 fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
     hay.windows(needle.len()).position(|w| w == needle)
 }
@@ -247,8 +271,10 @@ proptest! {
     fn corrupted_bags_never_panic(
         edits in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
         cut in any::<usize>(),
+        lz4 in any::<bool>(),
     ) {
-        let mut b = sample_bag(2000);
+        let w = BagWriter::with_chunk_size(2000);
+        let mut b = sample_bag_with(if lz4 { w.lz4_stored_chunks() } else { w });
         // Corrupt mostly the interesting part (after the padded bag header).
         for (at, byte) in edits {
             let n = b.len() - FIRST_RECORD;
