@@ -523,7 +523,7 @@ impl<'a> Machine<'a> {
     }
 
     fn set_items(&mut self, dict: &Val, items: Vec<Val>) -> R<()> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return self.err("SETITEMS with an odd number of items");
         }
         let mut pairs = Vec::with_capacity(items.len() / 2);

@@ -370,6 +370,48 @@ fn python_object_array_refused() {
 }
 
 #[test]
+fn python2_style_numpy_pickle() {
+    // What Python 2 writes at protocol 2: Python 2 str (SHORT_BINSTRING) for the type code,
+    // byte order and data, ints for dtype's align/copy flags.
+    let mut b = b"\x80\x02cnumpy.core.multiarray\n_reconstruct\nq\x01cnumpy\nndarray\nq\x02K\x00\x85U\x01b\x87Rq\x03(K\x01K\x02\x85cnumpy\ndtype\nU\x02f8K\x00K\x01\x87R(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb\x89U\x10".to_vec();
+    b.extend(1.0f64.to_le_bytes());
+    b.extend(2.0f64.to_le_bytes());
+    b.extend(b"tb.");
+    let PyValue::Array(a) = from_bytes(&b).unwrap() else {
+        panic!()
+    };
+    assert_eq!((a.shape, a.data), (vec![2], ArrayData::F64(vec![1.0, 2.0])));
+    // A shape that disagrees with the data is refused, naming the mismatch.
+    let at = b.windows(5).position(|w| w == b"K\x01K\x02\x85").unwrap();
+    b[at + 3] = 3; // shape (3,)
+    let e = from_bytes(&b).unwrap_err();
+    assert!(e.message.contains("needs 24 bytes, data has 16"), "{e}");
+}
+
+#[test]
+fn codec_and_bytes_globals_are_narrow() {
+    // bytes() is b''; _codecs.encode only with latin1.
+    assert_eq!(
+        from_bytes(b"\x80\x02c__builtin__\nbytes\n)R.").unwrap(),
+        PyValue::Bytes(vec![])
+    );
+    assert_eq!(
+        from_bytes(
+            b"\x80\x02c_codecs\nencode\nX\x02\x00\x00\x00\xc3\xbfX\x06\x00\x00\x00latin1\x86R."
+        )
+        .unwrap(),
+        PyValue::Bytes(vec![0xff])
+    );
+    let e = err_of(b"\x80\x02c_codecs\nencode\nX\x01\x00\x00\x00aX\x05\x00\x00\x00rot13\x86R.");
+    assert!(e.message.contains("encode(str, 'latin1')"), "{e}");
+    // A dtype never reaches the result on its own, nor does a global.
+    let e = err_of(b"\x80\x02cnumpy\ndtype\nX\x02\x00\x00\x00f8\x85R.");
+    assert!(e.message.contains("bare numpy dtype"), "{e}");
+    let e = err_of(b"\x80\x02cnumpy\nndarray\n.");
+    assert!(e.message.contains("bare global"), "{e}");
+}
+
+#[test]
 fn nested_lists_to_f64_array() {
     let v = PyValue::List(vec![
         PyValue::List(vec![PyValue::Int(1), PyValue::Float(2.0)]),
@@ -390,12 +432,8 @@ fn nested_lists_to_f64_array() {
 fn deep_and_cyclic_structures_are_errors() {
     // 100000 nested EMPTY_LIST/APPEND would recurse deeply; must be an error, not a crash.
     let mut b = vec![0x80, 2];
-    for _ in 0..100_000 {
-        b.push(b']');
-    }
-    for _ in 0..99_999 {
-        b.push(b'a');
-    }
+    b.extend(std::iter::repeat_n(b']', 100_000));
+    b.extend(std::iter::repeat_n(b'a', 99_999));
     b.push(b'.');
     let e = err_of(&b);
     assert!(e.message.contains("nested deeper"), "{e}");

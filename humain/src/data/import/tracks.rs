@@ -1,7 +1,7 @@
 //! Parsers of recorded pedestrian tracks: ETH/UCY text files and TrajNet++ ndjson.
 //!
 //! **ETH/UCY** (the 4-column layout of the Social-GAN / TrajNet preprocessing): one row per
-//! observation, `frame ped x y`, separated by spaces or tabs; numbers may be written as
+//! observation, `frame ped x y`, separated by spaces, tabs or commas; numbers may be written as
 //! floats (`780.0\t1.0\t8.46\t3.59`) but frame and pedestrian ids must be integral. Columns
 //! after the fourth are ignored. Empty lines and lines starting with `#` are skipped. x and
 //! y are metres.
@@ -167,7 +167,10 @@ pub fn parse_eth_ucy(text: &str, opts: &TrackOptions) -> Result<TrackSet, TrackE
         if l.is_empty() || l.starts_with('#') {
             continue;
         }
-        let cols: Vec<&str> = l.split_whitespace().collect();
+        let cols: Vec<&str> = l
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|c| !c.is_empty())
+            .collect();
         if cols.len() < 4 {
             return line_err(
                 line,

@@ -37,6 +37,13 @@ fn eth_ucy_basic() {
 }
 
 #[test]
+fn commas_separate_too() {
+    let a = parse_eth_ucy("0,1,0.5,1\n10, 1, 1.5, 1\n", &TrackOptions::default()).unwrap();
+    let b = parse_eth_ucy("0 1 0.5 1\n10 1 1.5 1\n", &TrackOptions::default()).unwrap();
+    assert_eq!(a, b);
+}
+
+#[test]
 fn rows_out_of_order_are_sorted() {
     let set = parse_eth_ucy("20 1 2 0\n0 1 0 0\n10 1 1 0\n", &TrackOptions::default()).unwrap();
     let f: Vec<i64> = set.tracks[0].samples.iter().map(|s| s.frame).collect();
