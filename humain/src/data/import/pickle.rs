@@ -137,6 +137,48 @@ impl PyValue {
         }
     }
 
+    /// The value stored under an int key, if this is a dict.
+    pub fn get_int(&self, key: i64) -> Option<&PyValue> {
+        match self {
+            PyValue::Dict(entries) => entries.iter().find_map(|(k, v)| match k {
+                DictKey::Int(i) if *i == key => Some(v),
+                _ => None,
+            }),
+            _ => None,
+        }
+    }
+
+    pub fn as_str(&self) -> Option<&str> {
+        match self {
+            PyValue::Str(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// The items of a list or a tuple.
+    pub fn as_seq(&self) -> Option<&[PyValue]> {
+        match self {
+            PyValue::List(v) | PyValue::Tuple(v) => Some(v),
+            _ => None,
+        }
+    }
+
+    /// A short name of the value's Python type, for error messages.
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            PyValue::None => "None",
+            PyValue::Bool(_) => "bool",
+            PyValue::Int(_) => "int",
+            PyValue::Float(_) => "float",
+            PyValue::Str(_) => "str",
+            PyValue::Bytes(_) => "bytes",
+            PyValue::List(_) => "list",
+            PyValue::Tuple(_) => "tuple",
+            PyValue::Dict(_) => "dict",
+            PyValue::Array(_) => "numpy.ndarray",
+        }
+    }
+
     /// A number as `f64` (ints, floats, bools).
     pub fn as_f64(&self) -> Option<f64> {
         match *self {

@@ -426,6 +426,36 @@ fn nested_lists_to_f64_array() {
         PyValue::List(vec![]),
     ]);
     assert_eq!(ragged.to_f64_array(), None);
+    // A list of arrays (e.g. positions appended one by one) stacks like NumPy would.
+    let row = |a: f64, b: f64| {
+        PyValue::Array(NdArray {
+            dtype: Dtype::F64,
+            shape: vec![2],
+            data: ArrayData::F64(vec![a, b]),
+        })
+    };
+    let v = PyValue::List(vec![row(1.0, 2.0), row(3.0, 4.0), row(5.0, 6.0)]);
+    assert_eq!(
+        v.to_f64_array(),
+        Some((vec![3, 2], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]))
+    );
+    assert_eq!(
+        PyValue::List(vec![]).to_f64_array(),
+        Some((vec![0], vec![]))
+    );
+}
+
+#[test]
+fn accessors() {
+    let v = from_bytes(&fixture("plain_p4.pkl")).unwrap();
+    assert_eq!(v.get("name").and_then(PyValue::as_str), Some("traj"));
+    assert_eq!(v.get_int(7).and_then(PyValue::as_str), Some("int key"));
+    assert_eq!(
+        v.get("list").and_then(PyValue::as_seq).map(|s| s.len()),
+        Some(3)
+    );
+    assert_eq!(v.get("missing"), None);
+    assert_eq!(v.type_name(), "dict");
 }
 
 #[test]

@@ -1,4 +1,5 @@
 use super::*;
+use proptest::prelude::*;
 
 const ETH: &str = "\
 # frame ped x y
@@ -175,5 +176,20 @@ fn trajnet_malformed() {
         assert_eq!(e.line, Some(line), "{text:?}: {e}");
         assert!(e.message.contains(what), "{text:?}: {e}");
         assert!(e.to_string().starts_with(&format!("line {line}: ")));
+    }
+}
+
+proptest! {
+    #[test]
+    fn random_text_never_panics(text in "[0-9 .,\t\n#e-]{0,200}", json in "[{}\"a-z:0-9,. \n]{0,200}") {
+        let o = TrackOptions::default();
+        let _ = parse_eth_ucy(&text, &o);
+        let _ = parse_trajnet(&json, &o);
+        let split = TrackOptions { gap_policy: GapPolicy::Split, ..o };
+        if let Ok(set) = parse_eth_ucy(&text, &split) {
+            for t in &set.tracks {
+                let _ = t.resample(4.0);
+            }
+        }
     }
 }
