@@ -9,6 +9,7 @@
 //! Every reader refuses bad input with an error saying what and where; none panics or
 //! allocates more than its input justifies.
 
+pub mod bz2;
 pub mod lz4;
 pub mod pickle;
 pub mod rosbag;

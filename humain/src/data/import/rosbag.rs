@@ -12,11 +12,11 @@
 //! message's bytes are read when the message is asked for. Each chunk is read whole once
 //! during the scan. Messages come out in time order (ties in file order).
 //!
-//! Accepted: uncompressed chunks (`compression=none`) and LZ4 chunks (`compression=lz4`,
-//! decoded by our own [`super::lz4`]; a message in an LZ4 chunk is read by decompressing its
-//! chunk again, with the last chunk cached, so reading in time order decompresses each chunk
-//! about once). Refused with an error naming the byte offset of the record: `bz2` and any
-//! other compression (`rosbag decompress` the bag first), unknown record ops, records that run past the end of the
+//! Accepted: uncompressed chunks (`compression=none`), and `lz4` and `bz2` chunks decoded
+//! by our own [`super::lz4`] and [`super::bz2`]; a message in a compressed chunk is read by
+//! decompressing its chunk again, with the last chunk cached, so reading in time order
+//! decompresses each chunk about once (plus once during the scan). Refused with an error
+//! naming the byte offset of the record: any other compression, unknown record ops, records that run past the end of the
 //! file or of their chunk, missing or malformed header fields, messages on connections
 //! that are never defined, a bag header whose counts disagree with what the file holds.
 //! Lengths are checked against the bytes that exist before anything is allocated; record
@@ -29,7 +29,7 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 use std::rc::Rc;
 
-use super::lz4;
+use super::{bz2, lz4};
 
 pub const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
 /// Largest record header accepted (real ones are a few hundred bytes).
@@ -152,8 +152,8 @@ pub struct Bag {
     by_id: HashMap<u32, usize>,
     messages: Vec<MessageRef>,
     chunk_count: usize,
-    /// Compressed chunks: (record offset, data offset, data length, uncompressed size).
-    packed: Vec<(u64, u64, u64, usize)>,
+    /// Compressed chunks: (record offset, data offset, data length, uncompressed size, bz2?).
+    packed: Vec<(u64, u64, u64, usize, bool)>,
     /// The last decompressed chunk.
     cache: RefCell<Option<(u32, Rc<Vec<u8>>)>>,
 }
@@ -379,9 +379,14 @@ impl Bag {
                 return Ok(d.clone());
             }
         }
-        let (at, data_at, data_len, size) = self.packed[chunk as usize];
+        let (at, data_at, data_len, size, is_bz2) = self.packed[chunk as usize];
         let raw = self.read_at(data_at, data_len)?;
-        let d = Rc::new(lz4::decompress_frames(&raw, size).map_err(|e| BagError {
+        let d = if is_bz2 {
+            bz2::decompress(&raw, size)
+        } else {
+            lz4::decompress_frames(&raw, size)
+        };
+        let d = Rc::new(d.map_err(|e| BagError {
             path: None,
             offset: at,
             message: format!("chunk: {e}"),
@@ -390,7 +395,7 @@ impl Bag {
             return err(
                 at,
                 format!(
-                    "lz4 chunk decompresses to {} bytes, its header says {size}",
+                    "chunk decompresses to {} bytes, its header says size={size}",
                     d.len()
                 ),
             );
@@ -594,10 +599,16 @@ impl Bag {
                             let data = self.read_at(rec.data_at, rec.data_len)?;
                             self.scan_chunk(&data, rec.data_at, None, at, &mut order)?;
                         }
-                        "lz4" => {
+                        "lz4" | "bz2" => {
                             let n = self.packed.len() as u32;
-                            self.packed
-                                .push((at, rec.data_at, rec.data_len, size as usize));
+                            let is_bz2 = comp == "bz2";
+                            self.packed.push((
+                                at,
+                                rec.data_at,
+                                rec.data_len,
+                                size as usize,
+                                is_bz2,
+                            ));
                             let data = self.unpacked(n)?;
                             self.scan_chunk(&data, rec.data_at, Some(n), at, &mut order)?;
                         }
@@ -606,8 +617,7 @@ impl Bag {
                                 at,
                                 format!(
                                     "chunk compressed with '{comp}' is not supported (only \
-                                     'none' and 'lz4' are read; run `rosbag decompress` on \
-                                     the bag first)"
+                                     'none', 'lz4' and 'bz2' are read)"
                                 ),
                             )
                         }

@@ -208,17 +208,22 @@ fn corrupt_bags_are_errors_saying_what_and_where() {
     let e = Bag::from_bytes(b).unwrap_err();
     assert!(e.message.contains("op 0x09 record inside a chunk"), "{e}");
 
-    // Compressed chunks are refused clearly.
+    // Unknown compressions are refused clearly.
     let mut b = good.clone();
     let c_at = find(&b, b"compression=none").unwrap() + 12;
-    b[c_at..c_at + 4].copy_from_slice(b"bz2 ");
+    b[c_at..c_at + 4].copy_from_slice(b"zstd");
     let e = Bag::from_bytes(b).unwrap_err();
     assert!(
         e.message
-            .contains("compressed with 'bz2 ' is not supported"),
+            .contains("compressed with 'zstd' is not supported"),
         "{e}"
     );
     assert_eq!(e.offset, FIRST_RECORD as u64);
+    // A name that is almost a known one is still refused, at the chunk.
+    let mut b = good.clone();
+    b[c_at..c_at + 4].copy_from_slice(b"lz4\0");
+    let e = Bag::from_bytes(b).unwrap_err();
+    assert_eq!(e.offset, FIRST_RECORD as u64, "{e}");
 
     // A message on a connection that does not exist.
     let mut b = good.clone();
@@ -260,6 +265,38 @@ fn lz4_chunks() {
     assert!(e.message.contains("lz4"), "{e}");
 }
 
+#[test]
+fn bz2_bag_from_an_independent_writer() {
+    // tests/fixtures/import/tiny_bz2.bag, made by make_bz2_bag.py with Python's bz2.
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/import/tiny_bz2.bag");
+    let bag = Bag::open(&path).unwrap();
+    assert_eq!(bag.chunk_count(), 2);
+    assert_eq!(bag.connections().len(), 1);
+    let c = &bag.connections()[0];
+    assert_eq!(
+        (c.topic.as_str(), c.msg_type.as_str()),
+        ("/chatter", "std_msgs/String")
+    );
+    let msgs: Vec<Message> = bag.messages().collect::<Result<_, _>>().unwrap();
+    assert_eq!(msgs.len(), 6);
+    for (i, m) in msgs.iter().enumerate() {
+        let mut r = RosReader::new(&m.data, "std_msgs/String");
+        assert_eq!(r.string().unwrap(), format!("hello {i}"));
+        r.end().unwrap();
+        assert_eq!(
+            m.time,
+            Time::new(10 + i as u32 / 2, 500_000_000 * (i as u32 % 2))
+        );
+    }
+    // Flip a byte inside the first compressed chunk: the bzip2 CRCs or structure catch it.
+    let mut b = std::fs::read(&path).unwrap();
+    b[FIRST_RECORD + 120] ^= 0x01;
+    let e = Bag::from_bytes(b).unwrap_err();
+    assert_eq!(e.offset, FIRST_RECORD as u64, "{e}");
+    assert!(e.message.contains("bz2"), "{e}");
+}
+
 fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
     hay.windows(needle.len()).position(|w| w == needle)
 }
@@ -290,6 +327,24 @@ proptest! {
         }
         let n = b.len();
         let _ = Bag::from_bytes(b[..cut % n].to_vec());
+    }
+
+    #[test]
+    fn corrupted_bz2_bag_never_panics(
+        edits in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..6),
+    ) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/import/tiny_bz2.bag");
+        let mut b = std::fs::read(path).unwrap();
+        for (at, byte) in edits {
+            let n = b.len() - FIRST_RECORD;
+            b[FIRST_RECORD + at % n] = byte;
+        }
+        if let Ok(bag) = Bag::from_bytes(b) {
+            for m in bag.messages() {
+                let _ = m;
+            }
+        }
     }
 
     #[test]
