@@ -34,6 +34,24 @@ impl Bits<'_> {
         }
         Ok(v)
     }
+
+    /// The next 24 bits without consuming them (zeros past the end of the data).
+    fn peek24(&self) -> u32 {
+        let byte = self.pos / 8;
+        let mut w = 0u32;
+        for k in 0..4 {
+            w = (w << 8) | *self.data.get(byte + k).unwrap_or(&0) as u32;
+        }
+        (w << (self.pos % 8)) >> 8
+    }
+
+    fn skip(&mut self, n: usize) -> Result<(), String> {
+        if self.pos + n > self.data.len() * 8 {
+            return Err("bz2: truncated stream".into());
+        }
+        self.pos += n;
+        Ok(())
+    }
 }
 
 fn crc_table() -> [u32; 256] {
@@ -108,6 +126,7 @@ struct Code {
     first: [u32; 21],
     count: [u32; 21],
     start: [u32; 21],
+    min_len: usize,
 }
 
 impl Code {
@@ -132,19 +151,22 @@ impl Code {
             code = (code + count[l]) << 1;
             idx += count[l];
         }
+        let min_len = (1..=20).find(|&l| count[l] > 0).unwrap_or(1);
         Code {
             perm,
             first,
             count,
             start,
+            min_len,
         }
     }
 
     fn decode(&self, r: &mut Bits) -> Result<u16, String> {
-        let mut code = 0u32;
-        for l in 1..=20 {
-            code = (code << 1) | r.bit()?;
+        let v = r.peek24();
+        for l in self.min_len..=20 {
+            let code = v >> (24 - l);
             if code >= self.first[l] && code - self.first[l] < self.count[l] {
+                r.skip(l)?;
                 return Ok(self.perm[(self.start[l] + code - self.first[l]) as usize]);
             }
         }
@@ -261,8 +283,9 @@ fn block(r: &mut Bits, max_block: usize, out: &mut Vec<u8>, limit: usize) -> Res
         if idx >= mtf.len() {
             return Err("bz2: MTF index out of range".into());
         }
-        let b = mtf.remove(idx);
-        mtf.insert(0, b);
+        let b = mtf[idx];
+        mtf.copy_within(0..idx, 1);
+        mtf[0] = b;
         if ll.len() >= max_block {
             return Err("bz2: block larger than its declared size".into());
         }
