@@ -22,12 +22,11 @@
 //! Lengths are checked against the bytes that exist before anything is allocated; record
 //! headers are limited to [`MAX_HEADER`] bytes and chunks to [`MAX_CHUNK`].
 
-use std::cell::RefCell;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex};
 
 use super::{bz2, lz4};
 
@@ -140,10 +139,10 @@ pub struct Message {
 
 enum Source {
     Mem(Vec<u8>),
-    File(RefCell<std::fs::File>),
+    File(Mutex<std::fs::File>),
 }
 
-/// An opened bag.
+/// An opened bag. `Send + Sync`: message reads from several threads take turns on the file.
 pub struct Bag {
     source: Source,
     len: u64,
@@ -155,7 +154,7 @@ pub struct Bag {
     /// Compressed chunks: (record offset, data offset, data length, uncompressed size, bz2?).
     packed: Vec<(u64, u64, u64, usize, bool)>,
     /// The last decompressed chunk.
-    cache: RefCell<Option<(u32, Rc<Vec<u8>>)>>,
+    cache: Mutex<Option<(u32, Arc<Vec<u8>>)>>,
 }
 
 impl fmt::Debug for Bag {
@@ -294,7 +293,7 @@ impl Bag {
                 })
             })?
             .len();
-        let mut bag = Bag::empty(Source::File(RefCell::new(file)), len);
+        let mut bag = Bag::empty(Source::File(Mutex::new(file)), len);
         bag.path = Some(name.clone());
         bag.scan().map_err(with_path)?;
         Ok(bag)
@@ -318,7 +317,7 @@ impl Bag {
             messages: Vec::new(),
             chunk_count: 0,
             packed: Vec::new(),
-            cache: RefCell::new(None),
+            cache: Mutex::new(None),
         }
     }
 
@@ -373,8 +372,8 @@ impl Bag {
     }
 
     /// A compressed chunk's records, decompressed (the last one is cached).
-    fn unpacked(&self, chunk: u32) -> Result<Rc<Vec<u8>>, BagError> {
-        if let Some((c, d)) = &*self.cache.borrow() {
+    fn unpacked(&self, chunk: u32) -> Result<Arc<Vec<u8>>, BagError> {
+        if let Some((c, d)) = &*self.cache.lock().unwrap_or_else(|p| p.into_inner()) {
             if *c == chunk {
                 return Ok(d.clone());
             }
@@ -386,7 +385,7 @@ impl Bag {
         } else {
             lz4::decompress_frames(&raw, size)
         };
-        let d = Rc::new(d.map_err(|e| BagError {
+        let d = Arc::new(d.map_err(|e| BagError {
             path: None,
             offset: at,
             message: format!("chunk: {e}"),
@@ -400,7 +399,7 @@ impl Bag {
                 ),
             );
         }
-        *self.cache.borrow_mut() = Some((chunk, d.clone()));
+        *self.cache.lock().unwrap_or_else(|p| p.into_inner()) = Some((chunk, d.clone()));
         Ok(d)
     }
 
@@ -448,7 +447,7 @@ impl Bag {
         match &self.source {
             Source::Mem(b) => Ok(b[at as usize..(at + n) as usize].to_vec()),
             Source::File(f) => {
-                let mut f = f.borrow_mut();
+                let mut f = f.lock().unwrap_or_else(|p| p.into_inner());
                 let mut buf = vec![0u8; n as usize];
                 f.seek(SeekFrom::Start(at))
                     .and_then(|_| f.read_exact(&mut buf))

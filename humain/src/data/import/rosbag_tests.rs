@@ -142,6 +142,12 @@ fn open_from_a_file() {
 }
 
 #[test]
+fn bag_is_send_and_sync() {
+    fn check<T: Send + Sync>() {}
+    check::<Bag>();
+}
+
+#[test]
 fn empty_bag() {
     let bag = Bag::from_bytes(BagWriter::new().finish()).unwrap();
     assert_eq!(bag.message_count(), 0);
