@@ -1,8 +1,9 @@
-//! Datasets on disk: the format ([`format`]), the validating reader ([`dataset`]) and the
-//! batch loader ([`loader`]).
+//! Datasets on disk: the format ([`format`]), the validating reader ([`dataset`]), the
+//! batch loader ([`loader`]), and readers of real data layouts ([`import`]).
 
 pub mod dataset;
 pub mod format;
+pub mod import;
 pub mod loader;
 pub mod show;
 
