@@ -4,6 +4,7 @@ pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod gen;
+pub mod import;
 pub mod infer;
 pub mod train;
 
@@ -36,6 +37,9 @@ pub enum Command {
     Infer(infer::InferArgs),
     /// Generate a dataset split from the synthetic social-navigation world.
     Gen(gen::GenArgs),
+    /// Convert real recordings (ViNT layout, SCAND bags) into datasets.
+    #[command(subcommand)]
+    Import(import::ImportCommand),
     /// Validate and inspect datasets.
     #[command(subcommand)]
     Data(data::DataCommand),
@@ -61,6 +65,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Infer(a) => infer::run(a),
         Command::Gen(a) => gen::run(a),
         Command::Data(d) => data::run(d),
+        Command::Import(c) => import::run(c),
         Command::Bench(b) => match b {
             BenchCommand::Gemm(args) => bench_gemm::run(args),
             BenchCommand::Layers(a) => bench_layers::run(&a),

@@ -58,6 +58,15 @@ pub struct Manifest {
     pub counts: Counts,
     pub episodes: Vec<EpisodeEntry>,
     pub index: String,
+    /// Whether the episodes carry human labels (keypoints, positions, facings). False for
+    /// imports without a human sidecar: such a dataset is student-only (a teacher that
+    /// sees humans cannot be trained on it). Absent in older manifests, which means true.
+    #[serde(default = "yes")]
+    pub human_labels: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]

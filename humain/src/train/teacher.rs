@@ -70,6 +70,26 @@ impl TeacherTask {
     }
 }
 
+/// A teacher that sees humans (`full`, `hum`) needs human labels: refuses a student-only
+/// dataset (an import without a human sidecar) with a message saying so.
+pub fn check_human_labels(ds: &Dataset, variant: Variant) -> Result<(), String> {
+    if ds.manifest().human_labels || !variant.uses_humans() {
+        return Ok(());
+    }
+    Err(format!(
+        "{}: this dataset has no human labels (manifest: \"human_labels\": false; e.g. \
+         `humain import vint` without --humans, or `humain import scand`): it is \
+         student-only. The teacher variant `{}` needs humans; train the `vision` teacher \
+         (--variant vision), a student without distillation (--lambda 0), or import with a \
+         human sidecar (docs/data-import.md)",
+        ds.dir().display(),
+        serde_json::to_value(variant)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default()
+    ))
+}
+
 impl Task for TeacherTask {
     fn name(&self) -> String {
         "teacher".into()
@@ -85,6 +105,7 @@ impl Task for TeacherTask {
     ) -> Result<(), String> {
         let c = self.model.teacher.config.clone();
         check_dataset(ds, &c)?;
+        check_human_labels(ds, self.model.teacher.variant)?;
         let start = Instant::now();
         for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
             let b = self.convert(&b.map_err(|e| e.to_string())?)?;

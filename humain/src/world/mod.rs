@@ -168,7 +168,7 @@ pub fn generate(
     })
 }
 
-fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<(), String> {
+pub fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<(), String> {
     let s = serde_json::to_string_pretty(v).map_err(|e| e.to_string())?;
     std::fs::write(path, s + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
@@ -237,6 +237,7 @@ pub fn manifest_for(
         },
         episodes,
         index: format::INDEX_FILE.into(),
+        human_labels: true,
     }
 }
 

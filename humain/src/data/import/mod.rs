@@ -12,5 +12,9 @@
 pub mod bz2;
 pub mod lz4;
 pub mod pickle;
+pub mod replay;
 pub mod rosbag;
+pub mod scand;
 pub mod tracks;
+pub mod vint;
+pub mod writer;
