@@ -13,11 +13,22 @@ use humain::train::fit::Task;
 use humain::train::teacher::TeacherTask;
 use std::path::{Path, PathBuf};
 
+/// A fresh scratch directory; with HUMAIN_IMPORT_KEEP=DIR the inputs and outputs are made
+/// under DIR and kept (to try the `humain import` commands on them).
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("humain-import-{}-{name}", std::process::id()));
+    let d = match std::env::var_os("HUMAIN_IMPORT_KEEP") {
+        Some(k) => PathBuf::from(k).join(name),
+        None => std::env::temp_dir().join(format!("humain-import-{}-{name}", std::process::id())),
+    };
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+fn cleanup(root: &Path) {
+    if std::env::var_os("HUMAIN_IMPORT_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(root);
+    }
 }
 
 /// A protocol-2 pickle of {"position": [[x, y], ...], "yaw": [..]} (lists of floats).
@@ -167,7 +178,7 @@ fn vint_student_only_import_loads_evaluates_and_refuses_a_human_teacher() {
     // An existing dataset is not overwritten.
     let e = vint::import(&src, &out, &opts).unwrap_err();
     assert!(e.contains("already holds a dataset"), "{e}");
-    let _ = std::fs::remove_dir_all(&root);
+    cleanup(&root);
 }
 
 #[test]
@@ -219,7 +230,7 @@ fn vint_with_a_human_sidecar_and_a_source_rate() {
     .unwrap();
     let e = vint::import(&src, &root.join("ds2"), &opts).unwrap_err();
     assert!(e.contains("t0.json") && e.contains("keypoints"), "{e}");
-    let _ = std::fs::remove_dir_all(&root);
+    cleanup(&root);
 }
 
 #[test]
@@ -259,7 +270,7 @@ fn vint_refuses_bad_input_naming_the_file() {
     std::fs::create_dir_all(&empty).unwrap();
     let e = vint::import(&empty, &root.join("o6"), &Default::default()).unwrap_err();
     assert!(e.contains("no trajectory"), "{e}");
-    let _ = std::fs::remove_dir_all(&root);
+    cleanup(&root);
 }
 
 /// A SCAND-like bag: odometry at 20 Hz, JPEG images at 10 Hz; the robot drives forward at
@@ -398,7 +409,7 @@ fn scand_bags_import_split_at_reversing_and_evaluate() {
         e.contains("other.bag") && e.contains("no image topic") && e.contains("/other"),
         "{e}"
     );
-    let _ = std::fs::remove_dir_all(&root);
+    cleanup(&root);
 }
 
 /// ETH/UCY rows (frame step 10 at 2.5 Hz): pedestrian 1 walks +x at 1.2 m/s for 12 s,
@@ -487,5 +498,5 @@ fn tracks_replay_renders_others_and_evaluates() {
     std::fs::write(&g, gap).unwrap();
     let e = replay::import(&g, &root.join("o2"), &opts).unwrap_err();
     assert!(e.contains("gap.txt") && e.contains("gap"), "{e}");
-    let _ = std::fs::remove_dir_all(&root);
+    cleanup(&root);
 }

@@ -165,10 +165,12 @@ pub fn read_trajectory(dir: &Path, name: &str) -> Result<Trajectory, String> {
     for i in 0..t {
         match find(i) {
             Some(p) => images.push(p),
-            None => return Err(format!(
+            None => {
+                return Err(format!(
                 "{}: missing image {i}.jpg (nor rgb/{i}.jpg) for entry {i} of {t} in traj_data.pkl",
                 tdir.display()
-            )),
+            ))
+            }
         }
     }
     Ok(Trajectory {

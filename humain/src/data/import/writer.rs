@@ -457,3 +457,43 @@ pub fn progress(quiet: bool, msg: &str) {
         let _ = std::io::stderr().flush();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn manifests_without_human_labels_read_as_labelled() {
+        let cfg = GenConfig::for_split(Split::Train);
+        let m = world::manifest_for(&cfg, Split::Train, 0, Vec::new(), 0, 0, 0);
+        let mut v = serde_json::to_value(&m).unwrap();
+        assert_eq!(v["human_labels"], serde_json::json!(true));
+        v.as_object_mut().unwrap().remove("human_labels");
+        let back: format::Manifest = serde_json::from_value(v).unwrap();
+        assert!(back.human_labels);
+    }
+
+    #[test]
+    fn resampling_and_cropping() {
+        // 4 Hz in, 4 Hz out; 8 Hz in: every other entry; 5 Hz: nearest entries.
+        assert_eq!(resample_indices(5, 4.0), vec![0, 1, 2, 3, 4]);
+        assert_eq!(resample_indices(9, 8.0), vec![0, 2, 4, 6, 8]);
+        assert_eq!(resample_indices(11, 5.0), vec![0, 1, 3, 4, 5, 6, 8, 9, 10]);
+        assert!(resample_indices(0, 4.0).is_empty());
+        assert!(resample_indices(3, 0.0).is_empty());
+        // A 16:9 image: the side bands are cropped away (red left/right, green centre).
+        let img = image::RgbImage::from_fn(160, 90, |x, _| {
+            if !(20..140).contains(&x) {
+                image::Rgb([255, 0, 0])
+            } else {
+                image::Rgb([0, 255, 0])
+            }
+        });
+        let out = crop_resize(&img, 16);
+        assert_eq!(out.len(), 16 * 16 * 3);
+        assert!(out.chunks(3).all(|p| p[0] < 40 && p[1] > 200), "{out:?}");
+        // A portrait image: top and bottom cropped.
+        let tall = image::RgbImage::from_pixel(30, 100, image::Rgb([1, 2, 3]));
+        assert_eq!(crop_resize(&tall, 8).len(), 8 * 8 * 3);
+    }
+}
