@@ -6,6 +6,10 @@
 //!   and `nav_msgs/Odometry` and a small writer of bags; [`lz4`] decodes its LZ4 chunks.
 //! - [`tracks`]: recorded pedestrian tracks (ETH/UCY text files, TrajNet++ ndjson).
 //!
+//! The importers on top of them (`humain import`, docs/data-import.md): [`vint`] (the
+//! visualnav-transformer layout), [`scand`] (SCAND bags), [`replay`] (pedestrian tracks through
+//! the world's renderer), all writing through [`writer`].
+//!
 //! Every reader refuses bad input with an error saying what and where; none panics or
 //! allocates more than its input justifies.
 
