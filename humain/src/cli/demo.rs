@@ -204,18 +204,22 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         common: common("teacher", scale.teacher_epochs),
         variant: "full".into(),
         config: scale.config.into(),
+        backbone: None,
+        token_cache: false,
     })?;
     train_student(&StudentArgs {
         common: common("student", scale.student_epochs),
         teacher: Some(teacher_path.clone()),
         lambda: 1.0,
         config: None,
+        no_augment: false,
     })?;
     train_student(&StudentArgs {
         common: common("student-nodistill", scale.student_epochs),
         teacher: None,
         lambda: 0.0,
         config: Some(scale.config.into()),
+        no_augment: false,
     })?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 

@@ -53,6 +53,15 @@ pub struct TeacherArgs {
     /// tiny, base, or a JSON file.
     #[arg(long, default_value = "base")]
     pub config: String,
+    /// Frozen backbone weights: a safetensors file with Hugging Face `Dinov2Model` names
+    /// (optionally prefixed `backbone.` or `dinov2.`; see docs/models.md). Default: the
+    /// seeded random frozen ViT.
+    #[arg(long)]
+    pub backbone: Option<PathBuf>,
+    /// Keep the backbone tokens on disk beside the dataset (DIR/cache/), keyed by the
+    /// backbone's weights, so later teacher runs on the same data skip the ViT.
+    #[arg(long)]
+    pub token_cache: bool,
 }
 
 #[derive(Args, Debug)]
@@ -68,6 +77,9 @@ pub struct StudentArgs {
     /// Configuration when training without a teacher (lambda 0): tiny, base or a file.
     #[arg(long)]
     pub config: Option<String>,
+    /// Train without the photometric jitter of the student's images.
+    #[arg(long)]
+    pub no_augment: bool,
 }
 
 impl Common {
@@ -113,7 +125,19 @@ pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport, String> {
     let ds = Dataset::open(&a.common.data).map_err(|e| e.to_string())?;
     let config = ModelConfig::resolve(&a.config)?;
     let variant = Variant::parse(&a.variant)?;
-    let mut task = TeacherTask::new(&config, variant, a.common.seed)?;
+    let mut task = match &a.backbone {
+        None => TeacherTask::new(&config, variant, a.common.seed)?,
+        Some(p) => {
+            let b = crate::model::backbone::Backbone::from_safetensors(
+                &config,
+                p,
+                humain_tensor::DType::F32,
+            )
+            .map_err(|e| e.to_string())?;
+            TeacherTask::with_backbone(&config, variant, a.common.seed, b)?
+        }
+    };
+    task.disk_cache = a.token_cache;
     let r = fit(&mut task, &ds, &a.common.options())?;
     summary("teacher", &r);
     Ok(r)
@@ -143,6 +167,7 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
         (None, None) => return Err("give --teacher FILE (or --config with --lambda 0)".into()),
     };
     let mut task = StudentTask::new(&config, teacher, a.lambda, a.common.seed)?;
+    task.augment = !a.no_augment;
     let name = if a.lambda == 0.0 {
         "student-nodistill"
     } else {

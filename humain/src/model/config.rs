@@ -132,7 +132,24 @@ pub struct ModelConfig {
     pub backbone: BackboneConfig,
     pub teacher: TeacherConfig,
     pub student: StudentConfig,
+    /// Metres per model unit for positions. The data are in metres (goals about 15 m away,
+    /// waypoints up to about 4 m); the networks see positions (robot history x, y, the goal,
+    /// human positions) divided by this and predict waypoints in these units, multiplied
+    /// back to metres at the output, so inputs and targets are of order one. Keypoints
+    /// (pelvis-centred, within about 1 m) and unit vectors are left as they are. Losses are
+    /// still computed in metres. A config without this field (older checkpoints) gets 1.0:
+    /// no scaling, the behaviour they were trained with.
+    #[serde(default = "unit_metres")]
+    pub position_unit_m: f64,
 }
+
+fn unit_metres() -> f64 {
+    1.0
+}
+
+/// The position unit of the `tiny` and `base` configurations: a few metres, about the
+/// length of the 3 s plan.
+pub const DEFAULT_POSITION_UNIT_M: f64 = 4.0;
 
 impl ModelConfig {
     /// The spec's configuration.
@@ -168,6 +185,7 @@ impl ModelConfig {
                 head_hidden: 128,
                 dropout: 0.1,
             },
+            position_unit_m: DEFAULT_POSITION_UNIT_M,
         }
     }
     /// Small enough to train in seconds; same structure as base.
@@ -203,6 +221,7 @@ impl ModelConfig {
                 head_hidden: 64,
                 dropout: 0.0,
             },
+            position_unit_m: DEFAULT_POSITION_UNIT_M,
         }
     }
     /// `tiny`, `base`, or a path to a JSON file of this struct.
@@ -243,6 +262,12 @@ impl ModelConfig {
                     "{what} width {d} is not divisible by its {h} heads"
                 ));
             }
+        }
+        if !(self.position_unit_m.is_finite() && self.position_unit_m > 0.0) {
+            bad.push(format!(
+                "position_unit_m must be a positive number of metres, got {}",
+                self.position_unit_m
+            ));
         }
         if self.student.widths.len() != 4 {
             bad.push("student.widths needs four stage widths".into());

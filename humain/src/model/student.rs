@@ -90,14 +90,23 @@ impl Student {
         }
         let b = s[0];
         let cls = self.cls.expand(&[b, 1, ds])?;
-        let goal = self.goal_mlp.forward(goal)?.reshape(&[b, 1, ds])?;
+        // The goal in model units, the plan back in metres (ModelConfig::position_unit_m).
+        let unit = c.position_unit_m;
+        let goal = self
+            .goal_mlp
+            .forward(&goal.mul_scalar(1.0 / unit)?)?
+            .reshape(&[b, 1, ds])?;
         let mut x = Var::concat(&[&cls, tokens, &goal], 1)?.add(&self.pos_embed)?;
         for blk in &self.blocks {
             x = blk.forward(&x, None)?;
         }
         let z = x.narrow(1, 0, 1)?.reshape(&[b, ds])?;
         let projected = self.projector.forward(&z)?;
-        let traj = self.head.forward(&projected)?.reshape(&[b, c.t_pred, 2])?;
+        let traj = self
+            .head
+            .forward(&projected)?
+            .mul_scalar(unit)?
+            .reshape(&[b, c.t_pred, 2])?;
         Ok(StudentOutput { traj, projected })
     }
 

@@ -134,19 +134,29 @@ impl Teacher {
             ));
         }
         let b = rs[0];
+        // Positions in model units (see ModelConfig::position_unit_m): x, y scaled, the
+        // heading's cos and sin kept.
+        let inv = 1.0 / self.config.position_unit_m;
+        let robot_in = Var::concat(
+            &[
+                &x.robot.narrow(2, 0, 2)?.mul_scalar(inv)?,
+                &x.robot.narrow(2, 2, 2)?,
+            ],
+            2,
+        )?;
         let time = self.time_embed.reshape(&[t, 1, d])?;
         let robot_type = self.agent_embed.narrow(0, 0, 1)?.reshape(&[d])?;
         // [B, T, D] -> [B, T, 1, D]
         let robot = self
             .robot_mlp
-            .forward(&x.robot)?
+            .forward(&robot_in)?
             .unsqueeze(2)?
             .add(&time)?
             .add(&robot_type)?;
         let (mut agents, mut present) = match &self.human_encoder {
             Some(enc) => {
                 let m = x.present.shape().get(2).copied().unwrap_or(0);
-                let humans = enc.forward(&x.keypoints, &x.pos, &x.facing)?;
+                let humans = enc.forward(&x.keypoints, &x.pos.mul_scalar(inv)?, &x.facing)?;
                 let human_type = self.agent_embed.narrow(0, 1, 1)?.reshape(&[d])?;
                 let humans = humans.add(&time)?.add(&human_type)?;
                 let ones = Tensor::ones(&[b, t, 1], x.present.dtype());
@@ -198,7 +208,11 @@ impl Teacher {
             robot = g.forward_cross(&robot, &vis, None)?;
         }
         // Goal-robot reasoning over [robot_1..robot_T, goal].
-        let goal = self.goal_mlp.forward(&x.goal)?.reshape(&[b, 1, d])?;
+        let unit = c.position_unit_m;
+        let goal = self
+            .goal_mlp
+            .forward(&x.goal.mul_scalar(1.0 / unit)?)?
+            .reshape(&[b, 1, d])?;
         let mut seq = Var::concat(&[&robot.reshape(&[b, t, d])?, &goal], 1)?;
         for blk in &self.goal_blocks {
             seq = blk.forward(&seq, None)?;
@@ -215,12 +229,13 @@ impl Teacher {
                     .narrow(1, t - 1, 1)?
                     .narrow(2, 1, m)?
                     .reshape(&[b, m, d])?;
-                Some(h.forward(&last)?.reshape(&[b, m, p, 2])?)
+                Some(h.forward(&last)?.mul_scalar(unit)?.reshape(&[b, m, p, 2])?)
             }
             None => None,
         };
         Ok(TeacherOutput {
-            traj: out.reshape(&[b, p, 2])?,
+            // Back from model units to metres.
+            traj: out.mul_scalar(unit)?.reshape(&[b, p, 2])?,
             latent,
             human_future,
         })

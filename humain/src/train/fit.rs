@@ -36,6 +36,11 @@ pub trait Task {
     fn metadata(&self) -> BTreeMap<String, String>;
     /// Converts a loader batch (the task knows its configuration).
     fn convert(&self, b: &crate::data::loader::Batch) -> Result<ModelBatch, String>;
+    /// Training-time augmentation of a batch at optimiser step `step` (deterministic for a
+    /// seed); validation and evaluation never see it. Default: none.
+    fn augment(&self, b: ModelBatch, _step: u64) -> Result<ModelBatch, String> {
+        Ok(b)
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -55,6 +60,9 @@ pub struct TrainOptions {
     pub resume: bool,
     /// Print progress to stderr.
     pub verbose: bool,
+    /// Stop after this epoch as if interrupted (the schedule still spans `epochs`), so a
+    /// later `resume` continues the same run; tests use it.
+    pub stop_after: Option<usize>,
 }
 
 impl Default for TrainOptions {
@@ -71,6 +79,7 @@ impl Default for TrainOptions {
             out: PathBuf::from("model.safetensors"),
             resume: false,
             verbose: true,
+            stop_after: None,
         }
     }
 }
@@ -283,13 +292,15 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
     let started = Instant::now();
     let mut seen = 0usize;
     let mut last_print = Instant::now();
-    for epoch in start_epoch + 1..=opts.epochs {
+    let last_epoch = opts.stop_after.unwrap_or(opts.epochs).min(opts.epochs);
+    for epoch in start_epoch + 1..=last_epoch {
         let t_epoch = Instant::now();
         let mut order = train_idx.clone();
         humain_tensor::Rng::new(opts.seed.wrapping_add(epoch as u64 * 0x9E37)).shuffle(&mut order);
         let (mut sum, mut count) = (0.0, 0usize);
         for (i, b) in ds.batches_in_order(order, opts.batch_size, 2).enumerate() {
             let b = task.convert(&b.map_err(|e| e.to_string())?)?;
+            let b = task.augment(b, step)?;
             opt.set_lr(schedule.lr_at(step));
             let (loss, _parts) = task.loss(&b)?;
             let l = loss.value().item().map_err(|e| e.to_string())?;

@@ -21,6 +21,25 @@ pub struct TeacherTask {
     pub model: TeacherModel,
     pub vis: SampleCache,
     pub verbose: bool,
+    /// Keep the backbone tokens on disk beside the dataset too (`DIR/cache/`), keyed by
+    /// the backbone's weights and the dataset's manifest, so repeated teacher runs on the
+    /// same data and backbone skip the ViT (`--token-cache`).
+    pub disk_cache: bool,
+    /// How many samples' tokens the last `prepare` read from the disk cache.
+    pub from_disk: usize,
+}
+
+/// Where the on-disk backbone-token cache of a dataset and backbone lives:
+/// `DIR/cache/backbone-tokens-<hash>.bin`, the hash covering the backbone's weights and
+/// configuration and the dataset's manifest (a regenerated dataset or another backbone
+/// misses the cache).
+pub fn token_cache_path(ds: &Dataset, backbone: &Backbone) -> std::path::PathBuf {
+    use crate::model::backbone::fnv1a;
+    let manifest = std::fs::read(ds.dir().join("manifest.json")).unwrap_or_default();
+    let h = fnv1a(backbone.weights_hash(), &manifest);
+    ds.dir()
+        .join("cache")
+        .join(format!("backbone-tokens-{h:016x}.bin"))
 }
 
 /// Backbone tokens of a batch's frames: [B, T, N, Dv].
@@ -58,14 +77,26 @@ pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput, St
 
 impl TeacherTask {
     pub fn new(config: &ModelConfig, variant: Variant, seed: u64) -> Result<TeacherTask, String> {
-        let mut init = humain_nn::Init::f32(seed);
-        let teacher = Teacher::new(config, variant, &mut init).map_err(|e| e.to_string())?;
         let backbone =
             Backbone::new_default(config, humain_tensor::DType::F32).map_err(|e| e.to_string())?;
+        Self::with_backbone(config, variant, seed, backbone)
+    }
+
+    /// A teacher fed by a given frozen backbone (e.g. `Backbone::from_safetensors`).
+    pub fn with_backbone(
+        config: &ModelConfig,
+        variant: Variant,
+        seed: u64,
+        backbone: Backbone,
+    ) -> Result<TeacherTask, String> {
+        let mut init = humain_nn::Init::f32(seed);
+        let teacher = Teacher::new(config, variant, &mut init).map_err(|e| e.to_string())?;
         Ok(TeacherTask {
             model: TeacherModel { teacher, backbone },
             vis: SampleCache::default(),
             verbose: true,
+            disk_cache: false,
+            from_disk: 0,
         })
     }
 }
@@ -86,15 +117,40 @@ impl Task for TeacherTask {
         let c = self.model.teacher.config.clone();
         check_dataset(ds, &c)?;
         let start = Instant::now();
-        for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
+        let disk = self
+            .disk_cache
+            .then(|| token_cache_path(ds, &self.model.backbone));
+        let want = [c.t_obs, c.visual_tokens(), c.backbone.width];
+        if let Some(stored) = disk.as_deref().and_then(super::cache::load_rows) {
+            for (idx, t) in stored.sorted() {
+                if t.shape() == want.as_slice() {
+                    self.vis.insert(idx, t.clone());
+                }
+            }
+        }
+        let missing: Vec<usize> = indices
+            .iter()
+            .copied()
+            .filter(|i| self.vis.get(*i).is_none())
+            .collect();
+        let from_disk = indices.len() - missing.len();
+        self.from_disk = from_disk;
+        for b in ds.batches_in_order(missing.clone(), batch_size, 2) {
             let b = self.convert(&b.map_err(|e| e.to_string())?)?;
             let v = visual_tokens(&self.model.backbone, &b, &c)?;
             self.vis.insert_batch(&b, &v).map_err(|e| e.to_string())?;
         }
+        if let Some(p) = disk.as_deref().filter(|_| !missing.is_empty()) {
+            // A read-only dataset only loses the speed-up.
+            if let Err(e) = super::cache::save_rows(p, &self.vis) {
+                eprintln!("teacher: cannot write the token cache {}: {e}", p.display());
+            }
+        }
         if self.verbose {
             eprintln!(
-                "teacher: cached backbone tokens of {} samples in {:.1}s",
-                self.vis.len(),
+                "teacher: backbone tokens of {} samples ({} from the disk cache) in {:.1}s",
+                indices.len(),
+                from_disk,
                 start.elapsed().as_secs_f64()
             );
         }

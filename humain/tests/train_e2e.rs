@@ -1,0 +1,286 @@
+//! Training end to end on tiny generated datasets: fit() writes the best and last
+//! checkpoints, the CSV log and its PNG; the `hum` teacher and the student train; an
+//! interrupted run resumed with --resume ends with the same parameters as one that was
+//! never interrupted.
+
+use humain::data::Dataset;
+use humain::model::bundle::{load_model, LoadedModel};
+use humain::model::{ModelConfig, Variant};
+use humain::train::distill::StudentTask;
+use humain::train::fit::{fit, sibling, TrainOptions};
+use humain::train::teacher::TeacherTask;
+use humain::world::{self, GenConfig, Split};
+use humain_nn::ModuleExt;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("humain-train-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Ten samples of short episodes at the tiny configuration's 64x64, generated once.
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tmp("data");
+        let mut c = GenConfig::default();
+        c.episode_seconds = 14.0;
+        c.goal_distance_m = 6.0;
+        c.crowd.max_people = 10;
+        let size = ModelConfig::tiny().image_size;
+        c.camera.width = size;
+        c.camera.height = size;
+        world::generate(&c, Split::Train, 10, 5, &dir, &mut |_| {}).expect("generate");
+        dir
+    })
+}
+
+fn opts(out: &Path, epochs: usize) -> TrainOptions {
+    TrainOptions {
+        epochs,
+        batch_size: 4,
+        lr: 1e-3,
+        val_fraction: 0.2,
+        out: out.to_path_buf(),
+        verbose: false,
+        ..Default::default()
+    }
+}
+
+fn teacher(variant: Variant) -> TeacherTask {
+    let mut t = TeacherTask::new(&ModelConfig::tiny(), variant, 3).unwrap();
+    t.verbose = false;
+    t
+}
+
+/// name -> values of every parameter and buffer.
+fn params(m: &dyn humain_nn::Module) -> Vec<(String, Vec<f64>)> {
+    m.state_dict()
+        .iter()
+        .map(|(n, t)| (n.clone(), t.to_vec_f64()))
+        .collect()
+}
+
+#[test]
+fn fit_writes_best_and_last_checkpoints_the_log_and_its_plot() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("fit");
+    let out = dir.join("teacher.safetensors");
+    let mut task = teacher(Variant::Full);
+    let r = fit(&mut task, &ds, &opts(&out, 3)).unwrap();
+    assert_eq!(r.epochs.len(), 3);
+    assert!(r
+        .epochs
+        .iter()
+        .all(|e| e.train_loss.is_finite() && e.val_loss.is_finite()));
+    let best = r
+        .epochs
+        .iter()
+        .map(|e| e.val_loss)
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(r.best_val, best);
+    for f in [
+        out.clone(),
+        sibling(&out, "last.safetensors"),
+        sibling(&out, "log.csv"),
+        sibling(&out, "loss.png"),
+    ] {
+        assert!(f.exists(), "{} missing", f.display());
+    }
+    let csv = std::fs::read_to_string(sibling(&out, "log.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "epoch,step,train_loss,val_loss,lr,seconds");
+    assert_eq!(lines.len(), 4, "{csv}");
+    let png = std::fs::read(sibling(&out, "loss.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // The best file rebuilds a teacher from itself; its recorded validation loss is the best.
+    let ck = humain_nn::Checkpoint::load(&out).unwrap();
+    assert_eq!(ck.metadata["val_loss"].parse::<f64>().unwrap(), best);
+    assert!(matches!(load_model(&out).unwrap(), LoadedModel::Teacher(_)));
+    // The last checkpoint carries the optimiser state for --resume.
+    assert!(
+        humain_nn::Checkpoint::load(&sibling(&out, "last.safetensors"))
+            .unwrap()
+            .has_optimizer()
+    );
+}
+
+#[test]
+fn the_hum_teacher_and_a_distilled_student_train_end_to_end() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("hum");
+    let out = dir.join("hum.safetensors");
+    let mut task = teacher(Variant::Hum);
+    let r = fit(&mut task, &ds, &opts(&out, 3)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    assert!(
+        r.epochs.last().unwrap().train_loss < r.epochs[0].train_loss,
+        "the hum teacher's loss did not fall: {:?}",
+        r.epochs.iter().map(|e| e.train_loss).collect::<Vec<_>>()
+    );
+    let LoadedModel::Teacher(t) = load_model(&out).unwrap() else {
+        panic!("not a teacher")
+    };
+    assert_eq!(t.teacher.variant, Variant::Hum);
+    assert!(t.teacher.human_head.is_some());
+    // Distil the hum teacher into a student.
+    let sout = dir.join("student.safetensors");
+    let mut st = StudentTask::new(&ModelConfig::tiny(), Some(t), 1.0, 4).unwrap();
+    st.verbose = false;
+    let r = fit(&mut st, &ds, &opts(&sout, 2)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    assert!(matches!(
+        load_model(&sout).unwrap(),
+        LoadedModel::Student(_)
+    ));
+}
+
+#[test]
+fn resuming_an_interrupted_run_equals_the_uninterrupted_run() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("resume");
+    let epochs = 4;
+    // Straight through.
+    let straight = dir.join("straight.safetensors");
+    let mut a = teacher(Variant::Full);
+    fit(&mut a, &ds, &opts(&straight, epochs)).unwrap();
+    // Interrupted after half the epochs (same schedule), then resumed by a fresh process's
+    // worth of state: a new task from the same seed, --resume.
+    let split = dir.join("split.safetensors");
+    let mut b = teacher(Variant::Full);
+    let mut first = opts(&split, epochs);
+    first.stop_after = Some(epochs / 2);
+    let r = fit(&mut b, &ds, &first).unwrap();
+    assert_eq!(r.epochs.len(), epochs / 2);
+    drop(b);
+    let mut c = teacher(Variant::Full);
+    let mut second = opts(&split, epochs);
+    second.resume = true;
+    let r = fit(&mut c, &ds, &second).unwrap();
+    assert_eq!(
+        r.epochs.len(),
+        epochs,
+        "the resumed log keeps the first epochs"
+    );
+    let (pa, pc) = (params(&a.model), params(&c.model));
+    assert_eq!(pa.len(), pc.len());
+    let mut worst = 0.0f64;
+    for ((na, va), (nc, vc)) in pa.iter().zip(&pc) {
+        assert_eq!(na, nc);
+        for (x, y) in va.iter().zip(vc) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(worst <= 1e-6, "parameters differ by up to {worst}");
+    // And a resumed run that changed its data order or schedule would not be this close:
+    // the parameters did move.
+    let init = params(&teacher(Variant::Full).model);
+    let moved = init
+        .iter()
+        .zip(&pa)
+        .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+        .fold(0.0f64, f64::max);
+    assert!(
+        moved > 1e-3,
+        "training did not move the parameters ({moved})"
+    );
+}
+
+#[test]
+fn backbone_weights_load_with_hugging_face_names_and_a_prefix() {
+    use humain::model::backbone::Backbone;
+    use humain_nn::StateDict;
+    use humain_tensor::{DType, Rng};
+    let c = ModelConfig::tiny();
+    let dir = tmp("backbone");
+    // Other weights than the default: perturb the default's and save them as a
+    // Hugging Face Dinov2 task model would, `dinov2.`-prefixed, with a mask token.
+    let src = Backbone::new_default(&c, DType::F32).unwrap();
+    let mut rng = Rng::new(9);
+    let mut entries = Vec::new();
+    for (n, t) in src.vit.state_dict().iter() {
+        let noise = rng.uniform_tensor(t.shape(), -0.1, 0.1, DType::F32);
+        entries.push((format!("dinov2.{n}"), t.add(&noise).unwrap()));
+    }
+    entries.push((
+        "dinov2.embeddings.mask_token".into(),
+        humain_tensor::Tensor::zeros(&[1, c.backbone.width], DType::F32),
+    ));
+    let file = dir.join("dinov2.safetensors");
+    StateDict::from_entries(entries.clone())
+        .save(&file, &Default::default())
+        .unwrap();
+    let loaded = Backbone::from_safetensors(&c, &file, DType::F32).unwrap();
+    for (n, t) in loaded.vit.state_dict().iter() {
+        let want = &entries
+            .iter()
+            .find(|e| e.0 == format!("dinov2.{n}"))
+            .unwrap()
+            .1;
+        assert_eq!(t.to_vec_f32(), want.to_vec_f32(), "{n}");
+    }
+    assert_ne!(loaded.weights_hash(), src.weights_hash());
+    // Without a prefix too; a missing tensor is named.
+    let bare: Vec<(String, humain_tensor::Tensor)> = entries
+        .iter()
+        .map(|(n, t)| (n.trim_start_matches("dinov2.").to_string(), t.clone()))
+        .filter(|(n, _)| n != "layernorm.weight")
+        .collect();
+    let file2 = dir.join("bare.safetensors");
+    StateDict::from_entries(bare)
+        .save(&file2, &Default::default())
+        .unwrap();
+    let e = Backbone::from_safetensors(&c, &file2, DType::F32)
+        .err()
+        .expect("a missing tensor must fail");
+    assert!(e.to_string().contains("layernorm.weight"), "{e}");
+}
+
+#[test]
+fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
+    use humain::model::backbone::Backbone;
+    use humain::train::fit::Task;
+    use humain::train::teacher::token_cache_path;
+    use humain_tensor::DType;
+    let dir = tmp("cache-data");
+    let mut g = GenConfig::default();
+    g.episode_seconds = 14.0;
+    g.goal_distance_m = 6.0;
+    g.crowd.max_people = 6;
+    let c = ModelConfig::tiny();
+    g.camera.width = c.image_size;
+    g.camera.height = c.image_size;
+    world::generate(&g, Split::Train, 4, 8, &dir, &mut |_| {}).unwrap();
+    let ds = Dataset::open(&dir).unwrap();
+    let all: Vec<usize> = (0..ds.len()).collect();
+    let run = |backbone: Backbone| {
+        let mut t = TeacherTask::with_backbone(&c, Variant::Full, 1, backbone).unwrap();
+        t.verbose = false;
+        t.disk_cache = true;
+        t.prepare(&ds, &all, 2).unwrap();
+        let rows: Vec<Vec<f32>> = t.vis.sorted().iter().map(|(_, x)| x.to_vec_f32()).collect();
+        (t.from_disk, rows, token_cache_path(&ds, &t.model.backbone))
+    };
+    let (hit0, rows0, path0) = run(Backbone::new_default(&c, DType::F32).unwrap());
+    assert_eq!(hit0, 0, "a fresh dataset has no cache");
+    assert!(path0.exists());
+    let (hit1, rows1, path1) = run(Backbone::new_default(&c, DType::F32).unwrap());
+    assert_eq!(
+        hit1,
+        all.len(),
+        "the same backbone reads every sample from disk"
+    );
+    assert_eq!(path1, path0);
+    assert_eq!(rows1, rows0, "the cached tokens are the computed ones");
+    // A changed backbone: one weight nudged.
+    let other = Backbone::new_default(&c, DType::F32).unwrap();
+    let w = &other.vit.layernorm.bias;
+    w.set_value(w.value().add_scalar(0.5).unwrap()).unwrap();
+    let (hit2, rows2, path2) = run(other);
+    assert_eq!(hit2, 0, "another backbone must miss the cache");
+    assert_ne!(path2, path0);
+    assert_ne!(rows2, rows0);
+}
