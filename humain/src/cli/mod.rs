@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 
 pub mod bench_gemm;
 pub mod bench_layers;
+pub mod bench_model;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -50,6 +51,10 @@ pub enum BenchCommand {
     Gemm(bench_gemm::GemmArgs),
     /// Forward + backward time of a teacher-sized attention block and the student ResNet.
     Layers(bench_layers::LayersArgs),
+    /// One training step (forward, backward, AdamW) of the base teacher and student.
+    TrainStep(bench_model::ModelBenchArgs),
+    /// Batch-1 inference of the base student and teacher, and one streamed frame.
+    Infer(bench_model::ModelBenchArgs),
 }
 
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
@@ -64,6 +69,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Bench(b) => match b {
             BenchCommand::Gemm(args) => bench_gemm::run(args),
             BenchCommand::Layers(a) => bench_layers::run(&a),
+            BenchCommand::TrainStep(a) => bench_model::run_train_step(&a),
+            BenchCommand::Infer(a) => bench_model::run_infer(&a),
         },
     }
 }
