@@ -146,6 +146,92 @@ pub fn col2im<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
     }
 }
 
+/// Where the images of a batch lie in one buffer: image b's `len` elements start at
+/// `offset + b * stride` (a group of channels of an NCHW tensor: offset g*C/G*H*W, stride
+/// C*H*W, len C/G*H*W).
+#[derive(Clone, Copy, Debug)]
+pub struct Images {
+    pub batch: usize,
+    pub offset: usize,
+    pub stride: usize,
+    pub len: usize,
+}
+
+impl Images {
+    fn check(&self, buf: usize) {
+        if self.batch > 0 {
+            assert!(
+                self.len <= self.stride || self.batch == 1,
+                "Images: overlapping images"
+            );
+            assert!(
+                self.offset + (self.batch - 1) * self.stride + self.len <= buf,
+                "Images: the batch overruns a buffer of {buf}"
+            );
+        }
+    }
+}
+
+/// [`im2col`] of every image of a batch: cols[b] (C*KH*KW*OH*OW each, back to back) from
+/// the image `at` describes. Parallel over images under the `threads` feature.
+pub fn im2col_batch<T: Real>(g: &ConvGeom, input: &[T], at: Images, cols: &mut [T]) {
+    at.check(input.len());
+    let (oh, ow) = g.out_hw().expect("im2col: kernel does not fit");
+    let per = g.c * g.kh * g.kw * oh * ow;
+    assert_eq!(cols.len(), at.batch * per);
+    if per == 0 {
+        return;
+    }
+    let one = |b: usize, out: &mut [T]| {
+        let start = at.offset + b * at.stride;
+        im2col(g, &input[start..start + at.len], out)
+    };
+    #[cfg(feature = "threads")]
+    {
+        use rayon::prelude::*;
+        cols.par_chunks_mut(per)
+            .enumerate()
+            .for_each(|(b, out)| one(b, out));
+    }
+    #[cfg(not(feature = "threads"))]
+    for (b, out) in cols.chunks_mut(per).enumerate() {
+        one(b, out);
+    }
+}
+
+/// [`col2im`] of every image of a batch: grad's images (as `at` describes) += fold(cols[b]).
+/// Parallel over images under the `threads` feature.
+pub fn col2im_batch<T: Real>(g: &ConvGeom, cols: &[T], grad: &mut [T], at: Images) {
+    at.check(grad.len());
+    let (oh, ow) = g.out_hw().expect("col2im: kernel does not fit");
+    let per = g.c * g.kh * g.kw * oh * ow;
+    assert_eq!(cols.len(), at.batch * per);
+    if per == 0 || at.batch == 0 {
+        return;
+    }
+    // Image b owns grad[offset + b*stride..][..len]: chunks of `stride` starting at offset.
+    let region = &mut grad[at.offset..];
+    let one =
+        |b: usize, chunk: &mut [T]| col2im(g, &cols[b * per..(b + 1) * per], &mut chunk[..at.len]);
+    #[cfg(feature = "threads")]
+    {
+        use rayon::prelude::*;
+        region
+            .par_chunks_mut(at.stride.max(at.len))
+            .take(at.batch)
+            .enumerate()
+            .for_each(|(b, chunk)| one(b, chunk));
+    }
+    #[cfg(not(feature = "threads"))]
+    for (b, chunk) in region
+        .chunks_mut(at.stride.max(at.len))
+        .take(at.batch)
+        .enumerate()
+    {
+        one(b, chunk);
+    }
+}
+
 /// cols[(c, ki, kj), (oi, oj)] = input[c, oi*s + ki*d - p, oj*s + kj*d - p], 0 outside.
 /// The definition, as plain loops; [`im2col`] is tested against it.
 pub fn im2col_reference<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
@@ -274,6 +360,45 @@ mod tests {
             let a: f64 = cx.iter().zip(&y).map(|(p, q)| p * q).sum();
             let b: f64 = x.iter().zip(&fy).map(|(p, q)| p * q).sum();
             prop_assert!((a - b).abs() <= 1e-9 * (1.0 + a.abs()), "{} vs {}", a, b);
+        }
+    }
+
+    #[test]
+    fn batched_equals_one_image_at_a_time() {
+        // Three images of 5 channels; the batch helpers see channels 2..4 (a group).
+        let g = ConvGeom {
+            c: 2,
+            h: 7,
+            w: 6,
+            kh: 3,
+            kw: 3,
+            stride: (2, 1),
+            pad: (1, 1),
+            dilation: (1, 1),
+        };
+        let (oh, ow) = g.out_hw().unwrap();
+        let (hw, per) = (g.h * g.w, g.c * 9 * oh * ow);
+        let at = Images {
+            batch: 3,
+            offset: 2 * hw,
+            stride: 5 * hw,
+            len: 2 * hw,
+        };
+        let x: Vec<f32> = (0..3 * 5 * hw).map(|i| (i as f32 * 0.7).sin()).collect();
+        let mut cols = vec![f32::NAN; 3 * per];
+        im2col_batch(&g, &x, at, &mut cols);
+        let mut grad = vec![1.0f32; x.len()];
+        col2im_batch(&g, &cols, &mut grad, at);
+        for b in 0..3 {
+            let img = &x[2 * hw + b * 5 * hw..][..2 * hw];
+            let mut one = vec![0.0; per];
+            im2col(&g, img, &mut one);
+            assert_eq!(&cols[b * per..(b + 1) * per], &one[..]);
+            let mut back = vec![1.0; 2 * hw];
+            col2im(&g, &one, &mut back);
+            assert_eq!(&grad[2 * hw + b * 5 * hw..][..2 * hw], &back[..]);
+            // The other channels are untouched.
+            assert!(grad[b * 5 * hw..][..2 * hw].iter().all(|&v| v == 1.0));
         }
     }
 

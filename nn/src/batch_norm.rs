@@ -6,8 +6,23 @@
 //! Eval mode: normalise with the running statistics (an affine map per channel).
 
 use crate::module::{Init, Mode, Module, Visitor};
-use humain_autograd::{no_grad, Var};
+use humain_autograd::{is_grad_enabled, no_grad, Var};
 use humain_tensor::{with_real, Elem, Error, Result, Tensor};
+
+/// Sums f(x) over a row in f64 with eight independent accumulators, so the loop vectorises
+/// (one accumulator would chain every add on the previous one).
+#[inline(always)]
+fn lane_sum<T: Elem>(row: &[T], f: impl Fn(f64) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut chunks = row.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f(v.to_f64());
+        }
+    }
+    let tail: f64 = chunks.remainder().iter().map(|&v| f(v.to_f64())).sum();
+    acc.iter().sum::<f64>() + tail
+}
 
 /// Per-channel mean and biased variance of x [B, C, S] (S = H W), two passes.
 fn channel_stats<T: Elem>(x: &[T], b: usize, c: usize, s: usize) -> (Vec<f64>, Vec<f64>) {
@@ -15,18 +30,16 @@ fn channel_stats<T: Elem>(x: &[T], b: usize, c: usize, s: usize) -> (Vec<f64>, V
     let (mut mean, mut var) = (vec![0.0; c], vec![0.0; c]);
     for bi in 0..b {
         for (ci, m) in mean.iter_mut().enumerate() {
-            let row = &x[(bi * c + ci) * s..(bi * c + ci + 1) * s];
-            *m += row.iter().map(|v| v.to_f64()).sum::<f64>();
+            *m += lane_sum(&x[(bi * c + ci) * s..(bi * c + ci + 1) * s], |v| v);
         }
     }
     mean.iter_mut().for_each(|m| *m /= n);
     for bi in 0..b {
         for ci in 0..c {
-            let row = &x[(bi * c + ci) * s..(bi * c + ci + 1) * s];
-            var[ci] += row
-                .iter()
-                .map(|v| (v.to_f64() - mean[ci]).powi(2))
-                .sum::<f64>();
+            let mu = mean[ci];
+            var[ci] += lane_sum(&x[(bi * c + ci) * s..(bi * c + ci + 1) * s], |v| {
+                (v - mu) * (v - mu)
+            });
         }
     }
     var.iter_mut().for_each(|v| *v /= n);
@@ -72,15 +85,35 @@ fn bn_backward<T: Elem>(
     let [b, c, s] = dims;
     let n = (b * s) as f64;
     let (mut sg, mut sgx) = (vec![0.0; c], vec![0.0; c]);
+    // sum g xhat = rstd * sum g (x - mean): rstd applied once per channel, not per element.
     for bi in 0..b {
         for ci in 0..c {
             let o = (bi * c + ci) * s;
-            for (&xv, &gv) in x[o..o + s].iter().zip(&g[o..o + s]) {
-                let (gv, xh) = (gv.to_f64(), (xv.to_f64() - mean[ci]) * rstd[ci]);
-                sg[ci] += gv;
-                sgx[ci] += gv * xh;
+            let (xr, gr, mu) = (&x[o..o + s], &g[o..o + s], mean[ci]);
+            let mut acc = [[0.0f64; 2]; 8];
+            let (mut xc, mut gc) = (xr.chunks_exact(8), gr.chunks_exact(8));
+            for (xs, gs) in (&mut xc).zip(&mut gc) {
+                for (a, (&xv, &gv)) in acc.iter_mut().zip(xs.iter().zip(gs)) {
+                    let gv = gv.to_f64();
+                    a[0] += gv;
+                    a[1] += gv * (xv.to_f64() - mu);
+                }
             }
+            let (mut s0, mut s1) = (0.0, 0.0);
+            for (&xv, &gv) in xc.remainder().iter().zip(gc.remainder()) {
+                s0 += gv.to_f64();
+                s1 += gv.to_f64() * (xv.to_f64() - mu);
+            }
+            for a in &acc {
+                s0 += a[0];
+                s1 += a[1];
+            }
+            sg[ci] += s0;
+            sgx[ci] += s1;
         }
+    }
+    for ci in 0..c {
+        sgx[ci] *= rstd[ci];
     }
     let mut dx = vec![T::zero(); x.len()];
     for bi in 0..b {
@@ -194,6 +227,10 @@ impl BatchNorm2d {
                 "input must be [B, C, H, W] with C channels",
             ));
         }
+        if !self.mode.is_training() && !is_grad_enabled() {
+            // Inference: one pass of y = x * scale + shift per channel, no graph.
+            return self.eval_no_grad(x);
+        }
         if !self.mode.is_training() {
             let per_ch = [1, c, 1, 1];
             let (w, b) = (self.weight.reshape(&per_ch)?, self.bias.reshape(&per_ch)?);
@@ -233,6 +270,48 @@ impl BatchNorm2d {
             self.num_batches_tracked.set_value(t)
         })?;
         Ok(y)
+    }
+}
+
+/// y = x * scale[c] + shift[c] over x [B, C, S].
+fn affine_per_channel<T: Elem>(
+    x: &[T],
+    c: usize,
+    s: usize,
+    scale: &[f64],
+    shift: &[f64],
+) -> Vec<T> {
+    let mut y = vec![T::zero(); x.len()];
+    for (i, (yr, xr)) in y.chunks_mut(s).zip(x.chunks(s)).enumerate() {
+        let (k, d) = (T::from_f64(scale[i % c]), T::from_f64(shift[i % c]));
+        for (o, &v) in yr.iter_mut().zip(xr) {
+            *o = v * k + d;
+        }
+    }
+    y
+}
+
+impl BatchNorm2d {
+    /// Eval mode without a graph: y = x * scale + shift, scale = w / sqrt(rv + eps),
+    /// shift = b - rm * scale, per channel.
+    fn eval_no_grad(&self, x: &Var) -> Result<Var> {
+        let xv = x.value().contiguous();
+        let sh = xv.shape().to_vec();
+        let (c, s) = (sh[1], sh[2] * sh[3]);
+        let f = |v: &Var| v.value().to_vec_f64();
+        let (w, b, rm, rv) = (
+            f(&self.weight),
+            f(&self.bias),
+            f(&self.running_mean),
+            f(&self.running_var),
+        );
+        let scale: Vec<f64> = (0..c).map(|i| w[i] / (rv[i] + self.eps).sqrt()).collect();
+        let shift: Vec<f64> = (0..c).map(|i| b[i] - rm[i] * scale[i]).collect();
+        let y = with_real!(xv.dtype(), "batch_norm2d", T => {
+            let xs = xv.values::<T>("batch_norm2d")?;
+            Tensor::from_vec(affine_per_channel(&xs, c, s, &scale, &shift), &sh)
+        })?;
+        Ok(Var::constant(y))
     }
 }
 

@@ -6,7 +6,7 @@
 use crate::dtype::Elem;
 use crate::tensor::check_same_dtype;
 use crate::{with_real, Error, Result, Tensor};
-use humain_kernels::im2col::{col2im, im2col, ConvGeom};
+use humain_kernels::im2col::{col2im_batch, im2col_batch, ConvGeom, Images};
 use humain_kernels::{MatMut, MatRef, Real};
 
 /// Stride, padding, dilation (each as (h, w)) and groups.
@@ -105,70 +105,68 @@ impl ConvShape {
     }
 }
 
-/// The "wide" column matrix of group `g` for the whole batch: [C/G*KH*KW, B*OH*OW], image
-/// b's columns at b*OH*OW. One GEMM per group then covers every image (large N, so the
-/// GEMM's blocking and threads pay off), where a GEMM per image would be small.
-fn wide_columns<T: Elem>(s: &ConvShape, x: &[T], g: usize) -> Vec<T> {
-    let (hw, ohw, kd) = (s.geom.h * s.geom.w, s.oh * s.ow, s.kdim());
-    let n = s.b * ohw;
-    let mut wide = vec![T::zero(); kd * n];
-    let mut one = vec![T::zero(); if s.is_pointwise() { 0 } else { kd * ohw }];
-    for b in 0..s.b {
-        let start = (b * s.c + g * s.cg()) * hw;
-        let img = &x[start..start + s.cg() * hw];
-        let cols: &[T] = if s.is_pointwise() {
-            img
-        } else {
-            im2col(&s.geom, img, &mut one);
-            &one
-        };
-        for r in 0..kd {
-            wide[r * n + b * ohw..r * n + (b + 1) * ohw]
-                .copy_from_slice(&cols[r * ohw..(r + 1) * ohw]);
-        }
+// Layout: the batch is never copied into one wide [KD, B*OHW] matrix. Each image's
+// columns cols[b] = im2col(x[b]) [KD, OHW] lie back to back, and one strided-batched GEMM
+// computes y[b] = W cols[b] straight into y's [B, O, OHW] layout (A broadcast, stride 0).
+// A 1x1 stride-1 convolution needs no columns at all: x[b] itself is [C, HW].
+
+/// Group g's input channels of every image: C/G planes of H*W, one image every C*H*W.
+fn group_images(s: &ConvShape, g: usize) -> Images {
+    let hw = s.geom.h * s.geom.w;
+    Images {
+        batch: s.b,
+        offset: g * s.cg() * hw,
+        stride: s.c * hw,
+        len: s.cg() * hw,
     }
-    wide
+}
+
+/// The columns of group g for every image, [B, KD, OHW] (empty for a pointwise conv,
+/// whose columns are the input itself).
+fn columns<T: Elem>(s: &ConvShape, x: &[T], g: usize) -> Vec<T> {
+    if s.is_pointwise() {
+        return Vec::new();
+    }
+    let mut cols = vec![T::zero(); s.b * s.kdim() * s.oh * s.ow];
+    im2col_batch(&s.geom, x, group_images(s, g), &mut cols);
+    cols
+}
+
+/// Group g's columns as the B operand of a batched GEMM: (data, [KD, OHW] view, batch stride).
+fn columns_view<'a, T: Elem>(
+    s: &ConvShape,
+    x: &'a [T],
+    cols: &'a [T],
+    g: usize,
+) -> (MatRef<'a, T>, usize) {
+    let (kd, ohw) = (s.kdim(), s.oh * s.ow);
+    if s.is_pointwise() {
+        let at = group_images(s, g);
+        (MatRef::row_major(&x[at.offset..], kd, ohw), at.stride)
+    } else {
+        (MatRef::row_major(cols, kd, ohw), kd * ohw)
+    }
 }
 
 fn conv2d_t<T: Elem>(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let (xv, wv) = (x.values::<T>("conv2d")?, w.values::<T>("conv2d")?);
     let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
-    let n = s.b * ohw;
     let mut y = vec![T::zero(); s.b * s.o * ohw];
-    let mut yg = vec![T::zero(); og * n];
     for g in 0..s.g {
-        let cols = wide_columns(s, &xv, g);
+        let cols = columns(s, &xv, g);
+        let (cm, c_bs) = columns_view(s, &xv, &cols, g);
         let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd);
-        T::gemm(
-            T::one(),
-            wm,
-            MatRef::row_major(&cols, kd, n),
-            T::zero(),
-            MatMut::row_major(&mut yg, og, n),
-        );
-        // [OG, B, OHW] -> y[B, O, OHW]
-        for b in 0..s.b {
-            for o in 0..og {
-                let dst = (b * s.o + g * og + o) * ohw;
-                y[dst..dst + ohw].copy_from_slice(&yg[o * n + b * ohw..o * n + (b + 1) * ohw]);
-            }
-        }
+        // y[b, g*OG.., :] = W_g cols[b]
+        let yg = MatMut::row_major(&mut y[g * og * ohw..], og, ohw);
+        T::gemm_batched(s.b, T::one(), wm, 0, cm, c_bs, T::zero(), yg, s.o * ohw);
     }
     Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow])
 }
 
-/// dy[B, O, OHW] of group g as [OG, B*OHW].
-fn wide_grad<T: Elem>(s: &ConvShape, dy: &[T], g: usize) -> Vec<T> {
+/// dy[b] of group g as a batched GEMM operand: [OG, OHW] views, one every O*OHW.
+fn grad_view<'a, T: Elem>(s: &ConvShape, dy: &'a [T], g: usize) -> MatRef<'a, T> {
     let (og, ohw) = (s.og(), s.oh * s.ow);
-    let n = s.b * ohw;
-    let mut out = vec![T::zero(); og * n];
-    for b in 0..s.b {
-        for o in 0..og {
-            let src = (b * s.o + g * og + o) * ohw;
-            out[o * n + b * ohw..o * n + (b + 1) * ohw].copy_from_slice(&dy[src..src + ohw]);
-        }
-    }
-    out
+    MatRef::row_major(&dy[g * og * ohw..], og, ohw)
 }
 
 impl Tensor {
@@ -180,8 +178,8 @@ impl Tensor {
     }
 }
 
-/// dx for y = conv2d(x, w): per group, dcols = W^T dy over the whole batch, then col2im
-/// per image.
+/// dx for y = conv2d(x, w): per group, dcols[b] = W^T dy[b] (one batched GEMM), then
+/// col2im per image.
 pub fn conv2d_input_grad(
     dy: &Tensor,
     w: &Tensor,
@@ -192,32 +190,28 @@ pub fn conv2d_input_grad(
     with_real!(w.dtype(), "conv2d backward", T => {
         let (dyv, wv) = (dy.values::<T>("conv2d backward")?, w.values::<T>("conv2d backward")?);
         let (og, kd, ohw, hw) = (s.og(), s.kdim(), s.oh * s.ow, s.geom.h * s.geom.w);
-        let n = s.b * ohw;
         let mut dx = vec![T::zero(); s.b * s.c * hw];
-        let mut dcols = vec![T::zero(); kd * n];
-        let mut one = vec![T::zero(); kd * ohw];
+        let mut dcols = vec![T::zero(); if s.is_pointwise() { 0 } else { s.b * kd * ohw }];
         for g in 0..s.g {
-            let dyg = wide_grad(&s, &dyv, g);
             let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd).t();
-            T::gemm(T::one(), wm, MatRef::row_major(&dyg, og, n), T::zero(), MatMut::row_major(&mut dcols, kd, n));
-            for b in 0..s.b {
-                for r in 0..kd {
-                    one[r * ohw..(r + 1) * ohw].copy_from_slice(&dcols[r * n + b * ohw..r * n + (b + 1) * ohw]);
-                }
-                let xs = (b * s.c + g * s.cg()) * hw;
-                let dximg = &mut dx[xs..xs + s.cg() * hw];
-                if s.is_pointwise() {
-                    dximg.copy_from_slice(&one);
-                } else {
-                    col2im(&s.geom, &one, dximg);
-                }
+            let dyg = grad_view(&s, &dyv, g);
+            let at = group_images(&s, g);
+            if s.is_pointwise() {
+                // dx[b] of the group is [C/G, HW] = [KD, OHW]: written in place.
+                let dxg = MatMut::row_major(&mut dx[at.offset..], kd, ohw);
+                T::gemm_batched(s.b, T::one(), wm, 0, dyg, s.o * ohw, T::zero(), dxg, at.stride);
+            } else {
+                let dc = MatMut::row_major(&mut dcols, kd, ohw);
+                T::gemm_batched(s.b, T::one(), wm, 0, dyg, s.o * ohw, T::zero(), dc, kd * ohw);
+                col2im_batch(&s.geom, &dcols, &mut dx, at);
             }
         }
         Tensor::from_vec(dx, x_shape)
     })
 }
 
-/// dw for y = conv2d(x, w): per group one GEMM, dy [OG, B*OHW] x cols^T [B*OHW, KD].
+/// dw for y = conv2d(x, w): per group dw_g = sum over images of dy[b] cols[b]^T, one GEMM
+/// per image accumulating into dw (beta = 1 after the first).
 pub fn conv2d_weight_grad(
     dy: &Tensor,
     x: &Tensor,
@@ -228,13 +222,18 @@ pub fn conv2d_weight_grad(
     with_real!(x.dtype(), "conv2d backward", T => {
         let (dyv, xv) = (dy.values::<T>("conv2d backward")?, x.values::<T>("conv2d backward")?);
         let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
-        let n = s.b * ohw;
         let mut dw = vec![T::zero(); s.o * kd];
         for g in 0..s.g {
-            let cols = wide_columns(&s, &xv, g);
-            let dyg = wide_grad(&s, &dyv, g);
-            let dwm = MatMut::row_major(&mut dw[g * og * kd..(g + 1) * og * kd], og, kd);
-            T::gemm(T::one(), MatRef::row_major(&dyg, og, n), MatRef::row_major(&cols, kd, n).t(), T::zero(), dwm);
+            let cols = columns(&s, &xv, g);
+            let (cm, c_bs) = columns_view(&s, &xv, &cols, g);
+            let dyg = grad_view(&s, &dyv, g);
+            let dwg = &mut dw[g * og * kd..(g + 1) * og * kd];
+            for b in 0..s.b {
+                let d = MatRef::new(&dyg.data[b * s.o * ohw..], og, ohw, dyg.rs, dyg.cs);
+                let c = MatRef::new(&cm.data[b * c_bs..], kd, ohw, cm.rs, cm.cs);
+                let beta = if b == 0 { T::zero() } else { T::one() };
+                T::gemm(T::one(), d, c.t(), beta, MatMut::row_major(dwg, og, kd));
+            }
         }
         Tensor::from_vec(dw, w_shape)
     })

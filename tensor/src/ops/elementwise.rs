@@ -35,6 +35,7 @@ pub enum Unary {
     Clamp(f64, f64),
 }
 
+#[inline(always)]
 fn unary_scalar<T: Real>(u: Unary, x: T) -> T {
     let c = T::from_f64;
     match u {
@@ -89,13 +90,32 @@ fn unary_t<T: Elem>(u: Unary, t: &Tensor) -> Result<Tensor> {
         Unary::Tanh => T::vtanh(&x, &mut y),
         Unary::GeluTanh => T::gelu_tanh(&x, &mut y),
         Unary::GeluErf => T::gelu_erf(&x, &mut y),
-        _ => {
-            for (o, &v) in y.iter_mut().zip(x.iter()) {
-                *o = unary_scalar(u, v);
-            }
-        }
+        // One loop per common op, so the op's `match` is resolved before the loop rather
+        // than per element (the loops then vectorise).
+        Unary::Relu => map_into(&x, &mut y, op1(Unary::Relu)),
+        Unary::Step => map_into(&x, &mut y, op1(Unary::Step)),
+        Unary::Neg => map_into(&x, &mut y, op1(Unary::Neg)),
+        Unary::Square => map_into(&x, &mut y, op1(Unary::Square)),
+        Unary::Sqrt => map_into(&x, &mut y, op1(Unary::Sqrt)),
+        Unary::Recip => map_into(&x, &mut y, op1(Unary::Recip)),
+        Unary::AddScalar(a) => map_into(&x, &mut y, op1(Unary::AddScalar(a))),
+        Unary::MulScalar(a) => map_into(&x, &mut y, op1(Unary::MulScalar(a))),
+        other => map_into(&x, &mut y, op1(other)),
     }
     Tensor::from_vec(y, t.shape())
+}
+
+/// The scalar map of one fixed op.
+#[inline(always)]
+fn op1<T: Real>(u: Unary) -> impl Fn(T) -> T {
+    move |v| unary_scalar(u, v)
+}
+
+#[inline(always)]
+fn map_into<T: Copy>(x: &[T], y: &mut [T], f: impl Fn(T) -> T) {
+    for (o, &v) in y.iter_mut().zip(x) {
+        *o = f(v);
+    }
 }
 
 impl Tensor {
@@ -198,16 +218,24 @@ fn binary_scalar<T: Real>(op: Binary, a: T, b: T) -> T {
     }
 }
 
+#[inline(always)]
+fn zip_map<T: Copy>(x: &[T], y: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
+    x.iter().zip(y).map(|(&p, &q)| f(p, q)).collect()
+}
+
 fn binary_t<T: Elem>(op: Binary, a: &Tensor, b: &Tensor, shape: &[usize]) -> Result<Tensor> {
     let n = crate::layout::numel(shape);
     // Fast path: both contiguous with the output's shape.
     if let (Some(x), Some(y)) = (a.contiguous_slice::<T>(), b.contiguous_slice::<T>()) {
         if a.shape() == shape && b.shape() == shape {
-            let out: Vec<T> = x
-                .iter()
-                .zip(y)
-                .map(|(&p, &q)| binary_scalar(op, p, q))
-                .collect();
+            // As in `unary_t`: the common ops get their own loop.
+            let out = match op {
+                Binary::Add => zip_map(x, y, |p, q| p + q),
+                Binary::Sub => zip_map(x, y, |p, q| p - q),
+                Binary::Mul => zip_map(x, y, |p, q| p * q),
+                Binary::Div => zip_map(x, y, |p, q| p / q),
+                _ => zip_map(x, y, |p, q| binary_scalar(op, p, q)),
+            };
             return Tensor::from_vec(out, shape);
         }
     }
