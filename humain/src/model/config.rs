@@ -5,51 +5,9 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The 30 keypoints in the order of `shared/spec/model.md`, grouped into four body parts.
-pub const KEYPOINT_NAMES: [&str; 30] = [
-    // Head (6)
-    "head_top",
-    "nose",
-    "left_eye",
-    "right_eye",
-    "left_ear",
-    "right_ear",
-    // Torso (8)
-    "neck",
-    "chest",
-    "spine",
-    "pelvis",
-    "left_shoulder",
-    "right_shoulder",
-    "left_hip",
-    "right_hip",
-    // Arms (6)
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hand",
-    "right_hand",
-    // Legs (10)
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-    "left_heel",
-    "right_heel",
-    "left_big_toe",
-    "right_big_toe",
-    "left_small_toe",
-    "right_small_toe",
-];
-
-/// Keypoint index ranges of the body parts: head, torso, arms, legs.
-pub const BODY_PARTS: [(&str, std::ops::Range<usize>); 4] = [
-    ("head", 0..6),
-    ("torso", 6..14),
-    ("arms", 14..20),
-    ("legs", 20..30),
-];
+/// The 30 keypoints and their four body parts (name, first keypoint, count), in the order
+/// the dataset stores them: one definition, shared with the world that writes the data.
+pub use crate::world::skeleton::{BODY_PARTS, KEYPOINT_NAMES};
 
 /// Which teacher (the paper's Table II ablations).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -300,9 +258,9 @@ mod tests {
 
     #[test]
     fn body_parts_cover_the_keypoints_once() {
-        let total: usize = BODY_PARTS.iter().map(|(_, r)| r.len()).sum();
+        let total: usize = BODY_PARTS.iter().map(|&(_, _, n)| n).sum();
         assert_eq!(total, KEYPOINT_NAMES.len());
-        assert_eq!(KEYPOINT_NAMES[BODY_PARTS[1].1.start + 3], "pelvis");
+        assert_eq!(KEYPOINT_NAMES[BODY_PARTS[1].1 + 3], "pelvis");
     }
 
     #[test]

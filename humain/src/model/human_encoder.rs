@@ -23,7 +23,7 @@ impl HumanEncoder {
     pub fn new(dim: usize, init: &mut Init) -> HumanEncoder {
         let parts = BODY_PARTS
             .iter()
-            .map(|(_, r)| Mlp::new(&[3 * r.len(), dim, dim], Activation::Gelu, init))
+            .map(|&(_, _, n)| Mlp::new(&[3 * n, dim, dim], Activation::Gelu, init))
             .collect();
         let part_embed =
             Var::parameter(init.trunc_normal(&[BODY_PARTS.len(), dim], 0.0, 0.02, -2.0, 2.0));
@@ -48,14 +48,9 @@ impl HumanEncoder {
         }
         let (b, t, m) = (s[0], s[1], s[2]);
         let mut pieces = Vec::with_capacity(6);
-        for (k, (mlp, (_, range))) in self.parts.iter().zip(BODY_PARTS.iter()).enumerate() {
+        for (k, (mlp, &(_, first, n))) in self.parts.iter().zip(BODY_PARTS.iter()).enumerate() {
             // [B, T, M, J_b, 3] -> [B, T, M, 3 J_b]: the part's coordinates side by side.
-            let part = keypoints.narrow(3, range.start, range.len())?.reshape(&[
-                b,
-                t,
-                m,
-                3 * range.len(),
-            ])?;
+            let part = keypoints.narrow(3, first, n)?.reshape(&[b, t, m, 3 * n])?;
             let e = self.part_embed.narrow(0, k, 1)?.reshape(&[self.dim])?;
             pieces.push(mlp.forward(&part)?.add(&e)?);
         }
