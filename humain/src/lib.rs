@@ -3,6 +3,7 @@
 //! Data flows one way: `world` writes a dataset; `data` reads it into batches; `model`
 //! maps batches to plans; `train` and `eval` drive models over batches; `cli` wires them.
 
+pub mod alloc_tuning;
 pub mod cli;
 pub mod data;
 pub mod eval;
