@@ -275,7 +275,9 @@ fn vint_refuses_bad_input_naming_the_file() {
 
 /// A SCAND-like bag: odometry at 20 Hz, JPEG images at 10 Hz; the robot drives forward at
 /// 1 m/s for `fwd1` s, backs up for 2 s, then drives forward for `fwd2` s.
-fn scand_bag(image_topic: &str, odom_topic: &str, fwd1: f64, fwd2: f64) -> Vec<u8> {
+/// A bag driving `fwd1` s forward along yaw 0.5 at 1 m/s, 2 s backwards, `fwd2` s forward:
+/// odometry at `hz`, a 64x48 JPEG every second odometry message.
+fn scand_bag(image_topic: &str, odom_topic: &str, fwd1: f64, fwd2: f64, hz: f64) -> Vec<u8> {
     let mut w = BagWriter::with_chunk_size(64 * 1024);
     let ci = w.add_connection(
         image_topic,
@@ -292,18 +294,18 @@ fn scand_bag(image_topic: &str, odom_topic: &str, fwd1: f64, fwd2: f64) -> Vec<u
     let total = fwd1 + 2.0 + fwd2;
     let t0 = 1_600_000_000.0f64;
     let img = jpeg(64, 48, 90);
-    let steps = (total * 20.0) as usize;
+    let steps = (total * hz) as usize;
     let mut x = 0.0f64;
     let yaw = 0.5f64;
     for s in 0..=steps {
-        let t = s as f64 / 20.0;
+        let t = s as f64 / hz;
         let v = if t < fwd1 || t >= fwd1 + 2.0 {
             1.0
         } else {
             -0.5
         };
         if s > 0 {
-            x += v / 20.0;
+            x += v / hz;
         }
         let time = Time::new((t0 + t) as u32, (((t0 + t).fract()) * 1e9) as u32);
         let mut o = Odometry::default();
@@ -339,6 +341,7 @@ fn scand_bags_import_split_at_reversing_and_evaluate() {
             "/jackal_velocity_controller/odom",
             16.0,
             10.0,
+            20.0,
         ),
     )
     .unwrap();
@@ -349,6 +352,7 @@ fn scand_bags_import_split_at_reversing_and_evaluate() {
             "/odom",
             12.0,
             2.0,
+            20.0,
         ),
     )
     .unwrap();
@@ -498,5 +502,45 @@ fn tracks_replay_renders_others_and_evaluates() {
     std::fs::write(&g, gap).unwrap();
     let e = replay::import(&g, &root.join("o2"), &opts).unwrap_err();
     assert!(e.contains("gap.txt") && e.contains("gap"), "{e}");
+    cleanup(&root);
+}
+
+/// The committed SCAND-shaped bag `tests/fixtures/import/jackal_small.bag`: 11 s forward
+/// along yaw 0.5 at 1 m/s, then 2 s backing up (Jackal topics, odometry at 8 Hz, a 64x48
+/// JPEG at 4 Hz), written by our `BagWriter` through `scand_bag` above.
+/// Regenerate with `cargo test -p humain --test import -- --ignored write_scand_fixture`.
+const SCAND_FIXTURE: &str = "tests/fixtures/import/jackal_small.bag";
+
+#[test]
+#[ignore = "writes the committed fixture; run by hand"]
+fn write_scand_fixture() {
+    let bag = scand_bag(
+        "/camera/rgb/image_raw/compressed",
+        "/jackal_velocity_controller/odom",
+        11.0,
+        0.0,
+        8.0,
+    );
+    std::fs::write(Path::new(env!("CARGO_MANIFEST_DIR")).join(SCAND_FIXTURE), bag).unwrap();
+}
+
+#[test]
+fn the_committed_scand_bag_imports_and_evaluates() {
+    let bag = Path::new(env!("CARGO_MANIFEST_DIR")).join(SCAND_FIXTURE);
+    // A file written once and committed: the reader must keep reading what the writer
+    // wrote then, not only what it writes today.
+    let root = tmp("scand-fixture");
+    let out = root.join("ds");
+    let opts = scand::ScandOptions {
+        writer: writer64(),
+        quiet: true,
+    };
+    let s = scand::import(&[bag], &out, &opts).unwrap();
+    // 5 s skipped; 6 s forward (25 frames at 4 Hz) gives samples; backing up ends it.
+    assert_eq!(s.episodes, 1, "{s:?}");
+    let ds = Dataset::open(&out).unwrap();
+    assert_eq!(ds.len(), s.samples);
+    assert!(ds.len() > 0);
+    evaluates(&ds);
     cleanup(&root);
 }

@@ -37,6 +37,12 @@ pub struct DemoScale {
     pub student_epochs: usize,
     pub batch_size: usize,
     pub lr: f64,
+    /// Frames between the t0 of consecutive samples of an episode (the generator's
+    /// `window_stride`). Wider than the generator's default of 3 so that a fixed number of
+    /// samples comes from more episodes: at the quick scale, 480 samples from 50 episodes
+    /// instead of 17 took the tiny teacher's OOD ADE from 0.660 to 0.400 m (40 epochs,
+    /// 400-sample test and OOD sets of stride 8).
+    pub window_stride: usize,
 }
 
 impl DemoScale {
@@ -46,10 +52,11 @@ impl DemoScale {
             train_samples: 480,
             test_samples: 160,
             ood_samples: 160,
-            teacher_epochs: 12,
+            teacher_epochs: 40,
             student_epochs: 12,
             batch_size: 32,
             lr: 1e-3,
+            window_stride: 8,
         }
     }
     /// Scaled to about an hour on two cores from measured step times (student
@@ -65,6 +72,7 @@ impl DemoScale {
             student_epochs: 8,
             batch_size: 32,
             lr: 3e-4,
+            window_stride: 8,
         }
     }
 }
@@ -75,6 +83,7 @@ fn gen_split(
     samples: usize,
     seed: u64,
     image: usize,
+    window_stride: usize,
     verbose: bool,
 ) -> Result<(), String> {
     if dir.join("manifest.json").exists() {
@@ -86,6 +95,7 @@ fn gen_split(
     let mut cfg = GenConfig::for_split(split);
     cfg.camera.width = image;
     cfg.camera.height = image;
+    cfg.window_stride = window_stride;
     let mut progress = |_: &world::Progress| {};
     let s = world::generate(&cfg, split, samples, seed, dir, &mut progress)?;
     if verbose {
@@ -169,6 +179,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         scale.train_samples,
         1,
         config.image_size,
+        scale.window_stride,
         verbose,
     )?;
     gen_split(
@@ -177,6 +188,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         scale.test_samples,
         2,
         config.image_size,
+        scale.window_stride,
         verbose,
     )?;
     gen_split(
@@ -185,6 +197,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         scale.ood_samples,
         3,
         config.image_size,
+        scale.window_stride,
         verbose,
     )?;
     let t_data = start.elapsed().as_secs_f64();
@@ -237,11 +250,11 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     let _ = writeln!(md, "# HumAIN demo report\n");
     let _ = writeln!(
         md,
-        "Scale: `{}` configuration; {} train, {} test and {} OOD samples of the synthetic world at {}x{} px; \
+        "Scale: `{}` configuration; {} train, {} test and {} OOD samples of the synthetic world at {}x{} px, one sample every {} frames of an episode; \
          teacher {} epochs, students {} epochs, batch {}, peak learning rate {}. \
          Data {:.0} s, training {:.0} s, total {:.0} s on this machine.\n",
         scale.config, scale.train_samples, scale.test_samples, scale.ood_samples, config.image_size, config.image_size,
-        scale.teacher_epochs, scale.student_epochs, scale.batch_size, scale.lr, t_data, t_train, total
+        scale.window_stride, scale.teacher_epochs, scale.student_epochs, scale.batch_size, scale.lr, t_data, t_train, total
     );
     let _ = writeln!(
         md,

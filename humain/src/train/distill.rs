@@ -2,6 +2,7 @@
 //! Z_teacher). The frozen teacher's latents are computed once per sample and cached.
 //! lambda = 0 trains the same student without distillation (the teacher is not needed).
 
+use super::augment::{camera_jitter, photometric_jitter};
 use super::batch::{check_dataset, ModelBatch};
 use super::cache::SampleCache;
 use super::fit::Task;
@@ -13,7 +14,6 @@ use crate::model::loss::distillation;
 use crate::model::{ModelConfig, Student};
 use humain_autograd::{no_grad, Var};
 use humain_nn::Module;
-use humain_tensor::Tensor;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -23,40 +23,9 @@ pub struct StudentTask {
     pub lambda: f64,
     pub latents: SampleCache,
     pub verbose: bool,
-    /// Photometric augmentation of the training images (see `photometric_jitter`).
+    /// Augmentation of the training images: `camera_jitter` then `photometric_jitter`.
     pub augment: bool,
     pub seed: u64,
-}
-
-/// Photometric jitter of normalised images [B, T, 3, H, W]: per sample, one random gain
-/// in [0.75, 1.25] and one offset in [-0.4, 0.4] (normalised units) per channel, the same
-/// for all T frames of the sample so motion between frames is untouched. The student sees
-/// only pixels, and a small CNN trained on a few hundred samples latches onto the exact
-/// colours of the training world; jitter makes it rely on structure (the layout, the
-/// motion, where the people are), which is what transfers to the OOD split's other
-/// colours and textures. Labels, the goal and the teacher's latent are unchanged (colour
-/// does not change the plan).
-pub fn photometric_jitter(images: &Tensor, seed: u64) -> Result<Tensor, String> {
-    let s = images.shape().to_vec();
-    if s.len() != 5 || s[2] != 3 {
-        return Err(format!("jitter wants [B, T, 3, H, W], got {s:?}"));
-    }
-    let (b, t, hw) = (s[0], s[1], s[3] * s[4]);
-    let mut v = images.to_vec_f32();
-    let mut rng = humain_tensor::Rng::new(seed);
-    for bi in 0..b {
-        let gains: Vec<f32> = (0..3).map(|_| 0.75 + 0.5 * rng.uniform() as f32).collect();
-        let offs: Vec<f32> = (0..3).map(|_| -0.4 + 0.8 * rng.uniform() as f32).collect();
-        for ti in 0..t {
-            for ch in 0..3 {
-                let start = ((bi * t + ti) * 3 + ch) * hw;
-                for x in &mut v[start..start + hw] {
-                    *x = *x * gains[ch] + offs[ch];
-                }
-            }
-        }
-    }
-    Tensor::from_vec(v, &s).map_err(|e| e.to_string())
 }
 
 impl StudentTask {
@@ -178,6 +147,7 @@ impl Task for StudentTask {
     fn augment(&self, mut b: ModelBatch, step: u64) -> Result<ModelBatch, String> {
         if self.augment {
             let seed = self.seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xA116;
+            b.images = camera_jitter(&b.images, seed ^ 0xCA3E)?;
             b.images = photometric_jitter(&b.images, seed)?;
         }
         Ok(b)
