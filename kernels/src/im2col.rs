@@ -68,19 +68,37 @@ fn gather_dyn<T: Copy>(dst: &mut [T], src: &[T], s: usize) {
 /// copy (a memcpy at stride 1, a strided gather otherwise) and a zero fill, with no
 /// per-element bounds tests.
 pub fn im2col<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
+    let (oh, _) = g.out_hw().expect("im2col: kernel does not fit");
+    im2col_rows(g, input, 0..oh, cols)
+}
+
+/// The columns of the output rows `rows` only: cols [C*KH*KW, rows.len() * OW], the
+/// matching column block of [`im2col`]'s result. A block of rows keeps the columns small
+/// enough to stay in cache until the GEMM packs them.
+pub fn im2col_rows<T: Real>(
+    g: &ConvGeom,
+    input: &[T],
+    rows: std::ops::Range<usize>,
+    cols: &mut [T],
+) {
     let (oh, ow) = g.out_hw().expect("im2col: kernel does not fit");
+    assert!(
+        rows.start <= rows.end && rows.end <= oh,
+        "im2col: rows outside the output"
+    );
+    let nrows = rows.end - rows.start;
     assert_eq!(input.len(), g.c * g.h * g.w);
-    assert_eq!(cols.len(), g.c * g.kh * g.kw * oh * ow);
-    if oh * ow == 0 {
+    assert_eq!(cols.len(), g.c * g.kh * g.kw * nrows * ow);
+    if nrows * ow == 0 {
         return;
     }
     let (s0, s1) = g.stride;
-    for (row, out) in cols.chunks_exact_mut(oh * ow).enumerate() {
+    for (row, out) in cols.chunks_exact_mut(nrows * ow).enumerate() {
         let (c, ki, kj) = (row / (g.kh * g.kw), row / g.kw % g.kh, row % g.kw);
         let off = (kj * g.dilation.1) as isize - g.pad.1 as isize;
         let (lo, hi) = valid_cols(off, s1, g.w, ow);
         let plane = &input[c * g.h * g.w..(c + 1) * g.h * g.w];
-        for (oi, o) in out.chunks_exact_mut(ow).enumerate() {
+        for (oi, o) in rows.clone().zip(out.chunks_exact_mut(ow)) {
             let ii = (oi * s0 + ki * g.dilation.0) as isize - g.pad.0 as isize;
             if ii < 0 || ii as usize >= g.h || lo == hi {
                 o.fill(T::zero());
@@ -111,14 +129,32 @@ pub fn im2col<T: Real>(g: &ConvGeom, input: &[T], cols: &mut [T]) {
 /// contributions reach each input element in the same order as in [`col2im_reference`], so
 /// the results are identical.
 pub fn col2im<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
+    let (oh, _) = g.out_hw().expect("col2im: kernel does not fit");
+    col2im_rows(g, cols, 0..oh, input_grad)
+}
+
+/// [`col2im`] of the columns of output rows `rows` only (the block [`im2col_rows`] makes):
+/// input_grad += their fold. Folding a conv's row blocks in turn sums the same terms as
+/// one [`col2im`], in another order.
+pub fn col2im_rows<T: Real>(
+    g: &ConvGeom,
+    cols: &[T],
+    rows: std::ops::Range<usize>,
+    input_grad: &mut [T],
+) {
     let (oh, ow) = g.out_hw().expect("col2im: kernel does not fit");
+    assert!(
+        rows.start <= rows.end && rows.end <= oh,
+        "col2im: rows outside the output"
+    );
+    let nrows = rows.end - rows.start;
     assert_eq!(input_grad.len(), g.c * g.h * g.w);
-    assert_eq!(cols.len(), g.c * g.kh * g.kw * oh * ow);
-    if oh * ow == 0 {
+    assert_eq!(cols.len(), g.c * g.kh * g.kw * nrows * ow);
+    if nrows * ow == 0 {
         return;
     }
     let (s0, s1) = g.stride;
-    for (row, src_rows) in cols.chunks_exact(oh * ow).enumerate() {
+    for (row, src_rows) in cols.chunks_exact(nrows * ow).enumerate() {
         let (c, ki, kj) = (row / (g.kh * g.kw), row / g.kw % g.kh, row % g.kw);
         let off = (kj * g.dilation.1) as isize - g.pad.1 as isize;
         let (lo, hi) = valid_cols(off, s1, g.w, ow);
@@ -126,7 +162,7 @@ pub fn col2im<T: Real>(g: &ConvGeom, cols: &[T], input_grad: &mut [T]) {
             continue;
         }
         let plane = &mut input_grad[c * g.h * g.w..(c + 1) * g.h * g.w];
-        for (oi, src) in src_rows.chunks_exact(ow).enumerate() {
+        for (oi, src) in rows.clone().zip(src_rows.chunks_exact(ow)) {
             let ii = (oi * s0 + ki * g.dilation.0) as isize - g.pad.0 as isize;
             if ii < 0 || ii as usize >= g.h {
                 continue;
@@ -360,6 +396,38 @@ mod tests {
             let a: f64 = cx.iter().zip(&y).map(|(p, q)| p * q).sum();
             let b: f64 = x.iter().zip(&fy).map(|(p, q)| p * q).sum();
             prop_assert!((a - b).abs() <= 1e-9 * (1.0 + a.abs()), "{} vs {}", a, b);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// A block of output rows is the matching column block of the whole; folding the
+        /// blocks in turn sums to the whole fold.
+        #[test]
+        fn row_blocks_match_the_whole(g in geom(), cut in 0usize..16, seed in any::<u64>()) {
+            prop_assume!(g.out_hw().is_some());
+            let (oh, ow) = g.out_hw().unwrap();
+            let kd = g.c * g.kh * g.kw;
+            let x: Vec<f64> = (0..g.c * g.h * g.w).map(|i| ((i as u64 ^ seed) as f64 * 0.37).sin()).collect();
+            let mut whole = vec![0.0; kd * oh * ow];
+            im2col(&g, &x, &mut whole);
+            let cut = cut.min(oh);
+            let mut folded = vec![0.0; x.len()];
+            for r in [0..cut, cut..oh] {
+                let n = (r.end - r.start) * ow;
+                let mut block = vec![f64::NAN; kd * n];
+                im2col_rows(&g, &x, r.clone(), &mut block);
+                for k in 0..kd {
+                    prop_assert_eq!(&block[k * n..(k + 1) * n], &whole[k * oh * ow + r.start * ow..][..n]);
+                }
+                col2im_rows(&g, &block, r, &mut folded);
+            }
+            let mut want = vec![0.0; x.len()];
+            col2im(&g, &whole, &mut want);
+            for (a, b) in folded.iter().zip(&want) {
+                prop_assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()));
+            }
         }
     }
 

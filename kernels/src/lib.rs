@@ -10,6 +10,7 @@
 pub mod dispatch;
 pub mod gemm;
 pub mod im2col;
+pub mod par;
 pub mod real;
 pub mod scalar;
 pub mod vector;

@@ -72,6 +72,19 @@ pub trait Real:
     fn gemm(alpha: Self, a: MatRef<Self>, b: MatRef<Self>, beta: Self, c: MatMut<Self>) {
         crate::gemm::simple::gemm(alpha, a, b, beta, c)
     }
+    /// [`Real::gemm`] on at most `threads` threads (1: the calling thread only), for
+    /// callers that already run one product per pool thread.
+    fn gemm_threads(
+        threads: usize,
+        alpha: Self,
+        a: MatRef<Self>,
+        b: MatRef<Self>,
+        beta: Self,
+        c: MatMut<Self>,
+    ) {
+        let _ = threads;
+        Self::gemm(alpha, a, b, beta, c)
+    }
     /// Strided-batched GEMM: C_i = alpha A_i B_i + beta C_i for i < batch, where matrix i of
     /// each operand starts at `data[i * batch_stride]`; a stride of 0 for A or B broadcasts.
     #[allow(clippy::too_many_arguments)]
@@ -225,6 +238,16 @@ impl Real for f32 {
     real_basics!();
     fn gemm(alpha: f32, a: MatRef<f32>, b: MatRef<f32>, beta: f32, c: MatMut<f32>) {
         crate::gemm::gemm_f32(alpha, a, b, beta, c)
+    }
+    fn gemm_threads(
+        threads: usize,
+        alpha: f32,
+        a: MatRef<f32>,
+        b: MatRef<f32>,
+        beta: f32,
+        c: MatMut<f32>,
+    ) {
+        crate::gemm::gemm_f32_threads(crate::dispatch::isa(), threads, alpha, a, b, beta, c)
     }
     fn gemm_batched(
         batch: usize,

@@ -7,6 +7,8 @@
 
 use crate::module::{Init, Mode, Module, Visitor};
 use humain_autograd::{is_grad_enabled, no_grad, Var};
+use humain_kernels::gemm::available_threads;
+use humain_kernels::par::{collect_block_ranges, for_each_piece};
 use humain_tensor::{with_real, Elem, Error, Result, Tensor};
 
 /// Sums f(x) over a row in f64 with eight independent accumulators, so the loop vectorises
@@ -24,26 +26,67 @@ fn lane_sum<T: Elem>(row: &[T], f: impl Fn(f64) -> f64) -> f64 {
     acc.iter().sum::<f64>() + tail
 }
 
-/// Per-channel mean and biased variance of x [B, C, S] (S = H W), two passes.
+// Threads: the statistics and gradient sums are split by channel (each channel's sums run
+// in one fixed order on one thread), the elementwise passes by image; so every result is
+// independent of the split.
+
+/// Channel ci's B rows of S values in x [B, C, S].
+fn channel_rows<T>(x: &[T], c: usize, s: usize, ci: usize) -> impl Iterator<Item = &[T]> {
+    x.chunks_exact(c * s)
+        .map(move |img| &img[ci * s..(ci + 1) * s])
+}
+
+/// f(ci) for every channel, split across the pool.
+fn per_channel<R: Copy + Send + Default>(c: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
+    let mut out = vec![R::default(); c];
+    for_each_piece(&mut out, 1, |start, piece| {
+        for (i, o) in piece.iter_mut().enumerate() {
+            *o = f(start + i);
+        }
+    });
+    out
+}
+
+/// Per-channel mean and biased variance of x [B, C, S] (S = H W), two passes per channel
+/// (the second while the channel is still in cache).
 fn channel_stats<T: Elem>(x: &[T], b: usize, c: usize, s: usize) -> (Vec<f64>, Vec<f64>) {
     let n = (b * s) as f64;
-    let (mut mean, mut var) = (vec![0.0; c], vec![0.0; c]);
-    for bi in 0..b {
-        for (ci, m) in mean.iter_mut().enumerate() {
-            *m += lane_sum(&x[(bi * c + ci) * s..(bi * c + ci + 1) * s], |v| v);
-        }
+    let stats = per_channel(c, |ci| {
+        let mean = channel_rows(x, c, s, ci)
+            .map(|r| lane_sum(r, |v| v))
+            .sum::<f64>()
+            / n;
+        let var = channel_rows(x, c, s, ci)
+            .map(|r| lane_sum(r, |v| (v - mean) * (v - mean)))
+            .sum::<f64>()
+            / n;
+        (mean, var)
+    });
+    stats.into_iter().unzip()
+}
+
+/// out[b, c, :] = f(c, x[b, c, :], g[b, c, :], out) for every image and channel, split by
+/// image across the pool, into a fresh Vec.
+fn per_row<T: Elem>(
+    x: &[T],
+    g: &[T],
+    c: usize,
+    s: usize,
+    f: impl Fn(usize, &[T], &[T], &mut [std::mem::MaybeUninit<T>]) + Sync,
+) -> Vec<T> {
+    let b = x.len() / (c * s).max(1);
+    if c * s == 0 {
+        return Vec::new();
     }
-    mean.iter_mut().for_each(|m| *m /= n);
-    for bi in 0..b {
-        for ci in 0..c {
-            let mu = mean[ci];
-            var[ci] += lane_sum(&x[(bi * c + ci) * s..(bi * c + ci + 1) * s], |v| {
-                (v - mu) * (v - mu)
-            });
+    collect_block_ranges(b, c * s, 4 * available_threads(), |first, run| {
+        for (i, img) in run.chunks_exact_mut(c * s).enumerate() {
+            let o = (first + i) * c * s;
+            for (ci, out) in img.chunks_exact_mut(s.max(1)).enumerate().take(c) {
+                let r = o + ci * s..o + (ci + 1) * s;
+                f(ci, &x[r.clone()], &g[r], out);
+            }
         }
-    }
-    var.iter_mut().for_each(|v| *v /= n);
-    (mean, var)
+    })
 }
 
 /// y = (x - mean) * rstd * w + b per channel (forward).
@@ -55,19 +98,14 @@ fn bn_forward<T: Elem>(
     w: &[T],
     bias: &[T],
 ) -> Vec<T> {
-    let [b, c, s] = dims;
-    let mut y = vec![T::zero(); x.len()];
-    for bi in 0..b {
-        for ci in 0..c {
-            let o = (bi * c + ci) * s;
-            let scale = T::from_f64(rstd[ci]) * w[ci];
-            let shift = bias[ci] - T::from_f64(mean[ci]) * scale;
-            for (yv, &xv) in y[o..o + s].iter_mut().zip(&x[o..o + s]) {
-                *yv = xv * scale + shift;
-            }
+    let [_, c, s] = dims;
+    per_row(x, x, c, s, |ci, xr, _, out| {
+        let scale = T::from_f64(rstd[ci]) * w[ci];
+        let shift = bias[ci] - T::from_f64(mean[ci]) * scale;
+        for (yv, &xv) in out.iter_mut().zip(xr) {
+            yv.write(xv * scale + shift);
         }
-    }
-    y
+    })
 }
 
 /// Backward of the train-mode normalisation, per channel over its n = B S values:
@@ -84,12 +122,11 @@ fn bn_backward<T: Elem>(
 ) -> (Vec<T>, Vec<T>, Vec<T>) {
     let [b, c, s] = dims;
     let n = (b * s) as f64;
-    let (mut sg, mut sgx) = (vec![0.0; c], vec![0.0; c]);
     // sum g xhat = rstd * sum g (x - mean): rstd applied once per channel, not per element.
-    for bi in 0..b {
-        for ci in 0..c {
-            let o = (bi * c + ci) * s;
-            let (xr, gr, mu) = (&x[o..o + s], &g[o..o + s], mean[ci]);
+    let sums = per_channel(c, |ci| {
+        let mu = mean[ci];
+        let (mut sg, mut sgx) = (0.0, 0.0);
+        for (xr, gr) in channel_rows(x, c, s, ci).zip(channel_rows(g, c, s, ci)) {
             let mut acc = [[0.0f64; 2]; 8];
             let (mut xc, mut gc) = (xr.chunks_exact(8), gr.chunks_exact(8));
             for (xs, gs) in (&mut xc).zip(&mut gc) {
@@ -108,29 +145,24 @@ fn bn_backward<T: Elem>(
                 s0 += a[0];
                 s1 += a[1];
             }
-            sg[ci] += s0;
-            sgx[ci] += s1;
+            sg += s0;
+            sgx += s1;
         }
-    }
-    for ci in 0..c {
-        sgx[ci] *= rstd[ci];
-    }
-    let mut dx = vec![T::zero(); x.len()];
-    for bi in 0..b {
-        for ci in 0..c {
-            let o = (bi * c + ci) * s;
-            let k = w[ci].to_f64() * rstd[ci] / n;
-            let (a, m, r) = (
-                T::from_f64(k * n),
-                T::from_f64(mean[ci]),
-                T::from_f64(rstd[ci]),
-            );
-            let (c0, c1) = (T::from_f64(k * sg[ci]), T::from_f64(k * sgx[ci]));
-            for ((d, &xv), &gv) in dx[o..o + s].iter_mut().zip(&x[o..o + s]).zip(&g[o..o + s]) {
-                *d = a * gv - c0 - (xv - m) * r * c1;
-            }
+        (sg, sgx * rstd[ci])
+    });
+    let (sg, sgx): (Vec<f64>, Vec<f64>) = sums.into_iter().unzip();
+    let dx = per_row(x, g, c, s, |ci, xr, gr, out| {
+        let k = w[ci].to_f64() * rstd[ci] / n;
+        let (a, m, r) = (
+            T::from_f64(k * n),
+            T::from_f64(mean[ci]),
+            T::from_f64(rstd[ci]),
+        );
+        let (c0, c1) = (T::from_f64(k * sg[ci]), T::from_f64(k * sgx[ci]));
+        for ((d, &xv), &gv) in out.iter_mut().zip(xr).zip(gr) {
+            d.write(a * gv - c0 - (xv - m) * r * c1);
         }
-    }
+    });
     let cast = |v: &[f64]| v.iter().map(|&u| T::from_f64(u)).collect::<Vec<T>>();
     (dx, cast(&sgx), cast(&sg))
 }

@@ -222,3 +222,137 @@ fn where_masked_fill_concat_gather() {
         vec![3.0, 4.0, 3.0, 4.0, 1.0, 2.0]
     );
 }
+
+/// Elementwise maps big enough to be split across the pool, and the repeated-block
+/// broadcasts (a bias [D] under [N, D], a scalar), against the per-element definition.
+#[test]
+fn large_maps_and_repeated_broadcasts_match_the_definition() {
+    use humain_tensor::ops::elementwise::relu_backward;
+    use humain_tensor::Unary;
+    for dt in [DType::F32, DType::F64] {
+        let (n, d) = (97, 1003); // ~97k elements: several pieces, uneven ones
+        let a = rand(&[n, d], 1, dt);
+        let (av, bias) = (a.to_vec_f64(), rand(&[d], 2, dt));
+        let bv = bias.to_vec_f64();
+        let relu = a.relu().unwrap().to_vec_f64();
+        let want: Vec<f64> = av.iter().map(|&x| x.max(0.0)).collect();
+        assert_eq!(relu, want);
+        let g = rand(&[n, d], 3, dt);
+        let gv = g.to_vec_f64();
+        let y = a.relu().unwrap();
+        let dx = relu_backward(&y, &g).unwrap().to_vec_f64();
+        let want: Vec<f64> = av
+            .iter()
+            .zip(&gv)
+            .map(|(&x, &g)| if x > 0.0 { g } else { 0.0 })
+            .collect();
+        assert_eq!(dx, want);
+        let sq = a.unary(Unary::Square).unwrap().to_vec_f64();
+        assert!(close(
+            &sq,
+            &av.iter().map(|x| x * x).collect::<Vec<_>>(),
+            1e-6
+        ));
+        for (lhs_full, b) in [
+            (true, bias.clone()),
+            (false, bias.reshape(&[1, d]).unwrap()),
+        ] {
+            let y = if lhs_full {
+                a.sub(&b).unwrap()
+            } else {
+                b.sub(&a).unwrap()
+            };
+            let want: Vec<f64> = (0..n * d)
+                .map(|i| {
+                    if lhs_full {
+                        av[i] - bv[i % d]
+                    } else {
+                        bv[i % d] - av[i]
+                    }
+                })
+                .collect();
+            assert!(close(&y.to_vec_f64(), &want, 1e-6));
+        }
+        let s = Tensor::scalar(0.5, dt);
+        let y = s.div(&a.add_scalar(3.0).unwrap()).unwrap().to_vec_f64();
+        assert!(close(
+            &y,
+            &av.iter().map(|x| 0.5 / (x + 3.0)).collect::<Vec<_>>(),
+            1e-6
+        ));
+        // A bias's gradient: [N, D] summed to [D], and to [1, D].
+        for target in [vec![d], vec![1, d]] {
+            let s = a.sum_to(&target).unwrap();
+            let want: Vec<f64> = (0..d)
+                .map(|j| (0..n).map(|i| av[i * d + j]).sum())
+                .collect();
+            assert_eq!(s.shape(), &target[..]);
+            assert!(close(&s.to_vec_f64(), &want, 1e-4));
+        }
+    }
+}
+
+/// relu_backward refuses mismatched shapes.
+#[test]
+fn relu_backward_checks_shapes() {
+    use humain_tensor::ops::elementwise::relu_backward;
+    let (y, g) = (rand(&[2, 3], 1, DType::F32), rand(&[3, 2], 2, DType::F32));
+    assert!(relu_backward(&y, &g).is_err());
+}
+
+/// The conv gradients on batches that split into several uneven runs of images (the f64
+/// path against the f32 one, which both use the per-run split).
+#[test]
+fn conv_gradients_on_split_batches() {
+    use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};
+    for (b, k, s, pad) in [(9, 3, 1, 1), (11, 3, 2, 1), (10, 1, 1, 0), (7, 1, 2, 0)] {
+        let p = Conv2dParams {
+            stride: (s, s),
+            padding: (pad, pad),
+            ..Default::default()
+        };
+        let x = rand(&[b, 3, 9, 8], 5, DType::F64);
+        let w = rand(&[4, 3, k, k], 6, DType::F64);
+        let y = x.conv2d(&w, &p).unwrap();
+        let dy = rand(y.shape(), 7, DType::F64);
+        let dw = conv2d_weight_grad(&dy, &x, w.shape(), &p).unwrap();
+        let dx = conv2d_input_grad(&dy, &w, x.shape(), &p).unwrap();
+        // <dy, conv(x, w)> is linear in each: its derivative along w is <dw, w>, along x <dx, x>.
+        let ip = |a: &Tensor, b: &Tensor| a.mul(b).unwrap().sum_all().unwrap().item().unwrap();
+        let lhs = ip(&dy, &y);
+        assert!(
+            (ip(&dw, &w) - lhs).abs() < 1e-9 * (1.0 + lhs.abs()),
+            "dw, b {b}"
+        );
+        assert!(
+            (ip(&dx, &x) - lhs).abs() < 1e-9 * (1.0 + lhs.abs()),
+            "dx, b {b}"
+        );
+        // The batch's gradients are the single images' ones: summed for dw, stacked for dx.
+        let mut dw1 = Tensor::zeros(w.shape(), DType::F64);
+        let mut dxs = Vec::new();
+        for i in 0..b {
+            let (xi, dyi) = (x.narrow(0, i, 1).unwrap(), dy.narrow(0, i, 1).unwrap());
+            dw1 = dw1
+                .add(&conv2d_weight_grad(&dyi, &xi, w.shape(), &p).unwrap())
+                .unwrap();
+            dxs.push(conv2d_input_grad(&dyi, &w, xi.shape(), &p).unwrap());
+        }
+        assert!(close(&dw.to_vec_f64(), &dw1.to_vec_f64(), 1e-12));
+        let dxs: Vec<&Tensor> = dxs.iter().collect();
+        assert_eq!(
+            dx.to_vec_f64(),
+            Tensor::concat(&dxs, 0).unwrap().to_vec_f64()
+        );
+        // f32 agrees with f64.
+        let (x32, w32, dy32) = (
+            x.to_dtype(DType::F32),
+            w.to_dtype(DType::F32),
+            dy.to_dtype(DType::F32),
+        );
+        let dw32 = conv2d_weight_grad(&dy32, &x32, w.shape(), &p).unwrap();
+        let dx32 = conv2d_input_grad(&dy32, &w32, x.shape(), &p).unwrap();
+        assert!(close(&dw32.to_vec_f64(), &dw.to_vec_f64(), 1e-4));
+        assert!(close(&dx32.to_vec_f64(), &dx.to_vec_f64(), 1e-4));
+    }
+}

@@ -3,6 +3,7 @@
 //! that rule lives.
 
 use crate::Var;
+use humain_tensor::ops::elementwise::relu_backward;
 use humain_tensor::ops::rowwise::backward as rowwise_bw;
 use humain_tensor::{Binary, Result, Tensor, Unary};
 
@@ -15,43 +16,61 @@ fn scalar_like(t: &Tensor, v: f64) -> Tensor {
     Tensor::scalar(v, t.dtype())
 }
 
-/// d unary(x) / dx, given x, y = unary(x) and the output gradient g.
-fn unary_backward(u: Unary, x: &Tensor, y: &Tensor, g: &Tensor) -> Result<Tensor> {
+/// Which of x and y = unary(x) the backward of `u` reads: (x, y). The op's closure keeps
+/// only those alive, so a ReLU's input can be freed as soon as the next layer is done.
+fn saves(u: Unary) -> (bool, bool) {
+    match u {
+        Unary::Neg | Unary::Step | Unary::Sign | Unary::AddScalar(_) | Unary::MulScalar(_) => {
+            (false, false)
+        }
+        Unary::Relu | Unary::Exp | Unary::Sqrt | Unary::Tanh | Unary::Sigmoid | Unary::Recip => {
+            (false, true)
+        }
+        _ => (true, false),
+    }
+}
+
+/// d unary(x) / dx, given x and y = unary(x) (each present when [`saves`] says it is read)
+/// and the output gradient g.
+fn unary_backward(u: Unary, x: Option<&Tensor>, y: Option<&Tensor>, g: &Tensor) -> Result<Tensor> {
+    let x = || x.expect("saves() keeps x for this op");
+    let y = || y.expect("saves() keeps y for this op");
     match u {
         Unary::Neg => g.neg(),
-        Unary::Exp => g.mul(y),
-        Unary::Ln => g.div(x),
+        Unary::Exp => g.mul(y()),
+        Unary::Ln => g.div(x()),
         // d sqrt(x) = 1 / (2 sqrt(x))
-        Unary::Sqrt => g.div(&y.mul_scalar(2.0)?),
+        Unary::Sqrt => g.div(&y().mul_scalar(2.0)?),
         // d tanh = 1 - tanh^2
-        Unary::Tanh => g.mul(&y.square()?.neg()?.add_scalar(1.0)?),
+        Unary::Tanh => g.mul(&y().square()?.neg()?.add_scalar(1.0)?),
         // d sigmoid = s (1 - s)
-        Unary::Sigmoid => g.mul(&y.mul(&y.neg()?.add_scalar(1.0)?)?),
-        Unary::Relu => g.mul(&x.unary(Unary::Step)?),
-        Unary::GeluTanh => rowwise_bw::gelu(x, &g.contiguous(), true),
-        Unary::GeluErf => rowwise_bw::gelu(x, &g.contiguous(), false),
+        Unary::Sigmoid => g.mul(&y().mul(&y().neg()?.add_scalar(1.0)?)?),
+        // One pass from y alone (y > 0 exactly where x > 0).
+        Unary::Relu => relu_backward(y(), g),
+        Unary::GeluTanh => rowwise_bw::gelu(x(), &g.contiguous(), true),
+        Unary::GeluErf => rowwise_bw::gelu(x(), &g.contiguous(), false),
         // d [x s(x)] = s + x s (1 - s)
         Unary::Silu => {
-            let s = x.sigmoid()?;
-            let d = s.add(&x.mul(&s)?.mul(&s.neg()?.add_scalar(1.0)?)?)?;
+            let s = x().sigmoid()?;
+            let d = s.add(&x().mul(&s)?.mul(&s.neg()?.add_scalar(1.0)?)?)?;
             g.mul(&d)
         }
-        Unary::Abs => g.mul(&x.unary(Unary::Sign)?),
+        Unary::Abs => g.mul(&x().unary(Unary::Sign)?),
         // Piecewise constant: zero almost everywhere.
         Unary::Step | Unary::Sign => Ok(g.zeros_like()),
-        Unary::Square => g.mul(&x.mul_scalar(2.0)?),
+        Unary::Square => g.mul(&x().mul_scalar(2.0)?),
         // d 1/x = -1/x^2
-        Unary::Recip => g.mul(&y.square()?.neg()?),
-        Unary::Sin => g.mul(&x.unary(Unary::Cos)?),
-        Unary::Cos => g.mul(&x.unary(Unary::Sin)?.neg()?),
+        Unary::Recip => g.mul(&y().square()?.neg()?),
+        Unary::Sin => g.mul(&x().unary(Unary::Cos)?),
+        Unary::Cos => g.mul(&x().unary(Unary::Sin)?.neg()?),
         Unary::AddScalar(_) => Ok(g.clone()),
         Unary::MulScalar(a) => g.mul_scalar(a),
-        Unary::Powf(p) => g.mul(&x.powf(p - 1.0)?.mul_scalar(p)?),
+        Unary::Powf(p) => g.mul(&x().powf(p - 1.0)?.mul_scalar(p)?),
         // Gradient passes where lo <= x <= hi.
         Unary::Clamp(lo, hi) => {
-            let inside = x
-                .binary(Binary::Ge, &scalar_like(x, lo))?
-                .mul(&x.binary(Binary::Le, &scalar_like(x, hi))?)?;
+            let inside = x()
+                .binary(Binary::Ge, &scalar_like(x(), lo))?
+                .mul(&x().binary(Binary::Le, &scalar_like(x(), hi))?)?;
             g.mul(&inside)
         }
     }
@@ -61,9 +80,15 @@ impl Var {
     pub fn unary(&self, u: Unary) -> Result<Var> {
         let x = self.value();
         let y = x.unary(u)?;
-        let y_saved = y.clone();
+        let (keep_x, keep_y) = saves(u);
+        let (x, y_saved) = (keep_x.then_some(x), keep_y.then(|| y.clone()));
         Ok(Var::from_op("unary", y, &[self], move |g, _| {
-            Ok(vec![Some(unary_backward(u, &x, &y_saved, g)?)])
+            Ok(vec![Some(unary_backward(
+                u,
+                x.as_ref(),
+                y_saved.as_ref(),
+                g,
+            )?)])
         }))
     }
     pub fn neg(&self) -> Result<Var> {

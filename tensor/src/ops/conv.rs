@@ -6,8 +6,11 @@
 use crate::dtype::Elem;
 use crate::tensor::check_same_dtype;
 use crate::{with_real, Error, Result, Tensor};
-use humain_kernels::im2col::{col2im_batch, im2col_batch, ConvGeom, Images};
+use humain_kernels::gemm::available_threads;
+use humain_kernels::im2col::{col2im_rows, im2col_rows, ConvGeom};
+use humain_kernels::par::{collect_block_ranges, for_each_block_range, zeroed};
 use humain_kernels::{MatMut, MatRef, Real};
+use std::ops::Range;
 
 /// Stride, padding, dilation (each as (h, w)) and groups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -105,68 +108,130 @@ impl ConvShape {
     }
 }
 
-// Layout: the batch is never copied into one wide [KD, B*OHW] matrix. Each image's
-// columns cols[b] = im2col(x[b]) [KD, OHW] lie back to back, and one strided-batched GEMM
-// computes y[b] = W cols[b] straight into y's [B, O, OHW] layout (A broadcast, stride 0).
-// A 1x1 stride-1 convolution needs no columns at all: x[b] itself is [C, HW].
+// Layout: the columns are never built for the whole batch. Each pool thread takes a run
+// of images and, per image and block of output rows, unfolds those rows' columns
+// [KD, rows * OW] into its own buffer and multiplies them at once (y[b][:, rows] =
+// W cols), so the columns go from im2col to the GEMM's packing while still in cache. (A batch's columns are KH*KW times the input: 255 MB for
+// the student's first stage, far past every cache.) A 1x1 stride-1 convolution needs no
+// columns at all: x[b] itself is [C, HW]. Each image's result is computed by one thread
+// alone, so outputs do not depend on the split; the weight gradient sums one partial per
+// run, in run order, so it depends only on the thread count.
 
-/// Group g's input channels of every image: C/G planes of H*W, one image every C*H*W.
-fn group_images(s: &ConvShape, g: usize) -> Images {
+/// How a batch of B images is split: (runs of images, threads for each GEMM). With at
+/// least one image per thread, the images take the threads (a few runs per thread, so a
+/// thread slowed by another process hands images to the rest) and each GEMM runs on its
+/// own thread; with fewer, the images run in turn and each GEMM takes the pool.
+fn split(b: usize) -> (usize, usize) {
+    let t = available_threads();
+    if t > 1 && b >= t {
+        (b.min(4 * t), 1)
+    } else {
+        (1, t)
+    }
+}
+
+/// Image b's group g: its C/G input planes, [C/G, H*W].
+fn image_group<'a, T>(s: &ConvShape, x: &'a [T], b: usize, g: usize) -> &'a [T] {
     let hw = s.geom.h * s.geom.w;
-    Images {
-        batch: s.b,
-        offset: g * s.cg() * hw,
-        stride: s.c * hw,
-        len: s.cg() * hw,
-    }
+    &x[(b * s.c + g * s.cg()) * hw..][..s.cg() * hw]
 }
 
-/// The columns of group g for every image, [B, KD, OHW] (empty for a pointwise conv,
-/// whose columns are the input itself).
-fn columns<T: Elem>(s: &ConvShape, x: &[T], g: usize) -> Vec<T> {
-    if s.is_pointwise() {
-        return Vec::new();
-    }
-    let mut cols = vec![T::zero(); s.b * s.kdim() * s.oh * s.ow];
-    im2col_batch(&s.geom, x, group_images(s, g), &mut cols);
-    cols
+/// About this many column elements (256 KiB of f32) per block: what a core's L2 holds
+/// alongside the GEMM's packed panels.
+const BLOCK_ELEMS: usize = 1 << 16;
+
+/// The blocks of output rows each image's columns are built in, so that a block's columns
+/// [KD, rows * OW] stay in cache from im2col to the GEMM's packing. (A pointwise conv has
+/// no columns: one block.)
+fn row_blocks(s: &ConvShape) -> impl Iterator<Item = Range<usize>> {
+    let per_row = s.kdim() * s.ow;
+    let step = if s.is_pointwise() || per_row == 0 {
+        s.oh.max(1)
+    } else {
+        (BLOCK_ELEMS / per_row).clamp(1, s.oh.max(1))
+    };
+    let oh = s.oh;
+    (0..oh.div_ceil(step)).map(move |i| i * step..((i + 1) * step).min(oh))
 }
 
-/// Group g's columns as the B operand of a batched GEMM: (data, [KD, OHW] view, batch stride).
-fn columns_view<'a, T: Elem>(
+/// Image b's group g, output rows `r`, as a GEMM operand [KD, rows * OW]: a strided view
+/// of the planes themselves for a pointwise conv, else their columns, unfolded into `buf`.
+fn cols_of<'a, T: Elem>(
     s: &ConvShape,
     x: &'a [T],
-    cols: &'a [T],
+    b: usize,
     g: usize,
-) -> (MatRef<'a, T>, usize) {
-    let (kd, ohw) = (s.kdim(), s.oh * s.ow);
+    r: Range<usize>,
+    buf: &'a mut [T],
+) -> MatRef<'a, T> {
+    let (kd, ohw, n) = (s.kdim(), s.oh * s.ow, (r.end - r.start) * s.ow);
+    let planes = image_group(s, x, b, g);
     if s.is_pointwise() {
-        let at = group_images(s, g);
-        (MatRef::row_major(&x[at.offset..], kd, ohw), at.stride)
-    } else {
-        (MatRef::row_major(cols, kd, ohw), kd * ohw)
+        return MatRef::new(&planes[r.start * s.ow..], kd, n, ohw, 1);
     }
+    let buf = &mut buf[..kd * n];
+    im2col_rows(&s.geom, planes, r, buf);
+    MatRef::row_major(buf, kd, n)
+}
+
+/// A column buffer for one block (empty for a pointwise conv).
+fn col_buf<T: Elem>(s: &ConvShape) -> Vec<T> {
+    let rows = row_blocks(s).map(|r| r.end - r.start).max().unwrap_or(0);
+    let n = if s.is_pointwise() {
+        0
+    } else {
+        s.kdim() * rows * s.ow
+    };
+    vec![T::zero(); n]
+}
+
+/// Output rows `r` of a [rows, OH * OW] matrix (one image's OG channels): a [rows, r * OW]
+/// view with the full row stride.
+fn out_rows<'a, T>(s: &ConvShape, m: &'a [T], rows: usize, r: &Range<usize>) -> MatRef<'a, T> {
+    let ohw = s.oh * s.ow;
+    MatRef::new(&m[r.start * s.ow..], rows, (r.end - r.start) * s.ow, ohw, 1)
+}
+
+fn out_rows_mut<'a, T>(
+    s: &ConvShape,
+    m: &'a mut [T],
+    rows: usize,
+    r: &Range<usize>,
+) -> MatMut<'a, T> {
+    let ohw = s.oh * s.ow;
+    MatMut::new(
+        &mut m[r.start * s.ow..],
+        rows,
+        (r.end - r.start) * s.ow,
+        ohw,
+        1,
+    )
 }
 
 fn conv2d_t<T: Elem>(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let (xv, wv) = (x.values::<T>("conv2d")?, w.values::<T>("conv2d")?);
     let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
-    let mut y = vec![T::zero(); s.b * s.o * ohw];
-    for g in 0..s.g {
-        let cols = columns(s, &xv, g);
-        let (cm, c_bs) = columns_view(s, &xv, &cols, g);
-        let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd);
-        // y[b, g*OG.., :] = W_g cols[b]
-        let yg = MatMut::row_major(&mut y[g * og * ohw..], og, ohw);
-        T::gemm_batched(s.b, T::one(), wm, 0, cm, c_bs, T::zero(), yg, s.o * ohw);
+    if s.o * ohw == 0 {
+        return Tensor::from_vec(Vec::<T>::new(), &[s.b, s.o, s.oh, s.ow]);
     }
+    let (runs, gemm_threads) = split(s.b);
+    let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
+        let mut buf = col_buf::<T>(s);
+        for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
+            let yb = zeroed(yb);
+            for g in 0..s.g {
+                let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd);
+                let yg = &mut yb[g * og * ohw..(g + 1) * og * ohw];
+                for r in row_blocks(s) {
+                    // y[b, g*OG.., rows r] = W_g cols[b][:, rows r]
+                    let cm = cols_of(s, &xv, first + i, g, r.clone(), &mut buf);
+                    let yr = out_rows_mut(s, yg, og, &r);
+                    T::gemm_threads(gemm_threads, T::one(), wm, cm, T::zero(), yr);
+                }
+            }
+        }
+    });
     Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow])
-}
-
-/// dy[b] of group g as a batched GEMM operand: [OG, OHW] views, one every O*OHW.
-fn grad_view<'a, T: Elem>(s: &ConvShape, dy: &'a [T], g: usize) -> MatRef<'a, T> {
-    let (og, ohw) = (s.og(), s.oh * s.ow);
-    MatRef::row_major(&dy[g * og * ohw..], og, ohw)
 }
 
 impl Tensor {
@@ -178,8 +243,9 @@ impl Tensor {
     }
 }
 
-/// dx for y = conv2d(x, w): per group, dcols[b] = W^T dy[b] (one batched GEMM), then
-/// col2im per image.
+/// dx for y = conv2d(x, w): per image, group and block of output rows, dcols = W^T dy
+/// [KD, rows * OW], folded into dx[b] by col2im (for a pointwise conv the product is dx[b]
+/// itself).
 pub fn conv2d_input_grad(
     dy: &Tensor,
     w: &Tensor,
@@ -190,28 +256,42 @@ pub fn conv2d_input_grad(
     with_real!(w.dtype(), "conv2d backward", T => {
         let (dyv, wv) = (dy.values::<T>("conv2d backward")?, w.values::<T>("conv2d backward")?);
         let (og, kd, ohw, hw) = (s.og(), s.kdim(), s.oh * s.ow, s.geom.h * s.geom.w);
-        let mut dx = vec![T::zero(); s.b * s.c * hw];
-        let mut dcols = vec![T::zero(); if s.is_pointwise() { 0 } else { s.b * kd * ohw }];
-        for g in 0..s.g {
-            let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd).t();
-            let dyg = grad_view(&s, &dyv, g);
-            let at = group_images(&s, g);
-            if s.is_pointwise() {
-                // dx[b] of the group is [C/G, HW] = [KD, OHW]: written in place.
-                let dxg = MatMut::row_major(&mut dx[at.offset..], kd, ohw);
-                T::gemm_batched(s.b, T::one(), wm, 0, dyg, s.o * ohw, T::zero(), dxg, at.stride);
-            } else {
-                let dc = MatMut::row_major(&mut dcols, kd, ohw);
-                T::gemm_batched(s.b, T::one(), wm, 0, dyg, s.o * ohw, T::zero(), dc, kd * ohw);
-                col2im_batch(&s.geom, &dcols, &mut dx, at);
-            }
+        if s.c * hw == 0 {
+            return Tensor::from_vec(Vec::<T>::new(), x_shape);
         }
+        let (runs, gemm_threads) = split(s.b);
+        let dx = collect_block_ranges(s.b, s.c * hw, runs, |first, run| {
+            let mut dcols = col_buf::<T>(&s);
+            for (i, dxb) in run.chunks_exact_mut(s.c * hw).enumerate() {
+                let (b, dxb) = (first + i, zeroed(dxb));
+                for g in 0..s.g {
+                    let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd).t();
+                    let dyg = &dyv[(b * s.o + g * og) * ohw..][..og * ohw];
+                    let dxg = &mut dxb[g * s.cg() * hw..(g + 1) * s.cg() * hw];
+                    if s.is_pointwise() {
+                        // dx[b] of the group is [C/G, HW] = [KD, OHW]: written in place.
+                        let dxg = MatMut::row_major(dxg, kd, ohw);
+                        let dyg = MatRef::row_major(dyg, og, ohw);
+                        T::gemm_threads(gemm_threads, T::one(), wm, dyg, T::zero(), dxg);
+                        continue;
+                    }
+                    for r in row_blocks(&s) {
+                        let n = (r.end - r.start) * s.ow;
+                        let dc = MatMut::row_major(&mut dcols[..kd * n], kd, n);
+                        let dyr = out_rows(&s, dyg, og, &r);
+                        T::gemm_threads(gemm_threads, T::one(), wm, dyr, T::zero(), dc);
+                        col2im_rows(&s.geom, &dcols[..kd * n], r, dxg);
+                    }
+                }
+            }
+        });
         Tensor::from_vec(dx, x_shape)
     })
 }
 
-/// dw for y = conv2d(x, w): per group dw_g = sum over images of dy[b] cols[b]^T, one GEMM
-/// per image accumulating into dw (beta = 1 after the first).
+/// dw for y = conv2d(x, w): per group dw_g = sum over images (and blocks of output rows)
+/// of dy[b] cols[b]^T. Each run of images accumulates its own partial (beta = 1); the
+/// partials are then added in run order.
 pub fn conv2d_weight_grad(
     dy: &Tensor,
     x: &Tensor,
@@ -222,17 +302,32 @@ pub fn conv2d_weight_grad(
     with_real!(x.dtype(), "conv2d backward", T => {
         let (dyv, xv) = (dy.values::<T>("conv2d backward")?, x.values::<T>("conv2d backward")?);
         let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
-        let mut dw = vec![T::zero(); s.o * kd];
-        for g in 0..s.g {
-            let cols = columns(&s, &xv, g);
-            let (cm, c_bs) = columns_view(&s, &xv, &cols, g);
-            let dyg = grad_view(&s, &dyv, g);
-            let dwg = &mut dw[g * og * kd..(g + 1) * og * kd];
-            for b in 0..s.b {
-                let d = MatRef::new(&dyg.data[b * s.o * ohw..], og, ohw, dyg.rs, dyg.cs);
-                let c = MatRef::new(&cm.data[b * c_bs..], kd, ohw, cm.rs, cm.cs);
-                let beta = if b == 0 { T::zero() } else { T::one() };
-                T::gemm(T::one(), d, c.t(), beta, MatMut::row_major(dwg, og, kd));
+        if s.o * kd == 0 {
+            return Tensor::from_vec(Vec::<T>::new(), w_shape);
+        }
+        let (runs, gemm_threads) = split(s.b);
+        let per_run = s.b.div_ceil(runs);
+        let mut partial = vec![T::zero(); runs * s.o * kd];
+        for_each_block_range(&mut partial, s.o * kd, runs, |r0, dw| {
+            let mut buf = col_buf::<T>(&s);
+            for b in r0 * per_run..((r0 + 1) * per_run).min(s.b) {
+                for g in 0..s.g {
+                    let dyg = &dyv[(b * s.o + g * og) * ohw..][..og * ohw];
+                    let dwg = &mut dw[g * og * kd..(g + 1) * og * kd];
+                    for r in row_blocks(&s) {
+                        let d = out_rows(&s, dyg, og, &r);
+                        let cm = cols_of(&s, &xv, b, g, r, &mut buf);
+                        let dwm = MatMut::row_major(&mut *dwg, og, kd);
+                        T::gemm_threads(gemm_threads, T::one(), d, cm.t(), T::one(), dwm);
+                    }
+                }
+            }
+        });
+        let mut parts = partial.chunks_exact(s.o * kd);
+        let mut dw = parts.next().expect("at least one run").to_vec();
+        for part in parts {
+            for (a, &v) in dw.iter_mut().zip(part) {
+                *a += v;
             }
         }
         Tensor::from_vec(dw, w_shape)

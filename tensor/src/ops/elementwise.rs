@@ -4,6 +4,7 @@ use crate::dtype::Elem;
 use crate::layout::{broadcast_shapes, for_each_indices};
 use crate::tensor::check_same_dtype;
 use crate::{with_real, Error, Result, Tensor};
+use humain_kernels::par::{collect_block_ranges, collect_pieces, for_each_piece, MIN_PIECE};
 use humain_kernels::Real;
 
 /// A one-input map. Variants with a number carry their constant.
@@ -84,38 +85,93 @@ fn unary_scalar<T: Real>(u: Unary, x: T) -> T {
 
 fn unary_t<T: Elem>(u: Unary, t: &Tensor) -> Result<Tensor> {
     let x = t.values::<T>("unary")?;
-    let mut y = vec![T::zero(); x.len()];
-    match u {
-        Unary::Exp => T::vexp(&x, &mut y),
-        Unary::Tanh => T::vtanh(&x, &mut y),
-        Unary::GeluTanh => T::gelu_tanh(&x, &mut y),
-        Unary::GeluErf => T::gelu_erf(&x, &mut y),
-        // One loop per common op, so the op's `match` is resolved before the loop rather
-        // than per element (the loops then vectorise).
-        Unary::Relu => map_into(&x, &mut y, op1(Unary::Relu)),
-        Unary::Step => map_into(&x, &mut y, op1(Unary::Step)),
-        Unary::Neg => map_into(&x, &mut y, op1(Unary::Neg)),
-        Unary::Square => map_into(&x, &mut y, op1(Unary::Square)),
-        Unary::Sqrt => map_into(&x, &mut y, op1(Unary::Sqrt)),
-        Unary::Recip => map_into(&x, &mut y, op1(Unary::Recip)),
-        Unary::AddScalar(a) => map_into(&x, &mut y, op1(Unary::AddScalar(a))),
-        Unary::MulScalar(a) => map_into(&x, &mut y, op1(Unary::MulScalar(a))),
-        other => map_into(&x, &mut y, op1(other)),
-    }
+    let (z, one, c) = (T::zero(), T::one(), T::from_f64);
+    let y = match u {
+        Unary::Exp => vector_map(&x, T::vexp),
+        Unary::Tanh => vector_map(&x, T::vtanh),
+        Unary::GeluTanh => vector_map(&x, T::gelu_tanh),
+        Unary::GeluErf => vector_map(&x, T::gelu_erf),
+        // One closure per op, so the op's `match` is resolved before the loop rather than
+        // per element, and each loop vectorises on its own.
+        Unary::Relu => map(&x, |v| if v > z { v } else { z }),
+        Unary::Step => map(&x, |v| if v > z { one } else { z }),
+        Unary::Neg => map(&x, |v| -v),
+        Unary::Square => map(&x, |v| v * v),
+        Unary::Sqrt => map(&x, |v| v.sqrt()),
+        Unary::Recip => map(&x, |v| one / v),
+        Unary::Abs => map(&x, |v| v.abs()),
+        Unary::Sigmoid => map(&x, |v| one / (one + (-v).exp())),
+        Unary::Silu => map(&x, |v| v / (one + (-v).exp())),
+        Unary::AddScalar(a) => {
+            let a = c(a);
+            map(&x, |v| v + a)
+        }
+        Unary::MulScalar(a) => {
+            let a = c(a);
+            map(&x, |v| v * a)
+        }
+        Unary::Clamp(lo, hi) => {
+            let (lo, hi) = (c(lo), c(hi));
+            map(&x, |v| v.max(lo).min(hi))
+        }
+        other => map(&x, |v| unary_scalar(other, v)),
+    };
     Tensor::from_vec(y, t.shape())
 }
 
-/// The scalar map of one fixed op.
+/// y = f(x) elementwise, into a fresh (not zero-filled) Vec, split across the pool when
+/// large. Deterministic: each element is computed alone.
 #[inline(always)]
-fn op1<T: Real>(u: Unary) -> impl Fn(T) -> T {
-    move |v| unary_scalar(u, v)
+fn map<T: Elem>(x: &[T], f: impl Fn(T) -> T + Sync) -> Vec<T> {
+    collect_pieces(x.len(), MIN_PIECE, |start, out| {
+        for (o, &v) in out.iter_mut().zip(&x[start..]) {
+            o.write(f(v));
+        }
+    })
 }
 
+/// out = f(x, y) elementwise for two slices of one length, as [`map`].
 #[inline(always)]
-fn map_into<T: Copy>(x: &[T], y: &mut [T], f: impl Fn(T) -> T) {
-    for (o, &v) in y.iter_mut().zip(x) {
-        *o = f(v);
+fn zip_map<T: Elem>(x: &[T], y: &[T], f: impl Fn(T, T) -> T + Sync) -> Vec<T> {
+    debug_assert_eq!(x.len(), y.len());
+    collect_pieces(x.len(), MIN_PIECE, |start, out| {
+        let n = out.len();
+        for ((o, &p), &q) in out
+            .iter_mut()
+            .zip(&x[start..start + n])
+            .zip(&y[start..start + n])
+        {
+            o.write(f(p, q));
+        }
+    })
+}
+
+/// A slice kernel (`T::vexp` and kind) run piecewise across the pool. These kernels take a
+/// `&mut [T]`, so the output is zero-filled first.
+fn vector_map<T: Elem>(x: &[T], kernel: impl Fn(&[T], &mut [T]) + Sync) -> Vec<T> {
+    let mut y = vec![T::zero(); x.len()];
+    for_each_piece(&mut y, MIN_PIECE, |start, out| {
+        kernel(&x[start..start + out.len()], out)
+    });
+    y
+}
+
+/// The gradient of y = relu(x) from y alone: g where y > 0, else 0 (y > 0 exactly where
+/// x > 0), in one pass. y and g have one shape.
+pub fn relu_backward(y: &Tensor, g: &Tensor) -> Result<Tensor> {
+    let dt = check_same_dtype("relu backward", y, g)?;
+    if y.shape() != g.shape() {
+        return Err(Error::shape(
+            "relu backward",
+            &[y.shape(), g.shape()],
+            "the output and its gradient must have one shape",
+        ));
     }
+    with_real!(dt, "relu backward", T => {
+        let (yv, gv) = (y.values::<T>("relu backward")?, g.values::<T>("relu backward")?);
+        let z = T::zero();
+        Tensor::from_vec(zip_map(&yv, &gv, |p, q| if p > z { q } else { z }), y.shape())
+    })
 }
 
 impl Tensor {
@@ -218,26 +274,82 @@ fn binary_scalar<T: Real>(op: Binary, a: T, b: T) -> T {
     }
 }
 
+/// Shape `small` broadcast to `shape` as a repeated block: `shape` ends with `small` (once
+/// `small`'s leading 1s are dropped). Then element i of the result reads small's element
+/// i % numel(small): a bias [D] under [N, D], a scalar under anything.
+fn repeats(small: &[usize], shape: &[usize]) -> bool {
+    let lead = small.iter().take_while(|&&d| d == 1).count();
+    let core = &small[lead..];
+    core.len() <= shape.len() && shape.ends_with(core)
+}
+
+/// f over contiguous a and b where each is either the output's shape or a repeated block
+/// of it ([`repeats`]); None for other layouts.
 #[inline(always)]
-fn zip_map<T: Copy>(x: &[T], y: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
-    x.iter().zip(y).map(|(&p, &q)| f(p, q)).collect()
+fn binary_blocks<T: Elem>(
+    f: impl Fn(T, T) -> T + Sync,
+    a: &Tensor,
+    b: &Tensor,
+    shape: &[usize],
+) -> Option<Vec<T>> {
+    let (x, y) = (a.contiguous_slice::<T>()?, b.contiguous_slice::<T>()?);
+    let (full_a, full_b) = (a.shape() == shape, b.shape() == shape);
+    if full_a && full_b {
+        return Some(zip_map(x, y, f));
+    }
+    let n = crate::layout::numel(shape);
+    if n == 0 {
+        return None;
+    }
+    if full_a && repeats(b.shape(), shape) {
+        if let [q] = *y {
+            return Some(map(x, |p| f(p, q)));
+        }
+        let nb = y.len();
+        return Some(collect_block_ranges(n / nb, nb, pieces(n), |first, run| {
+            let x = &x[first * nb..];
+            for (o, xb) in run.chunks_exact_mut(nb).zip(x.chunks_exact(nb)) {
+                for ((o, &p), &q) in o.iter_mut().zip(xb).zip(y) {
+                    o.write(f(p, q));
+                }
+            }
+        }));
+    }
+    if full_b && repeats(a.shape(), shape) {
+        if let [p] = *x {
+            return Some(map(y, |q| f(p, q)));
+        }
+        let na = x.len();
+        return Some(collect_block_ranges(n / na, na, pieces(n), |first, run| {
+            let y = &y[first * na..];
+            for (o, yb) in run.chunks_exact_mut(na).zip(y.chunks_exact(na)) {
+                for ((o, &p), &q) in o.iter_mut().zip(x).zip(yb) {
+                    o.write(f(p, q));
+                }
+            }
+        }));
+    }
+    None
+}
+
+/// The pool pieces for an n-element map, as [`for_each_piece`] picks them.
+fn pieces(n: usize) -> usize {
+    (n / MIN_PIECE).clamp(1, humain_kernels::gemm::available_threads())
 }
 
 fn binary_t<T: Elem>(op: Binary, a: &Tensor, b: &Tensor, shape: &[usize]) -> Result<Tensor> {
     let n = crate::layout::numel(shape);
-    // Fast path: both contiguous with the output's shape.
-    if let (Some(x), Some(y)) = (a.contiguous_slice::<T>(), b.contiguous_slice::<T>()) {
-        if a.shape() == shape && b.shape() == shape {
-            // As in `unary_t`: the common ops get their own loop.
-            let out = match op {
-                Binary::Add => zip_map(x, y, |p, q| p + q),
-                Binary::Sub => zip_map(x, y, |p, q| p - q),
-                Binary::Mul => zip_map(x, y, |p, q| p * q),
-                Binary::Div => zip_map(x, y, |p, q| p / q),
-                _ => zip_map(x, y, |p, q| binary_scalar(op, p, q)),
-            };
-            return Tensor::from_vec(out, shape);
-        }
+    // Fast paths: contiguous operands, each the output's shape or a block it repeats. As in
+    // `unary_t`, the common ops get their own loop.
+    let fast = match op {
+        Binary::Add => binary_blocks(|p: T, q: T| p + q, a, b, shape),
+        Binary::Sub => binary_blocks(|p: T, q: T| p - q, a, b, shape),
+        Binary::Mul => binary_blocks(|p: T, q: T| p * q, a, b, shape),
+        Binary::Div => binary_blocks(|p: T, q: T| p / q, a, b, shape),
+        _ => binary_blocks(|p: T, q: T| binary_scalar(op, p, q), a, b, shape),
+    };
+    if let Some(out) = fast {
+        return Tensor::from_vec(out, shape);
     }
     let (la, lb) = (a.layout().expand(shape)?, b.layout().expand(shape)?);
     let (sa, sb) = (

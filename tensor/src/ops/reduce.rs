@@ -82,6 +82,19 @@ fn reduce_rows<T: Elem>(kind: Kind, x: &[T], rows: usize, len: usize) -> Vec<T> 
         .collect()
 }
 
+/// out[j] = sum over r of x[r, j] for x [R, D] row-major, rows added in order.
+fn sum_leading_rows<T: Elem>(x: &[T], d: usize) -> Vec<T> {
+    let mut out = vec![T::zero(); d];
+    if d > 0 {
+        for row in x.chunks_exact(d) {
+            for (o, &v) in out.iter_mut().zip(row) {
+                *o = *o + v;
+            }
+        }
+    }
+    out
+}
+
 fn reduce(
     op: &'static str,
     kind: Kind,
@@ -164,8 +177,16 @@ impl Tensor {
                 ));
             }
         }
+        let leading = axes.iter().enumerate().all(|(i, &a)| a == i as isize);
         let s = if axes.is_empty() {
             self.clone()
+        } else if leading && self.is_contiguous() {
+            // A bias's gradient ([N, D] -> [D]): sum whole rows into one, rather than
+            // gathering the transpose for row-wise sums.
+            with_real!(self.dtype(), "sum_to", T => {
+                let x = self.contiguous_slice::<T>().expect("contiguous");
+                Tensor::from_vec(sum_leading_rows(x, numel(shape)), shape)
+            })?
         } else {
             self.sum(&axes, true)?
         };
