@@ -46,13 +46,19 @@ fn valid_cols(off: isize, stride: usize, w: usize, ow: usize) -> (usize, usize) 
     ((lo as usize).min(hi), hi)
 }
 
-/// dst[t] = src[S t]; `src` holds exactly the elements read. A constant stride lets the
-/// compiler use wide loads and shuffles instead of one element at a time.
+/// dst[t] = src[S t]; `src` holds exactly the elements read ((len - 1) S + 1). A constant
+/// stride lets the compiler use wide loads and shuffles instead of one element at a time;
+/// for that every chunk must be whole, so the last element (alone in its chunk) is copied
+/// apart.
 #[inline]
 fn gather<T: Copy, const S: usize>(dst: &mut [T], src: &[T]) {
-    for (d, c) in dst.iter_mut().zip(src.chunks(S)) {
+    let Some((last, head)) = dst.split_last_mut() else {
+        return;
+    };
+    for (d, c) in head.iter_mut().zip(src.chunks_exact(S)) {
         *d = c[0];
     }
+    *last = src[head.len() * S];
 }
 
 fn gather_dyn<T: Copy>(dst: &mut [T], src: &[T], s: usize) {
