@@ -41,7 +41,9 @@ pub struct DemoScale {
     /// `window_stride`). Wider than the generator's default of 3 so that a fixed number of
     /// samples comes from more episodes: at the quick scale, 480 samples from 50 episodes
     /// instead of 17 took the tiny teacher's OOD ADE from 0.660 to 0.400 m (40 epochs,
-    /// 400-sample test and OOD sets of stride 8).
+    /// 400-sample test and OOD sets of stride 8). Likewise 960 samples over 480 took the
+    /// students' test ADE from 0.55 to 0.49-0.52 m for 12 epochs each, where 30 epochs on
+    /// 480 samples gave 0.53 and a worse OOD ADE (0.65 against 0.57).
     pub window_stride: usize,
 }
 
@@ -49,9 +51,10 @@ impl DemoScale {
     pub fn quick() -> DemoScale {
         DemoScale {
             config: "tiny",
-            train_samples: 480,
-            test_samples: 160,
-            ood_samples: 160,
+            train_samples: 960,
+            // Evaluation is cheap next to training; more samples, steadier figures.
+            test_samples: 240,
+            ood_samples: 240,
             teacher_epochs: 40,
             student_epochs: 12,
             batch_size: 32,

@@ -61,6 +61,9 @@ pub struct TeacherConfig {
     /// Hidden widths of the trajectory head before the latent layer (base: 512, 256).
     pub head_hidden: Vec<usize>,
     pub dropout: f64,
+    /// Metres per model unit for positions (see `ModelConfig` and docs/models.md).
+    #[serde(default = "unit_metres")]
+    pub position_unit_m: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -74,8 +77,17 @@ pub struct StudentConfig {
     pub widths: Vec<usize>,
     pub head_hidden: usize,
     pub dropout: f64,
+    /// Metres per model unit for positions (see `ModelConfig` and docs/models.md).
+    #[serde(default = "unit_metres")]
+    pub position_unit_m: f64,
 }
 
+/// Position units: the data are in metres (goals about 15 m away, waypoints up to about
+/// 4 m). Each network sees positions (robot history x, y, the goal, human positions)
+/// divided by its `position_unit_m` and predicts waypoints in these units, multiplied back
+/// to metres at the output. Keypoints (pelvis-centred, within about 1 m) and unit vectors
+/// are left as they are. Losses are computed in metres. A config without the field (older
+/// checkpoints) gets 1.0: no scaling.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
     pub name: String,
@@ -90,24 +102,25 @@ pub struct ModelConfig {
     pub backbone: BackboneConfig,
     pub teacher: TeacherConfig,
     pub student: StudentConfig,
-    /// Metres per model unit for positions. The data are in metres (goals about 15 m away,
-    /// waypoints up to about 4 m); the networks see positions (robot history x, y, the goal,
-    /// human positions) divided by this and predict waypoints in these units, multiplied
-    /// back to metres at the output, so inputs and targets are of order one. Keypoints
-    /// (pelvis-centred, within about 1 m) and unit vectors are left as they are. Losses are
-    /// still computed in metres. A config without this field (older checkpoints) gets 1.0:
-    /// no scaling, the behaviour they were trained with.
-    #[serde(default = "unit_metres")]
-    pub position_unit_m: f64,
 }
 
 fn unit_metres() -> f64 {
     1.0
 }
 
-/// The position unit of the `tiny` and `base` configurations: a few metres, about the
-/// length of the 3 s plan.
-pub const DEFAULT_POSITION_UNIT_M: f64 = 4.0;
+/// The teacher's position unit in `tiny` and `base`: one metre, no scaling. Measured at the
+/// quick scale (tiny teachers, 40 epochs, 400-sample test and OOD sets, one seed each):
+/// ADE test/OOD 0.350/0.370 m with 1 m, 0.353/0.399 with 2 m, 0.360/0.400 with 4 m on 480
+/// training samples; 0.316/0.346 with 1 m against 0.353/0.463 with 4 m on 960. The
+/// velocity the plan extrapolates is a difference of history positions, larger against
+/// the other features in metres.
+pub const TEACHER_POSITION_UNIT_M: f64 = 1.0;
+/// The student's position unit in `tiny` and `base`: 4 m, about the length of the 3 s
+/// plan. The student sees no positions but the goal, and its head must reach waypoints
+/// metres away from a small initialisation: tiny students (480 samples, 12 epochs) scored
+/// ADE test/OOD 0.545/0.572 m with 4 m and 0.652/0.640 with 1 m (distilled), 0.650/0.627
+/// with 1 m without distillation.
+pub const STUDENT_POSITION_UNIT_M: f64 = 4.0;
 
 impl ModelConfig {
     /// The spec's configuration.
@@ -133,6 +146,7 @@ impl ModelConfig {
                 goal_layers: 2,
                 head_hidden: vec![512, 256],
                 dropout: 0.1,
+                position_unit_m: TEACHER_POSITION_UNIT_M,
             },
             student: StudentConfig {
                 dim: 128,
@@ -142,8 +156,8 @@ impl ModelConfig {
                 widths: vec![16, 32, 64, 128],
                 head_hidden: 128,
                 dropout: 0.1,
+                position_unit_m: STUDENT_POSITION_UNIT_M,
             },
-            position_unit_m: DEFAULT_POSITION_UNIT_M,
         }
     }
     /// Small enough to train in seconds; same structure as base.
@@ -169,6 +183,7 @@ impl ModelConfig {
                 goal_layers: 1,
                 head_hidden: vec![64, 48],
                 dropout: 0.0,
+                position_unit_m: TEACHER_POSITION_UNIT_M,
             },
             student: StudentConfig {
                 dim: 32,
@@ -178,8 +193,8 @@ impl ModelConfig {
                 widths: vec![8, 16, 24, 32],
                 head_hidden: 64,
                 dropout: 0.0,
+                position_unit_m: STUDENT_POSITION_UNIT_M,
             },
-            position_unit_m: DEFAULT_POSITION_UNIT_M,
         }
     }
     /// `tiny`, `base`, or a path to a JSON file of this struct.
@@ -221,11 +236,15 @@ impl ModelConfig {
                 ));
             }
         }
-        if !(self.position_unit_m.is_finite() && self.position_unit_m > 0.0) {
-            bad.push(format!(
-                "position_unit_m must be a positive number of metres, got {}",
-                self.position_unit_m
-            ));
+        for (what, u) in [
+            ("teacher", self.teacher.position_unit_m),
+            ("student", self.student.position_unit_m),
+        ] {
+            if !(u.is_finite() && u > 0.0) {
+                bad.push(format!(
+                    "{what}.position_unit_m must be a positive number of metres, got {u}"
+                ));
+            }
         }
         if self.student.widths.len() != 4 {
             bad.push("student.widths needs four stage widths".into());

@@ -90,8 +90,8 @@ impl Student {
         }
         let b = s[0];
         let cls = self.cls.expand(&[b, 1, ds])?;
-        // The goal in model units, the plan back in metres (ModelConfig::position_unit_m).
-        let unit = c.position_unit_m;
+        // The goal in model units, the plan back in metres (StudentConfig::position_unit_m).
+        let unit = c.student.position_unit_m;
         let goal = self
             .goal_mlp
             .forward(&goal.mul_scalar(1.0 / unit)?)?

@@ -134,9 +134,9 @@ impl Teacher {
             ));
         }
         let b = rs[0];
-        // Positions in model units (see ModelConfig::position_unit_m): x, y scaled, the
+        // Positions in model units (see TeacherConfig::position_unit_m): x, y scaled, the
         // heading's cos and sin kept.
-        let inv = 1.0 / self.config.position_unit_m;
+        let inv = 1.0 / self.config.teacher.position_unit_m;
         let robot_in = Var::concat(
             &[
                 &x.robot.narrow(2, 0, 2)?.mul_scalar(inv)?,
@@ -208,7 +208,7 @@ impl Teacher {
             robot = g.forward_cross(&robot, &vis, None)?;
         }
         // Goal-robot reasoning over [robot_1..robot_T, goal].
-        let unit = c.position_unit_m;
+        let unit = c.teacher.position_unit_m;
         let goal = self
             .goal_mlp
             .forward(&x.goal.mul_scalar(1.0 / unit)?)?

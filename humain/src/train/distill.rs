@@ -14,6 +14,7 @@ use crate::model::loss::distillation;
 use crate::model::{ModelConfig, Student};
 use humain_autograd::{no_grad, Var};
 use humain_nn::Module;
+use humain_tensor::Tensor;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -22,10 +23,49 @@ pub struct StudentTask {
     pub teacher: Option<TeacherModel>,
     pub lambda: f64,
     pub latents: SampleCache,
+    /// Per-dimension mean and 1 / std of the cached teacher latents, [1, D] each (see
+    /// `latent_standardiser`).
+    pub latent_norm: Option<(Tensor, Tensor)>,
     pub verbose: bool,
     /// Augmentation of the training images: `camera_jitter` then `photometric_jitter`.
     pub augment: bool,
     pub seed: u64,
+}
+
+/// The distillation target is the teacher's latent standardised per dimension: (Z - mu) /
+/// sigma, with mu and sigma over the teacher's latents of the training samples (sigma
+/// floored at 1e-3 of the largest). A fixed affine map of Z, so the student still learns
+/// the teacher's latent, dimension by dimension; but L_feat no longer depends on the
+/// teacher's scale, which follows its inputs' units (a tiny teacher on positions in metres
+/// has latents of mean square about 10, and lambda = 1 then let L_feat drown the plan's
+/// loss: distilled student ADE test/OOD 0.599/0.619 m against 0.550/0.596 undistilled in
+/// the same quick demo), and a dimension with a large range no longer outweighs the rest.
+pub fn latent_standardiser(latents: &SampleCache) -> Result<(Tensor, Tensor), String> {
+    let rows = latents.sorted();
+    let Some((_, first)) = rows.first() else {
+        return Err("no teacher latents to standardise".into());
+    };
+    let d = first.numel();
+    let n = rows.len() as f64;
+    let mut sum = vec![0.0f64; d];
+    let mut sq = vec![0.0f64; d];
+    for (_, t) in &rows {
+        for (j, v) in t.to_vec_f32().iter().enumerate() {
+            sum[j] += *v as f64;
+            sq[j] += (*v as f64) * (*v as f64);
+        }
+    }
+    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+    let std: Vec<f64> = sq
+        .iter()
+        .zip(&mean)
+        .map(|(q, m)| (q / n - m * m).max(0.0).sqrt())
+        .collect();
+    let floor = 1e-3 * std.iter().cloned().fold(0.0, f64::max).max(1e-12);
+    let inv: Vec<f32> = std.iter().map(|s| (1.0 / s.max(floor)) as f32).collect();
+    let mean: Vec<f32> = mean.iter().map(|m| *m as f32).collect();
+    let t = |v: Vec<f32>| Tensor::from_vec(v, &[1, d]).map_err(|e| e.to_string());
+    Ok((t(mean)?, t(inv)?))
 }
 
 impl StudentTask {
@@ -60,6 +100,7 @@ impl StudentTask {
             teacher,
             lambda,
             latents: SampleCache::default(),
+            latent_norm: None,
             verbose: true,
             augment: true,
             seed,
@@ -99,6 +140,7 @@ impl Task for StudentTask {
                 .insert_batch(&b, &out.latent.value())
                 .map_err(|e| e.to_string())?;
         }
+        self.latent_norm = Some(latent_standardiser(&self.latents)?);
         if self.verbose {
             eprintln!(
                 "student: cached teacher latents of {} samples in {:.1}s",
@@ -123,6 +165,13 @@ impl Task for StudentTask {
         } else {
             let t = self.teacher.as_ref().expect("checked in new");
             no_grad(|| run_teacher(t, b))?.latent.value()
+        };
+        let latent = match &self.latent_norm {
+            Some((mean, inv_std)) if self.lambda != 0.0 => latent
+                .sub(mean)
+                .and_then(|z| z.mul(inv_std))
+                .map_err(|e| e.to_string())?,
+            _ => latent,
         };
         let (total, traj, feat) = distillation(
             &out.traj,
@@ -151,5 +200,26 @@ impl Task for StudentTask {
             b.images = photometric_jitter(&b.images, seed)?;
         }
         Ok(b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standardised_latents_have_zero_mean_and_unit_std_per_dimension() {
+        let mut c = SampleCache::default();
+        // Dimension 0 around 10 with spread 2, dimension 1 constant (floored, not NaN).
+        for (i, v) in [8.0f32, 12.0, 10.0, 10.0].iter().enumerate() {
+            c.insert(i, Tensor::from_vec(vec![*v, 3.0], &[2]).unwrap());
+        }
+        let (mean, inv) = latent_standardiser(&c).unwrap();
+        assert_eq!(mean.to_vec_f32(), vec![10.0, 3.0]);
+        let inv = inv.to_vec_f32();
+        // Population std of (8, 12, 10, 10) is sqrt(2).
+        assert!((inv[0] - 1.0 / 2f32.sqrt()).abs() < 1e-6, "{inv:?}");
+        assert!(inv[1].is_finite() && inv[1] > 0.0);
+        assert!(latent_standardiser(&SampleCache::default()).is_err());
     }
 }
