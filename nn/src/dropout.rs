@@ -3,7 +3,7 @@
 
 use crate::module::{Mode, Module, Visitor};
 use humain_autograd::Var;
-use humain_tensor::{Error, Result, Rng, Tensor};
+use humain_tensor::{with_real, Error, Result, Rng, Tensor};
 use std::sync::Mutex;
 
 pub struct Dropout {
@@ -32,13 +32,16 @@ impl Dropout {
         }
         let keep = 1.0 - self.p;
         let scale = 1.0 / keep;
-        let mask: Vec<f64> = {
+        // The mask is drawn straight in x's dtype: an f64 buffer converted afterwards cost
+        // a second pass and twice the memory (a few % of the teacher's train step).
+        let m = with_real!(x.dtype(), "dropout", T => {
+            let (on, off) = (scale as T, 0.0 as T);
             let mut rng = self.rng.lock().expect("dropout rng poisoned");
-            (0..x.numel())
-                .map(|_| if rng.uniform() < keep { scale } else { 0.0 })
-                .collect()
-        };
-        let m = Tensor::from_f64s(&mask, x.shape(), x.dtype())?;
+            let mask: Vec<T> = (0..x.numel())
+                .map(|_| if rng.uniform() < keep { on } else { off })
+                .collect();
+            Tensor::from_vec(mask, x.shape())
+        })?;
         x.mul(&Var::constant(m))
     }
 }

@@ -140,9 +140,7 @@ impl Tensor {
             lhs: T::DTYPE,
             rhs: self.dtype(),
         })?;
-        let mut out = Vec::with_capacity(self.numel());
-        self.layout.for_each_index(|i| out.push(s[i]));
-        Ok(Cow::Owned(out))
+        Ok(Cow::Owned(gather(s, &self.layout)))
     }
     pub fn to_vec<T: Elem>(&self) -> Result<Vec<T>> {
         Ok(self.values::<T>("to_vec")?.into_owned())
@@ -322,7 +320,20 @@ impl Tensor {
 
 fn gather<T: Copy>(v: &[T], l: &Layout) -> Vec<T> {
     let mut out = Vec::with_capacity(l.numel());
-    l.for_each_index(|i| out.push(v[i]));
+    let r = l.shape().len();
+    if r >= 2 && l.strides()[r - 1] == 1 && l.numel() > 0 {
+        // Unit inner stride (a permute that keeps the last axis, e.g. [B, A, T, D] ->
+        // [B, T, A, D]): copy whole rows of D instead of one index at a time.
+        let inner = l.shape()[r - 1];
+        let outer = Layout::new(
+            l.shape()[..r - 1].to_vec(),
+            l.strides()[..r - 1].to_vec(),
+            l.offset(),
+        );
+        outer.for_each_index(|i| out.extend_from_slice(&v[i..i + inner]));
+    } else {
+        l.for_each_index(|i| out.push(v[i]));
+    }
     out
 }
 

@@ -109,6 +109,50 @@ proptest! {
             prop_assert!((lse[r] - col.iter().map(|c| c.exp()).sum::<f64>().ln()).abs() < 1e-12);
         }}
     }
+
+    /// `contiguous` of a permuted, narrowed view and a sum over its leading axes (the
+    /// row-copy and whole-row-sum fast paths) against index arithmetic on the source.
+    #[test]
+    fn permuted_copies_and_leading_sums_match_the_definition(shape in prop::collection::vec(1usize..5, 2..5), rot in 0usize..4, cut in any::<bool>(), lead in 1usize..4, f32_ in any::<bool>(), seed in any::<u64>()) {
+        let dt = if f32_ { DType::F32 } else { DType::F64 };
+        let r = shape.len();
+        let x = rand(&shape, seed, dt);
+        let xv = x.to_vec_f64();
+        // Swap two leading axes so the last axis keeps unit stride (or rotate it away).
+        let mut perm: Vec<usize> = (0..r).collect();
+        perm.swap(0, rot % (r - 1));
+        if rot == 3 { perm.rotate_left(1); }
+        let start = usize::from(cut && shape[perm[0]] > 1);
+        let y = x.permute(&perm).unwrap();
+        let y = y.narrow(0, start, y.shape()[0] - start).unwrap();
+        let ys = y.shape().to_vec();
+        let mut want = Vec::with_capacity(y.numel());
+        let mut idx = vec![0usize; r];
+        for _ in 0..y.numel() {
+            let mut src = vec![0usize; r];
+            for (k, &p) in perm.iter().enumerate() { src[p] = idx[k] + if k == 0 { start } else { 0 }; }
+            want.push(at(&xv, &shape, &src));
+            for d in (0..r).rev() { idx[d] += 1; if idx[d] < ys[d] { break; } idx[d] = 0; }
+        }
+        let c = y.contiguous();
+        prop_assert!(c.is_contiguous());
+        prop_assert_eq!(c.to_vec_f64(), want.clone());
+        // Sum over the first `lead` axes of the contiguous copy, keepdim or not.
+        let lead = lead.min(r - 1);
+        let axes: Vec<isize> = (0..lead as isize).rev().collect();
+        let d: usize = ys[lead..].iter().product();
+        let n: usize = ys[..lead].iter().product();
+        let sums: Vec<f64> = (0..d).map(|j| (0..n).map(|i| want[i * d + j]).sum()).collect();
+        let tol = if f32_ { 1e-5 } else { 1e-12 };
+        for keep in [false, true] {
+            let s = c.sum(&axes, keep).unwrap();
+            let mut kshape = ys.clone();
+            if keep { kshape[..lead].iter_mut().for_each(|v| *v = 1); } else { kshape.drain(..lead); }
+            prop_assert_eq!(s.shape(), &kshape[..]);
+            prop_assert!(close(&s.to_vec_f64(), &sums, tol));
+            prop_assert!(close(&y.sum(&axes, keep).unwrap().to_vec_f64(), &sums, tol));
+        }
+    }
 }
 
 #[test]

@@ -102,6 +102,24 @@ fn reduce(
     axes: &[isize],
     keepdim: bool,
 ) -> Result<Tensor> {
+    let leading = axes.len() < t.rank()
+        && (0..axes.len()).all(|i| axes.iter().any(|&a| axis(op, a, t.rank()).ok() == Some(i)));
+    if kind == Kind::Sum && leading && t.is_contiguous() {
+        let k = axes.len();
+        let mut shape = t.shape().to_vec();
+        if keepdim {
+            shape[..k].iter_mut().for_each(|d| *d = 1);
+        } else {
+            shape.drain(..k);
+        }
+        // Summing leading axes of a contiguous tensor (LayerNorm's gamma/beta gradient,
+        // [N, D] -> [D]): add whole rows into one instead of gathering the transpose
+        // [D, N] element by element for row-wise sums.
+        return with_real!(t.dtype(), op, T => {
+            let x = t.contiguous_slice::<T>().expect("contiguous");
+            Tensor::from_vec(sum_leading_rows(x, numel(&shape)), &shape)
+        });
+    }
     let (v, keep, squeezed) = to_rows(op, t, axes)?;
     let (rows, len) = (v.shape()[0], v.shape()[1]);
     if len == 0 && kind != Kind::Sum {
