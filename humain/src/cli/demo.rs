@@ -55,16 +55,18 @@ impl DemoScale {
             // Evaluation is cheap next to training; more samples, steadier figures.
             test_samples: 240,
             ood_samples: 240,
-            teacher_epochs: 40,
-            student_epochs: 12,
+            // Sized to finish in about 4 minutes on two cores (measured: 40 and 12 epochs
+            // took 4:48 with the test build at load ~1.8).
+            teacher_epochs: 30,
+            student_epochs: 10,
             batch_size: 32,
             lr: 1e-3,
             window_stride: 8,
         }
     }
-    /// Scaled to about an hour on two cores from measured step times (student
-    /// forward+backward about 3.6 s per batch of 32 at 96x96, `humain bench layers`): two
-    /// students of 8 epochs over 2,000 samples dominate.
+    /// Measured: 33 min 24 s on two cores (2026-12-16, load 2-7 for its first half;
+    /// 996 MB peak RSS), of which the two students' 8 epochs over 2,000 samples are about
+    /// half. Room is left for more samples or epochs once the student step is faster.
     pub fn full() -> DemoScale {
         DemoScale {
             config: "base",
