@@ -521,7 +521,11 @@ fn write_scand_fixture() {
         0.0,
         8.0,
     );
-    std::fs::write(Path::new(env!("CARGO_MANIFEST_DIR")).join(SCAND_FIXTURE), bag).unwrap();
+    std::fs::write(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(SCAND_FIXTURE),
+        bag,
+    )
+    .unwrap();
 }
 
 #[test]

@@ -172,12 +172,22 @@ fn dropout_train_and_eval() {
 #[test]
 fn dropout_masks_agree_across_dtypes() {
     let (a, b) = (Dropout::new(0.3, 7), Dropout::new(0.3, 7));
-    let y64 = a.forward(&Var::constant(Tensor::ones(&[3, 257], F64))).unwrap();
+    let y64 = a
+        .forward(&Var::constant(Tensor::ones(&[3, 257], F64)))
+        .unwrap();
     let y32 = b
-        .forward(&Var::constant(Tensor::ones(&[3, 257], humain_tensor::DType::F32)))
+        .forward(&Var::constant(Tensor::ones(
+            &[3, 257],
+            humain_tensor::DType::F32,
+        )))
         .unwrap();
     assert_eq!(y32.value().dtype(), humain_tensor::DType::F32);
-    let want: Vec<f64> = y64.value().to_vec_f64().iter().map(|&v| v as f32 as f64).collect();
+    let want: Vec<f64> = y64
+        .value()
+        .to_vec_f64()
+        .iter()
+        .map(|&v| v as f32 as f64)
+        .collect();
     assert_eq!(y32.value().to_vec_f64(), want);
 }
 

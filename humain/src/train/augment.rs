@@ -121,7 +121,9 @@ mod tests {
     use super::*;
 
     fn ramp(b: usize, t: usize, h: usize, w: usize) -> Tensor {
-        let v: Vec<f32> = (0..b * t * 3 * h * w).map(|i| ((i % (h * w)) as f32) * 0.01).collect();
+        let v: Vec<f32> = (0..b * t * 3 * h * w)
+            .map(|i| ((i % (h * w)) as f32) * 0.01)
+            .collect();
         Tensor::from_vec(v, &[b, t, 3, h, w]).unwrap()
     }
 
@@ -178,7 +180,11 @@ mod tests {
     #[test]
     fn refuses_other_shapes() {
         let x = Tensor::from_vec(vec![0.0f32; 12], &[1, 1, 2, 2, 3]).unwrap();
-        assert!(camera_jitter(&x, 0).unwrap_err().contains("[B, T, 3, H, W]"));
-        assert!(photometric_jitter(&x, 0).unwrap_err().contains("[B, T, 3, H, W]"));
+        assert!(camera_jitter(&x, 0)
+            .unwrap_err()
+            .contains("[B, T, 3, H, W]"));
+        assert!(photometric_jitter(&x, 0)
+            .unwrap_err()
+            .contains("[B, T, 3, H, W]"));
     }
 }
