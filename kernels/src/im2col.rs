@@ -67,6 +67,19 @@ fn gather_dyn<T: Copy>(dst: &mut [T], src: &[T], s: usize) {
     }
 }
 
+/// The number of output rows in `rows` and the output width, checking the block lies in
+/// the output of a kernel that fits.
+fn row_block(g: &ConvGeom, rows: &std::ops::Range<usize>, what: &str) -> (usize, usize) {
+    let (oh, ow) = g
+        .out_hw()
+        .unwrap_or_else(|| panic!("{what}: kernel does not fit"));
+    assert!(
+        rows.start <= rows.end && rows.end <= oh,
+        "{what}: rows outside the output"
+    );
+    (rows.end - rows.start, ow)
+}
+
 /// cols[(c, ki, kj), (oi, oj)] = input[c, oi*s + ki*d - p, oj*s + kj*d - p], 0 outside.
 ///
 /// Row by row: each output row (fixed c, ki, kj, oi) is one input row sampled at a fixed
@@ -87,12 +100,7 @@ pub fn im2col_rows<T: Real>(
     rows: std::ops::Range<usize>,
     cols: &mut [T],
 ) {
-    let (oh, ow) = g.out_hw().expect("im2col: kernel does not fit");
-    assert!(
-        rows.start <= rows.end && rows.end <= oh,
-        "im2col: rows outside the output"
-    );
-    let nrows = rows.end - rows.start;
+    let (nrows, ow) = row_block(g, &rows, "im2col");
     assert_eq!(input.len(), g.c * g.h * g.w);
     assert_eq!(cols.len(), g.c * g.kh * g.kw * nrows * ow);
     if nrows * ow == 0 {
@@ -148,12 +156,7 @@ pub fn col2im_rows<T: Real>(
     rows: std::ops::Range<usize>,
     input_grad: &mut [T],
 ) {
-    let (oh, ow) = g.out_hw().expect("col2im: kernel does not fit");
-    assert!(
-        rows.start <= rows.end && rows.end <= oh,
-        "col2im: rows outside the output"
-    );
-    let nrows = rows.end - rows.start;
+    let (nrows, ow) = row_block(g, &rows, "col2im");
     assert_eq!(input_grad.len(), g.c * g.h * g.w);
     assert_eq!(cols.len(), g.c * g.kh * g.kw * nrows * ow);
     if nrows * ow == 0 {

@@ -167,11 +167,12 @@ impl Task for StudentTask {
             no_grad(|| run_teacher(t, b))?.latent.value()
         };
         let latent = match &self.latent_norm {
-            Some((mean, inv_std)) if self.lambda != 0.0 => latent
+            // Set by `prepare` only when distilling (lambda > 0).
+            Some((mean, inv_std)) => latent
                 .sub(mean)
                 .and_then(|z| z.mul(inv_std))
                 .map_err(|e| e.to_string())?,
-            _ => latent,
+            None => latent,
         };
         let (total, traj, feat) = distillation(
             &out.traj,

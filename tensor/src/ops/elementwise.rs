@@ -302,34 +302,34 @@ fn binary_blocks<T: Elem>(
         return None;
     }
     if full_a && repeats(b.shape(), shape) {
-        if let [q] = *y {
-            return Some(map(x, |p| f(p, q)));
-        }
-        let nb = y.len();
-        return Some(collect_block_ranges(n / nb, nb, pieces(n), |first, run| {
-            let x = &x[first * nb..];
-            for (o, xb) in run.chunks_exact_mut(nb).zip(x.chunks_exact(nb)) {
-                for ((o, &p), &q) in o.iter_mut().zip(xb).zip(y) {
-                    o.write(f(p, q));
-                }
-            }
-        }));
+        return Some(map_repeated(x, y, n, f));
     }
     if full_b && repeats(a.shape(), shape) {
-        if let [p] = *x {
-            return Some(map(y, |q| f(p, q)));
-        }
-        let na = x.len();
-        return Some(collect_block_ranges(n / na, na, pieces(n), |first, run| {
-            let y = &y[first * na..];
-            for (o, yb) in run.chunks_exact_mut(na).zip(y.chunks_exact(na)) {
-                for ((o, &p), &q) in o.iter_mut().zip(x).zip(yb) {
-                    o.write(f(p, q));
-                }
-            }
-        }));
+        return Some(map_repeated(y, x, n, |q, p| f(p, q)));
     }
     None
+}
+
+/// f(full[i], small[i mod len(small)]) over the n elements of `full`: a binary op whose
+/// smaller operand repeats along the leading axes (a bias [D] under [N, D], a scalar).
+fn map_repeated<T: Elem>(
+    full: &[T],
+    small: &[T],
+    n: usize,
+    f: impl Fn(T, T) -> T + Sync,
+) -> Vec<T> {
+    if let [q] = *small {
+        return map(full, |p| f(p, q));
+    }
+    let ns = small.len();
+    collect_block_ranges(n / ns, ns, pieces(n), |first, run| {
+        let full = &full[first * ns..];
+        for (o, fb) in run.chunks_exact_mut(ns).zip(full.chunks_exact(ns)) {
+            for ((o, &p), &q) in o.iter_mut().zip(fb).zip(small) {
+                o.write(f(p, q));
+            }
+        }
+    })
 }
 
 /// The pool pieces for an n-element map, as [`for_each_piece`] picks them.
