@@ -345,18 +345,28 @@ fn relu_backward_checks_shapes() {
 }
 
 /// The conv gradients on batches that split into several uneven runs of images (the f64
-/// path against the f32 one, which both use the per-run split).
+/// path against the f32 one, which both use the per-run split), with and without groups.
+/// 3x3 kernels take the column-major weight-gradient path (OG <= KD), 1x1 ones with
+/// OG > KD the row-major one.
 #[test]
 fn conv_gradients_on_split_batches() {
     use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};
-    for (b, k, s, pad) in [(9, 3, 1, 1), (11, 3, 2, 1), (10, 1, 1, 0), (7, 1, 2, 0)] {
+    for (b, k, s, pad, g) in [
+        (9, 3, 1, 1, 1),
+        (11, 3, 2, 1, 1),
+        (10, 1, 1, 0, 1),
+        (7, 1, 2, 0, 1),
+        (5, 3, 1, 1, 2),
+        (6, 1, 1, 0, 2),
+    ] {
         let p = Conv2dParams {
             stride: (s, s),
             padding: (pad, pad),
+            groups: g,
             ..Default::default()
         };
-        let x = rand(&[b, 3, 9, 8], 5, DType::F64);
-        let w = rand(&[4, 3, k, k], 6, DType::F64);
+        let x = rand(&[b, 3 * g, 9, 8], 5, DType::F64);
+        let w = rand(&[4 * g, 3, k, k], 6, DType::F64);
         let y = x.conv2d(&w, &p).unwrap();
         let dy = rand(y.shape(), 7, DType::F64);
         let dw = conv2d_weight_grad(&dy, &x, w.shape(), &p).unwrap();

@@ -208,6 +208,21 @@ fn out_rows_mut<'a, T>(
     )
 }
 
+/// Each of the `g` row-major [rows, cols] matrices of `m`, back to back, transposed to
+/// [cols, rows].
+fn transpose_groups<T: Copy>(m: &[T], g: usize, rows: usize, cols: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(m.len());
+    if rows * cols == 0 {
+        return out;
+    }
+    for mg in m.chunks_exact(rows * cols).take(g) {
+        for j in 0..cols {
+            out.extend((0..rows).map(|i| mg[i * cols + j]));
+        }
+    }
+    out
+}
+
 fn conv2d_t<T: Elem>(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let (xv, wv) = (x.values::<T>("conv2d")?, w.values::<T>("conv2d")?);
     let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);
@@ -260,12 +275,16 @@ pub fn conv2d_input_grad(
             return Tensor::from_vec(Vec::<T>::new(), x_shape);
         }
         let (runs, gemm_threads) = split(s.b);
+        // W_g^T [KD, OG] row-major, transposed once here: the GEMM reads it as the B of
+        // C^T = dy^T W (see `gemm_raw`) with unit K stride, straight from memory. As W_g
+        // [OG, KD] it would be packed again for every image and block.
+        let wt = transpose_groups(&wv, s.g, og, kd);
         let dx = collect_block_ranges(s.b, s.c * hw, runs, |first, run| {
             let mut dcols = col_buf::<T>(&s);
             for (i, dxb) in run.chunks_exact_mut(s.c * hw).enumerate() {
                 let (b, dxb) = (first + i, zeroed(dxb));
                 for g in 0..s.g {
-                    let wm = MatRef::row_major(&wv[g * og * kd..(g + 1) * og * kd], og, kd).t();
+                    let wm = MatRef::row_major(&wt[g * og * kd..(g + 1) * og * kd], kd, og);
                     let dyg = &dyv[(b * s.o + g * og) * ohw..][..og * ohw];
                     let dxg = &mut dxb[g * s.cg() * hw..(g + 1) * s.cg() * hw];
                     if s.is_pointwise() {
@@ -292,6 +311,11 @@ pub fn conv2d_input_grad(
 /// dw for y = conv2d(x, w): per group dw_g = sum over images (and blocks of output rows)
 /// of dy[b] cols[b]^T. Each run of images accumulates its own partial (beta = 1); the
 /// partials are then added in run order.
+///
+/// The GEMM transposes (packs) one operand's block and reads the other in place: with
+/// row-major dw_g it packs the columns [KD, rows], with column-major dw_g (dw_g^T [KD, OG],
+/// transposed back once at the end) dy's [OG, rows]. The smaller is packed: OG <= KD for
+/// every 3x3 conv (a ninth of the elements when C = O), but not for a widening 1x1.
 pub fn conv2d_weight_grad(
     dy: &Tensor,
     x: &Tensor,
@@ -307,6 +331,9 @@ pub fn conv2d_weight_grad(
         }
         let (runs, gemm_threads) = split(s.b);
         let per_run = s.b.div_ceil(runs);
+        let col_major = og <= kd;
+        // Element (o, j) of dw_g at o * rs + j * cs.
+        let (rs, cs) = if col_major { (1, og) } else { (kd, 1) };
         let mut partial = vec![T::zero(); runs * s.o * kd];
         for_each_block_range(&mut partial, s.o * kd, runs, |r0, dw| {
             let mut buf = col_buf::<T>(&s);
@@ -317,7 +344,7 @@ pub fn conv2d_weight_grad(
                     for r in row_blocks(&s) {
                         let d = out_rows(&s, dyg, og, &r);
                         let cm = cols_of(&s, &xv, b, g, r, &mut buf);
-                        let dwm = MatMut::row_major(&mut *dwg, og, kd);
+                        let dwm = MatMut::new(&mut *dwg, og, kd, rs, cs);
                         T::gemm_threads(gemm_threads, T::one(), d, cm.t(), T::one(), dwm);
                     }
                 }
@@ -329,6 +356,9 @@ pub fn conv2d_weight_grad(
             for (a, &v) in dw.iter_mut().zip(part) {
                 *a += v;
             }
+        }
+        if col_major {
+            dw = transpose_groups(&dw, s.g, kd, og);
         }
         Tensor::from_vec(dw, w_shape)
     })
