@@ -106,6 +106,9 @@ pub fn im2col_rows<T: Real>(
     if nrows * ow == 0 {
         return;
     }
+    if g.stride == (1, 1) && ow == g.w {
+        return im2col_rows_unit_stride(g, input, rows, cols);
+    }
     let (s0, s1) = g.stride;
     for (row, out) in cols.chunks_exact_mut(nrows * ow).enumerate() {
         let (c, ki, kj) = (row / (g.kh * g.kw), row / g.kw % g.kh, row % g.kw);
@@ -134,6 +137,55 @@ pub fn im2col_rows<T: Real>(
             }
             if hi < ow {
                 o[hi..].fill(T::zero());
+            }
+        }
+    }
+}
+
+/// [`im2col_rows`] for stride 1 and OW == W (a 3x3 pad 1 conv): output row oi of one row
+/// (c, ki, kj) of the columns is input row oi + ki d - p shifted by off = kj d - p, so
+/// consecutive output rows read consecutive input rows and the whole block is one copy of
+/// a contiguous run of the plane, after which the |off| entries of each row that wrapped
+/// round to the neighbouring input row are zeroed. (Row by row, the copies are OW long: a
+/// call each, for 6 to 48 floats in the student.)
+fn im2col_rows_unit_stride<T: Real>(
+    g: &ConvGeom,
+    input: &[T],
+    rows: std::ops::Range<usize>,
+    cols: &mut [T],
+) {
+    let (w, hw) = (g.w as isize, g.h * g.w);
+    let nrows = rows.end - rows.start;
+    for (row, out) in cols.chunks_exact_mut(nrows * g.w).enumerate() {
+        let (c, ki, kj) = (row / (g.kh * g.kw), row / g.kw % g.kh, row % g.kw);
+        let off = (kj * g.dilation.1) as isize - g.pad.1 as isize;
+        let shift = (ki * g.dilation.0) as isize - g.pad.0 as isize;
+        // The output rows [lo, hi) of the block whose input row oi + shift is inside.
+        let lo = (rows.start as isize).max(-shift).min(rows.end as isize);
+        let hi = (rows.end as isize).min(g.h as isize - shift).max(lo);
+        let (a, b) = (
+            (lo as usize - rows.start) * g.w,
+            (hi as usize - rows.start) * g.w,
+        );
+        if off.abs() >= w || a == b {
+            out.fill(T::zero());
+            continue;
+        }
+        out[..a].fill(T::zero());
+        out[b..].fill(T::zero());
+        // out[a..b] = plane[start..start + b - a], clipped to the plane: what is cut off
+        // (|off| entries at either end) is wrapped entries, zeroed below.
+        let plane = &input[c * hw..(c + 1) * hw];
+        let start = (lo + shift) * w + off;
+        let (s0, s1) = (start.max(0), (start + (b - a) as isize).min(hw as isize));
+        let d0 = a + (s0 - start) as usize;
+        out[d0..d0 + (s1 - s0) as usize].copy_from_slice(&plane[s0 as usize..s1 as usize]);
+        let wrap = off.unsigned_abs();
+        for o in out[a..b].chunks_exact_mut(g.w) {
+            if off > 0 {
+                o[g.w - wrap..].fill(T::zero());
+            } else {
+                o[..wrap].fill(T::zero());
             }
         }
     }
