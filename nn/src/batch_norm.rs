@@ -11,19 +11,23 @@ use humain_kernels::gemm::available_threads;
 use humain_kernels::par::{collect_block_ranges, for_each_piece};
 use humain_tensor::{with_real, Elem, Error, Result, Tensor};
 
-/// Sums f(x) over a row in f64 with eight independent accumulators, so the loop vectorises
-/// (one accumulator would chain every add on the previous one).
+/// Sums f(x) over a row with sixteen independent accumulators in the row's dtype (a
+/// register of f32 lanes; one accumulator would chain every add on the previous one),
+/// returned in f64. A row is one image's channel plane (at most a few thousand values: a
+/// few hundred adds per lane), and the rows of a channel are summed in f64, so f32 keeps
+/// about 1e-6 relative error; f64 lanes, as before, halved the vector width and cost a
+/// conversion per element.
 #[inline(always)]
-fn lane_sum<T: Elem>(row: &[T], f: impl Fn(f64) -> f64) -> f64 {
-    let mut acc = [0.0f64; 8];
-    let mut chunks = row.chunks_exact(8);
+fn lane_sum<T: Elem>(row: &[T], f: impl Fn(T) -> T) -> f64 {
+    let mut acc = [T::zero(); 16];
+    let mut chunks = row.chunks_exact(16);
     for c in &mut chunks {
         for (a, &v) in acc.iter_mut().zip(c) {
-            *a += f(v.to_f64());
+            *a += f(v);
         }
     }
-    let tail: f64 = chunks.remainder().iter().map(|&v| f(v.to_f64())).sum();
-    acc.iter().sum::<f64>() + tail
+    let tail: f64 = chunks.remainder().iter().map(|&v| f(v).to_f64()).sum();
+    acc.iter().map(|a| a.to_f64()).sum::<f64>() + tail
 }
 
 // Threads: the statistics and gradient sums are split by channel (each channel's sums run
@@ -56,8 +60,9 @@ fn channel_stats<T: Elem>(x: &[T], b: usize, c: usize, s: usize) -> (Vec<f64>, V
             .map(|r| lane_sum(r, |v| v))
             .sum::<f64>()
             / n;
+        let m = T::from_f64(mean);
         let var = channel_rows(x, c, s, ci)
-            .map(|r| lane_sum(r, |v| (v - mean) * (v - mean)))
+            .map(|r| lane_sum(r, |v| (v - m) * (v - m)))
             .sum::<f64>()
             / n;
         (mean, var)
@@ -123,30 +128,25 @@ fn bn_backward<T: Elem>(
     let [b, c, s] = dims;
     let n = (b * s) as f64;
     // sum g xhat = rstd * sum g (x - mean): rstd applied once per channel, not per element.
+    // Per row in the dtype's lanes, rows summed in f64, as in `lane_sum`.
     let sums = per_channel(c, |ci| {
-        let mu = mean[ci];
+        let mu = T::from_f64(mean[ci]);
         let (mut sg, mut sgx) = (0.0, 0.0);
         for (xr, gr) in channel_rows(x, c, s, ci).zip(channel_rows(g, c, s, ci)) {
-            let mut acc = [[0.0f64; 2]; 8];
-            let (mut xc, mut gc) = (xr.chunks_exact(8), gr.chunks_exact(8));
+            let (mut a0, mut a1) = ([T::zero(); 16], [T::zero(); 16]);
+            let (mut xc, mut gc) = (xr.chunks_exact(16), gr.chunks_exact(16));
             for (xs, gs) in (&mut xc).zip(&mut gc) {
-                for (a, (&xv, &gv)) in acc.iter_mut().zip(xs.iter().zip(gs)) {
-                    let gv = gv.to_f64();
-                    a[0] += gv;
-                    a[1] += gv * (xv.to_f64() - mu);
+                for i in 0..16 {
+                    a0[i] += gs[i];
+                    a1[i] += gs[i] * (xs[i] - mu);
                 }
             }
-            let (mut s0, mut s1) = (0.0, 0.0);
             for (&xv, &gv) in xc.remainder().iter().zip(gc.remainder()) {
-                s0 += gv.to_f64();
-                s1 += gv.to_f64() * (xv.to_f64() - mu);
+                sg += gv.to_f64();
+                sgx += (gv * (xv - mu)).to_f64();
             }
-            for a in &acc {
-                s0 += a[0];
-                s1 += a[1];
-            }
-            sg += s0;
-            sgx += s1;
+            sg += a0.iter().map(|a| a.to_f64()).sum::<f64>();
+            sgx += a1.iter().map(|a| a.to_f64()).sum::<f64>();
         }
         (sg, sgx * rstd[ci])
     });

@@ -636,6 +636,38 @@ fn fused_batch_norm_matches_composed() {
     }
 }
 
+/// The f32 path (sums in f32 lanes per row, rows in f64) against the f64 one, on planes
+/// as large as the student's first stage (48 x 48) and an offset mean.
+#[test]
+fn fused_batch_norm_f32_matches_f64() {
+    use humain_nn::batch_norm::batch_norm_train;
+    let xs = x(&[3, 2, 48, 47], 21).add_scalar(2.0).unwrap();
+    let run = |dt: DType| {
+        let xv = Var::parameter(xs.to_dtype(dt));
+        let w = Var::parameter(x(&[2], 22).add_scalar(1.5).unwrap().to_dtype(dt));
+        let b = Var::parameter(x(&[2], 23).to_dtype(dt));
+        let (y, mean, var) = batch_norm_train(&xv, &w, &b, 1e-5).unwrap();
+        let g = weighted_sum(&y, 24).unwrap().backward().unwrap();
+        let mut out = vec![y.value().to_vec_f64(), mean.to_vec_f64(), var.to_vec_f64()];
+        for p in [&xv, &w, &b] {
+            out.push(g.get(p).unwrap().to_vec_f64());
+        }
+        out
+    };
+    let (f32s, f64s) = (run(F32), run(F64));
+    for (what, (a, b)) in ["y", "mean", "var", "dx", "dw", "db"]
+        .iter()
+        .zip(f32s.iter().zip(&f64s))
+    {
+        let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let worst = a
+            .iter()
+            .zip(b)
+            .fold(0.0f64, |m, (u, v)| m.max((u - v).abs()));
+        assert!(worst <= 1e-5 * scale, "{what}: {worst} at scale {scale}");
+    }
+}
+
 #[test]
 fn modules_are_send_and_sync_and_compose() {
     fn assert_send_sync<T: Send + Sync>() {}
