@@ -3,12 +3,16 @@
 //! distillation, evaluates all of them and constant velocity on test and OOD, prints the
 //! table and writes a Markdown report with figures.
 
-use super::eval::evaluate;
+use super::eval::evaluate_with_predictions;
 use super::train::{train_student, train_teacher, Common, StudentArgs, TeacherArgs};
+use crate::data::Dataset;
+use crate::eval::by_speed::{ade_by_speed, speeds_at_t0, SpeedBin, SPEED_EDGES};
 use crate::eval::run::EvalReport;
+use crate::eval::run::Predictions;
 use crate::report::canvas::{Canvas, BLACK, PALETTE, WHITE};
 use crate::world::{self, GenConfig, Split};
 use clap::Args;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -112,25 +116,31 @@ fn gen_split(
     Ok(())
 }
 
-/// A grouped bar chart of ADE per method, one group per split.
-fn ade_chart(reports: &[(&str, &EvalReport)], path: &Path) -> Result<(), String> {
-    let (w, h) = (640u32, 360u32);
+/// A grouped bar chart of ADE: one group per (label, ADE per method), one bar per method
+/// of `names` (a method missing from a group, such as in an empty bin, has no bar).
+fn ade_chart(
+    title: &str,
+    groups: &[(String, BTreeMap<String, f64>)],
+    names: &[String],
+    path: &Path,
+) -> Result<(), String> {
+    let w = (160 + 45 * (groups.len() * names.len()) as u32).max(640);
+    let h = 360u32;
     let mut c = Canvas::new(w, h, WHITE);
-    let names: Vec<&String> = reports[0].1.methods.keys().collect();
-    let max = reports
+    let max = groups
         .iter()
-        .flat_map(|(_, r)| r.methods.values().map(|m| m.ade.mean))
+        .flat_map(|(_, g)| g.values().copied())
         .fold(0.0f64, f64::max)
         .max(1e-6);
     let (left, bottom, top) = (60i64, 40i64, 64i64);
     let ph = h as i64 - top - bottom;
-    let group_w = (w as i64 - left - 20) / reports.len() as i64;
+    let group_w = (w as i64 - left - 20) / groups.len().max(1) as i64;
     let bar_w = (group_w - 30) / names.len().max(1) as i64;
-    c.text(left, 10, "ADE (m), lower is better", 2, BLACK);
-    for (g, (split, r)) in reports.iter().enumerate() {
+    c.text(left, 10, title, 2, BLACK);
+    for (g, (label, values)) in groups.iter().enumerate() {
         let x0 = left + g as i64 * group_w + 15;
         for (i, n) in names.iter().enumerate() {
-            let v = r.methods.get(*n).map(|m| m.ade.mean).unwrap_or(0.0);
+            let Some(&v) = values.get(n) else { continue };
             let bh = (v / max * ph as f64) as i64;
             let x = x0 + i as i64 * bar_w;
             c.fill_rect(
@@ -142,7 +152,8 @@ fn ade_chart(reports: &[(&str, &EvalReport)], path: &Path) -> Result<(), String>
             );
             c.text(x, top + ph - bh - 10, &format!("{v:.2}"), 1, BLACK);
         }
-        c.text(x0 + group_w / 2 - 20, top + ph + 8, split, 1, BLACK);
+        let lw = Canvas::text_width(label, 1);
+        c.text(x0 + (group_w - 30 - lw) / 2, top + ph + 8, label, 1, BLACK);
     }
     // Legend in one row under the title, clear of the bars.
     let mut x = left;
@@ -152,6 +163,38 @@ fn ade_chart(reports: &[(&str, &EvalReport)], path: &Path) -> Result<(), String>
         x += 24 + Canvas::text_width(n, 1);
     }
     c.save_png(path)
+}
+
+/// Rows of speed bins, a column per method: mean ADE (m) and the bin's sample count.
+fn speed_table(bins: &[SpeedBin], names: &[String]) -> String {
+    let mut s = String::from("| speed at t0 | samples |");
+    for n in names {
+        let _ = write!(s, " {n} |");
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(names.len()));
+    s.push('\n');
+    for b in bins {
+        let _ = write!(s, "| {} | {} |", b.label(), b.samples);
+        for n in names {
+            match b.ade.get(n) {
+                Some(v) => {
+                    let _ = write!(s, " {v:.3} |");
+                }
+                None => s.push_str(" - |"),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The data rate of a dataset (Hz).
+fn config_rate_hz(dir: &Path) -> Result<f64, String> {
+    Ok(Dataset::open(dir)
+        .map_err(|e| e.to_string())?
+        .manifest()
+        .rate_hz as f64)
 }
 
 fn markdown_table(r: &EvalReport) -> String {
@@ -245,12 +288,46 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         .iter()
         .map(|n| (n.to_string(), out.join(format!("{n}.safetensors"))))
         .collect();
-    let test = evaluate(&data("test"), &models, true, scale.batch_size)?;
-    let ood = evaluate(&data("ood"), &models, true, scale.batch_size)?;
+    let (test, test_pred) =
+        evaluate_with_predictions(&data("test"), &models, true, scale.batch_size)?;
+    let (ood, ood_pred) = evaluate_with_predictions(&data("ood"), &models, true, scale.batch_size)?;
     let total = start.elapsed().as_secs_f64();
 
     eprint!("\n{}\n{}", test.table(), ood.table());
-    ade_chart(&[("test", &test), ("ood", &ood)], &out.join("ade.png"))?;
+    let names: Vec<String> = test.methods.keys().cloned().collect();
+    let means = |r: &EvalReport| -> BTreeMap<String, f64> {
+        r.methods
+            .iter()
+            .map(|(n, m)| (n.clone(), m.ade.mean))
+            .collect()
+    };
+    ade_chart(
+        "ADE (m), lower is better",
+        &[("test".into(), means(&test)), ("ood".into(), means(&ood))],
+        &names,
+        &out.join("ade.png"),
+    )?;
+    let rate = config_rate_hz(&data("test"))?;
+    let by_speed = |p: &BTreeMap<String, Predictions>| -> Result<Vec<SpeedBin>, String> {
+        let cv = p
+            .get("constant-velocity")
+            .ok_or("demo: the constant-velocity baseline is missing")?;
+        ade_by_speed(p, &speeds_at_t0(cv, rate), &SPEED_EDGES)
+    };
+    let (test_bins, ood_bins) = (by_speed(&test_pred)?, by_speed(&ood_pred)?);
+    let groups: Vec<(String, BTreeMap<String, f64>)> = [("test", &test_bins), ("ood", &ood_bins)]
+        .iter()
+        .flat_map(|(split, bins)| {
+            bins.iter()
+                .map(move |b| (format!("{split} {}", b.label()), b.ade.clone()))
+        })
+        .collect();
+    ade_chart(
+        "ADE (m) by the robot's speed at t0",
+        &groups,
+        &names,
+        &out.join("ade_by_speed.png"),
+    )?;
     let mut md = String::new();
     let _ = writeln!(md, "# HumAIN demo report\n");
     let _ = writeln!(
@@ -279,7 +356,17 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         ood.samples,
         markdown_table(&ood)
     );
-    let _ = writeln!(md, "![ADE per method](ade.png)\n\n## Training curves\n");
+    let _ = writeln!(md, "![ADE per method](ade.png)\n");
+    let _ = writeln!(
+        md,
+        "## Error by the robot's speed at t0\n\n\
+         Speed at t0 is the last observed step times the data rate (what constant velocity \
+         extrapolates). The teacher and constant velocity know it from the odometry; the \
+         student has to see it in the frames.\n\n\
+         Test:\n\n{}\nOOD:\n\n{}\n![ADE by speed](ade_by_speed.png)\n\n## Training curves\n",
+        speed_table(&test_bins, &names),
+        speed_table(&ood_bins, &names)
+    );
     for n in ["teacher", "student", "student-nodistill"] {
         let _ = writeln!(md, "![{n} loss]({n}.loss.png)\n");
     }

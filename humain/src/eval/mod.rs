@@ -1,5 +1,6 @@
 //! Evaluation: metrics and training-free baselines.
 
 pub mod baselines;
+pub mod by_speed;
 pub mod metrics;
 pub mod run;
