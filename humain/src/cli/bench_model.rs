@@ -48,6 +48,9 @@ pub struct ModelBenchArgs {
     /// Configuration: `base` (the spec), `tiny`, or a JSON file.
     #[arg(long, default_value = "base")]
     pub config: String,
+    /// train-step only: time just `teacher` or `student` (for profiling one model).
+    #[arg(long, value_parser = ["teacher", "student"])]
+    pub only: Option<String>,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -162,11 +165,17 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
     let goal = x.goal.clone();
     let latent = rng.normal_tensor(&[b, c.teacher.dim], 0.0, 1.0, DType::F32);
 
+    // (warm-up, runs) of a model: none for the one `--only` leaves out.
+    let plan = |model: &str| match a.only.as_deref() {
+        Some(o) if o != model => (0, 0),
+        _ => (a.warmup, runs),
+    };
     let (teacher_ms, student_ms, tp, sp) = pool(threads)?.install(|| {
         let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
         teacher.train();
         let mut opt = adamw(&teacher);
-        let teacher_ms = time_ms(a.warmup, runs, || {
+        let (w, r) = plan("teacher");
+        let teacher_ms = time_ms(w, r, || {
             let out = teacher.forward(&x).map_err(err)?;
             let grads = mse(&out.traj, &target)
                 .map_err(err)?
@@ -178,7 +187,8 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
         let student = Student::new(&c, &mut Init::f32(2)).map_err(err)?;
         student.train();
         let mut opt = adamw(&student);
-        let student_ms = time_ms(a.warmup, runs, || {
+        let (w, r) = plan("student");
+        let student_ms = time_ms(w, r, || {
             let out = student.forward(&images, &goal).map_err(err)?;
             let (loss, _, _) =
                 distillation(&out.traj, &target, &out.projected, &latent, 1.0).map_err(err)?;

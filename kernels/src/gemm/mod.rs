@@ -28,6 +28,7 @@ pub mod micro_scalar;
 pub mod naive;
 pub mod pack;
 pub mod simple;
+pub mod skinny;
 
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
 
@@ -349,14 +350,61 @@ pub(crate) unsafe fn gemm_raw(
     } else {
         (m, n, a, b, c)
     };
-    let kern = kernel(isa);
     let t = driver::threads_for(m, n, k, threads);
+    #[cfg(target_arch = "x86_64")]
+    if isa.min(dispatch::detected()) == Isa::Avx512 && skinny::applies(m, n, k, a, b) {
+        return skinny_rows(t, m, n, k, alpha, a, b, beta, c);
+    }
+    let kern = kernel(isa);
     #[cfg(feature = "threads")]
     if t > 1 {
         return driver::gemm_par(kern, t, m, n, k, alpha, a, b, beta, c);
     }
     let _ = t;
     driver::gemm_seq(kern, m, n, k, alpha, a, b, beta, c)
+}
+
+/// The skinny path on `t` threads, each taking a band of C's rows (A's rows).
+///
+/// # Safety
+/// As `gemm_raw`, with `skinny::applies` true and AVX-512F available.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn skinny_rows(
+    t: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    #[cfg(feature = "threads")]
+    if t > 1 {
+        use rayon::prelude::*;
+        let band = m.div_ceil(t).next_multiple_of(4);
+        (0..m.div_ceil(band)).into_par_iter().for_each(|i| {
+            let (i0, rows) = (i * band, band.min(m - i * band));
+            // SAFETY: the bands are disjoint rows of C.
+            unsafe {
+                skinny::gemm(
+                    rows,
+                    n,
+                    k,
+                    alpha,
+                    a.offset(i0 * a.rs),
+                    b,
+                    beta,
+                    c.offset(i0 * c.rs),
+                )
+            }
+        });
+        return;
+    }
+    let _ = t;
+    skinny::gemm(m, n, k, alpha, a, b, beta, c)
 }
 
 #[cfg(test)]
