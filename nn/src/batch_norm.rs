@@ -306,18 +306,38 @@ impl BatchNorm2d {
 }
 
 /// y = x * scale[c] + shift[c] over x [B, C, S].
+/// y = x * scale + shift per channel of [B, C, S] values, then `+ residual` (same shape)
+/// and `max(0, .)` when asked: BatchNorm's eval affine with what follows it in a ResNet
+/// block, in one pass. The roundings are those of the separate ops (product, sum, sum).
 fn affine_per_channel<T: Elem>(
     x: &[T],
     c: usize,
     s: usize,
     scale: &[f64],
     shift: &[f64],
+    residual: Option<&[T]>,
+    relu: bool,
 ) -> Vec<T> {
     let mut y = vec![T::zero(); x.len()];
     for (i, (yr, xr)) in y.chunks_mut(s).zip(x.chunks(s)).enumerate() {
         let (k, d) = (T::from_f64(scale[i % c]), T::from_f64(shift[i % c]));
-        for (o, &v) in yr.iter_mut().zip(xr) {
-            *o = v * k + d;
+        match residual {
+            Some(r) => {
+                for ((o, &v), &r) in yr.iter_mut().zip(xr).zip(&r[i * s..(i + 1) * s]) {
+                    *o = (v * k + d) + r;
+                }
+            }
+            None => {
+                for (o, &v) in yr.iter_mut().zip(xr) {
+                    *o = v * k + d;
+                }
+            }
+        }
+        if relu {
+            for o in yr.iter_mut() {
+                // As `relu` does it (NaN and -0 become 0).
+                *o = if *o > T::zero() { *o } else { T::zero() };
+            }
         }
     }
     y
@@ -327,6 +347,39 @@ impl BatchNorm2d {
     /// Eval mode without a graph: y = x * scale + shift, scale = w / sqrt(rv + eps),
     /// shift = b - rm * scale, per channel.
     fn eval_no_grad(&self, x: &Var) -> Result<Var> {
+        self.eval_no_grad_then(x, None, false)
+    }
+
+    /// `relu(bn(x) + residual)`, the residual and the ReLU each optional: what closes a
+    /// ResNet block. In eval mode without a graph it is one pass over x (inference of the
+    /// student CNN: three passes and two allocations fewer per block); otherwise the ops
+    /// composed, so training and gradients are those of `forward`, `add` and `relu`.
+    pub fn forward_then(&self, x: &Var, residual: Option<&Var>, relu: bool) -> Result<Var> {
+        if !self.mode.is_training() && !is_grad_enabled() && x.rank() == 4 {
+            if let Some(r) = residual {
+                if r.shape() != x.shape() || r.dtype() != x.dtype() {
+                    return Err(Error::shape(
+                        "batch_norm2d",
+                        &[x.shape(), r.shape()],
+                        "the residual must have the input's shape and dtype",
+                    ));
+                }
+            }
+            if x.shape()[1] == self.channels() {
+                return self.eval_no_grad_then(x, residual, relu);
+            }
+        }
+        let mut y = self.forward(x)?;
+        if let Some(r) = residual {
+            y = y.add(r)?;
+        }
+        if relu {
+            y = y.relu()?;
+        }
+        Ok(y)
+    }
+
+    fn eval_no_grad_then(&self, x: &Var, residual: Option<&Var>, relu: bool) -> Result<Var> {
         let xv = x.value().contiguous();
         let sh = xv.shape().to_vec();
         let (c, s) = (sh[1], sh[2] * sh[3]);
@@ -341,7 +394,10 @@ impl BatchNorm2d {
         let shift: Vec<f64> = (0..c).map(|i| b[i] - rm[i] * scale[i]).collect();
         let y = with_real!(xv.dtype(), "batch_norm2d", T => {
             let xs = xv.values::<T>("batch_norm2d")?;
-            Tensor::from_vec(affine_per_channel(&xs, c, s, &scale, &shift), &sh)
+            let rv = residual.map(|r| r.value());
+            let rs = rv.as_ref().map(|r| r.values::<T>("batch_norm2d")).transpose()?;
+            let y = affine_per_channel(&xs, c, s, &scale, &shift, rs.as_deref(), relu);
+            Tensor::from_vec(y, &sh)
         })?;
         Ok(Var::constant(y))
     }

@@ -44,13 +44,14 @@ impl BasicBlock {
         }
     }
     pub fn forward(&self, x: &Var) -> Result<Var> {
-        let h = self.bn1.forward(&self.conv1.forward(x)?)?.relu()?;
-        let h = self.bn2.forward(&self.conv2.forward(&h)?)?;
+        let h = self.bn1.forward_then(&self.conv1.forward(x)?, None, true)?;
         let skip = match &self.downsample {
             Some((c, bn)) => bn.forward(&c.forward(x)?)?,
             None => x.clone(),
         };
-        h.add(&skip)?.relu()
+        // relu(bn2(conv2(h)) + skip), one pass at inference.
+        self.bn2
+            .forward_then(&self.conv2.forward(&h)?, Some(&skip), true)
     }
 }
 
@@ -141,7 +142,7 @@ impl ResNet {
     }
     /// [B, C, H, W] -> [B, out_dim] (or [B, last width] without fc).
     pub fn forward(&self, x: &Var) -> Result<Var> {
-        let mut h = self.bn1.forward(&self.conv1.forward(x)?)?.relu()?;
+        let mut h = self.bn1.forward_then(&self.conv1.forward(x)?, None, true)?;
         for stage in &self.layers {
             for b in stage {
                 h = b.forward(&h)?;

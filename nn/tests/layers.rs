@@ -435,6 +435,59 @@ fn batch_norm_train_gradcheck_running_stats_and_eval() {
     });
 }
 
+/// relu(bn(x) + residual) fused at inference equals the ops composed, bit for bit, in
+/// f32 and f64, with and without each part; with a graph it is the composition itself.
+#[test]
+fn batch_norm_forward_then_equals_the_ops_composed() {
+    for dt in [F32, DType::F64] {
+        let bn = BatchNorm2d::new(3, &Init::new(2, dt));
+        // Non-trivial statistics and affine: one train step on skewed data, then eval.
+        let xs = input(&[4, 3, 3, 5], 5, dt);
+        bn.forward(&Var::constant(
+            xs.mul_scalar(3.0).unwrap().add_scalar(1.0).unwrap(),
+        ))
+        .unwrap();
+        bn.weight.set_value(input(&[3], 6, dt)).unwrap();
+        bn.bias.set_value(input(&[3], 7, dt)).unwrap();
+        bn.eval();
+        let (x, r) = (
+            Var::constant(input(&[2, 3, 3, 5], 8, dt)),
+            Var::constant(input(&[2, 3, 3, 5], 9, dt)),
+        );
+        for residual in [None, Some(&r)] {
+            for relu in [false, true] {
+                let composed = || {
+                    let mut y = bn.forward(&x)?;
+                    if let Some(r) = residual {
+                        y = y.add(r)?;
+                    }
+                    if relu {
+                        y = y.relu()?;
+                    }
+                    Ok::<_, humain_tensor::Error>(y.value().to_vec_f64())
+                };
+                let want = no_grad(composed).unwrap();
+                let got = no_grad(|| bn.forward_then(&x, residual, relu))
+                    .unwrap()
+                    .value()
+                    .to_vec_f64();
+                assert_eq!(
+                    got,
+                    want,
+                    "{dt:?} residual {} relu {relu}",
+                    residual.is_some()
+                );
+                assert!(!relu || got.iter().all(|&v| v >= 0.0));
+                // With a graph: the same values through the composed ops.
+                let graph = bn.forward_then(&x, residual, relu).unwrap();
+                assert_eq!(graph.value().to_vec_f64(), composed().unwrap());
+            }
+        }
+        let bad = Var::constant(input(&[2, 3, 3, 4], 9, dt));
+        assert!(no_grad(|| bn.forward_then(&x, Some(&bad), true)).is_err());
+    }
+}
+
 #[test]
 fn pooling_layers() {
     let xs = x(&[2, 2, 4, 4], 1);
