@@ -111,6 +111,30 @@ impl Dst {
     }
 }
 
+/// How the driver reads A: by strides, or (an implicit im2col) A(i, p) = base[offs[p] + i],
+/// each column a contiguous run starting at its own offset (see `implicit.rs`).
+#[derive(Clone, Copy)]
+enum AOperand {
+    Strided(Src),
+    KOffsets {
+        base: *const f32,
+        offs: *const usize,
+    },
+}
+
+impl AOperand {
+    /// The block of A from row i, column p on.
+    unsafe fn at(self, i: usize, p: usize) -> AOperand {
+        match self {
+            AOperand::Strided(a) => AOperand::Strided(a.at(i, p)),
+            AOperand::KOffsets { base, offs } => AOperand::KOffsets {
+                base: base.add(i),
+                offs: offs.add(p),
+            },
+        }
+    }
+}
+
 /// Packing buffers, 64-byte aligned, reused across calls on the same thread (a 64^3 GEMM
 /// must not pay an allocation).
 struct Buffers {
@@ -150,6 +174,44 @@ pub unsafe fn gemm_seq(
     beta: f32,
     c: Dst,
 ) {
+    gemm_seq_a(kern, m, n, k, alpha, AOperand::Strided(a), b, beta, c)
+}
+
+/// [`gemm_seq`] with A(i, p) = `a_base[offs[p] + i]` (an implicit im2col: column p of A is
+/// the contiguous run of m values from offset offs[p]).
+///
+/// # Safety
+/// `offs` must hold k offsets, `a_base[offs[p] + i]` be readable for i < m, p < k; B and C
+/// as for [`gemm_seq`].
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_seq_koffs(
+    kern: &Kernel,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a_base: *const f32,
+    offs: *const usize,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    let a = AOperand::KOffsets { base: a_base, offs };
+    gemm_seq_a(kern, m, n, k, alpha, a, b, beta, c)
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_seq_a(
+    kern: &Kernel,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: AOperand,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
     BUFFERS.with(|cell| match cell.try_borrow_mut() {
         Ok(mut bufs) => gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut bufs),
         // Only if a caller re-entered on this thread (gemm_seq never does): fresh buffers.
@@ -170,7 +232,7 @@ unsafe fn gemm_seq_in(
     n: usize,
     k: usize,
     alpha: f32,
-    a: Src,
+    a: AOperand,
     b: Src,
     beta: f32,
     c: Dst,
@@ -213,23 +275,41 @@ unsafe fn gemm_seq_in(
                 // separate packing walks A sequentially instead; 64 x 4096 x 576 lost 15%).
                 // And only when K is one block: measured +15% at 48 x 384 x 384, but -10% at
                 // 96 x 384 x 1536 (three K blocks), for a reason not yet understood.
-                let fuse = kern.fuses_a
-                    && ab.rs == 1
-                    && ab.cs != 0
-                    && ab.cs <= MAX_FUSED_A_STRIDE
-                    && kcb == k
-                    && fuse_mode();
+                let (fuse, strided) = match ab {
+                    AOperand::Strided(ab) => (
+                        kern.fuses_a
+                            && ab.rs == 1
+                            && ab.cs != 0
+                            && ab.cs <= MAX_FUSED_A_STRIDE
+                            && kcb == k
+                            && fuse_mode(),
+                        ab,
+                    ),
+                    // The kernels' fused packing walks A by one stride; offsets are packed here.
+                    AOperand::KOffsets { .. } => (
+                        false,
+                        Src {
+                            ptr: std::ptr::null(),
+                            rs: 0,
+                            cs: 0,
+                        },
+                    ),
+                };
                 let pack_from = if fuse { mcb / mr * mr } else { 0 };
                 if pack_from < mcb {
-                    let src = ab.ptr.add(pack_from * ab.rs);
-                    (kern.pack_a)(
-                        src,
-                        mcb - pack_from,
-                        kcb,
-                        ab.rs,
-                        ab.cs,
-                        pa.add(pack_from * kcb),
-                    );
+                    match ab {
+                        AOperand::Strided(ab) => (kern.pack_a)(
+                            ab.ptr.add(pack_from * ab.rs),
+                            mcb - pack_from,
+                            kcb,
+                            ab.rs,
+                            ab.cs,
+                            pa.add(pack_from * kcb),
+                        ),
+                        AOperand::KOffsets { base, offs } => {
+                            super::implicit::pack_koffs(base, offs, mcb, kcb, mr, pa)
+                        }
+                    }
                 }
                 // jr outer, ir inner: one B micro-panel stays in L1 while the A panels of
                 // the block stream past it from L2.
@@ -246,7 +326,7 @@ unsafe fn gemm_seq_in(
                         let mm = mr.min(mcb - ir);
                         let cc = c.at(ic + ir, jc + jr);
                         let (a_src, lda) = if jr == 0 && ir < pack_from {
-                            (ab.ptr.add(ir), ab.cs)
+                            (strided.ptr.add(ir), strided.cs)
                         } else {
                             (std::ptr::null(), 0)
                         };

@@ -22,6 +22,7 @@
 pub mod batched;
 pub mod blocking;
 mod driver;
+pub mod implicit;
 pub mod micro_avx2;
 pub mod micro_avx512;
 pub mod micro_scalar;
@@ -31,6 +32,7 @@ pub mod simple;
 pub mod skinny;
 
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
+pub use implicit::gemm_f32_koffs;
 
 use crate::dispatch::{self, Isa};
 use driver::{Dst, Kernel, Src};

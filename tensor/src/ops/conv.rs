@@ -12,6 +12,8 @@ use humain_kernels::par::{collect_block_ranges, for_each_block_range, zeroed};
 use humain_kernels::{MatMut, MatRef, Real};
 use std::ops::Range;
 
+mod implicit;
+
 /// Stride, padding, dilation (each as (h, w)) and groups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Conv2dParams {
@@ -254,6 +256,9 @@ impl Tensor {
     pub fn conv2d(&self, w: &Tensor, p: &Conv2dParams) -> Result<Tensor> {
         let dt = check_same_dtype("conv2d", self, w)?;
         let s = ConvShape::new(self.shape(), w.shape(), p)?;
+        if dt == crate::DType::F32 && implicit::applies(&s) {
+            return implicit::conv2d(self, w, &s);
+        }
         with_real!(dt, "conv2d", T => conv2d_t::<T>(self, w, &s))
     }
 }

@@ -1,0 +1,211 @@
+//! The forward of a convolution in f32 without a column matrix.
+//!
+//! x: [B, C, H, W], w: [O, C/G, KH, KW] -> y: [B, O, OH, OW]; stride (SH, SW); Hp, Wp the
+//! padded size. Stride 1 first: each image's group is copied once into a zero-padded
+//! buffer [C/G, Hp, Wp]. Computed at every position q = oh * Wp + ow of the padded width,
+//! the output reads for the tap (c, ki, kj) the contiguous run
+//! x_pad[c * Hp * Wp + ki * Wp + kj + q], so the GEMM y_wide[OG, M] = W_g [OG, KD] . A [KD, M]
+//! takes A as one offset per tap (`gemm_f32_koffs`) and packs those runs straight from the
+//! padded image: the [KD, M] columns, KH * KW times the input, are never written. The
+//! columns of each wide row past OW are junk, dropped when y_wide is compacted into y.
+//!
+//! A stride S becomes stride 1 by splitting the padded image into its S_H x S_W phases
+//! (rows congruent to ri mod SH, columns to rj mod SW), each [C/G, Hq, Wq] with
+//! Hq = ceil(Hp / SH): input row oh * SH + ki is row oh + ki / SH of phase ki mod SH, so the
+//! tap (c, ki, kj) is again one run, x_phase(ki % SH, kj % SW)[c, ki / SH, kj / SW] + q with
+//! q = oh * Wq + ow.
+//! Each image is computed by one thread, as on the im2col path.
+
+use super::{image_group, split, ConvShape};
+use crate::{Result, Tensor};
+use humain_kernels::gemm::gemm_f32_koffs;
+use humain_kernels::par::collect_block_ranges;
+use humain_kernels::{MatMut, MatRef};
+
+/// Whether this path takes the convolution: dilation 1, a kernel that is more than a
+/// point (a 1x1 stride-1 conv needs no columns anyway), and each GEMM on one thread
+/// (images split over the threads, or one thread in all: the offset GEMM does not split
+/// one product).
+pub(super) fn applies(s: &ConvShape) -> bool {
+    s.geom.dilation == (1, 1) && !s.is_pointwise() && split(s.b).1 == 1
+}
+
+/// y = conv2d(x, w) for f32 x [B, C, H, W] and w [O, C/G, KH, KW] of shape `s`.
+pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
+    let (xv, wv) = (x.values::<f32>("conv2d")?, w.values::<f32>("conv2d")?);
+    let g = &s.geom;
+    let (sh, sw) = g.stride;
+    let (hp, wp) = (g.h + 2 * g.pad.0, g.w + 2 * g.pad.1);
+    // One phase plane: [Hq, Wq]; a phase: [C/G, Hq, Wq].
+    let (hq, wq) = (hp.div_ceil(sh), wp.div_ceil(sw));
+    let (cg, og, kd, ohw) = (s.cg(), s.og(), s.kdim(), s.oh * s.ow);
+    if s.o * ohw == 0 {
+        return Tensor::from_vec(Vec::<f32>::new(), &[s.b, s.o, s.oh, s.ow]);
+    }
+    let (plane, phase) = (hq * wq, cg * hq * wq);
+    // Positions of the wide output up to the last real one: (OH - 1) * Wq + OW.
+    let m = (s.oh - 1) * wq + s.ow;
+    // Tap (c, ki, kj) in the weight's order [C/G, KH, KW].
+    let offs: Vec<usize> = (0..cg)
+        .flat_map(|c| (0..g.kh).flat_map(move |ki| (0..g.kw).map(move |kj| (c, ki, kj))))
+        .map(|(c, ki, kj)| {
+            ((ki % sh) * sw + kj % sw) * phase + c * plane + (ki / sh) * wq + kj / sw
+        })
+        .collect();
+    let isa = humain_kernels::isa();
+    let (runs, _) = split(s.b);
+    let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
+        // The padding stays zero: each image overwrites the same (interior) entries.
+        let mut phases = vec![0.0f32; sh * sw * phase];
+        let mut wide = vec![0.0f32; og * m];
+        for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
+            for gi in 0..s.g {
+                let planes = image_group(s, &xv, first + i, gi);
+                for (c, src) in planes.chunks_exact(g.h * g.w).enumerate() {
+                    for (r, row) in src.chunks_exact(g.w).enumerate() {
+                        let rp = r + g.pad.0;
+                        let (ri, rq) = (rp % sh, rp / sh);
+                        if sw == 1 {
+                            let at = ri * phase + c * plane + rq * wq + g.pad.1;
+                            phases[at..at + g.w].copy_from_slice(row);
+                            continue;
+                        }
+                        let row_at = |rj: usize| (ri * sw + rj) * phase + c * plane + rq * wq;
+                        if sw == 2 {
+                            // Input column j goes to phase (j + PW) % 2 at (j + PW) / 2: the
+                            // even columns to one phase row, the odd to the other.
+                            let p0 = g.pad.1 % 2;
+                            let (e_at, o_at) = (
+                                row_at(p0) + g.pad.1 / 2,
+                                row_at(1 - p0) + g.pad.1.div_ceil(2),
+                            );
+                            let (even, odd) =
+                                two_runs(&mut phases, e_at, g.w.div_ceil(2), o_at, g.w / 2);
+                            deinterleave2(row, even, odd);
+                            continue;
+                        }
+                        // Phase column rj takes input columns j0, j0 + SW, ... (padded
+                        // column j + PW is congruent to rj), side by side from (j0 + PW) / SW.
+                        for rj in 0..sw {
+                            let j0 = (rj + sw - g.pad.1 % sw) % sw;
+                            if j0 >= g.w {
+                                continue;
+                            }
+                            let at = row_at(rj) + (j0 + g.pad.1) / sw;
+                            let dst = &mut phases[at..at + (g.w - j0).div_ceil(sw)];
+                            for (d, &v) in dst.iter_mut().zip(row[j0..].iter().step_by(sw)) {
+                                *d = v;
+                            }
+                        }
+                    }
+                }
+                // B(k, o) = W_g[o, k]: K-contiguous, read in place by the kernel.
+                let wg = MatRef::new(&wv[gi * og * kd..(gi + 1) * og * kd], kd, og, 1, kd);
+                // wide^T [M, OG]: unit stride along M, as the kernels want.
+                let wide_t = MatMut::new(&mut wide, m, og, 1, m);
+                gemm_f32_koffs(isa, 1.0, &phases, &offs, wg, 0.0, wide_t);
+                let yg = &mut yb[gi * og * ohw..(gi + 1) * og * ohw];
+                for (yo, wo) in yg.chunks_exact_mut(ohw).zip(wide.chunks_exact(m)) {
+                    for (yr, oh) in yo.chunks_exact_mut(s.ow).zip(0..s.oh) {
+                        for (o, &v) in yr.iter_mut().zip(&wo[oh * wq..oh * wq + s.ow]) {
+                            o.write(v);
+                        }
+                    }
+                }
+            }
+        }
+    });
+    Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow])
+}
+
+/// Two disjoint runs of `v`: [a, a + na) and [b, b + nb).
+fn two_runs(v: &mut [f32], a: usize, na: usize, b: usize, nb: usize) -> (&mut [f32], &mut [f32]) {
+    if a < b {
+        let (lo, hi) = v.split_at_mut(b);
+        (&mut lo[a..a + na], &mut hi[..nb])
+    } else {
+        let (lo, hi) = v.split_at_mut(a);
+        (&mut hi[..na], &mut lo[b..b + nb])
+    }
+}
+
+/// even[t] = row[2t], odd[t] = row[2t + 1].
+fn deinterleave2(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+        *e = pair[0];
+        *o = pair[1];
+    }
+    if row.len() % 2 == 1 {
+        even[row.len() / 2] = row[row.len() - 1];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{conv2d_t, Conv2dParams};
+    use super::*;
+    use crate::{DType, Rng};
+
+    /// Against the im2col path, f32, over kernel sizes, strides (1, 2, 3, unequal),
+    /// paddings (none, less and more than the kernel's half), groups, batch and non-square
+    /// images, odd and even sizes (phases of unequal length).
+    #[test]
+    fn equals_the_im2col_path() {
+        let mut rng = Rng::new(5);
+        // (B, C, O, G, H, W, KH, KW, PH, PW, SH, SW)
+        let cases = [
+            (1, 3, 16, 1, 96, 96, 3, 3, 1, 1, 2, 2),
+            (2, 4, 6, 2, 7, 9, 3, 3, 1, 1, 2, 2),
+            (1, 3, 5, 1, 10, 11, 5, 5, 2, 2, 3, 3),
+            (1, 2, 4, 1, 9, 8, 3, 1, 1, 0, 2, 1),
+            (1, 16, 32, 1, 12, 12, 1, 1, 0, 0, 2, 2),
+            (1, 2, 3, 1, 5, 5, 2, 2, 0, 1, 1, 3),
+            (1, 3, 16, 1, 9, 9, 3, 3, 1, 1, 1, 1),
+            (2, 4, 6, 2, 7, 5, 3, 3, 1, 1, 1, 1),
+            (3, 2, 5, 1, 6, 8, 1, 3, 0, 1, 1, 1),
+            (1, 5, 7, 1, 8, 6, 5, 5, 2, 2, 1, 1),
+            (2, 3, 4, 1, 6, 6, 3, 3, 0, 0, 1, 1),
+            (1, 2, 3, 1, 4, 5, 3, 2, 2, 0, 1, 1),
+            (1, 16, 33, 1, 12, 12, 3, 3, 1, 1, 1, 1),
+            (1, 8, 8, 1, 1, 1, 3, 3, 1, 1, 1, 1),
+        ];
+        for (b, c, o, g, h, w, kh, kw, ph, pw, sh, sw) in cases {
+            let x = rng.normal_tensor(&[b, c, h, w], 0.0, 1.0, DType::F32);
+            let wt = rng.normal_tensor(&[o, c / g, kh, kw], 0.0, 1.0, DType::F32);
+            let p = Conv2dParams {
+                stride: (sh, sw),
+                padding: (ph, pw),
+                groups: g,
+                ..Default::default()
+            };
+            let s = ConvShape::new(x.shape(), wt.shape(), &p).unwrap();
+            let got = conv2d(&x, &wt, &s).unwrap();
+            let want = conv2d_t::<f32>(&x, &wt, &s).unwrap();
+            assert_eq!(got.shape(), want.shape());
+            for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
+                let tol = 1e-5 * (c * kh * kw) as f32;
+                assert!(
+                    (a - e).abs() <= tol * (1.0 + e.abs()),
+                    "{:?}: {a} vs {e}",
+                    (b, c, o, g, h, w, kh, kw, ph, pw)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn applies_without_dilation_and_past_a_point() {
+        let s =
+            |p: Conv2dParams, k: usize| ConvShape::new(&[1, 2, 8, 8], &[3, 2, k, k], &p).unwrap();
+        let one_thread = split(1).1 == 1;
+        assert_eq!(
+            applies(&s(Conv2dParams::default().with_padding(1), 3)),
+            one_thread
+        );
+        assert!(!applies(&s(Conv2dParams::stride(2).with_padding(1), 3)));
+        assert!(
+            !applies(&s(Conv2dParams::default(), 1)),
+            "1x1 has its own path"
+        );
+    }
+}
