@@ -1,4 +1,4 @@
-//! Gradient checks of reductions, views and matmul, over shapes, axes and strided inputs.
+//! Gradient checks of reductions, views and matmul (with and without a bias), over shapes, axes and strided inputs.
 
 mod common;
 use common::*;
@@ -65,6 +65,12 @@ proptest! {
             let a = if ta { v[0].transpose(-1, -2)? } else { v[0].clone() };
             let b = if tb { v[1].transpose(-1, -2)? } else { v[1].clone() };
             a.matmul(&b)
-        }, &[a, b]);
+        }, &[a.clone(), b.clone()]);
+        let c = values(&[n], seed ^ 2, -1.0, 1.0);
+        assert_grads(move |v| {
+            let a = if ta { v[0].transpose(-1, -2)? } else { v[0].clone() };
+            let b = if tb { v[1].transpose(-1, -2)? } else { v[1].clone() };
+            a.matmul_bias(&b, &v[2])
+        }, &[a, b, c]);
     }
 }

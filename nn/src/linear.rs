@@ -23,7 +23,7 @@ impl Linear {
         self.weight.shape()[0]
     }
     /// [..., in] -> [..., out]. Leading axes are folded into one GEMM of [rows, in] x
-    /// [in, out] (the transpose of W is a stride swap, not a copy).
+    /// [in, out] (the transpose of W is a stride swap, not a copy), the bias added inside it.
     pub fn forward(&self, x: &Var) -> Result<Var> {
         let (i, o) = (self.in_features(), self.out_features());
         let Some((&last, lead)) = x.shape().split_last() else {
@@ -41,12 +41,10 @@ impl Linear {
             ));
         }
         let rows: usize = lead.iter().product();
-        let y = x
-            .reshape(&[rows, i])?
-            .matmul(&self.weight.transpose(0, 1)?)?;
+        let (x, wt) = (x.reshape(&[rows, i])?, self.weight.transpose(0, 1)?);
         let y = match &self.bias {
-            Some(b) => y.add(b)?,
-            None => y,
+            Some(b) => x.matmul_bias(&wt, b)?,
+            None => x.matmul(&wt)?,
         };
         let mut shape = lead.to_vec();
         shape.push(o);

@@ -49,6 +49,13 @@ proptest! {
         }}}
         let tol = if f32_ { 1e-5 } else { 1e-12 };
         prop_assert!(close(&y.to_vec_f64(), &want, tol));
+        // The same with a bias on every row, added inside the GEMM.
+        let bias = rand(&[n], seed ^ 9, dt);
+        let bv = bias.to_vec_f64();
+        let yb = a.matmul_bias(&bm, &bias).unwrap();
+        prop_assert_eq!(yb.shape(), &[b, m, n]);
+        let want_b: Vec<f64> = want.iter().enumerate().map(|(i, w)| w + bv[i % n]).collect();
+        prop_assert!(close(&yb.to_vec_f64(), &want_b, tol));
     }
 
     #[test]
@@ -409,4 +416,21 @@ fn conv_gradients_on_split_batches() {
         assert!(close(&dw32.to_vec_f64(), &dw.to_vec_f64(), 1e-4));
         assert!(close(&dx32.to_vec_f64(), &dx.to_vec_f64(), 1e-4));
     }
+}
+
+/// A product large enough for several K blocks (and threads, on a multi-core machine): the
+/// bias rows the output starts from are added once, not once per K block or thread block.
+#[test]
+fn matmul_bias_large_matches_matmul_plus_bias() {
+    let (m, k, n) = (150, 700, 70);
+    let a = rand(&[m, k], 1, DType::F32);
+    let w = rand(&[n, k], 2, DType::F32).transpose(0, 1).unwrap();
+    let bias = rand(&[n], 3, DType::F32);
+    let y = a.matmul_bias(&w, &bias).unwrap();
+    let want = a.matmul(&w).unwrap().add(&bias).unwrap();
+    assert!(close(&y.to_vec_f64(), &want.to_vec_f64(), 1e-5));
+    let e = a
+        .matmul_bias(&w, &rand(&[n + 1], 3, DType::F32))
+        .unwrap_err();
+    assert!(e.to_string().contains("matmul_bias"), "{e}");
 }

@@ -1,9 +1,10 @@
 //! Matrix product with broadcast batch axes. For C = A B: dA = dC B^T, dB = A^T dC, each
 //! summed back over broadcast batch axes. Transposes are stride swaps, not copies.
+//! C = A B + bias (bias [N] on every row): the same, and dbias = dC summed over its rows.
 
 use crate::ops::elementwise::unbroadcast;
 use crate::Var;
-use humain_tensor::Result;
+use humain_tensor::{Result, Tensor};
 
 impl Var {
     /// [..., M, K] x [..., K, N] -> [..., M, N].
@@ -14,19 +15,49 @@ impl Var {
             "matmul",
             y,
             &[self, other],
+            move |g, needs| matmul_backward(&a, &b, g, needs),
+        ))
+    }
+
+    /// `self.matmul(other) + bias` for a bias [N], the bias added inside the GEMM (see
+    /// `Tensor::matmul_bias`): a Linear layer in one op.
+    pub fn matmul_bias(&self, other: &Var, bias: &Var) -> Result<Var> {
+        let (a, b, c) = (self.value(), other.value(), bias.value());
+        let y = a.matmul_bias(&b, &c)?;
+        let bias_shape = c.shape().to_vec();
+        Ok(Var::from_op(
+            "matmul_bias",
+            y,
+            &[self, other, bias],
             move |g, needs| {
-                let ga = if needs[0] {
-                    Some(unbroadcast(&g.matmul(&b.transpose(-1, -2)?)?, a.shape())?)
+                let mut grads = matmul_backward(&a, &b, g, &needs[..2])?;
+                grads.push(if needs[2] {
+                    Some(unbroadcast(g, &bias_shape)?)
                 } else {
                     None
-                };
-                let gb = if needs[1] {
-                    Some(unbroadcast(&a.transpose(-1, -2)?.matmul(g)?, b.shape())?)
-                } else {
-                    None
-                };
-                Ok(vec![ga, gb])
+                });
+                Ok(grads)
             },
         ))
     }
+}
+
+/// dA = dC B^T and dB = A^T dC for C = A B, each where `needs` asks for it.
+fn matmul_backward(
+    a: &Tensor,
+    b: &Tensor,
+    g: &Tensor,
+    needs: &[bool],
+) -> Result<Vec<Option<Tensor>>> {
+    let ga = if needs[0] {
+        Some(unbroadcast(&g.matmul(&b.transpose(-1, -2)?)?, a.shape())?)
+    } else {
+        None
+    };
+    let gb = if needs[1] {
+        Some(unbroadcast(&a.transpose(-1, -2)?.matmul(g)?, b.shape())?)
+    } else {
+        None
+    };
+    Ok(vec![ga, gb])
 }

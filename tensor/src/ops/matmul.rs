@@ -2,6 +2,10 @@
 //! transposed operand costs no copy.
 //!
 //! a: [..., M, K], b: [..., K, N] -> [..., M, N], batch axes broadcast (NumPy rules).
+//! `matmul_bias` adds a bias [N] to every row inside the same GEMM: the output starts as
+//! the bias rows and the GEMM accumulates onto it (beta = 1), which costs what the zero
+//! fill of a plain product costs and saves the separate broadcast add (a read and a write
+//! of the whole output, about 5% of the teacher's train step).
 
 use crate::dtype::Elem;
 use crate::layout::{broadcast_shapes, for_each_indices, numel, Layout};
@@ -16,6 +20,7 @@ fn matmul_t<T: Elem>(
     m: usize,
     k: usize,
     n: usize,
+    bias: Option<&Tensor>,
 ) -> Result<Tensor> {
     let (ra, rb) = (a.rank(), b.rank());
     // Batch-only layouts (each operand expanded to the common batch shape) give the offset
@@ -37,7 +42,18 @@ fn matmul_t<T: Elem>(
     );
     let (a_rs, a_cs) = (a.layout().strides()[ra - 2], a.layout().strides()[ra - 1]);
     let (b_rs, b_cs) = (b.layout().strides()[rb - 2], b.layout().strides()[rb - 1]);
-    let mut out = vec![T::zero(); numel(batch) * m * n];
+    let rows = numel(batch) * m;
+    let (mut out, beta) = match bias {
+        Some(bias) => {
+            let bv = bias.values::<T>("matmul_bias")?;
+            let mut out = Vec::with_capacity(rows * n);
+            for _ in 0..rows {
+                out.extend_from_slice(&bv);
+            }
+            (out, T::one())
+        }
+        None => (vec![T::zero(); rows * n], T::zero()),
+    };
     // One strided-batched GEMM when each operand's batch axes collapse to a single stride
     // (the usual case: contiguous batches, or a broadcast operand with stride 0). The
     // kernel threads over the batch, which many small matrices (attention) need.
@@ -47,7 +63,7 @@ fn matmul_t<T: Elem>(
             let am = MatRef::new(&sa[la.offset()..], m, k, a_rs, a_cs);
             let bm = MatRef::new(&sb[lb.offset()..], k, n, b_rs, b_cs);
             let cm = MatMut::row_major(&mut out, m, n);
-            T::gemm_batched(nb, T::one(), am, bsa, bm, bsb, T::zero(), cm, m * n);
+            T::gemm_batched(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n);
         }
         let mut shape = batch.to_vec();
         shape.extend_from_slice(&[m, n]);
@@ -58,7 +74,7 @@ fn matmul_t<T: Elem>(
         let am = MatRef::new(&sa[oa..], m, k, a_rs, a_cs);
         let bm = MatRef::new(&sb[ob..], k, n, b_rs, b_cs);
         let cm = MatMut::row_major(&mut out[idx * m * n..(idx + 1) * m * n], m, n);
-        T::gemm(T::one(), am, bm, T::zero(), cm);
+        T::gemm(T::one(), am, bm, beta, cm);
         idx += 1;
     });
     let mut shape = batch.to_vec();
@@ -69,6 +85,24 @@ fn matmul_t<T: Elem>(
 impl Tensor {
     /// Matrix product over the last two axes with broadcast batch axes.
     pub fn matmul(&self, other: &Tensor) -> Result<Tensor> {
+        self.matmul_impl(other, None)
+    }
+
+    /// `self.matmul(other) + bias` for a bias [N], in one GEMM.
+    pub fn matmul_bias(&self, other: &Tensor, bias: &Tensor) -> Result<Tensor> {
+        check_same_dtype("matmul_bias", self, bias)?;
+        let n = other.shape().last().copied().unwrap_or(0);
+        if bias.shape() != [n] {
+            return Err(Error::shape(
+                "matmul_bias",
+                &[self.shape(), other.shape(), bias.shape()],
+                format!("the bias must be [N] = [{n}]"),
+            ));
+        }
+        self.matmul_impl(other, Some(bias))
+    }
+
+    fn matmul_impl(&self, other: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
         let dt = check_same_dtype("matmul", self, other)?;
         let (ra, rb) = (self.rank(), other.rank());
         if ra < 2 || rb < 2 {
@@ -88,7 +122,7 @@ impl Tensor {
             ));
         }
         let batch = broadcast_shapes("matmul", &self.shape()[..ra - 2], &other.shape()[..rb - 2])?;
-        with_real!(dt, "matmul", T => matmul_t::<T>(self, other, &batch, m, k, n))
+        with_real!(dt, "matmul", T => matmul_t::<T>(self, other, &batch, m, k, n, bias))
     }
 }
 
