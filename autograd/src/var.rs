@@ -157,6 +157,28 @@ impl Var {
         *self.0.value.write().expect("value lock poisoned") = t;
         Ok(())
     }
+    /// Replaces a leaf's value by `f(value)`, handing `f` the value itself rather than a
+    /// second reference, so that `f` can reuse its buffer when nothing else holds it (an
+    /// optimiser step). Panics if `f` changes the shape or dtype.
+    pub fn update_value(&self, f: impl FnOnce(Tensor) -> Tensor) -> Result<()> {
+        if !self.0.is_leaf {
+            return Err(Error::other("update_value", "only leaves can be assigned"));
+        }
+        let mut slot = self.0.value.write().expect("value lock poisoned");
+        let placeholder = Tensor::zeros(&[0], self.dtype());
+        let t = f(std::mem::replace(&mut *slot, placeholder));
+        // A caller's bug, and the old value is gone: no error to recover from.
+        assert!(
+            t.shape() == self.shape() && t.dtype() == self.dtype(),
+            "update_value: {:?} {:?} became {:?} {:?}",
+            self.shape(),
+            self.dtype(),
+            t.shape(),
+            t.dtype()
+        );
+        *slot = t;
+        Ok(())
+    }
     /// The same value, cut from the graph on purpose.
     pub fn detach(&self) -> Var {
         Var::constant(self.value())

@@ -7,7 +7,7 @@
 //! no gradient this step (frozen, or unused) are left alone, state included (as PyTorch).
 
 use humain_autograd::{Grads, Var};
-use humain_tensor::{with_real, Elem, Error, Result, Tensor};
+use humain_tensor::{with_real, DType, Elem, Error, Result, Tensor};
 use std::collections::BTreeMap;
 
 /// What a checkpoint needs from an optimiser, and what a training loop drives.
@@ -97,16 +97,14 @@ pub struct AdamW {
     slots: Vec<Slot>,
 }
 
-fn adamw_pass<T: Elem>(
-    p: &Tensor,
-    g: &Tensor,
-    m: &Tensor,
-    v: &Tensor,
-    c: [f64; 7],
-) -> Result<[Tensor; 3]> {
+fn adamw_pass<T: Elem>(p: Tensor, g: &Tensor, m: Tensor, v: Tensor, c: [f64; 7]) -> [Tensor; 3] {
     let [lr, b1, b2, eps, wd, bc1, bc2] = c;
-    let (mut pv, gv) = (p.to_vec::<T>()?, g.values::<T>("adamw")?);
-    let (mut mv, mut vv) = (m.to_vec::<T>()?, v.to_vec::<T>()?);
+    let s = p.shape().to_vec();
+    // In place where the buffers are not shared: m and v always (the optimiser owns them),
+    // p when no graph still holds the parameter's value.
+    let own = |t: Tensor| t.into_vec::<T>().expect("dtype checked by the caller");
+    let (mut pv, mut mv, mut vv) = (own(p), own(m), own(v));
+    let gv = g.values::<T>("adamw").expect("dtype checked by the caller");
     let (decay, step) = (T::from_f64(1.0 - lr * wd), T::from_f64(lr / bc1));
     let (b1, nb1, b2, nb2) = (
         T::from_f64(b1),
@@ -123,12 +121,8 @@ fn adamw_pass<T: Elem>(
         mv[i] = mi;
         vv[i] = vi;
     }
-    let s = p.shape();
-    Ok([
-        Tensor::from_vec(pv, s)?,
-        Tensor::from_vec(mv, s)?,
-        Tensor::from_vec(vv, s)?,
-    ])
+    let t = |v: Vec<T>| Tensor::from_vec(v, &s).expect("sizes agree");
+    [t(pv), t(mv), t(vv)]
 }
 
 impl AdamW {
@@ -155,8 +149,18 @@ impl Optimizer for AdamW {
             let Some(g) = grad_for(grads, s, "adamw")? else {
                 continue;
             };
-            let p = s.var.value();
-            let zero = || Tensor::zeros(p.shape(), p.dtype());
+            let (shape, dtype) = (s.var.shape().to_vec(), s.var.dtype());
+            let pass = match dtype {
+                DType::F32 => adamw_pass::<f32>,
+                DType::F64 => adamw_pass::<f64>,
+                other => {
+                    return Err(Error::other(
+                        "adamw",
+                        format!("{} is {other:?}: only f32 and f64 are updated", s.name),
+                    ))
+                }
+            };
+            let zero = || Tensor::zeros(&shape, dtype);
             let (m, v) = (
                 s.a.take().unwrap_or_else(zero),
                 s.b.take().unwrap_or_else(zero),
@@ -173,11 +177,14 @@ impl Optimizer for AdamW {
                 1.0 - c.beta1.powi(t),
                 1.0 - c.beta2.powi(t),
             ];
-            let [np, nm, nv] =
-                with_real!(p.dtype(), "adamw", T => adamw_pass::<T>(&p, &g, &m, &v, k))?;
-            s.var.set_value(np)?;
-            s.a = Some(nm);
-            s.b = Some(nv);
+            let mut state = None;
+            s.var.update_value(|p| {
+                let [np, nm, nv] = pass(p, &g, m, v, k);
+                state = Some((nm, nv));
+                np
+            })?;
+            let (nm, nv) = state.expect("update_value ran the pass");
+            (s.a, s.b) = (Some(nm), Some(nv));
         }
         Ok(())
     }

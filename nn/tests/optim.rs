@@ -165,3 +165,39 @@ fn lr_schedules() {
     assert!((m.lr_at(0) - 1.0).abs() < 1e-12);
     assert!((m.lr_at(10) - 0.1).abs() < 1e-12);
 }
+
+/// The step reuses buffers nothing else holds; a value someone kept (a saved activation, a
+/// snapshot) must not change under them.
+#[test]
+fn adamw_in_place_step_leaves_shared_values_alone() {
+    let cfg = AdamWConfig {
+        lr: 0.1,
+        ..Default::default()
+    };
+    let shared = Var::parameter(t(&[1.0, -2.0]));
+    let alone = Var::parameter(t(&[1.0, -2.0]));
+    let kept = shared.value();
+    let mut opt = AdamW::new(
+        vec![
+            ("shared".into(), shared.clone()),
+            ("alone".into(), alone.clone()),
+        ],
+        cfg,
+    );
+    for _ in 0..3 {
+        let g = shared
+            .add(&alone)
+            .unwrap()
+            .mul(&Var::constant(t(&[0.5, -1.0])))
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        opt.step(&g).unwrap();
+    }
+    assert_eq!(kept.to_vec_f64(), vec![1.0, -2.0]);
+    // Both took the same three steps, one in place and one copied.
+    assert_eq!(shared.value().to_vec_f64(), alone.value().to_vec_f64());
+    assert_ne!(alone.value().to_vec_f64(), vec![1.0, -2.0]);
+}

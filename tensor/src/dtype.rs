@@ -113,6 +113,8 @@ pub trait Elem: Real {
     const DTYPE: DType;
     fn slice(s: &Storage) -> Option<&[Self]>;
     fn into_storage(v: Vec<Self>) -> Storage;
+    /// The storage's buffer, when it holds this type.
+    fn vec_mut(s: &mut Storage) -> Option<&mut Vec<Self>>;
 }
 
 impl Elem for f32 {
@@ -126,6 +128,12 @@ impl Elem for f32 {
     fn into_storage(v: Vec<f32>) -> Storage {
         Storage::F32(v)
     }
+    fn vec_mut(s: &mut Storage) -> Option<&mut Vec<f32>> {
+        match s {
+            Storage::F32(v) => Some(v),
+            _ => None,
+        }
+    }
 }
 
 impl Elem for f64 {
@@ -138,6 +146,12 @@ impl Elem for f64 {
     }
     fn into_storage(v: Vec<f64>) -> Storage {
         Storage::F64(v)
+    }
+    fn vec_mut(s: &mut Storage) -> Option<&mut Vec<f64>> {
+        match s {
+            Storage::F64(v) => Some(v),
+            _ => None,
+        }
     }
 }
 

@@ -145,6 +145,24 @@ impl Tensor {
     pub fn to_vec<T: Elem>(&self) -> Result<Vec<T>> {
         Ok(self.values::<T>("to_vec")?.into_owned())
     }
+    /// As [`Tensor::to_vec`], but takes the buffer without a copy when this tensor is its
+    /// only owner and spans all of it in order (an optimiser's state, updated in place).
+    pub fn into_vec<T: Elem>(self) -> Result<Vec<T>> {
+        let whole =
+            self.is_contiguous() && self.layout.offset() == 0 && self.storage.len() == self.numel();
+        if whole {
+            match Arc::try_unwrap(self.storage) {
+                Ok(mut s) => {
+                    if let Some(v) = T::vec_mut(&mut s) {
+                        return Ok(std::mem::take(v));
+                    }
+                    return Tensor::from_parts(Arc::new(s), self.layout).to_vec();
+                }
+                Err(storage) => return Tensor::from_parts(storage, self.layout).to_vec(),
+            }
+        }
+        self.to_vec()
+    }
     /// Every element widened to f64, row-major, whatever the dtype.
     pub fn to_vec_f64(&self) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.numel());

@@ -434,3 +434,34 @@ fn matmul_bias_large_matches_matmul_plus_bias() {
         .unwrap_err();
     assert!(e.to_string().contains("matmul_bias"), "{e}");
 }
+
+/// into_vec takes the buffer of a sole owner and copies otherwise; the values are the
+/// row-major elements either way.
+#[test]
+fn into_vec_moves_a_sole_owner_and_copies_views_and_shared() {
+    let a = Tensor::from_vec(vec![1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0], &[2, 3]).unwrap();
+    let ptr = a.contiguous_slice::<f32>().unwrap().as_ptr();
+    let kept = a.clone();
+    assert_eq!(
+        a.into_vec::<f32>().unwrap(),
+        vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    );
+    assert_eq!(kept.to_vec_f64(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    let t = kept.transpose(0, 1).unwrap();
+    let n = kept.narrow(1, 1, 2).unwrap();
+    assert_eq!(
+        t.into_vec::<f32>().unwrap(),
+        vec![1.0, 4.0, 2.0, 5.0, 3.0, 6.0]
+    );
+    assert_eq!(n.into_vec::<f32>().unwrap(), vec![2.0, 3.0, 5.0, 6.0]);
+    let moved = kept.into_vec::<f32>().unwrap();
+    assert_eq!(
+        moved.as_ptr(),
+        ptr,
+        "the sole owner's buffer is moved, not copied"
+    );
+    assert!(Tensor::from_vec(vec![1.0f64], &[1])
+        .unwrap()
+        .into_vec::<f32>()
+        .is_err());
+}
