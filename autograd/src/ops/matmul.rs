@@ -54,7 +54,12 @@ fn matmul_backward(
     } else {
         None
     };
-    let gb = if needs[1] {
+    let gb = if needs[1] && a.rank() == 2 && b.rank() == 2 && b.transpose(0, 1)?.is_contiguous() {
+        // B is a transposed matrix (a Linear's W^T): dB = (dC^T A)^T, the same products
+        // laid out as B is, so that W's gradient arrives contiguous (the optimiser and any
+        // accumulation then read it in order instead of gathering a transpose).
+        Some(g.transpose(0, 1)?.matmul(a)?.transpose(0, 1)?)
+    } else if needs[1] {
         Some(unbroadcast(&a.transpose(-1, -2)?.matmul(g)?, b.shape())?)
     } else {
         None
