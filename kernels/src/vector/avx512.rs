@@ -107,6 +107,34 @@ impl Simd for Avx512 {
     unsafe fn select(m: __mmask16, t: __m512, f: __m512) -> __m512 {
         _mm512_mask_blend_ps(m, f, t)
     }
+
+    // The tails and reductions without the default's trip through a stack buffer (a
+    // variable-length memcpy per tail): rows shorter than a vector, such as attention's 6-
+    // and 11-key softmax rows, are all tail. Masked-off lanes are neither read nor written
+    // (AVX-512 masking suppresses their faults), so nothing outside the slice is touched.
+    #[inline(always)]
+    unsafe fn load_tail(x: &[f32], fill: f32) -> __m512 {
+        debug_assert!(x.len() <= 16);
+        let m = ((1u32 << x.len()) - 1) as __mmask16;
+        _mm512_mask_loadu_ps(_mm512_set1_ps(fill), m, x.as_ptr())
+    }
+    #[inline(always)]
+    unsafe fn store_tail(y: &mut [f32], v: __m512) {
+        debug_assert!(y.len() <= 16);
+        let m = ((1u32 << y.len()) - 1) as __mmask16;
+        _mm512_mask_storeu_ps(y.as_mut_ptr(), m, v)
+    }
+    /// The default's pairwise tree (lane i + lane i + 8, then + 4, + 2, + 1), in registers:
+    /// the same additions in the same order, so the same bits.
+    #[inline(always)]
+    unsafe fn reduce_add(v: __m512) -> f32 {
+        let lo = _mm512_castps512_ps256(v);
+        let hi = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v)));
+        let s8 = _mm256_add_ps(lo, hi);
+        let s4 = _mm_add_ps(_mm256_castps256_ps128(s8), _mm256_extractf128_ps::<1>(s8));
+        let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+        _mm_cvtss_f32(_mm_add_ss(s2, _mm_shuffle_ps::<1>(s2, s2)))
+    }
 }
 
 entry_points!("avx512f", Avx512);

@@ -929,3 +929,50 @@ fn elementwise_results_are_identical_across_simd_paths() {
         assert!(bits(&a) == bits(&b), "{}", g.name);
     }
 }
+
+/// AVX-512's own tails and lane sum: the tails touch only the slice (the lanes past it
+/// come back as `fill`, the memory past it is unchanged), and the lane sum is the default's
+/// pairwise tree, bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx512_tails_and_lane_sum() {
+    use super::avx512::Avx512;
+    use super::simd::Simd;
+    if detected() < Isa::Avx512 {
+        return;
+    }
+    #[target_feature(enable = "avx512f")]
+    unsafe fn run(rng: &mut Rng) {
+        let mut lanes = [0.0f32; 16];
+        for n in 0..=16 {
+            let src = rng.vec(n, -5.0, 5.0);
+            Avx512::store(lanes.as_mut_ptr(), Avx512::load_tail(&src, 9.5));
+            assert_eq!(&lanes[..n], &src[..]);
+            assert!(lanes[n..].iter().all(|&v| v == 9.5), "n {n}");
+            let mut buf = vec![-1.0f32; 18];
+            let v = Avx512::load(rng.vec(16, -5.0, 5.0).as_ptr());
+            Avx512::store_tail(&mut buf[1..1 + n], v);
+            Avx512::store(lanes.as_mut_ptr(), v);
+            assert_eq!(&buf[1..1 + n], &lanes[..n]);
+            assert!(
+                buf[0] == -1.0 && buf[1 + n..].iter().all(|&x| x == -1.0),
+                "n {n}"
+            );
+        }
+        for _ in 0..1000 {
+            let x = rng.vec(16, -1e4, 1e4);
+            let mut t = x.clone();
+            let mut n = 16;
+            while n > 1 {
+                n /= 2;
+                for i in 0..n {
+                    t[i] += t[i + n];
+                }
+            }
+            let got = Avx512::reduce_add(Avx512::load(x.as_ptr()));
+            assert_eq!(got.to_bits(), t[0].to_bits(), "{x:?}");
+        }
+    }
+    // SAFETY: the CPU has AVX-512F (checked above).
+    unsafe { run(&mut Rng(4242)) }
+}
