@@ -21,7 +21,7 @@ proptest! {
     }
 
     #[test]
-    fn layer_norm_with_and_without_affine(shape in shape_strategy(1, 3, 5), affine in 0usize..3, view in view_strategy(), seed in any::<u64>()) {
+    fn layer_norm_with_and_without_affine(shape in shape_strategy(1, 3, 5), affine in 0usize..4, view in view_strategy(), seed in any::<u64>()) {
         let c = *shape.last().unwrap();
         prop_assume!(c >= 2);
         let x = values(&stored_shape(&shape, view), seed, -2.0, 2.0);
@@ -33,6 +33,7 @@ proptest! {
             match affine {
                 0 => x.layer_norm(None, None, 1e-5),
                 1 => x.layer_norm(Some(&v[1]), None, 1e-5),
+                2 => x.layer_norm(None, Some(&v[2]), 1e-5),
                 _ => x.layer_norm(Some(&v[1]), Some(&v[2]), 1e-5),
             }
         }, &[x, g, b]);

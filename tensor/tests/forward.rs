@@ -465,3 +465,121 @@ fn into_vec_moves_a_sole_owner_and_copies_views_and_shared() {
         .into_vec::<f32>()
         .is_err());
 }
+
+/// affine_rows (LayerNorm's affine, x [R, C] with gamma, beta [C]) against mul then add,
+/// bit for bit: the fused loop does the same two roundings per element.
+#[test]
+fn affine_rows_is_mul_then_add() {
+    for dt in [DType::F32, DType::F64] {
+        let c = 7;
+        let contiguous = rand(&[4, 3, c], 1, dt);
+        // A transposed view [C', C] of a [C, C'] tensor: C is not the unit-stride axis.
+        let transposed = rand(&[c, 5], 2, dt).transpose(0, 1).unwrap();
+        // A narrowed view: rows of the last axis are strided past the cut-off columns.
+        let narrowed = rand(&[6, c + 3], 3, dt).narrow(1, 2, c).unwrap();
+        // Over 2 * MIN_PIECE elements, so the rows are cut into pieces on a multi-core pool.
+        let large = rand(&[(1 << 16) / c + 1, c], 4, dt);
+        assert!(!transposed.is_contiguous() && !narrowed.is_contiguous());
+        let gamma = rand(&[c], 5, dt);
+        let beta = rand(&[c], 6, dt);
+        for x in [&contiguous, &transposed, &narrowed, &large] {
+            for (g, b) in [
+                (None, None),
+                (Some(&gamma), None),
+                (None, Some(&beta)),
+                (Some(&gamma), Some(&beta)),
+            ] {
+                let y = x.affine_rows(g, b).unwrap();
+                let mut want = x.clone();
+                if let Some(g) = g {
+                    want = want.mul(g).unwrap();
+                }
+                if let Some(b) = b {
+                    want = want.add(b).unwrap();
+                }
+                assert_eq!(y.shape(), x.shape());
+                assert_eq!(y.dtype(), dt);
+                assert_eq!(
+                    y.to_vec_f64(),
+                    want.to_vec_f64(),
+                    "{dt:?} {:?} gamma {} beta {}",
+                    x.shape(),
+                    g.is_some(),
+                    b.is_some()
+                );
+            }
+        }
+    }
+    let x = rand(&[2, 3], 7, DType::F32);
+    let e = x
+        .affine_rows(Some(&rand(&[4], 8, DType::F32)), None)
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    assert!(
+        e.to_string().contains("affine_rows") && e.to_string().contains("[4]"),
+        "{e}"
+    );
+    let e = x
+        .affine_rows(None, Some(&rand(&[1, 3], 8, DType::F32)))
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    let e = x
+        .affine_rows(Some(&rand(&[3], 8, DType::F64)), None)
+        .unwrap_err();
+    assert!(matches!(e, Error::DTypeMismatch { .. }), "{e}");
+    let e = x
+        .affine_rows(None, Some(&rand(&[3], 8, DType::F64)))
+        .unwrap_err();
+    assert!(matches!(e, Error::DTypeMismatch { .. }), "{e}");
+    let e = Tensor::scalar(1.0, DType::F32)
+        .affine_rows(Some(&Tensor::ones(&[1], DType::F32)), None)
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+}
+
+/// sum_rows_of_product (LayerNorm's gamma gradient) against mul then a sum over every axis
+/// but the last, bit for bit: both add the row products in row order.
+#[test]
+fn sum_rows_of_product_is_mul_then_leading_sum() {
+    for dt in [DType::F32, DType::F64] {
+        let cases: [(&[usize], &[isize]); 4] = [
+            (&[9], &[]),
+            (&[5, 4], &[0]),
+            (&[3, 2, 6], &[0, 1]),
+            (&[70, 33], &[0]),
+        ];
+        for (shape, lead) in cases {
+            let a = rand(shape, 1, dt);
+            let b = rand(shape, 2, dt);
+            let got = a.sum_rows_of_product(&b).unwrap();
+            let want = a.mul(&b).unwrap().sum(lead, false).unwrap();
+            assert_eq!(got.shape(), &shape[shape.len() - 1..]);
+            assert_eq!(got.to_vec_f64(), want.to_vec_f64(), "{dt:?} {shape:?}");
+        }
+        // A non-contiguous operand is read in its logical order.
+        let a = rand(&[4, 5], 3, dt).transpose(0, 1).unwrap();
+        let b = rand(&[5, 4], 4, dt);
+        let got = a.sum_rows_of_product(&b).unwrap();
+        let want = a.mul(&b).unwrap().sum(&[0], false).unwrap();
+        assert_eq!(got.to_vec_f64(), want.to_vec_f64(), "{dt:?} transposed");
+    }
+    let a = rand(&[2, 3], 5, DType::F32);
+    let e = a
+        .sum_rows_of_product(&rand(&[3, 2], 6, DType::F32))
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    assert!(e.to_string().contains("sum_rows_of_product"), "{e}");
+    let e = a
+        .sum_rows_of_product(&rand(&[3], 6, DType::F32))
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    let e = a
+        .sum_rows_of_product(&rand(&[2, 3], 6, DType::F64))
+        .unwrap_err();
+    assert!(matches!(e, Error::DTypeMismatch { .. }), "{e}");
+    let s = Tensor::scalar(2.0, DType::F32);
+    assert!(matches!(
+        s.sum_rows_of_product(&s),
+        Err(Error::Shape { .. })
+    ));
+}

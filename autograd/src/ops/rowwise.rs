@@ -46,13 +46,10 @@ impl Var {
         }
         let (xhat, mean, rstd) = x.layer_norm_rows(eps)?;
         let gv = gamma.map(|g| g.value());
-        let mut y = xhat.clone();
-        if let Some(gv) = &gv {
-            y = y.mul(gv)?;
-        }
-        if let Some(b) = beta {
-            y = y.add(&b.value())?;
-        }
+        let y = match (&gv, beta) {
+            (None, None) => xhat.clone(),
+            (g, b) => xhat.affine_rows(g.as_ref(), b.map(|b| b.value()).as_ref())?,
+        };
         let mut parents = vec![self];
         parents.extend(gamma);
         parents.extend(beta);
@@ -75,7 +72,7 @@ impl Var {
             if has_g {
                 // dgamma = sum over rows of g * xhat
                 out.push(if needs[k] {
-                    Some(g2.mul(&xhat.reshape(&[rows, c])?)?.sum(&[0], false)?)
+                    Some(g2.sum_rows_of_product(&xhat.reshape(&[rows, c])?)?)
                 } else {
                     None
                 });

@@ -1,8 +1,10 @@
-//! Row-wise fused ops over the last axis: softmax, log-softmax, layer-norm statistics.
+//! Row-wise fused ops over the last axis: softmax, log-softmax, layer-norm statistics and
+//! its affine.
 //! Other axes are moved last, computed, and moved back.
 
 use crate::layout::axis;
-use crate::{with_real, Result, Tensor};
+use crate::{with_real, Error, Result, Tensor};
+use humain_kernels::par::{collect_block_ranges, MIN_PIECE};
 use humain_kernels::Real;
 
 /// Runs `f(x_rows, cols) -> y_rows` on the tensor seen as rows along `ax`.
@@ -37,6 +39,94 @@ impl Tensor {
     /// log-softmax along `ax`: x - logsumexp(x).
     pub fn log_softmax(&self, ax: isize) -> Result<Tensor> {
         self.sub(&self.logsumexp(ax, true)?)
+    }
+
+    /// y[r, j] = x[r, j] * gamma[j] + beta[j] for x seen as rows [R, C] (C the last axis;
+    /// gamma and beta [C], either may be absent), in one pass: LayerNorm's affine without
+    /// the intermediate x * gamma tensor. Each element is the product rounded, then the sum
+    /// rounded (Rust never fuses them into an FMA), the same arithmetic as `mul(gamma)`
+    /// then `add(beta)`; tensor/tests/forward.rs checks the two agree bit for bit.
+    pub fn affine_rows(&self, gamma: Option<&Tensor>, beta: Option<&Tensor>) -> Result<Tensor> {
+        // A rank-0 x has no C axis; refused, as `mul` would broadcast it to [1] instead.
+        let c = *self.shape().last().ok_or_else(|| {
+            Error::shape("affine_rows", &[self.shape()], "needs at least one axis")
+        })?;
+        for p in gamma.iter().chain(beta.iter()) {
+            crate::tensor::check_same_dtype("affine_rows", self, p)?;
+            if p.shape() != [c] {
+                return Err(Error::shape(
+                    "affine_rows",
+                    &[self.shape(), p.shape()],
+                    "gamma and beta must be [C]",
+                ));
+            }
+        }
+        let x = self.contiguous();
+        with_real!(x.dtype(), "affine_rows", T => {
+            let xs = x.contiguous_slice::<T>().expect("contiguous");
+            let gv = gamma.map(|g| g.values::<T>("affine_rows")).transpose()?;
+            let bv = beta.map(|b| b.values::<T>("affine_rows")).transpose()?;
+            let (gs, bs) = (gv.as_deref(), bv.as_deref());
+            let rows = xs.len().checked_div(c).unwrap_or(0);
+            let pieces = (xs.len() / MIN_PIECE).clamp(1, humain_kernels::gemm::available_threads());
+            let y = collect_block_ranges(rows, c, pieces, |first, run| {
+                let xr = &xs[first * c..];
+                for (o, x) in run.chunks_exact_mut(c).zip(xr.chunks_exact(c)) {
+                    match (gs, bs) {
+                        (Some(g), Some(b)) => {
+                            for (((o, &x), &g), &b) in o.iter_mut().zip(x).zip(g).zip(b) {
+                                o.write(x * g + b);
+                            }
+                        }
+                        (Some(g), None) => {
+                            for ((o, &x), &g) in o.iter_mut().zip(x).zip(g) {
+                                o.write(x * g);
+                            }
+                        }
+                        (None, Some(b)) => {
+                            for ((o, &x), &b) in o.iter_mut().zip(x).zip(b) {
+                                o.write(x + b);
+                            }
+                        }
+                        (None, None) => {
+                            for (o, &x) in o.iter_mut().zip(x) {
+                                o.write(x);
+                            }
+                        }
+                    }
+                }
+            });
+            Tensor::from_vec(y, x.shape())
+        })
+    }
+
+    /// out[j] = sum over r of a[r, j] * b[r, j] for a and b of one shape seen as rows
+    /// [R, C] (C the last axis), the rows added in order from r = 0: LayerNorm's gamma
+    /// gradient without the [R, C] product tensor. Each product is rounded, then added, the
+    /// same arithmetic as `a.mul(b)` then `sum` over the leading axes (whose contiguous path
+    /// also adds whole rows in order); tensor/tests/forward.rs checks they agree bit for bit.
+    pub fn sum_rows_of_product(&self, other: &Tensor) -> Result<Tensor> {
+        crate::tensor::check_same_dtype("sum_rows_of_product", self, other)?;
+        if self.shape() != other.shape() || self.rank() == 0 {
+            return Err(Error::shape(
+                "sum_rows_of_product",
+                &[self.shape(), other.shape()],
+                "two tensors of one shape, at least one axis",
+            ));
+        }
+        let c = *self.shape().last().expect("rank checked");
+        with_real!(self.dtype(), "sum_rows_of_product", T => {
+            let (a, b) = (self.values::<T>("sum_rows_of_product")?, other.values::<T>("sum_rows_of_product")?);
+            let mut out = vec![T::zero(); c];
+            if c > 0 {
+                for (ra, rb) in a.chunks_exact(c).zip(b.chunks_exact(c)) {
+                    for ((o, &x), &y) in out.iter_mut().zip(ra).zip(rb) {
+                        *o += x * y;
+                    }
+                }
+            }
+            Tensor::from_vec(out, &[c])
+        })
     }
 
     /// Normalises each row along the last axis: returns (xhat, mean [R], rstd [R]) where
