@@ -3,8 +3,9 @@
 //! [`crate::scalar`] (backward kernels accumulate into `dx`; an all -inf softmax row is 0).
 //!
 //! Full vectors are loaded straight from the slices; the last `len % LANES` elements go
-//! through a stack buffer (`load_tail` / `store_tail`), so nothing reads or writes past a
-//! slice end. Lengths are asserted before any pointer arithmetic.
+//! through `load_tail` / `store_tail` (a stack buffer by default, masked loads and stores
+//! on AVX-512), so nothing reads or writes past a slice end. Lengths are asserted before
+//! any pointer arithmetic.
 
 use super::math;
 use super::simd::{Simd, MAX_LANES};

@@ -949,7 +949,7 @@ fn avx512_tails_and_lane_sum() {
             Avx512::store(lanes.as_mut_ptr(), Avx512::load_tail(&src, 9.5));
             assert_eq!(&lanes[..n], &src[..]);
             assert!(lanes[n..].iter().all(|&v| v == 9.5), "n {n}");
-            let mut buf = vec![-1.0f32; 18];
+            let mut buf = [-1.0f32; 18];
             let v = Avx512::load(rng.vec(16, -5.0, 5.0).as_ptr());
             Avx512::store_tail(&mut buf[1..1 + n], v);
             Avx512::store(lanes.as_mut_ptr(), v);
@@ -975,4 +975,262 @@ fn avx512_tails_and_lane_sum() {
     }
     // SAFETY: the CPU has AVX-512F (checked above).
     unsafe { run(&mut Rng(4242)) }
+}
+
+// ---------------------------------------------------------------------------------------
+// Tails at every length and alignment, between guards
+
+/// Start offsets in f32 past a 64-byte boundary: aligned, and 4, 12, 28 and 52 bytes off.
+const OFFSETS: [usize; 5] = [0, 1, 3, 7, 13];
+
+/// Around inputs: a NaN, so a read past the slice that reached a sum, dot or max (or a
+/// lane that a store then wrote) would show as NaN rather than pass as a plausible value.
+const READ_GUARD: f32 = f32::from_bits(0x7fc0_0bad);
+
+/// Around outputs: a value no kernel writes from the inputs below (outputs here are
+/// NaN-free and far smaller), so any write past the slice shows.
+const WRITE_GUARD: f32 = -1234.5;
+
+/// `n` values at `offset` f32 past a 64-byte boundary, with a whole AVX-512 vector of
+/// `guard` on either side (a full-width access past either end lands in it).
+struct Guarded {
+    buf: Vec<f32>,
+    start: usize,
+    n: usize,
+    guard: f32,
+}
+
+impl Guarded {
+    const PAD: usize = 16;
+
+    fn new(values: &[f32], offset: usize, guard: f32) -> Guarded {
+        let n = values.len();
+        let mut buf = vec![guard; 15 + Self::PAD + offset + n + Self::PAD];
+        let align = buf.as_ptr().align_offset(64);
+        assert!(align < 16, "no 64-byte boundary in the first 15 f32");
+        let start = align + Self::PAD + offset;
+        buf[start..start + n].copy_from_slice(values);
+        Guarded {
+            buf,
+            start,
+            n,
+            guard,
+        }
+    }
+    fn get(&self) -> &[f32] {
+        &self.buf[self.start..self.start + self.n]
+    }
+    fn get_mut(&mut self) -> &mut [f32] {
+        &mut self.buf[self.start..self.start + self.n]
+    }
+    /// Err naming the first element outside the slice that is no longer the guard.
+    fn check(&self) -> Result<(), String> {
+        let inside = self.start..self.start + self.n;
+        let bad = (0..self.buf.len())
+            .find(|i| !inside.contains(i) && self.buf[*i].to_bits() != self.guard.to_bits());
+        match bad {
+            None => Ok(()),
+            Some(i) => Err(format!(
+                "guard at {} from the slice start overwritten with {:e}",
+                i as isize - self.start as isize,
+                self.buf[i]
+            )),
+        }
+    }
+}
+
+/// A kernel under test, seen as inputs to outputs.
+type Kernel<'a> = dyn Fn(&[&[f32]], &mut [&mut [f32]]) + 'a;
+
+/// `kernel(inputs, outputs)` on plain Vecs and again on guarded copies (inputs at `offset`
+/// between NaN guards, outputs at another offset between WRITE_GUARDs): the guarded
+/// outputs must be the plain ones bit for bit (nothing depends on alignment or on the
+/// memory around a slice) and every guard must be intact.
+fn same_between_guards(
+    what: &str,
+    offset: usize,
+    inputs: &[&[f32]],
+    outputs: &[&[f32]],
+    kernel: &Kernel,
+) -> Result<(), String> {
+    let mut plain: Vec<Vec<f32>> = outputs.iter().map(|o| o.to_vec()).collect();
+    kernel(
+        inputs,
+        &mut plain.iter_mut().map(|v| &mut v[..]).collect::<Vec<_>>(),
+    );
+    let gin: Vec<Guarded> = inputs
+        .iter()
+        .map(|x| Guarded::new(x, offset, READ_GUARD))
+        .collect();
+    let mut gout: Vec<Guarded> = outputs
+        .iter()
+        .map(|o| Guarded::new(o, (offset + 5) % 16, WRITE_GUARD))
+        .collect();
+    kernel(
+        &gin.iter().map(Guarded::get).collect::<Vec<_>>(),
+        &mut gout.iter_mut().map(Guarded::get_mut).collect::<Vec<_>>(),
+    );
+    for (k, (g, p)) in gout.iter().zip(&plain).enumerate() {
+        g.check().map_err(|e| format!("{what} output {k}: {e}"))?;
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        if bits(g.get()) != bits(p) {
+            return Err(format!(
+                "{what} output {k}: {:?} between guards, {p:?} plain",
+                g.get()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Ok's value, or a panic naming `ctx` and the error.
+fn or_fail<T>(r: Result<T, String>, ctx: &str) -> T {
+    r.unwrap_or_else(|e| panic!("{ctx}: {e}"))
+}
+
+/// Every vector kernel (all go through `load_tail` / `store_tail` / `reduce_add`, masked
+/// and in registers on AVX-512) at every length 0..=70, which is every tail of 8 and 16 lanes
+/// and past the sums' 4-vector loop, from the unaligned starts above, on the path that
+/// `HUMAIN_ISA` selects and on every SIMD path this CPU has (`detected()`, i.e.
+/// `is_x86_feature_detected!`; a missing AVX-512 is skipped). Values: within the bounds
+/// stated above against the f64 references of the `scalar` definitions (for the scalar
+/// path, which is those definitions, only the guards); memory: nothing outside a slice
+/// is read into a result or written.
+#[test]
+fn kernels_at_every_length_and_offset_stay_in_their_slices() {
+    let mut paths = vec![isa()];
+    paths.extend(simd_isas().into_iter().filter(|&p| p != isa()));
+    let mut rng = Rng(0x7a11_5eed);
+    for &path in &paths {
+        for n in 0..=70 {
+            let ctx = format!("[{}] n = {n}", path.name());
+            let (x, b, dx0) = (
+                rng.vec(n, -8.0, 8.0),
+                rng.vec(n, -2.0, 2.0),
+                rng.vec(n, -1.0, 1.0),
+            );
+            // Row kernels: two rows of n columns, so the second row starts unaligned too.
+            let x2: Vec<f32> = x.iter().chain(&b).copied().collect();
+            let g2: Vec<f32> = b.iter().chain(&dx0).copied().collect();
+            let d2: Vec<f32> = dx0.iter().chain(&x).map(|v| v / 8.0).collect();
+            let rows = if n == 0 { 0 } else { 2 };
+            let mut s2 = vec![0.0; 2 * n];
+            softmax_rows_f32_with(Isa::Scalar, &x2, n, &mut s2);
+            let (mut z, mut m, mut rs) = (vec![0.0; 2 * n], vec![0.0; rows], vec![0.0; rows]);
+            layernorm_rows_f32_with(Isa::Scalar, &x2, n, 1e-5, &mut z, &mut m, &mut rs);
+
+            if path != Isa::Scalar {
+                for u in unaries() {
+                    or_fail(check_unary(&u, path, &x), &ctx);
+                }
+                for g in grads() {
+                    or_fail(check_grad(&g, path, &x, &b, &dx0), &ctx);
+                }
+                or_fail(check_sum(path, &x), &ctx);
+                or_fail(check_dot(path, &x, &b), &ctx);
+                or_fail(check_max(path, &x), &ctx);
+                if n > 0 {
+                    or_fail(check_softmax(path, &x2, n), &ctx);
+                    or_fail(check_softmax_backward(path, &s2, &g2, &d2, n), &ctx);
+                    or_fail(check_layernorm(path, &x2, n, 1e-5), &ctx);
+                    or_fail(
+                        check_layernorm_backward(path, &x2, &m, &rs, &g2, &d2, n),
+                        &ctx,
+                    );
+                }
+            }
+
+            for &off in &OFFSETS {
+                let ctx = format!("[{}] n = {n} offset {off}", path.name());
+                let run = |what: &str, ins: &[&[f32]], outs: &[&[f32]], k: &Kernel| {
+                    or_fail(same_between_guards(what, off, ins, outs, k), &ctx)
+                };
+                let y0 = vec![0.0; n];
+                for u in unaries() {
+                    run(u.name, &[&x], &[&y0], &|i, o| (u.kernel)(path, i[0], o[0]));
+                }
+                for g in grads() {
+                    run(g.name, &[&x, &b], &[&dx0], &|i, o| {
+                        (g.kernel)(path, i[0], i[1], o[0])
+                    });
+                }
+                run("sum", &[&x], &[&[0.0]], &|i, o| {
+                    o[0][0] = sum_f32_with(path, i[0])
+                });
+                run("dot", &[&x, &b], &[&[0.0]], &|i, o| {
+                    o[0][0] = dot_f32_with(path, i[0], i[1])
+                });
+                run("max", &[&x], &[&[0.0]], &|i, o| {
+                    o[0][0] = max_f32_with(path, i[0])
+                });
+                let y2 = vec![0.0; 2 * n];
+                run("softmax_rows", &[&x2], &[&y2], &|i, o| {
+                    softmax_rows_f32_with(path, i[0], n, o[0])
+                });
+                run("softmax_rows_backward", &[&s2, &g2], &[&d2], &|i, o| {
+                    softmax_rows_backward_f32_with(path, i[0], i[1], n, o[0])
+                });
+                let r0 = vec![0.0; rows];
+                run("layernorm_rows", &[&x2], &[&y2, &r0, &r0], &|i, o| {
+                    let [y, mean, rstd] = o else { unreachable!() };
+                    layernorm_rows_f32_with(path, i[0], n, 1e-5, y, mean, rstd)
+                });
+                run(
+                    "layernorm_rows_backward",
+                    &[&x2, &m, &rs, &g2],
+                    &[&d2],
+                    &|i, o| layernorm_rows_backward_f32_with(path, i[0], i[1], i[2], i[3], n, o[0]),
+                );
+            }
+        }
+    }
+}
+
+/// The tail primitives themselves on both SIMD lane types (AVX2's are the stack-buffer
+/// defaults, AVX-512's the masked ones): for every length up to a vector and every offset,
+/// `load_tail` gives the slice then `fill` even with NaN right after the slice, and
+/// `store_tail` writes the slice's lanes and nothing around them.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn tail_loads_and_stores_stay_in_their_slices() {
+    use super::simd::{Simd, MAX_LANES};
+    #[inline(always)]
+    unsafe fn run<S: Simd>() {
+        let mut rng = Rng(31337);
+        let mut lanes = [0.0f32; MAX_LANES];
+        for n in 0..=S::LANES {
+            for &off in &OFFSETS {
+                let src = Guarded::new(&rng.vec(n, -5.0, 5.0), off, READ_GUARD);
+                S::store(lanes.as_mut_ptr(), S::load_tail(src.get(), 9.5));
+                assert_eq!(&lanes[..n], src.get(), "n {n} offset {off}");
+                assert!(
+                    lanes[n..S::LANES].iter().all(|&v| v == 9.5),
+                    "n {n} offset {off}: {lanes:?}"
+                );
+                let full = rng.vec(S::LANES, -5.0, 5.0);
+                let mut dst = Guarded::new(&vec![0.0; n], off, WRITE_GUARD);
+                S::store_tail(dst.get_mut(), S::load(full.as_ptr()));
+                assert_eq!(dst.get(), &full[..n], "n {n} offset {off}");
+                dst.check()
+                    .unwrap_or_else(|e| panic!("n {n} offset {off}: {e}"));
+            }
+        }
+    }
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2() {
+        run::<super::avx2::Avx2>()
+    }
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512() {
+        run::<super::avx512::Avx512>()
+    }
+    for path in simd_isas() {
+        match path {
+            // SAFETY: simd_isas() lists only paths the CPU has.
+            Isa::Avx2 => unsafe { avx2() },
+            // SAFETY: as above.
+            Isa::Avx512 => unsafe { avx512() },
+            Isa::Scalar => {}
+        }
+    }
 }
