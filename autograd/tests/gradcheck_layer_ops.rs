@@ -15,7 +15,7 @@ proptest! {
         let ax = (ax % shape.len()) as isize;
         let x = values(&stored_shape(&shape, view), seed, -3.0, 3.0);
         let t = shape.clone();
-        assert_grads(move |v| apply(&v[0], &t, view)?.softmax(ax), &[x.clone()]);
+        assert_grads(move |v| apply(&v[0], &t, view)?.softmax(ax), std::slice::from_ref(&x));
         let t = shape.clone();
         assert_grads(move |v| apply(&v[0], &t, view)?.log_softmax(ax), &[x]);
     }
@@ -45,7 +45,8 @@ proptest! {
         h in 3usize..7, w in 3usize..7, k in 1usize..4, stride in 1usize..3, pad in 0usize..2,
         dil in 1usize..3, bias in any::<bool>(), seed in any::<u64>(),
     ) {
-        prop_assume!(dil * (k - 1) + 1 <= h + 2 * pad && dil * (k - 1) + 1 <= w + 2 * pad);
+        let span = dil * (k - 1) + 1; // the dilated kernel's extent must fit the padded input
+        prop_assume!(span <= h + 2 * pad && span <= w + 2 * pad);
         let (c, o) = (cg * groups, og * groups);
         let p = Conv2dParams { stride: (stride, stride), padding: (pad, pad), dilation: (dil, dil), groups };
         let x = values(&[b, c, h, w], seed, -1.0, 1.0);
@@ -63,8 +64,8 @@ proptest! {
         let mut ramp: Vec<f64> = (0..n).map(|i| i as f64 * 0.1).collect();
         Rng::new(seed).shuffle(&mut ramp);
         let x = Tensor::from_f64s(&ramp, &[b, c, h, w], DType::F64).unwrap();
-        assert_grads(move |v| v[0].max_pool2d(&p), &[x.clone()]);
-        assert_grads(move |v| v[0].avg_pool2d(&p), &[x.clone()]);
+        assert_grads(move |v| v[0].max_pool2d(&p), std::slice::from_ref(&x));
+        assert_grads(move |v| v[0].avg_pool2d(&p), std::slice::from_ref(&x));
         assert_grads(|v| v[0].global_avg_pool2d(), &[x]);
     }
 
@@ -77,7 +78,7 @@ proptest! {
         let d = shape[a as usize];
         let mut rng = Rng::new(seed);
         let idx: Vec<usize> = (0..d + 1).map(|_| rng.below(d)).collect();
-        assert_grads(move |v| v[0].index_select(a, &idx), &[x.clone()]);
+        assert_grads(move |v| v[0].index_select(a, &idx), std::slice::from_ref(&x));
         let gi: Vec<f64> = (0..shape.iter().product::<usize>()).map(|_| rng.below(d) as f64).collect();
         let gidx = Tensor::from_f64s(&gi, &shape, DType::F64).unwrap();
         assert_grads(move |v| v[0].gather(a, &gidx), &[x]);
@@ -90,7 +91,7 @@ proptest! {
         let mask = Tensor::from_f64s(&m, &shape, DType::F64).unwrap();
         let (x, y) = (values(&shape, seed, -1.0, 1.0), values(&[*shape.last().unwrap()], seed ^ 1, -1.0, 1.0));
         let mk = mask.clone();
-        assert_grads(move |v| v[0].masked_fill(&mk, -7.0), &[x.clone()]);
+        assert_grads(move |v| v[0].masked_fill(&mk, -7.0), std::slice::from_ref(&x));
         assert_grads(move |v| Var::where_cond(&mask, &v[0], &v[1]), &[x, y]);
     }
 }

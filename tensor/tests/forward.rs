@@ -60,7 +60,8 @@ proptest! {
 
     #[test]
     fn conv2d_matches_the_definition(b in 1usize..3, cg in 1usize..3, og in 1usize..3, g in 1usize..3, h in 1usize..8, w in 1usize..8, k in 1usize..4, s in 1usize..3, pad in 0usize..2, dil in 1usize..3, seed in any::<u64>()) {
-        prop_assume!(dil * (k - 1) + 1 <= h + 2 * pad && dil * (k - 1) + 1 <= w + 2 * pad);
+        let span = dil * (k - 1) + 1; // the dilated kernel's extent must fit the padded input
+        prop_assume!(span <= h + 2 * pad && span <= w + 2 * pad);
         let (c, o) = (cg * g, og * g);
         let p = Conv2dParams { stride: (s, s), padding: (pad, pad), dilation: (dil, dil), groups: g };
         let x = rand(&[b, c, h, w], seed, DType::F64);
