@@ -49,11 +49,19 @@ proptest! {
         }}}
         let tol = if f32_ { 1e-5 } else { 1e-12 };
         prop_assert!(close(&y.to_vec_f64(), &want, tol));
+        // The same with a bias on every row, added inside the GEMM.
+        let bias = rand(&[n], seed ^ 9, dt);
+        let bv = bias.to_vec_f64();
+        let yb = a.matmul_bias(&bm, &bias).unwrap();
+        prop_assert_eq!(yb.shape(), &[b, m, n]);
+        let want_b: Vec<f64> = want.iter().enumerate().map(|(i, w)| w + bv[i % n]).collect();
+        prop_assert!(close(&yb.to_vec_f64(), &want_b, tol));
     }
 
     #[test]
     fn conv2d_matches_the_definition(b in 1usize..3, cg in 1usize..3, og in 1usize..3, g in 1usize..3, h in 1usize..8, w in 1usize..8, k in 1usize..4, s in 1usize..3, pad in 0usize..2, dil in 1usize..3, seed in any::<u64>()) {
-        prop_assume!(dil * (k - 1) + 1 <= h + 2 * pad && dil * (k - 1) + 1 <= w + 2 * pad);
+        let span = dil * (k - 1) + 1; // the dilated kernel's extent must fit the padded input
+        prop_assume!(span <= h + 2 * pad && span <= w + 2 * pad);
         let (c, o) = (cg * g, og * g);
         let p = Conv2dParams { stride: (s, s), padding: (pad, pad), dilation: (dil, dil), groups: g };
         let x = rand(&[b, c, h, w], seed, DType::F64);
@@ -409,4 +417,170 @@ fn conv_gradients_on_split_batches() {
         assert!(close(&dw32.to_vec_f64(), &dw.to_vec_f64(), 1e-4));
         assert!(close(&dx32.to_vec_f64(), &dx.to_vec_f64(), 1e-4));
     }
+}
+
+/// A product large enough for several K blocks (and threads, on a multi-core machine): the
+/// bias rows the output starts from are added once, not once per K block or thread block.
+#[test]
+fn matmul_bias_large_matches_matmul_plus_bias() {
+    let (m, k, n) = (150, 700, 70);
+    let a = rand(&[m, k], 1, DType::F32);
+    let w = rand(&[n, k], 2, DType::F32).transpose(0, 1).unwrap();
+    let bias = rand(&[n], 3, DType::F32);
+    let y = a.matmul_bias(&w, &bias).unwrap();
+    let want = a.matmul(&w).unwrap().add(&bias).unwrap();
+    assert!(close(&y.to_vec_f64(), &want.to_vec_f64(), 1e-5));
+    let e = a
+        .matmul_bias(&w, &rand(&[n + 1], 3, DType::F32))
+        .unwrap_err();
+    assert!(e.to_string().contains("matmul_bias"), "{e}");
+}
+
+/// into_vec takes the buffer of a sole owner and copies otherwise; the values are the
+/// row-major elements either way.
+#[test]
+fn into_vec_moves_a_sole_owner_and_copies_views_and_shared() {
+    let a = Tensor::from_vec(vec![1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0], &[2, 3]).unwrap();
+    let ptr = a.contiguous_slice::<f32>().unwrap().as_ptr();
+    let kept = a.clone();
+    assert_eq!(
+        a.into_vec::<f32>().unwrap(),
+        vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    );
+    assert_eq!(kept.to_vec_f64(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    let t = kept.transpose(0, 1).unwrap();
+    let n = kept.narrow(1, 1, 2).unwrap();
+    assert_eq!(
+        t.into_vec::<f32>().unwrap(),
+        vec![1.0, 4.0, 2.0, 5.0, 3.0, 6.0]
+    );
+    assert_eq!(n.into_vec::<f32>().unwrap(), vec![2.0, 3.0, 5.0, 6.0]);
+    let moved = kept.into_vec::<f32>().unwrap();
+    assert_eq!(
+        moved.as_ptr(),
+        ptr,
+        "the sole owner's buffer is moved, not copied"
+    );
+    assert!(Tensor::from_vec(vec![1.0f64], &[1])
+        .unwrap()
+        .into_vec::<f32>()
+        .is_err());
+}
+
+/// affine_rows (LayerNorm's affine, x [R, C] with gamma, beta [C]) against mul then add,
+/// bit for bit: the fused loop does the same two roundings per element.
+#[test]
+fn affine_rows_is_mul_then_add() {
+    for dt in [DType::F32, DType::F64] {
+        let c = 7;
+        let contiguous = rand(&[4, 3, c], 1, dt);
+        // A transposed view [C', C] of a [C, C'] tensor: C is not the unit-stride axis.
+        let transposed = rand(&[c, 5], 2, dt).transpose(0, 1).unwrap();
+        // A narrowed view: rows of the last axis are strided past the cut-off columns.
+        let narrowed = rand(&[6, c + 3], 3, dt).narrow(1, 2, c).unwrap();
+        // Over 2 * MIN_PIECE elements, so the rows are cut into pieces on a multi-core pool.
+        let large = rand(&[(1 << 16) / c + 1, c], 4, dt);
+        assert!(!transposed.is_contiguous() && !narrowed.is_contiguous());
+        let gamma = rand(&[c], 5, dt);
+        let beta = rand(&[c], 6, dt);
+        for x in [&contiguous, &transposed, &narrowed, &large] {
+            for (g, b) in [
+                (None, None),
+                (Some(&gamma), None),
+                (None, Some(&beta)),
+                (Some(&gamma), Some(&beta)),
+            ] {
+                let y = x.affine_rows(g, b).unwrap();
+                let mut want = x.clone();
+                if let Some(g) = g {
+                    want = want.mul(g).unwrap();
+                }
+                if let Some(b) = b {
+                    want = want.add(b).unwrap();
+                }
+                assert_eq!(y.shape(), x.shape());
+                assert_eq!(y.dtype(), dt);
+                assert_eq!(
+                    y.to_vec_f64(),
+                    want.to_vec_f64(),
+                    "{dt:?} {:?} gamma {} beta {}",
+                    x.shape(),
+                    g.is_some(),
+                    b.is_some()
+                );
+            }
+        }
+    }
+    let x = rand(&[2, 3], 7, DType::F32);
+    let e = x
+        .affine_rows(Some(&rand(&[4], 8, DType::F32)), None)
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    assert!(
+        e.to_string().contains("affine_rows") && e.to_string().contains("[4]"),
+        "{e}"
+    );
+    let e = x
+        .affine_rows(None, Some(&rand(&[1, 3], 8, DType::F32)))
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    let e = x
+        .affine_rows(Some(&rand(&[3], 8, DType::F64)), None)
+        .unwrap_err();
+    assert!(matches!(e, Error::DTypeMismatch { .. }), "{e}");
+    let e = x
+        .affine_rows(None, Some(&rand(&[3], 8, DType::F64)))
+        .unwrap_err();
+    assert!(matches!(e, Error::DTypeMismatch { .. }), "{e}");
+    let e = Tensor::scalar(1.0, DType::F32)
+        .affine_rows(Some(&Tensor::ones(&[1], DType::F32)), None)
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+}
+
+/// sum_rows_of_product (LayerNorm's gamma gradient) against mul then a sum over every axis
+/// but the last, bit for bit: both add the row products in row order.
+#[test]
+fn sum_rows_of_product_is_mul_then_leading_sum() {
+    for dt in [DType::F32, DType::F64] {
+        let cases: [(&[usize], &[isize]); 4] = [
+            (&[9], &[]),
+            (&[5, 4], &[0]),
+            (&[3, 2, 6], &[0, 1]),
+            (&[70, 33], &[0]),
+        ];
+        for (shape, lead) in cases {
+            let a = rand(shape, 1, dt);
+            let b = rand(shape, 2, dt);
+            let got = a.sum_rows_of_product(&b).unwrap();
+            let want = a.mul(&b).unwrap().sum(lead, false).unwrap();
+            assert_eq!(got.shape(), &shape[shape.len() - 1..]);
+            assert_eq!(got.to_vec_f64(), want.to_vec_f64(), "{dt:?} {shape:?}");
+        }
+        // A non-contiguous operand is read in its logical order.
+        let a = rand(&[4, 5], 3, dt).transpose(0, 1).unwrap();
+        let b = rand(&[5, 4], 4, dt);
+        let got = a.sum_rows_of_product(&b).unwrap();
+        let want = a.mul(&b).unwrap().sum(&[0], false).unwrap();
+        assert_eq!(got.to_vec_f64(), want.to_vec_f64(), "{dt:?} transposed");
+    }
+    let a = rand(&[2, 3], 5, DType::F32);
+    let e = a
+        .sum_rows_of_product(&rand(&[3, 2], 6, DType::F32))
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    assert!(e.to_string().contains("sum_rows_of_product"), "{e}");
+    let e = a
+        .sum_rows_of_product(&rand(&[3], 6, DType::F32))
+        .unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    let e = a
+        .sum_rows_of_product(&rand(&[2, 3], 6, DType::F64))
+        .unwrap_err();
+    assert!(matches!(e, Error::DTypeMismatch { .. }), "{e}");
+    let s = Tensor::scalar(2.0, DType::F32);
+    assert!(matches!(
+        s.sum_rows_of_product(&s),
+        Err(Error::Shape { .. })
+    ));
 }
