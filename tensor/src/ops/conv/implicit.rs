@@ -202,10 +202,23 @@ mod tests {
             applies(&s(Conv2dParams::default().with_padding(1), 3)),
             one_thread
         );
-        assert!(!applies(&s(Conv2dParams::stride(2).with_padding(1), 3)));
+        assert_eq!(
+            applies(&s(Conv2dParams::stride(2).with_padding(1), 3)),
+            one_thread
+        );
+        assert_eq!(
+            applies(&s(Conv2dParams::stride(2), 1)),
+            one_thread,
+            "strided 1x1"
+        );
         assert!(
             !applies(&s(Conv2dParams::default(), 1)),
             "1x1 has its own path"
         );
+        let dilated = Conv2dParams {
+            dilation: (2, 2),
+            ..Default::default()
+        };
+        assert!(!applies(&s(dilated.with_padding(2), 3)));
     }
 }
