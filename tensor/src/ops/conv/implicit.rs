@@ -27,7 +27,13 @@ use humain_kernels::{MatMut, MatRef};
 /// (images split over the threads, or one thread in all: the offset GEMM does not split
 /// one product).
 pub(super) fn applies(s: &ConvShape) -> bool {
-    s.geom.dilation == (1, 1) && !s.is_pointwise() && split(s.b).1 == 1
+    s.geom.dilation == (1, 1) && !s.is_pointwise() && split(s.b).1 == 1 && enabled()
+}
+
+/// Experiment knob HUMAIN_CONV_IMPLICIT=0 sends every convolution to the im2col path.
+fn enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("HUMAIN_CONV_IMPLICIT").map_or(true, |v| v != "0"))
 }
 
 /// y = conv2d(x, w) for f32 x [B, C, H, W] and w [O, C/G, KH, KW] of shape `s`.
