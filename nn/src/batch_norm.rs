@@ -305,7 +305,6 @@ impl BatchNorm2d {
     }
 }
 
-/// y = x * scale[c] + shift[c] over x [B, C, S].
 /// y = x * scale + shift per channel of [B, C, S] values, then `+ residual` (same shape)
 /// and `max(0, .)` when asked: BatchNorm's eval affine with what follows it in a ResNet
 /// block, in one pass. The roundings are those of the separate ops (product, sum, sum).
@@ -355,19 +354,12 @@ impl BatchNorm2d {
     /// student CNN: three passes and two allocations fewer per block); otherwise the ops
     /// composed, so training and gradients are those of `forward`, `add` and `relu`.
     pub fn forward_then(&self, x: &Var, residual: Option<&Var>, relu: bool) -> Result<Var> {
-        if !self.mode.is_training() && !is_grad_enabled() && x.rank() == 4 {
-            if let Some(r) = residual {
-                if r.shape() != x.shape() || r.dtype() != x.dtype() {
-                    return Err(Error::shape(
-                        "batch_norm2d",
-                        &[x.shape(), r.shape()],
-                        "the residual must have the input's shape and dtype",
-                    ));
-                }
-            }
-            if x.shape()[1] == self.channels() {
-                return self.eval_no_grad_then(x, residual, relu);
-            }
+        // One pass when the residual lines up with x element for element; a broadcast
+        // residual, another dtype or a wrong shape go through the ops (and their errors).
+        let aligned = residual.is_none_or(|r| r.shape() == x.shape() && r.dtype() == x.dtype());
+        let shaped = x.rank() == 4 && x.shape()[1] == self.channels();
+        if !self.mode.is_training() && !is_grad_enabled() && aligned && shaped {
+            return self.eval_no_grad_then(x, residual, relu);
         }
         let mut y = self.forward(x)?;
         if let Some(r) = residual {
@@ -394,8 +386,8 @@ impl BatchNorm2d {
         let shift: Vec<f64> = (0..c).map(|i| b[i] - rm[i] * scale[i]).collect();
         let y = with_real!(xv.dtype(), "batch_norm2d", T => {
             let xs = xv.values::<T>("batch_norm2d")?;
-            let rv = residual.map(|r| r.value());
-            let rs = rv.as_ref().map(|r| r.values::<T>("batch_norm2d")).transpose()?;
+            let res = residual.map(|r| r.value());
+            let rs = res.as_ref().map(|r| r.values::<T>("batch_norm2d")).transpose()?;
             let y = affine_per_channel(&xs, c, s, &scale, &shift, rs.as_deref(), relu);
             Tensor::from_vec(y, &sh)
         })?;

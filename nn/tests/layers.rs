@@ -485,6 +485,14 @@ fn batch_norm_forward_then_equals_the_ops_composed() {
         }
         let bad = Var::constant(input(&[2, 3, 3, 4], 9, dt));
         assert!(no_grad(|| bn.forward_then(&x, Some(&bad), true)).is_err());
+        // A broadcast residual is the composed ops' business, in both modes alike.
+        let per_channel = Var::constant(input(&[1, 3, 1, 1], 10, dt));
+        let want = no_grad(|| bn.forward(&x)?.add(&per_channel)?.relu())
+            .unwrap()
+            .value()
+            .to_vec_f64();
+        let got = no_grad(|| bn.forward_then(&x, Some(&per_channel), true)).unwrap();
+        assert_eq!(got.value().to_vec_f64(), want);
     }
 }
 

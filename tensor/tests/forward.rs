@@ -59,13 +59,17 @@ proptest! {
     }
 
     #[test]
-    fn conv2d_matches_the_definition(b in 1usize..3, cg in 1usize..3, og in 1usize..3, g in 1usize..3, h in 1usize..8, w in 1usize..8, k in 1usize..4, s in 1usize..3, pad in 0usize..2, dil in 1usize..3, seed in any::<u64>()) {
+    // f32 takes the implicit-GEMM forward (when each image has a thread to itself) and f64
+    // the im2col one; empty planes with padding around them, strides up to 3 and paddings
+    // past the kernel's half reach their edge cases.
+    fn conv2d_matches_the_definition(b in 1usize..4, cg in 1usize..3, og in 1usize..3, g in 1usize..3, h in 0usize..8, w in 0usize..8, k in 1usize..4, s in 1usize..4, pad in 0usize..3, dil in 1usize..3, f32_ in any::<bool>(), seed in any::<u64>()) {
         let span = dil * (k - 1) + 1; // the dilated kernel's extent must fit the padded input
         prop_assume!(span <= h + 2 * pad && span <= w + 2 * pad);
         let (c, o) = (cg * g, og * g);
         let p = Conv2dParams { stride: (s, s), padding: (pad, pad), dilation: (dil, dil), groups: g };
-        let x = rand(&[b, c, h, w], seed, DType::F64);
-        let wt = rand(&[o, cg, k, k], seed ^ 3, DType::F64);
+        let dt = if f32_ { DType::F32 } else { DType::F64 };
+        let x = rand(&[b, c, h, w], seed, dt);
+        let wt = rand(&[o, cg, k, k], seed ^ 3, dt);
         let y = x.conv2d(&wt, &p).unwrap();
         let (oh, ow) = ((h + 2 * pad - dil * (k - 1) - 1) / s + 1, (w + 2 * pad - dil * (k - 1) - 1) / s + 1);
         prop_assert_eq!(y.shape(), &[b, o, oh, ow]);
@@ -79,7 +83,8 @@ proptest! {
                     acc += at(&xv, &[b, c, h, w], &[bi, grp * cg + ci, yy as usize, xx as usize]) * at(&wv, &[o, cg, k, k], &[oc, ci, ki, kj]);
                 }
             }}}
-            prop_assert!((at(&yv, &[b, o, oh, ow], &[bi, oc, i, j]) - acc).abs() < 1e-12);
+            let tol = if f32_ { 1e-5 } else { 1e-12 };
+            prop_assert!((at(&yv, &[b, o, oh, ow], &[bi, oc, i, j]) - acc).abs() < tol);
         }}}}
     }
 

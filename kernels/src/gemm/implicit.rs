@@ -31,11 +31,30 @@ pub(crate) unsafe fn pack_koffs(
     // The panel height as a constant, so each run's copy is a few vector moves rather than
     // a call to memcpy (a quarter of a frame's packing time when it was).
     match r {
+        #[cfg(target_arch = "x86_64")]
+        32 if dispatch::detected() == Isa::Avx512 => pack_koffs_avx512(base, offs, rows, cols, dst),
         32 => pack_koffs_r::<32>(base, offs, rows, cols, dst),
         16 => pack_koffs_r::<16>(base, offs, rows, cols, dst),
         8 => pack_koffs_r::<8>(base, offs, rows, cols, dst),
         _ => pack_koffs_any(base, offs, rows, cols, r, dst),
     }
+}
+
+/// [`pack_koffs_r`] for the AVX-512 kernel's 32-row panels, compiled with 64-byte moves
+/// (plain x86-64 code copies a run in 16-byte pieces).
+///
+/// # Safety
+/// As [`pack_koffs`], and AVX-512F must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn pack_koffs_avx512(
+    base: *const f32,
+    offs: *const usize,
+    rows: usize,
+    cols: usize,
+    dst: *mut f32,
+) {
+    pack_koffs_r::<32>(base, offs, rows, cols, dst)
 }
 
 #[inline(always)]

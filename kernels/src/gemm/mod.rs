@@ -12,10 +12,15 @@
 //! - `gemm_f32_with` checks the views (all three must lie inside their slices);
 //! - `gemm_raw` turns a row-major C into its transpose (C^T = B^T A^T, by strides) so the
 //!   microkernel's vectors always run along C's unit stride;
+//! - at most 8 columns with K-contiguous operands (a Linear on a few tokens) take the
+//!   unpacked dot-product path of `skinny.rs` (AVX-512);
 //! - above a work threshold (`driver::threads_for`) C is cut into blocks for rayon
 //!   (`driver::gemm_par`); small products stay on the calling thread;
 //! - each block runs the BLIS loops (`driver::gemm_seq`), packing through `pack.rs`, with
 //!   block sizes from the cache sizes (`blocking.rs`).
+//!
+//! `implicit.rs` is the same driver with A given as one contiguous run per K index (a
+//! convolution's taps over its padded image), packed straight from those runs.
 //!
 //! Speed against faer: `cargo run --release -p humain -- bench gemm --json`.
 
@@ -29,7 +34,7 @@ pub mod micro_scalar;
 pub mod naive;
 pub mod pack;
 pub mod simple;
-pub mod skinny;
+pub(crate) mod skinny;
 
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
 pub use implicit::gemm_f32_koffs;
@@ -386,10 +391,12 @@ unsafe fn skinny_rows(
     #[cfg(feature = "threads")]
     if t > 1 {
         use rayon::prelude::*;
+        // Whole blocks of the kernel's four rows per band, so only the last band has a rest.
         let band = m.div_ceil(t).next_multiple_of(4);
         (0..m.div_ceil(band)).into_par_iter().for_each(|i| {
             let (i0, rows) = (i * band, band.min(m - i * band));
-            // SAFETY: the bands are disjoint rows of C.
+            // SAFETY: the bands are disjoint rows of C, and C is injective (`gemm_raw` is
+            // given threads > 1 only for an injective C), so no two bands share an element.
             unsafe {
                 skinny::gemm(
                     rows,

@@ -20,7 +20,9 @@ use super::{Dst, Src};
 
 /// The most columns of B (tokens) this path takes.
 pub const MAX_N: usize = 8;
-/// Below this K the lane sums cost more than the products they finish.
+/// Below this K the packed path is left the product: at K = 16 a block's sixteen lane sums
+/// (each a few shuffles and adds) already outnumber its sixteen vector FMAs (a count of
+/// operations, not a measurement).
 pub const MIN_K: usize = 16;
 
 /// Rows of A per block: 4 rows x 4 columns = 16 accumulators + 8 operand vectors.
@@ -196,13 +198,13 @@ mod tests {
 
     /// Through the public entry point: a Linear on a few tokens, y[T, out] = x[T, in] W^T
     /// with W row-major [out, in] (`gemm_raw` orients it onto this path), on 1 and 2 threads
-    /// (the last shape has work enough for two bands of rows).
+    /// (the last shape has work enough for two bands of rows, of unequal height).
     #[test]
     fn a_linear_on_a_few_tokens_agrees_through_the_public_entry() {
         use crate::dispatch::Isa;
         use crate::gemm::gemm_f32_threads;
         let mut seed = 11u64;
-        for &(t, din, dout) in &[(1, 16, 3), (5, 40, 70), (8, 128, 512), (8, 1024, 2048)] {
+        for &(t, din, dout) in &[(1, 16, 3), (5, 40, 70), (8, 128, 512), (8, 1024, 2054)] {
             let x: Vec<f32> = (0..t * din).map(|_| lcg(&mut seed)).collect();
             let w: Vec<f32> = (0..dout * din).map(|_| lcg(&mut seed)).collect();
             let wt = MatRef::row_major(&w, dout, din).t();

@@ -27,7 +27,9 @@ use humain_kernels::{MatMut, MatRef};
 /// (images split over the threads, or one thread in all: the offset GEMM does not split
 /// one product).
 pub(super) fn applies(s: &ConvShape) -> bool {
-    s.geom.dilation == (1, 1) && !s.is_pointwise() && split(s.b).1 == 1 && enabled()
+    let g = &s.geom;
+    // Empty planes (only padding to convolve) stay on the im2col path, which zero-fills.
+    g.dilation == (1, 1) && g.h * g.w > 0 && !s.is_pointwise() && split(s.b).1 == 1 && enabled()
 }
 
 /// Experiment knob HUMAIN_CONV_IMPLICIT=0 sends every convolution to the im2col path.
@@ -58,6 +60,9 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
             ((ki % sh) * sw + kj % sw) * phase + c * plane + (ki / sh) * wq + kj / sw
         })
         .collect();
+    // Phase (ri, rj) is read only if some tap has ki % SH == ri and kj % SW == rj: a 1x1
+    // stride-2 convolution (a ResNet shortcut) reads one of its four.
+    let used = |ri: usize, rj: usize| ri < g.kh.min(sh) && rj < g.kw.min(sw);
     let isa = humain_kernels::isa();
     let (runs, _) = split(s.b);
     let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
@@ -71,13 +76,16 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
                     for (r, row) in src.chunks_exact(g.w).enumerate() {
                         let rp = r + g.pad.0;
                         let (ri, rq) = (rp % sh, rp / sh);
+                        if !used(ri, 0) {
+                            continue;
+                        }
                         if sw == 1 {
                             let at = ri * phase + c * plane + rq * wq + g.pad.1;
                             phases[at..at + g.w].copy_from_slice(row);
                             continue;
                         }
                         let row_at = |rj: usize| (ri * sw + rj) * phase + c * plane + rq * wq;
-                        if sw == 2 {
+                        if sw == 2 && used(ri, 1) {
                             // Input column j goes to phase (j + PW) % 2 at (j + PW) / 2: the
                             // even columns to one phase row, the odd to the other.
                             let p0 = g.pad.1 % 2;
@@ -94,7 +102,7 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
                         // column j + PW is congruent to rj), side by side from (j0 + PW) / SW.
                         for rj in 0..sw {
                             let j0 = (rj + sw - g.pad.1 % sw) % sw;
-                            if j0 >= g.w {
+                            if j0 >= g.w || !used(ri, rj) {
                                 continue;
                             }
                             let at = row_at(rj) + (j0 + g.pad.1) / sw;
