@@ -59,8 +59,8 @@ impl DemoScale {
             // Evaluation is cheap next to training; more samples, steadier figures.
             test_samples: 240,
             ood_samples: 240,
-            // Sized to finish in about 4 minutes on two cores (measured: 40 and 12 epochs
-            // took 4:48 with the test build at load ~1.8).
+            // Sized to finish well within 5 minutes on two cores (measured 2026-12-16: 174 s
+            // with the test build's binary in `.ci/run`, load about 1).
             teacher_epochs: 30,
             student_epochs: 10,
             batch_size: 32,
@@ -68,13 +68,13 @@ impl DemoScale {
             window_stride: 8,
         }
     }
-    /// Measured: 33 min 24 s on two cores (2026-12-16, load 2-7 for its first half;
-    /// 996 MB peak RSS), of which the two students' 8 epochs over 2,000 samples are about
-    /// half. Room is left for more samples or epochs once the student step is faster.
+    /// Sized to train in about an hour on two cores. Measured 2026-12-16 (load about 1-2):
+    /// 50 min 52 s and 1.94 GB peak RSS with these 6,000 training samples (data 2 min,
+    /// teacher 16 min, the two students 14 min each); 17 min 16 s and 958 MB with 2,000.
     pub fn full() -> DemoScale {
         DemoScale {
             config: "base",
-            train_samples: 2000,
+            train_samples: 6000,
             test_samples: 400,
             ood_samples: 400,
             teacher_epochs: 20,
