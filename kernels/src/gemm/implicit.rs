@@ -154,12 +154,8 @@ pub fn gemm_f32_koffs(
         cs: c.cs,
     };
     if k == 0 || alpha == 0.0 {
-        for j in 0..n {
-            for v in &mut c.data[j * c.cs..j * c.cs + m] {
-                *v = if beta == 0.0 { 0.0 } else { beta * *v };
-            }
-        }
-        return;
+        // SAFETY: C was checked against its slice.
+        return unsafe { super::scale_c(m, n, beta, cd) };
     }
     let bs = Src {
         ptr: b.data.as_ptr(),

@@ -331,14 +331,7 @@ pub(crate) unsafe fn gemm_raw(
         return;
     }
     if k == 0 || alpha == 0.0 {
-        // No product term: C = beta C (and beta == 0 clears NaN).
-        for i in 0..m {
-            for j in 0..n {
-                let p = c.ptr.add(i * c.rs + j * c.cs);
-                *p = if beta == 0.0 { 0.0 } else { beta * *p };
-            }
-        }
-        return;
+        return scale_c(m, n, beta, c);
     }
     // The microkernels' vectors run along M and want C's unit stride there. For row-major C
     // (cs == 1) compute the transpose instead: C^T (N x M) = B^T A^T, all by swapped strides.
@@ -369,6 +362,20 @@ pub(crate) unsafe fn gemm_raw(
     }
     let _ = t;
     driver::gemm_seq(kern, m, n, k, alpha, a, b, beta, c)
+}
+
+/// C = beta C for a product without a product term (K == 0 or alpha == 0); beta == 0
+/// clears C, NaN included.
+///
+/// # Safety
+/// C must be writable at `c.ptr[i * c.rs + j * c.cs]` for i < m, j < n.
+pub(crate) unsafe fn scale_c(m: usize, n: usize, beta: f32, c: Dst) {
+    for i in 0..m {
+        for j in 0..n {
+            let p = c.ptr.add(i * c.rs + j * c.cs);
+            *p = if beta == 0.0 { 0.0 } else { beta * *p };
+        }
+    }
 }
 
 /// The skinny path on `t` threads, each taking a band of C's rows (A's rows).
