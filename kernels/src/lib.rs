@@ -11,10 +11,12 @@ pub mod dispatch;
 pub mod gemm;
 pub mod im2col;
 pub mod par;
+pub mod precision;
 pub mod real;
 pub mod scalar;
 pub mod vector;
 
 pub use dispatch::{isa, Isa};
 pub use gemm::{MatMut, MatRef};
+pub use precision::{matmul_precision, set_matmul_precision, MatmulPrecision};
 pub use real::Real;

@@ -80,6 +80,8 @@ struct Row {
     faer_best_gflops: f64,
     /// Largest |ours - faer| over C, and the tolerance it passed.
     max_abs_diff: f64,
+    /// Ours: `f32`, or `bf16` (AMX tiles) under `--matmul-precision bf16`; faer is f32.
+    matmul_precision: &'static str,
 }
 
 fn fill(len: usize, seed: u64) -> Vec<f32> {
@@ -178,7 +180,15 @@ fn measure(
         .zip(&c_faer)
         .map(|(x, y)| (x - y).abs() as f64)
         .fold(0.0, f64::max);
-    let tol = 4e-6 * k as f64;
+    // With bf16 products each input carries a relative rounding of up to 2^-9, so the
+    // K-term sums (terms of size about 1/3) drift by about sqrt(K) * 2^-9 / 3; the bound
+    // is five times that, still far below what a misplaced element would cost.
+    let bf16 = humain_kernels::precision::bf16_matmul_active();
+    let tol = if bf16 {
+        8e-3 * (k as f64).sqrt()
+    } else {
+        4e-6 * k as f64
+    };
     // And both against an f64 dot product at a few spread-out entries, so that agreeing
     // with faer cannot hide a shared mistake (e.g. an untouched output buffer).
     let probe_ok = (0..16).all(|t| {
@@ -194,6 +204,7 @@ fn measure(
         ));
     }
     let finite = c_ours.iter().all(|x| x.is_finite());
+    // faer is plain f32: against bf16 products the difference is the rounding itself.
     if !finite || max_abs_diff > tol {
         return Err(format!(
             "gemm {m}x{n}x{k} on {threads} threads: ours and faer differ by {max_abs_diff} (tol {tol})"
@@ -230,6 +241,7 @@ fn measure(
         ours_best_gflops: ob,
         faer_best_gflops: fb,
         max_abs_diff,
+        matmul_precision: if bf16 { "bf16" } else { "f32" },
     })
 }
 

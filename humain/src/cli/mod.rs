@@ -23,6 +23,23 @@ pub mod bench_model;
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+    /// Precision of f32 matrix products and convolutions: `f32` (exact, the default) or
+    /// `bf16` (inputs rounded to bfloat16, sums in f32, on CPUs with AMX tiles; like
+    /// PyTorch's `set_float32_matmul_precision("medium")`). Also `HUMAIN_MATMUL_PRECISION`.
+    #[arg(long, global = true, value_name = "f32|bf16")]
+    pub matmul_precision: Option<String>,
+}
+
+/// Applies `--matmul-precision`: bf16 on a CPU without AMX is an error, not a silent f32.
+fn apply_precision(p: Option<&str>) -> Result<(), String> {
+    use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
+    let Some(p) = p else { return Ok(()) };
+    let p = MatmulPrecision::parse(p).map_err(|e| format!("--matmul-precision: {e}"))?;
+    if p == MatmulPrecision::Bf16 && !bf16_matmul_supported() {
+        return Err("--matmul-precision bf16 needs a CPU with AMX-BF16 tiles (and a Linux kernel that grants them); this one has none. Use f32.".into());
+    }
+    set_matmul_precision(p);
+    Ok(())
 }
 
 #[derive(Subcommand, Debug)]
@@ -63,6 +80,7 @@ pub enum BenchCommand {
 
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
 pub fn run(cli: Cli) -> Result<(), String> {
+    apply_precision(cli.matmul_precision.as_deref())?;
     match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Train(t) => train::run(t),

@@ -88,7 +88,7 @@ impl Src {
             ..self
         }
     }
-    unsafe fn at(self, i: usize, j: usize) -> Src {
+    pub(crate) unsafe fn at(self, i: usize, j: usize) -> Src {
         Src {
             ptr: self.ptr.add(i * self.rs + j * self.cs),
             ..self
@@ -103,7 +103,7 @@ impl Dst {
             ..self
         }
     }
-    unsafe fn at(self, i: usize, j: usize) -> Dst {
+    pub(crate) unsafe fn at(self, i: usize, j: usize) -> Dst {
         Dst {
             ptr: self.ptr.add(i * self.rs + j * self.cs),
             ..self

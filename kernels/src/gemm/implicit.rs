@@ -162,6 +162,13 @@ pub fn gemm_f32_koffs(
         rs: b.rs,
         cs: b.cs,
     };
+    #[cfg(target_arch = "x86_64")]
+    if isa.min(dispatch::detected()) == Isa::Avx512 && super::amx_applies(m, n, k) {
+        // SAFETY: as below; `amx_applies` checked the tiles are usable.
+        return unsafe {
+            super::amx::gemm_seq_koffs(m, n, k, alpha, a.as_ptr(), offs.as_ptr(), bs, beta, cd)
+        };
+    }
     let kern = kernel(isa.min(dispatch::detected()));
     // SAFETY: every offset's run of m lies inside `a`, B and C were checked against their
     // slices, and C (a unique borrow) overlaps neither.

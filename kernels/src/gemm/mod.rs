@@ -24,6 +24,8 @@
 //!
 //! Speed against faer: `cargo run --release -p humain -- bench gemm --json`.
 
+#[cfg(target_arch = "x86_64")]
+pub mod amx;
 pub mod batched;
 pub mod blocking;
 mod driver;
@@ -355,6 +357,10 @@ pub(crate) unsafe fn gemm_raw(
     if isa.min(dispatch::detected()) == Isa::Avx512 && skinny::applies(m, n, k, a, b) {
         return skinny_rows(t, m, n, k, alpha, a, b, beta, c);
     }
+    #[cfg(target_arch = "x86_64")]
+    if isa.min(dispatch::detected()) == Isa::Avx512 && amx_applies(m, n, k) {
+        return amx::gemm(t, m, n, k, alpha, a, b, beta, c);
+    }
     let kern = kernel(isa);
     #[cfg(feature = "threads")]
     if t > 1 {
@@ -362,6 +368,15 @@ pub(crate) unsafe fn gemm_raw(
     }
     let _ = t;
     driver::gemm_seq(kern, m, n, k, alpha, a, b, beta, c)
+}
+
+/// Whether a product goes to the bf16 tile unit: only when bf16 matmuls are allowed
+/// (`precision::matmul_precision`) and the machine has AMX, and only products of at least
+/// one 16 x 16 x 16 product (half a tile step), below which packing costs more than the
+/// tiles save.
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn amx_applies(m: usize, n: usize, k: usize) -> bool {
+    m >= 16 && n >= 16 && k >= 16 && crate::precision::bf16_matmul_active()
 }
 
 /// C = beta C for a product without a product term (K == 0 or alpha == 0); beta == 0

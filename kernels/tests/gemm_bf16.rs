@@ -1,0 +1,204 @@
+//! The bf16 tile GEMM (`gemm/amx.rs`), through the public f32 entry points with bf16
+//! matmuls allowed. Its own test binary: the precision is process-wide.
+//!
+//! The reference is the exact (f64) product of the bf16-rounded inputs; the tiles sum in
+//! f32, so the tolerance is a few f32 roundings per term, far below what a misplaced
+//! element or a lost K step would cost.
+
+use humain_kernels::gemm::{gemm_f32_threads, MatMut, MatRef};
+use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
+use humain_kernels::Isa;
+
+fn bf16(x: f32) -> f64 {
+    humain_kernels::gemm::amx::from_bf16(humain_kernels::gemm::amx::to_bf16(x)) as f64
+}
+
+/// Deterministic values in [-1, 1] with every mantissa bit used (so rounding happens).
+fn values(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) as f32
+        })
+        .collect()
+}
+
+/// One product C (m x n) = alpha A B + beta C with A stored transposed or not and C
+/// row- or column-major, on `threads`; checks against the bf16 reference and returns
+/// whether any element differs from the plain f32 result (the tiles were used).
+#[allow(clippy::too_many_arguments)]
+fn check(
+    m: usize,
+    n: usize,
+    k: usize,
+    a_t: bool,
+    c_col: bool,
+    alpha: f32,
+    beta: f32,
+    threads: usize,
+) -> bool {
+    let a = values(m * k, (m * 31 + k) as u64);
+    let b = values(k * n, (n * 17 + k) as u64);
+    let c0 = values(m * n, 5);
+    let (ars, acs) = if a_t { (1, m) } else { (k, 1) };
+    let (crs, ccs) = if c_col { (1, m) } else { (n, 1) };
+    let mut c = c0.clone();
+    set_matmul_precision(MatmulPrecision::Bf16);
+    gemm_f32_threads(
+        Isa::Avx512,
+        threads,
+        alpha,
+        MatRef::new(&a, m, k, ars, acs),
+        MatRef::row_major(&b, k, n),
+        beta,
+        MatMut::new(&mut c, m, n, crs, ccs),
+    );
+    // The plain f32 result, from the scalar path (never the tiles).
+    let mut exact = c0.clone();
+    gemm_f32_threads(
+        Isa::Scalar,
+        1,
+        alpha,
+        MatRef::new(&a, m, k, ars, acs),
+        MatRef::row_major(&b, k, n),
+        beta,
+        MatMut::new(&mut exact, m, n, crs, ccs),
+    );
+    let mut rounded = false;
+    for i in 0..m {
+        for j in 0..n {
+            let (mut sum, mut mag) = (0.0f64, 0.0f64);
+            for p in 0..k {
+                let t = bf16(a[i * ars + p * acs]) * bf16(b[p * n + j]);
+                sum += t;
+                mag += t.abs();
+            }
+            let ci = i * crs + j * ccs;
+            let prior = if beta == 0.0 {
+                0.0
+            } else {
+                beta as f64 * c0[ci] as f64
+            };
+            let want = alpha as f64 * sum + prior;
+            let tol = 1e-6 * (k as f64).sqrt().max(4.0) * (alpha.abs() as f64 * mag + prior.abs())
+                + 1e-30;
+            let got = c[ci] as f64;
+            assert!(
+                (got - want).abs() <= tol,
+                "{m}x{n}x{k} a_t {a_t} c_col {c_col} alpha {alpha} beta {beta} threads {threads}: C[{i}][{j}] = {got}, want {want} (tol {tol})"
+            );
+            rounded |= (got - exact[ci] as f64).abs() > 1e-7 * (alpha.abs() as f64 * mag);
+        }
+    }
+    rounded
+}
+
+#[test]
+fn tiles_match_the_bf16_reference_on_every_edge() {
+    if !bf16_matmul_supported() {
+        eprintln!("no AMX on this machine: the bf16 path is not reachable, nothing to test");
+        return;
+    }
+    // K below one tile step (16, 27: a ResNet's 1x1 shortcut and 3-channel stem), tails of
+    // the 16-row tiles, the 32 x 32 blocks and the 32-wide K steps; K across the
+    // 512 chunk (partial sums added into C), C rows across the 512 chunk, C columns across
+    // the 128 chunk.
+    let shapes = [
+        (16, 16, 16),
+        (20, 18, 27),
+        (16, 16, 32),
+        (17, 33, 47),
+        (31, 16, 64),
+        (32, 32, 33),
+        (48, 130, 100),
+        (100, 20, 513),
+        (530, 40, 70),
+        (64, 300, 1100),
+    ];
+    let mut any_rounded = false;
+    for &(m, n, k) in &shapes {
+        for (a_t, c_col) in [(false, false), (true, true), (false, true), (true, false)] {
+            for (alpha, beta) in [(1.0, 0.0), (0.5, 1.0), (-2.0, 0.25)] {
+                for threads in [1, 2] {
+                    any_rounded |= check(m, n, k, a_t, c_col, alpha, beta, threads);
+                }
+            }
+        }
+    }
+    assert!(
+        any_rounded,
+        "no result differed from plain f32: the tile path was not taken"
+    );
+}
+
+#[test]
+fn beta_zero_does_not_read_c() {
+    if !bf16_matmul_supported() {
+        return;
+    }
+    let (m, n, k) = (40, 36, 64);
+    let a = values(m * k, 1);
+    let b = values(k * n, 2);
+    let mut c = vec![f32::NAN; m * n];
+    set_matmul_precision(MatmulPrecision::Bf16);
+    gemm_f32_threads(
+        Isa::Avx512,
+        1,
+        1.0,
+        MatRef::row_major(&a, m, k),
+        MatRef::row_major(&b, k, n),
+        0.0,
+        MatMut::row_major(&mut c, m, n),
+    );
+    assert!(c.iter().all(|x| x.is_finite()));
+}
+
+/// The implicit-im2col GEMM (A's column p the run `a[offs[p]..][..m]`, overlapping runs as
+/// a convolution's taps are) on the tiles, against the bf16 reference.
+#[test]
+fn offset_runs_match_the_bf16_reference() {
+    if !bf16_matmul_supported() {
+        return;
+    }
+    set_matmul_precision(MatmulPrecision::Bf16);
+    for &(m, n, k) in &[(16, 16, 32), (40, 24, 45), (130, 33, 75), (600, 20, 9 * 16)] {
+        let a = values(m + 3 * k + 5, (m + n) as u64);
+        let offs: Vec<usize> = (0..k).map(|p| (p * 3 + p % 5) % (3 * k + 5)).collect();
+        let b = values(k * n, 9);
+        let c0 = values(m * n, 4);
+        for beta in [0.0f32, 1.0] {
+            let mut c = c0.clone();
+            // C column-major (unit stride along M), as the convolution writes it.
+            humain_kernels::gemm::gemm_f32_koffs(
+                Isa::Avx512,
+                1.5,
+                &a,
+                &offs,
+                MatRef::row_major(&b, k, n),
+                beta,
+                MatMut::new(&mut c, m, n, 1, m),
+            );
+            for i in 0..m {
+                for j in 0..n {
+                    let (mut sum, mut mag) = (0.0f64, 0.0f64);
+                    for p in 0..k {
+                        let t = bf16(a[offs[p] + i]) * bf16(b[p * n + j]);
+                        sum += t;
+                        mag += t.abs();
+                    }
+                    let prior = beta as f64 * c0[i + j * m] as f64;
+                    let want = 1.5 * sum + prior;
+                    let tol = 1e-6 * (k as f64).sqrt().max(4.0) * (1.5 * mag + prior.abs());
+                    let got = c[i + j * m] as f64;
+                    assert!(
+                        (got - want).abs() <= tol,
+                        "{m}x{n}x{k} beta {beta}: C[{i}][{j}] = {got}, want {want}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,100 @@
+//! Tensor ops under bf16 matmuls (`humain_kernels::precision`): the same results as f32 to
+//! bf16's precision, through every GEMM-backed op (matmul, convolution forward on both
+//! paths, convolution backward), and f64 never rounded. Its own test binary: the precision
+//! is process-wide, so one test switches it back and forth.
+
+use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
+use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};
+use humain_tensor::{Conv2dParams, DType, Rng, Tensor};
+
+fn rand(shape: &[usize], seed: u64, dt: DType) -> Tensor {
+    Rng::new(seed).uniform_tensor(shape, -1.0, 1.0, dt)
+}
+
+/// Runs `f` in f32 and in bf16; returns (largest |difference| / largest |f32 value|,
+/// whether anything differed at all).
+fn compare(f: impl Fn() -> Tensor) -> (f64, bool) {
+    set_matmul_precision(MatmulPrecision::F32);
+    let exact = f().to_vec_f64();
+    set_matmul_precision(MatmulPrecision::Bf16);
+    let rounded = f().to_vec_f64();
+    set_matmul_precision(MatmulPrecision::F32);
+    let scale = exact.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-30);
+    let diff = exact
+        .iter()
+        .zip(&rounded)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    (diff / scale, exact != rounded)
+}
+
+#[test]
+fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
+    if !bf16_matmul_supported() {
+        eprintln!("no AMX on this machine: bf16 matmuls fall back to f32, nothing to compare");
+        return;
+    }
+    let dt = DType::F32;
+    // (name, the op); every one has K >= 16 so that the tiles take it.
+    let x = rand(&[2, 16, 13, 11], 1, dt);
+    let w3 = rand(&[24, 16, 3, 3], 2, dt);
+    let w1 = rand(&[24, 16, 1, 1], 3, dt);
+    let a = rand(&[3, 40, 64], 4, dt);
+    let b = rand(&[64, 50], 5, dt);
+    let same = Conv2dParams {
+        padding: (1, 1),
+        ..Conv2dParams::default()
+    };
+    let down = Conv2dParams {
+        stride: (2, 2),
+        padding: (1, 1),
+        ..Conv2dParams::default()
+    };
+    let y = x.conv2d(&w3, &same).unwrap();
+    let dy = rand(y.shape(), 6, dt);
+    let one = rand(&[1, 16, 13, 11], 7, dt);
+    let cases: Vec<(&str, Box<dyn Fn() -> Tensor>)> = vec![
+        ("matmul", Box::new(|| a.matmul(&b).unwrap())),
+        (
+            "conv 3x3 (offset GEMM, one image per thread)",
+            Box::new(|| one.conv2d(&w3, &same).unwrap()),
+        ),
+        (
+            "conv 3x3 batch 2",
+            Box::new(|| x.conv2d(&w3, &same).unwrap()),
+        ),
+        (
+            "conv 3x3 stride 2",
+            Box::new(|| x.conv2d(&w3, &down).unwrap()),
+        ),
+        (
+            "conv 1x1",
+            Box::new(|| x.conv2d(&w1, &Conv2dParams::default()).unwrap()),
+        ),
+        (
+            "conv input grad",
+            Box::new(|| conv2d_input_grad(&dy, &w3, x.shape(), &same).unwrap()),
+        ),
+        (
+            "conv weight grad",
+            Box::new(|| conv2d_weight_grad(&dy, &x, w3.shape(), &same).unwrap()),
+        ),
+    ];
+    for (name, op) in &cases {
+        let (rel, differed) = compare(op);
+        // bf16 keeps 8 mantissa bits: each product is off by up to 2^-8 relative, and
+        // sums of mixed signs stay within a few times that of the largest output.
+        assert!(
+            rel < 2e-2,
+            "{name}: bf16 differs from f32 by {rel:e} of the largest output"
+        );
+        assert!(
+            differed,
+            "{name}: bf16 gave exactly the f32 result: the tiles were not used"
+        );
+    }
+    // f64 (what gradient checks use) is never rounded.
+    let a64 = rand(&[40, 64], 8, DType::F64);
+    let b64 = rand(&[64, 50], 9, DType::F64);
+    let (rel, differed) = compare(|| a64.matmul(&b64).unwrap());
+    assert!(!differed && rel == 0.0, "f64 matmul changed under bf16");
+}
