@@ -48,8 +48,9 @@ pub struct ModelBenchArgs {
     /// Configuration: `base` (the spec), `tiny`, or a JSON file.
     #[arg(long, default_value = "base")]
     pub config: String,
-    /// train-step only: time just `teacher` or `student` (for profiling one model).
-    #[arg(long, value_parser = ["teacher", "student"])]
+    /// Time just one case, for a profiler: `teacher` or `student` (train-step and infer),
+    /// or `stream` (infer).
+    #[arg(long, value_parser = ["teacher", "student", "stream"])]
     pub only: Option<String>,
 }
 
@@ -157,6 +158,11 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
     if b == 0 || runs == 0 {
         return Err("--batch and --runs must be positive".into());
     }
+    if a.only.as_deref() == Some("stream") {
+        return Err(
+            "--only stream is a case of `bench infer`; train-step has teacher and student".into(),
+        );
+    }
     let mut rng = Rng::new(7);
     let x = teacher_input(&c, b, &mut rng);
     let target = Var::constant(rng.normal_tensor(&[b, c.t_pred, 2], 0.0, 1.0, DType::F32));
@@ -251,6 +257,11 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
     if b == 0 || runs == 0 {
         return Err("--batch and --runs must be positive".into());
     }
+    // (warm-up, runs) of a case: none for the ones `--only` leaves out.
+    let plan = |case: &str| match a.only.as_deref() {
+        Some(o) if o != case => (0, 0),
+        _ => (a.warmup, runs),
+    };
     let mut rng = Rng::new(7);
     let x = teacher_input(&c, b, &mut rng);
     let (t, hw) = (c.t_obs, c.image_size);
@@ -262,14 +273,16 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
     let (student_ms, teacher_ms, stream_ms) = pool(threads)?.install(|| {
         let student = Student::new(&c, &mut Init::f32(2)).map_err(err)?;
         student.eval();
-        let student_ms = time_ms(a.warmup, runs, || {
+        let (w, r) = plan("student");
+        let student_ms = time_ms(w, r, || {
             no_grad(|| student.forward(&images, &x.goal)).map_err(err)?;
             Ok(())
         })?;
 
         let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
         teacher.eval();
-        let teacher_ms = time_ms(a.warmup, runs, || {
+        let (w, r) = plan("teacher");
+        let teacher_ms = time_ms(w, r, || {
             no_grad(|| teacher.forward(&x)).map_err(err)?;
             Ok(())
         })?;
@@ -280,7 +293,8 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
             planner.push_frame(f)?;
         }
         let mut next = frames[t..].iter();
-        let stream_ms = time_ms(a.warmup, runs, || {
+        let (w, r) = plan("stream");
+        let stream_ms = time_ms(w, r, || {
             planner.push_frame(next.next().expect("one frame per run"))?;
             planner.plan([3.0, -1.0]).map(|_| ())
         })?;

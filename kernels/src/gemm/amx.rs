@@ -382,7 +382,7 @@ mod vec {
     }
 }
 
-/// Scratch for one 32 x 32 block of T (row stride 32 f32).
+/// Scratch for one block of T: 32 x 32 (row stride 32 f32) or 16 x 64 (row stride 64).
 #[repr(C, align(64))]
 struct Block([f32; 32 * 32]);
 
@@ -438,6 +438,113 @@ unsafe fn block_2x2(
         st = in(reg) 128usize,
         options(nostack)
     );
+}
+
+/// T[16 x 64] = one X tile row (from `x`) times four Y tile columns (`y`, `y + steps`,
+/// `y + 2 steps`, `y + 3 steps` tiles), stored into `out` with row stride 64: for a C with
+/// at most 16 columns left (a convolution with 16 output channels), where a 2 x 2 block
+/// would spend half its products on a zero tile. Four accumulators, the X tile and three
+/// Y tiles fill the eight tile registers; the fourth Y tile reuses the first's register.
+///
+/// # Safety
+/// As [`block_2x2`], with four Y tile columns of `steps` tiles each.
+unsafe fn block_1x4(x: *const u16, y: *const u16, steps: usize, out: &mut Block) {
+    asm!(
+        "tilezero tmm0",
+        "tilezero tmm1",
+        "tilezero tmm2",
+        "tilezero tmm3"
+    );
+    let col = steps * TILE_ELEMS;
+    for s in 0..steps {
+        let o = s * TILE_ELEMS;
+        asm!(
+            "tileloadd tmm4, [{x} + {st}*1]",
+            "tileloadd tmm5, [{y0} + {st}*1]",
+            "tileloadd tmm6, [{y1} + {st}*1]",
+            "tileloadd tmm7, [{y2} + {st}*1]",
+            "tdpbf16ps tmm0, tmm4, tmm5",
+            "tdpbf16ps tmm1, tmm4, tmm6",
+            "tdpbf16ps tmm2, tmm4, tmm7",
+            "tileloadd tmm5, [{y3} + {st}*1]",
+            "tdpbf16ps tmm3, tmm4, tmm5",
+            x = in(reg) x.add(o),
+            y0 = in(reg) y.add(o),
+            y1 = in(reg) y.add(o + col),
+            y2 = in(reg) y.add(o + 2 * col),
+            y3 = in(reg) y.add(o + 3 * col),
+            st = in(reg) 64usize,
+            options(nostack, readonly)
+        );
+    }
+    let p = out.0.as_mut_ptr();
+    asm!(
+        "tilestored [{p} + {st}*1], tmm0",
+        "tilestored [{p1} + {st}*1], tmm1",
+        "tilestored [{p2} + {st}*1], tmm2",
+        "tilestored [{p3} + {st}*1], tmm3",
+        p = in(reg) p,
+        p1 = in(reg) p.add(16),
+        p2 = in(reg) p.add(32),
+        p3 = in(reg) p.add(48),
+        st = in(reg) 256usize,
+        options(nostack)
+    );
+}
+
+/// C[q][p] = alpha T[p][q] + beta C[q][p] for p < pm, q < qm, with T[p][q] at
+/// `t[p * ld + q]` and C's element (q, p) at `corner[q * rs + p * cs]`; beta == 0 writes
+/// without reading. With rs == 1 (the usual case after `gemm_raw`'s transposition) each p
+/// is a few 16-float vectors.
+///
+/// # Safety
+/// `t` readable and those elements of C writable; AVX-512F available.
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn write_block(
+    t: *const f32,
+    ld: usize,
+    pm: usize,
+    qm: usize,
+    alpha: f32,
+    beta: f32,
+    corner: *mut f32,
+    rs: usize,
+    cs: usize,
+) {
+    use std::arch::x86_64::*;
+    if rs == 1 {
+        let (va, vb) = (_mm512_set1_ps(alpha), _mm512_set1_ps(beta));
+        for p in 0..pm {
+            let (src, dst) = (t.add(p * ld), corner.add(p * cs));
+            for h in 0..qm.div_ceil(16) {
+                let n = qm.saturating_sub(16 * h).min(16);
+                if n == 0 {
+                    break;
+                }
+                let mask = if n == 16 {
+                    0xFFFF
+                } else {
+                    ((1u32 << n) - 1) as u16
+                };
+                let v = _mm512_mul_ps(va, _mm512_loadu_ps(src.add(16 * h)));
+                let out = if beta == 0.0 {
+                    v
+                } else {
+                    _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(mask, dst.add(16 * h)), v)
+                };
+                _mm512_mask_storeu_ps(dst.add(16 * h), mask, out);
+            }
+        }
+        return;
+    }
+    for p in 0..pm {
+        for q in 0..qm {
+            let d = corner.add(q * rs + p * cs);
+            let v = alpha * *t.add(p * ld + q);
+            *d = if beta == 0.0 { v } else { v + beta * *d };
+        }
+    }
 }
 
 thread_local! {
@@ -508,7 +615,7 @@ unsafe fn gemm_seq_a(
         let mut block = Block([0.0; 32 * 32]);
         for q0 in (0..m).step_by(QC) {
             let qn = QC.min(m - q0);
-            let qt = qn.div_ceil(32) * 2; // Y tiles, even
+            let qt = qn.div_ceil(64) * 4; // Y tiles, a multiple of four (see block_1x4)
             for k0 in (0..k).step_by(KC) {
                 let kn = KC.min(k - k0);
                 let steps = kn.div_ceil(TK);
@@ -527,24 +634,46 @@ unsafe fn gemm_seq_a(
                     for pb in (0..pn).step_by(32) {
                         let x0 = xb.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
                         let x1 = x0.add(steps * TILE_ELEMS);
+                        let pm = 32.min(pn - pb);
+                        if pm <= TILE {
+                            // One X tile left: blocks of 16 x 64.
+                            for qb in (0..qn).step_by(64) {
+                                let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
+                                block_1x4(x0, y0, steps, &mut block);
+                                let qm = 64.min(qn - qb);
+                                let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
+                                write_block(
+                                    block.0.as_ptr(),
+                                    64,
+                                    pm,
+                                    qm,
+                                    alpha,
+                                    beta_here,
+                                    corner,
+                                    c.rs,
+                                    c.cs,
+                                );
+                            }
+                            continue;
+                        }
                         for qb in (0..qn).step_by(32) {
                             let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
                             let y1 = y0.add(steps * TILE_ELEMS);
                             block_2x2(x0, x1, y0, y1, steps, &mut block);
                             // T[p][q] is C[q0 + qb + q][p0 + pb + p].
-                            let (pm, qm) = (32.min(pn - pb), 32.min(qn - qb));
-                            for p in 0..pm {
-                                let col = c.ptr.add((p0 + pb + p) * c.cs + (q0 + qb) * c.rs);
-                                let t = &block.0[p * 32..][..qm];
-                                for (q, &v) in t.iter().enumerate() {
-                                    let d = col.add(q * c.rs);
-                                    *d = if beta_here == 0.0 {
-                                        alpha * v
-                                    } else {
-                                        alpha * v + beta_here * *d
-                                    };
-                                }
-                            }
+                            let qm = 32.min(qn - qb);
+                            let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
+                            write_block(
+                                block.0.as_ptr(),
+                                32,
+                                pm,
+                                qm,
+                                alpha,
+                                beta_here,
+                                corner,
+                                c.rs,
+                                c.cs,
+                            );
                         }
                     }
                 }
