@@ -42,11 +42,12 @@ pub fn available() -> bool {
     *OK.get_or_init(|| {
         let leaf7 = std::arch::x86_64::__cpuid_count(7, 0);
         let (amx_bf16, amx_tile) = (leaf7.edx >> 22 & 1 == 1, leaf7.edx >> 24 & 1 == 1);
-        // The packers round with AVX512-BF16 and permute 16-bit lanes with AVX512-BW.
+        // The packers round with AVX512-BF16 and move 16-bit lanes with AVX512-BW and -VL.
         amx_bf16
             && amx_tile
             && std::arch::is_x86_feature_detected!("avx512bf16")
             && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512vl")
             && request_tile_permission()
     })
 }
@@ -193,12 +194,13 @@ unsafe fn pack_pairs(
 }
 
 /// [`pack_pairs`] for A(q, kk) = `base[offs[kk] + q]` (a convolution's taps, see
-/// `implicit.rs`): Y's element (kk, q) is the run of tap kk at column q.
+/// `implicit.rs`) over a source already rounded to bf16: Y's element (kk, q) is the run of
+/// tap kk at column q, and packing only pairs runs up.
 ///
 /// # Safety
 /// `offs` holds k offsets and `base[offs[kk] + q]` is readable for q < cols.
 unsafe fn pack_pairs_koffs(
-    base: *const f32,
+    base: *const u16,
     offs: *const usize,
     cols: usize,
     k: usize,
@@ -211,17 +213,18 @@ unsafe fn pack_pairs_koffs(
             let tile = out[(t * steps + s) * TILE_ELEMS..][..TILE_ELEMS].as_mut_ptr();
             let kn = TK.min(k - s * TK);
             let taps = offs.add(s * TK);
-            vec::pairs_along_q(|kk| base.add(*taps.add(kk) + t * TILE), qn, kn, tile);
+            vec::pairs_along_q16(|kk| base.add(*taps.add(kk) + t * TILE), qn, kn, tile);
         }
     }
 }
 
-/// How the tile GEMM reads A: by strides, or one run per K index (an implicit im2col).
+/// How the tile GEMM reads A: by strides, or one run per K index (an implicit im2col) of
+/// a source rounded to bf16 beforehand.
 #[derive(Clone, Copy)]
 pub(crate) enum AOperand {
     Strided(Src),
     KOffsets {
-        base: *const f32,
+        base: *const u16,
         offs: *const usize,
     },
 }
@@ -359,6 +362,60 @@ mod vec {
                 _mm512_setzero_ps()
             };
             _mm512_storeu_si512(tile.add(r * TK) as *mut _, interleave(cvt2(a, b)));
+        }
+    }
+
+    /// dst[i] = bf16(src[i]) for i < n.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn round_all(src: *const f32, n: usize, dst: *mut u16) {
+        let mut i = 0;
+        while i + 32 <= n {
+            let v = cvt2(
+                _mm512_loadu_ps(src.add(i)),
+                _mm512_loadu_ps(src.add(i + 16)),
+            );
+            _mm512_storeu_si512(dst.add(i) as *mut _, v);
+            i += 32;
+        }
+        if i < n {
+            let r = n - i;
+            let v = cvt2(
+                load(src.add(i), r),
+                load(src.wrapping_add(i + 16), r.saturating_sub(16)),
+            );
+            let mask = if r >= 32 { u32::MAX } else { (1u32 << r) - 1 };
+            _mm512_mask_storeu_epi16(dst.add(i) as *mut _, mask, v);
+        }
+    }
+
+    /// [`pairs_along_q`] over runs already in bf16: row r pairs the runs of K indices 2r
+    /// and 2r + 1, 16 columns each, from `run(kk)`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    pub unsafe fn pairs_along_q16(
+        run: impl Fn(usize) -> *const u16,
+        qn: usize,
+        kn: usize,
+        tile: *mut u16,
+    ) {
+        let mask = if qn >= 16 {
+            0xFFFF
+        } else {
+            ((1u32 << qn) - 1) as u16
+        };
+        for r in 0..TILE {
+            let (k0, k1) = (2 * r, 2 * r + 1);
+            let a = if k0 < kn {
+                _mm256_maskz_loadu_epi16(mask, run(k0) as *const _)
+            } else {
+                _mm256_setzero_si256()
+            };
+            let b = if k1 < kn {
+                _mm256_maskz_loadu_epi16(mask, run(k1) as *const _)
+            } else {
+                _mm256_setzero_si256()
+            };
+            let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
+            _mm512_storeu_si512(tile.add(r * TK) as *mut _, interleave(both));
         }
     }
 
@@ -548,6 +605,8 @@ unsafe fn write_block(
 }
 
 thread_local! {
+    /// The bf16 copy of an offset-run GEMM's source.
+    static SOURCE16: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
     static PACKS: std::cell::RefCell<(Vec<u16>, Vec<u16>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
@@ -586,16 +645,22 @@ pub unsafe fn gemm_seq_koffs(
     beta: f32,
     c: Dst,
 ) {
-    gemm_seq_a(
-        m,
-        n,
-        k,
-        alpha,
-        AOperand::KOffsets { base: a_base, offs },
-        b,
-        beta,
-        c,
-    )
+    // A 3 x 3 convolution reads each input value through nine taps: round the source
+    // (everything the runs reach) to bf16 once, not once per tap.
+    let extent = std::slice::from_raw_parts(offs, k)
+        .iter()
+        .max()
+        .map_or(0, |&o| o + m);
+    SOURCE16.with(|src| {
+        let mut src = src.borrow_mut();
+        src.resize(extent, 0);
+        vec::round_all(a_base, extent, src.as_mut_ptr());
+        let a = AOperand::KOffsets {
+            base: src.as_ptr(),
+            offs,
+        };
+        gemm_seq_a(m, n, k, alpha, a, b, beta, c)
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
