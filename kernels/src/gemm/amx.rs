@@ -316,27 +316,63 @@ mod vec {
     }
 
     /// Row tiles with the rows contiguous (K strided by ks): the values of K indices 2j and
-    /// 2j + 1 across the 16 rows make 16 pairs, scattered down u32 column j of the tile.
+    /// 2j + 1 across the 16 rows make 16 pairs, u32 column j of the tile; the 16 columns
+    /// are transposed in registers into the tile's rows.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn pairs_across(p: *const f32, ks: usize, rn: usize, kn: usize, tile: *mut u16) {
-        let down = _mm512_mullo_epi32(
-            _mm512_set1_epi32(TK as i32 / 2),
-            _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-        );
-        for j in 0..TK / 2 {
+        let mut cols = [_mm512_setzero_si512(); 16];
+        for (j, col) in cols.iter_mut().enumerate() {
             let (k0, k1) = (2 * j, 2 * j + 1);
-            let a = if k0 < kn {
-                load(p.add(k0 * ks), rn)
-            } else {
-                _mm512_setzero_ps()
-            };
+            if k0 >= kn {
+                break;
+            }
+            let a = load(p.add(k0 * ks), rn);
             let b = if k1 < kn {
                 load(p.add(k1 * ks), rn)
             } else {
                 _mm512_setzero_ps()
             };
-            let pairs = interleave(cvt2(a, b));
-            _mm512_i32scatter_epi32::<4>(tile.add(2 * j) as *mut _, down, pairs);
+            *col = interleave(cvt2(a, b));
+        }
+        transpose16(&mut cols);
+        for (r, row) in cols.iter().enumerate() {
+            _mm512_storeu_si512(tile.add(r * TK) as *mut _, *row);
+        }
+    }
+
+    /// Transposes a 16 x 16 matrix of u32 held as 16 rows: in four rounds of shuffles
+    /// (pairs of lanes, quads, 128-bit blocks twice), each of 16 instructions.
+    #[inline(always)]
+    pub(super) unsafe fn transpose16(m: &mut [__m512i; 16]) {
+        let mut r = [_mm512_setzero_ps(); 16];
+        for (d, s) in r.iter_mut().zip(m.iter()) {
+            *d = _mm512_castsi512_ps(*s);
+        }
+        let mut t = [_mm512_setzero_ps(); 16];
+        for i in 0..8 {
+            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        for i in 0..4 {
+            let b = 4 * i;
+            r[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
+            r[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
+            r[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
+            r[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
+        }
+        for h in 0..2 {
+            let b = 8 * h;
+            for i in 0..4 {
+                t[b + i] = _mm512_shuffle_f32x4::<0x88>(r[b + i], r[b + 4 + i]);
+                t[b + 4 + i] = _mm512_shuffle_f32x4::<0xDD>(r[b + i], r[b + 4 + i]);
+            }
+        }
+        for i in 0..8 {
+            r[i] = _mm512_shuffle_f32x4::<0x88>(t[i], t[8 + i]);
+            r[8 + i] = _mm512_shuffle_f32x4::<0xDD>(t[i], t[8 + i]);
+        }
+        for (d, s) in m.iter_mut().zip(r.iter()) {
+            *d = _mm512_castps_si512(*s);
         }
     }
 
@@ -420,21 +456,17 @@ mod vec {
     }
 
     /// Pair tiles with K contiguous: column q's 32 K values are 16 pairs already in
-    /// order, scattered down u32 column q of the tile.
+    /// order, u32 column q of the tile; transposed in registers into the tile's rows.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn rows_as_pairs(p: *const f32, cs: usize, qn: usize, kn: usize, tile: *mut u16) {
-        let down = _mm512_mullo_epi32(
-            _mm512_set1_epi32(TK as i32 / 2),
-            _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-        );
-        for q in 0..TILE {
-            let v = if q < qn {
-                let c = p.add(q * cs);
-                cvt2(load(c, kn), load(c.wrapping_add(16), kn.saturating_sub(16)))
-            } else {
-                _mm512_setzero_si512()
-            };
-            _mm512_i32scatter_epi32::<4>(tile.add(2 * q) as *mut _, down, v);
+        let mut cols = [_mm512_setzero_si512(); 16];
+        for (q, col) in cols.iter_mut().enumerate().take(qn) {
+            let c = p.add(q * cs);
+            *col = cvt2(load(c, kn), load(c.wrapping_add(16), kn.saturating_sub(16)));
+        }
+        transpose16(&mut cols);
+        for (r, row) in cols.iter().enumerate() {
+            _mm512_storeu_si512(tile.add(r * TK) as *mut _, *row);
         }
     }
 }
@@ -897,6 +929,31 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn transpose16_transposes() {
+        if !available() {
+            return;
+        }
+        use std::arch::x86_64::*;
+        let mut m = [unsafe { _mm512_setzero_si512() }; 16];
+        let src: Vec<u32> = (0..256).collect();
+        for (i, row) in m.iter_mut().enumerate() {
+            *row = unsafe { _mm512_loadu_si512(src[i * 16..].as_ptr() as *const _) };
+        }
+        #[target_feature(enable = "avx512f")]
+        unsafe fn run(m: &mut [__m512i; 16]) {
+            vec::transpose16(m)
+        }
+        unsafe { run(&mut m) };
+        for (i, row) in m.iter().enumerate() {
+            let mut out = [0u32; 16];
+            unsafe { _mm512_storeu_si512(out.as_mut_ptr() as *mut _, *row) };
+            for (j, &v) in out.iter().enumerate() {
+                assert_eq!(v, (j * 16 + i) as u32, "({i}, {j})");
             }
         }
     }
