@@ -66,70 +66,127 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let isa = humain_kernels::isa();
     let (runs, _) = split(s.b);
     let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
-        // The padding stays zero: each image overwrites the same (interior) entries.
-        let mut phases = vec![0.0f32; sh * sw * phase];
-        let mut wide = vec![0.0f32; og * m];
-        for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
-            for gi in 0..s.g {
-                let planes = image_group(s, &xv, first + i, gi);
-                for (c, src) in planes.chunks_exact(g.h * g.w).enumerate() {
-                    for (r, row) in src.chunks_exact(g.w).enumerate() {
-                        let rp = r + g.pad.0;
-                        let (ri, rq) = (rp % sh, rp / sh);
-                        if !used(ri, 0) {
-                            continue;
-                        }
-                        if sw == 1 {
-                            let at = ri * phase + c * plane + rq * wq + g.pad.1;
-                            phases[at..at + g.w].copy_from_slice(row);
-                            continue;
-                        }
-                        let row_at = |rj: usize| (ri * sw + rj) * phase + c * plane + rq * wq;
-                        if sw == 2 && used(ri, 1) {
-                            // Input column j goes to phase (j + PW) % 2 at (j + PW) / 2: the
-                            // even columns to one phase row, the odd to the other.
-                            let p0 = g.pad.1 % 2;
-                            let (e_at, o_at) = (
-                                row_at(p0) + g.pad.1 / 2,
-                                row_at(1 - p0) + g.pad.1.div_ceil(2),
-                            );
-                            let (even, odd) =
-                                two_runs(&mut phases, e_at, g.w.div_ceil(2), o_at, g.w / 2);
-                            deinterleave2(row, even, odd);
-                            continue;
-                        }
-                        // Phase column rj takes input columns j0, j0 + SW, ... (padded
-                        // column j + PW is congruent to rj), side by side from (j0 + PW) / SW.
-                        for rj in 0..sw {
-                            let j0 = (rj + sw - g.pad.1 % sw) % sw;
-                            if j0 >= g.w || !used(ri, rj) {
+        SCRATCH.with(|scratch| {
+            let (phases, wide) = &mut *scratch.borrow_mut();
+            // The buffers are the thread's own, kept between calls (a batch-1 forward would
+            // otherwise zero-fill and page-fault them in for every convolution): each image
+            // overwrites the interior entries, and the padding is zeroed here.
+            phases.resize(sh * sw * phase, 0.0);
+            zero_padding(phases, s, hq, wq, plane, phase, &used);
+            // Written whole by the GEMM (beta = 0) before it is read.
+            wide.resize(og * m, 0.0);
+            for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
+                for gi in 0..s.g {
+                    let planes = image_group(s, &xv, first + i, gi);
+                    for (c, src) in planes.chunks_exact(g.h * g.w).enumerate() {
+                        for (r, row) in src.chunks_exact(g.w).enumerate() {
+                            let rp = r + g.pad.0;
+                            let (ri, rq) = (rp % sh, rp / sh);
+                            if !used(ri, 0) {
                                 continue;
                             }
-                            let at = row_at(rj) + (j0 + g.pad.1) / sw;
-                            let dst = &mut phases[at..at + (g.w - j0).div_ceil(sw)];
-                            for (d, &v) in dst.iter_mut().zip(row[j0..].iter().step_by(sw)) {
-                                *d = v;
+                            if sw == 1 {
+                                let at = ri * phase + c * plane + rq * wq + g.pad.1;
+                                phases[at..at + g.w].copy_from_slice(row);
+                                continue;
+                            }
+                            let row_at = |rj: usize| (ri * sw + rj) * phase + c * plane + rq * wq;
+                            if sw == 2 && used(ri, 1) {
+                                // Input column j goes to phase (j + PW) % 2 at (j + PW) / 2: the
+                                // even columns to one phase row, the odd to the other.
+                                let p0 = g.pad.1 % 2;
+                                let (e_at, o_at) = (
+                                    row_at(p0) + g.pad.1 / 2,
+                                    row_at(1 - p0) + g.pad.1.div_ceil(2),
+                                );
+                                let (even, odd) =
+                                    two_runs(phases, e_at, g.w.div_ceil(2), o_at, g.w / 2);
+                                deinterleave2(row, even, odd);
+                                continue;
+                            }
+                            // Phase column rj takes input columns j0, j0 + SW, ... (padded
+                            // column j + PW is congruent to rj), side by side from (j0 + PW) / SW.
+                            for rj in 0..sw {
+                                let j0 = (rj + sw - g.pad.1 % sw) % sw;
+                                if j0 >= g.w || !used(ri, rj) {
+                                    continue;
+                                }
+                                let at = row_at(rj) + (j0 + g.pad.1) / sw;
+                                let dst = &mut phases[at..at + (g.w - j0).div_ceil(sw)];
+                                for (d, &v) in dst.iter_mut().zip(row[j0..].iter().step_by(sw)) {
+                                    *d = v;
+                                }
                             }
                         }
                     }
-                }
-                // B(k, o) = W_g[o, k]: K-contiguous, read in place by the kernel.
-                let wg = MatRef::new(&wv[gi * og * kd..(gi + 1) * og * kd], kd, og, 1, kd);
-                // wide^T [M, OG]: unit stride along M, as the kernels want.
-                let wide_t = MatMut::new(&mut wide, m, og, 1, m);
-                gemm_f32_koffs(isa, 1.0, &phases, &offs, wg, 0.0, wide_t);
-                let yg = &mut yb[gi * og * ohw..(gi + 1) * og * ohw];
-                for (yo, wo) in yg.chunks_exact_mut(ohw).zip(wide.chunks_exact(m)) {
-                    for (yr, oh) in yo.chunks_exact_mut(s.ow).zip(0..s.oh) {
-                        for (o, &v) in yr.iter_mut().zip(&wo[oh * wq..oh * wq + s.ow]) {
-                            o.write(v);
+                    // B(k, o) = W_g[o, k]: K-contiguous, read in place by the kernel.
+                    let wg = MatRef::new(&wv[gi * og * kd..(gi + 1) * og * kd], kd, og, 1, kd);
+                    // wide^T [M, OG]: unit stride along M, as the kernels want.
+                    let wide_t = MatMut::new(&mut wide[..og * m], m, og, 1, m);
+                    gemm_f32_koffs(isa, 1.0, phases, &offs, wg, 0.0, wide_t);
+                    let yg = &mut yb[gi * og * ohw..(gi + 1) * og * ohw];
+                    for (yo, wo) in yg.chunks_exact_mut(ohw).zip(wide.chunks_exact(m)) {
+                        for (yr, oh) in yo.chunks_exact_mut(s.ow).zip(0..s.oh) {
+                            for (o, &v) in yr.iter_mut().zip(&wo[oh * wq..oh * wq + s.ow]) {
+                                o.write(v);
+                            }
                         }
                     }
                 }
             }
-        }
+        })
     });
     Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow])
+}
+
+thread_local! {
+    /// The padded phases of an image and the wide output, reused across calls.
+    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// Zeroes every entry of the used phase planes that no input value lands on: whole rows
+/// of padding, and the padded columns of the other rows. Phase (ri, rj)'s entry (rq, cq)
+/// holds padded pixel (rq SH + ri, cq SW + rj), an input value when that lies in
+/// [PH, PH + H) x [PW, PW + W).
+#[allow(clippy::too_many_arguments)]
+fn zero_padding(
+    phases: &mut [f32],
+    s: &ConvShape,
+    hq: usize,
+    wq: usize,
+    plane: usize,
+    phase: usize,
+    used: &impl Fn(usize, usize) -> bool,
+) {
+    let g = &s.geom;
+    let (sh, sw) = g.stride;
+    let inside = |p: usize, pad: usize, len: usize| p >= pad && p < pad + len;
+    for ri in 0..sh {
+        for rj in 0..sw {
+            if !used(ri, rj) {
+                continue;
+            }
+            // The phase's columns holding input: cq with cq SW + rj in [PW, PW + W).
+            let c0 = (0..wq)
+                .find(|&cq| inside(cq * sw + rj, g.pad.1, g.w))
+                .unwrap_or(wq);
+            let c1 = (c0..wq)
+                .find(|&cq| !inside(cq * sw + rj, g.pad.1, g.w))
+                .unwrap_or(wq);
+            for c in 0..s.cg() {
+                let base = (ri * sw + rj) * phase + c * plane;
+                for rq in 0..hq {
+                    let row = &mut phases[base + rq * wq..base + (rq + 1) * wq];
+                    if inside(rq * sh + ri, g.pad.0, g.h) {
+                        row[..c0].fill(0.0);
+                        row[c1..].fill(0.0);
+                    } else {
+                        row.fill(0.0);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Two disjoint runs of `v`: [a, a + na) and [b, b + nb).
@@ -202,6 +259,46 @@ mod tests {
                     (a - e).abs() <= tol * (1.0 + e.abs()),
                     "{:?}: {a} vs {e}",
                     (b, c, o, g, h, w, kh, kw, ph, pw)
+                );
+            }
+        }
+    }
+
+    /// The thread's scratch outlives a call: a call whose image is all NaN, then calls of
+    /// other geometries whose padding falls where that image's values were, must still see
+    /// zeros there (any stale NaN would reach a real output).
+    #[test]
+    fn reused_scratch_leaves_no_stale_padding() {
+        let mut rng = Rng::new(11);
+        let conv = |x: &Tensor, w: &Tensor, p: &Conv2dParams| {
+            let s = ConvShape::new(x.shape(), w.shape(), p).unwrap();
+            (
+                conv2d(x, w, &s).unwrap(),
+                conv2d_t::<f32>(x, w, &s).unwrap(),
+            )
+        };
+        let nan = Tensor::from_vec(vec![f32::NAN; 4 * 12 * 12], &[1, 4, 12, 12]).unwrap();
+        let w = rng.normal_tensor(&[3, 4, 3, 3], 0.0, 1.0, DType::F32);
+        for (h, pad, stride) in [(6, 2, 1), (9, 1, 2), (5, 3, 1), (12, 0, 1), (7, 2, 2)] {
+            let _ = conv(
+                &nan,
+                &w,
+                &Conv2dParams {
+                    padding: (0, 0),
+                    ..Default::default()
+                },
+            );
+            let x = rng.normal_tensor(&[1, 4, h, h + 1], 0.0, 1.0, DType::F32);
+            let p = Conv2dParams {
+                padding: (pad, pad),
+                stride: (stride, stride),
+                ..Default::default()
+            };
+            let (got, want) = conv(&x, &w, &p);
+            for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
+                assert!(
+                    (a - e).abs() <= 1e-4 * (1.0 + e.abs()),
+                    "h {h} pad {pad} stride {stride}: {a} vs {e}"
                 );
             }
         }
