@@ -4,6 +4,7 @@
 //! The reference is the exact (f64) product of the bf16-rounded inputs; the tiles sum in
 //! f32, so the tolerance is a few f32 roundings per term, far below what a misplaced
 //! element or a lost K step would cost.
+#![cfg(target_arch = "x86_64")]
 
 use humain_kernels::gemm::{gemm_f32_threads, MatMut, MatRef};
 use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
