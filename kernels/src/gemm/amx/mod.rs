@@ -1,0 +1,463 @@
+//! f32 GEMM through the AMX tile unit in bf16: C = alpha A B + beta C with A and B rounded
+//! to bfloat16 (round to nearest even) and every product summed in f32.
+//!
+//! Opt-in (see `precision.rs`): the default f32 path rounds nothing. The tile unit of a
+//! Sapphire Rapids core does a 16 x 16 x 32 bf16 product per instruction, about 16 times
+//! the f32 FMA rate of AVX-512; bf16 keeps f32's exponent range and 8 bits of mantissa, the
+//! same trade as PyTorch's `set_float32_matmul_precision("medium")`.
+//!
+//! Tile roles. `tdpbf16ps T, X, Y` does T[p][q] += sum_k X[p][k] Y[k][q] with X a tile of
+//! 16 rows of 32 bf16 (K along the row) and Y in the "VNNI" layout: row r holds the pairs
+//! (Y[2r][q], Y[2r + 1][q]) for q = 0..16. T's rows are 16 contiguous f32. We want C's unit
+//! stride (the driver's M after `gemm_raw`'s transposition) along T's rows, so the tiles
+//! compute C^T: X = B^T (p = column j of C), Y = A^T (q = row i of C), T[j][i] = C[i][j].
+//!
+//! Loops (BLIS order, block sizes for a 2 MB L2 and 48 KB L1): for each chunk of QC rows
+//! of C and KC of K, A^T is packed once into VNNI tiles; for each chunk of PC columns of C,
+//! B^T into row tiles (`pack.rs`); then every 32 x 32 block of C is 2 x 2 tiles (16 x 64 as
+//! 1 x 4 where at most 16 columns are left) accumulated over the chunk's K, stored to a
+//! scratch block and added into C with alpha and beta.
+//!
+//! Linux lends the tile state to a process only on request (`arch_prctl`), made once.
+
+mod pack;
+
+use super::driver::{Dst, Src};
+pub use pack::{from_bf16, to_bf16};
+use pack::{pack_rows, vec, AOperand};
+use std::arch::asm;
+use std::sync::OnceLock;
+
+/// Rows (and bf16 pairs of K) per tile.
+const TILE: usize = 16;
+/// K per tile step: 32 bf16 = one 64-byte tile row.
+const TK: usize = 32;
+/// bf16 elements in one packed tile (16 rows x 32).
+const TILE_ELEMS: usize = TILE * TK;
+/// C rows (A^T columns) packed per chunk: 512 x KC bf16 = 512 KB, in L2.
+const QC: usize = 512;
+/// C columns (B^T rows) packed per chunk: 128 x KC bf16 = 128 KB.
+const PC: usize = 128;
+/// K per chunk; partial sums of longer products are added into C in f32.
+const KC: usize = 512;
+
+/// Whether this CPU and kernel run AMX-BF16 tiles for this process (asked once).
+pub fn available() -> bool {
+    static OK: OnceLock<bool> = OnceLock::new();
+    *OK.get_or_init(|| {
+        let leaf7 = std::arch::x86_64::__cpuid_count(7, 0);
+        let (amx_bf16, amx_tile) = (leaf7.edx >> 22 & 1 == 1, leaf7.edx >> 24 & 1 == 1);
+        // The packers round with AVX512-BF16 and move 16-bit lanes with AVX512-BW and -VL.
+        amx_bf16
+            && amx_tile
+            && std::arch::is_x86_feature_detected!("avx512bf16")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && request_tile_permission()
+    })
+}
+
+/// `arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA)`: Linux's permission for this
+/// process's threads to use the tile data registers. False when refused or not Linux.
+fn request_tile_permission() -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        const SYS_ARCH_PRCTL: i64 = 158;
+        const ARCH_REQ_XCOMP_PERM: u64 = 0x1023;
+        const XFEATURE_XTILEDATA: u64 = 18;
+        let ret: i64;
+        // SAFETY: a plain system call with two integer arguments; it touches no memory of
+        // ours, and the kernel clobbers only rcx and r11, declared.
+        unsafe {
+            asm!(
+                "syscall",
+                inlateout("rax") SYS_ARCH_PRCTL => ret,
+                in("rdi") ARCH_REQ_XCOMP_PERM,
+                in("rsi") XFEATURE_XTILEDATA,
+                lateout("rcx") _,
+                lateout("r11") _,
+                options(nostack)
+            );
+        }
+        ret == 0
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        false
+    }
+}
+
+/// The tile configuration: palette 1, all eight tiles 16 rows of 64 bytes.
+#[repr(C, align(64))]
+struct TileConfig([u8; 64]);
+
+const fn full_tiles() -> TileConfig {
+    let mut b = [0u8; 64];
+    b[0] = 1;
+    let mut t = 0;
+    while t < 8 {
+        b[16 + 2 * t] = 64; // bytes per row (u16, little end)
+        b[48 + t] = TILE as u8; // rows
+        t += 1;
+    }
+    TileConfig(b)
+}
+static CONFIG: TileConfig = full_tiles();
+
+/// Scratch for one block of T: 32 x 32 (row stride 32 f32) or 16 x 64 (row stride 64).
+#[repr(C, align(64))]
+struct Block([f32; 32 * 32]);
+
+/// T[32 x 32] = X rows (two tiles from `x`) times Y columns (two tiles from `y`) over
+/// `steps` K steps, stored into `out`. Consecutive K steps of one tile are 1 KB apart.
+///
+/// # Safety
+/// AMX available and configured with `CONFIG` on this thread; `x` and `y` hold two tile
+/// columns of `steps` tiles each, `x1 = x + steps` tiles, likewise `y1`.
+unsafe fn block_2x2(
+    x0: *const u16,
+    x1: *const u16,
+    y0: *const u16,
+    y1: *const u16,
+    steps: usize,
+    out: &mut Block,
+) {
+    asm!(
+        "tilezero tmm0",
+        "tilezero tmm1",
+        "tilezero tmm2",
+        "tilezero tmm3"
+    );
+    for s in 0..steps {
+        let o = s * TILE_ELEMS;
+        asm!(
+            "tileloadd tmm4, [{x0} + {st}*1]",
+            "tileloadd tmm5, [{x1} + {st}*1]",
+            "tileloadd tmm6, [{y0} + {st}*1]",
+            "tileloadd tmm7, [{y1} + {st}*1]",
+            "tdpbf16ps tmm0, tmm4, tmm6",
+            "tdpbf16ps tmm1, tmm4, tmm7",
+            "tdpbf16ps tmm2, tmm5, tmm6",
+            "tdpbf16ps tmm3, tmm5, tmm7",
+            x0 = in(reg) x0.add(o),
+            x1 = in(reg) x1.add(o),
+            y0 = in(reg) y0.add(o),
+            y1 = in(reg) y1.add(o),
+            st = in(reg) 64usize,
+            options(nostack, readonly)
+        );
+    }
+    let p = out.0.as_mut_ptr();
+    asm!(
+        "tilestored [{p} + {st}*1], tmm0",
+        "tilestored [{p1} + {st}*1], tmm1",
+        "tilestored [{p2} + {st}*1], tmm2",
+        "tilestored [{p3} + {st}*1], tmm3",
+        p = in(reg) p,
+        p1 = in(reg) p.add(16),
+        p2 = in(reg) p.add(16 * 32),
+        p3 = in(reg) p.add(16 * 32 + 16),
+        st = in(reg) 128usize,
+        options(nostack)
+    );
+}
+
+/// T[16 x 64] = one X tile row (from `x`) times four Y tile columns (`y`, `y + steps`,
+/// `y + 2 steps`, `y + 3 steps` tiles), stored into `out` with row stride 64: for a C with
+/// at most 16 columns left (a convolution with 16 output channels), where a 2 x 2 block
+/// would spend half its products on a zero tile. Four accumulators, the X tile and three
+/// Y tiles fill the eight tile registers; the fourth Y tile reuses the first's register.
+///
+/// # Safety
+/// As [`block_2x2`], with four Y tile columns of `steps` tiles each.
+unsafe fn block_1x4(x: *const u16, y: *const u16, steps: usize, out: &mut Block) {
+    asm!(
+        "tilezero tmm0",
+        "tilezero tmm1",
+        "tilezero tmm2",
+        "tilezero tmm3"
+    );
+    let col = steps * TILE_ELEMS;
+    for s in 0..steps {
+        let o = s * TILE_ELEMS;
+        asm!(
+            "tileloadd tmm4, [{x} + {st}*1]",
+            "tileloadd tmm5, [{y0} + {st}*1]",
+            "tileloadd tmm6, [{y1} + {st}*1]",
+            "tileloadd tmm7, [{y2} + {st}*1]",
+            "tdpbf16ps tmm0, tmm4, tmm5",
+            "tdpbf16ps tmm1, tmm4, tmm6",
+            "tdpbf16ps tmm2, tmm4, tmm7",
+            "tileloadd tmm5, [{y3} + {st}*1]",
+            "tdpbf16ps tmm3, tmm4, tmm5",
+            x = in(reg) x.add(o),
+            y0 = in(reg) y.add(o),
+            y1 = in(reg) y.add(o + col),
+            y2 = in(reg) y.add(o + 2 * col),
+            y3 = in(reg) y.add(o + 3 * col),
+            st = in(reg) 64usize,
+            options(nostack, readonly)
+        );
+    }
+    let p = out.0.as_mut_ptr();
+    asm!(
+        "tilestored [{p} + {st}*1], tmm0",
+        "tilestored [{p1} + {st}*1], tmm1",
+        "tilestored [{p2} + {st}*1], tmm2",
+        "tilestored [{p3} + {st}*1], tmm3",
+        p = in(reg) p,
+        p1 = in(reg) p.add(16),
+        p2 = in(reg) p.add(32),
+        p3 = in(reg) p.add(48),
+        st = in(reg) 256usize,
+        options(nostack)
+    );
+}
+
+/// C[q][p] = alpha T[p][q] + beta C[q][p] for p < pm, q < qm, with T[p][q] at
+/// `t[p * ld + q]` and C's element (q, p) at `corner[q * rs + p * cs]`; beta == 0 writes
+/// without reading. With rs == 1 (the usual case after `gemm_raw`'s transposition) each p
+/// is a few 16-float vectors.
+///
+/// # Safety
+/// `t` readable and those elements of C writable; AVX-512F available.
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn write_block(
+    t: *const f32,
+    ld: usize,
+    pm: usize,
+    qm: usize,
+    alpha: f32,
+    beta: f32,
+    corner: *mut f32,
+    rs: usize,
+    cs: usize,
+) {
+    use std::arch::x86_64::*;
+    if rs == 1 {
+        let (va, vb) = (_mm512_set1_ps(alpha), _mm512_set1_ps(beta));
+        for p in 0..pm {
+            let (src, dst) = (t.add(p * ld), corner.add(p * cs));
+            for h in 0..qm.div_ceil(16) {
+                let n = qm.saturating_sub(16 * h).min(16);
+                if n == 0 {
+                    break;
+                }
+                let mask = if n == 16 {
+                    0xFFFF
+                } else {
+                    ((1u32 << n) - 1) as u16
+                };
+                let v = _mm512_mul_ps(va, _mm512_loadu_ps(src.add(16 * h)));
+                let out = if beta == 0.0 {
+                    v
+                } else {
+                    _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(mask, dst.add(16 * h)), v)
+                };
+                _mm512_mask_storeu_ps(dst.add(16 * h), mask, out);
+            }
+        }
+        return;
+    }
+    for p in 0..pm {
+        for q in 0..qm {
+            let d = corner.add(q * rs + p * cs);
+            let v = alpha * *t.add(p * ld + q);
+            *d = if beta == 0.0 { v } else { v + beta * *d };
+        }
+    }
+}
+
+thread_local! {
+    /// The bf16 copy of an offset-run GEMM's source.
+    static SOURCE16: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
+    static PACKS: std::cell::RefCell<(Vec<u16>, Vec<u16>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// C[m x n] = alpha A B + beta C on this thread, A and B rounded to bf16. m, n, k > 0.
+///
+/// # Safety
+/// [`available`] is true; the views are valid for m, n, k and C overlaps neither A nor B.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_seq(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    gemm_seq_a(m, n, k, alpha, AOperand::Strided(a), b, beta, c)
+}
+
+/// [`gemm_seq`] with A(i, p) = `a_base[offs[p] + i]` (see `implicit.rs`).
+///
+/// # Safety
+/// [`available`] is true; `offs` holds k offsets with `a_base[offs[p] + i]` readable for
+/// i < m; B and C as for [`gemm_seq`].
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_seq_koffs(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a_base: *const f32,
+    offs: *const usize,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    // A 3 x 3 convolution reads each input value through nine taps: round the source
+    // (everything the runs reach) to bf16 once, not once per tap.
+    let extent = std::slice::from_raw_parts(offs, k)
+        .iter()
+        .max()
+        .map_or(0, |&o| o + m);
+    SOURCE16.with(|src| {
+        let mut src = src.borrow_mut();
+        src.resize(extent, 0);
+        vec::round_all(a_base, extent, src.as_mut_ptr());
+        let a = AOperand::KOffsets {
+            base: src.as_ptr(),
+            offs,
+        };
+        gemm_seq_a(m, n, k, alpha, a, b, beta, c)
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_seq_a(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: AOperand,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
+    PACKS.with(|packs| {
+        let (ya, xb) = &mut *packs.borrow_mut();
+        let mut block = Block([0.0; 32 * 32]);
+        for q0 in (0..m).step_by(QC) {
+            let qn = QC.min(m - q0);
+            let qt = qn.div_ceil(64) * 4; // Y tiles, a multiple of four (see block_1x4)
+            for k0 in (0..k).step_by(KC) {
+                let kn = KC.min(k - k0);
+                let steps = kn.div_ceil(TK);
+                let beta_here = if k0 == 0 { beta } else { 1.0 };
+                // A^T: element (kk, q) = A[q0 + q][k0 + kk].
+                ya.resize(qt * steps * TILE_ELEMS, 0);
+                a.at(q0, k0).pack(qn, kn, ya);
+                ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..].fill(0);
+                for p0 in (0..n).step_by(PC) {
+                    let pn = PC.min(n - p0);
+                    let pt = pn.div_ceil(32) * 2;
+                    // B^T: element (p, kk) = B[k0 + kk][p0 + p].
+                    xb.resize(pt * steps * TILE_ELEMS, 0);
+                    pack_rows(b.ptr.add(k0 * b.rs + p0 * b.cs), b.cs, b.rs, pn, kn, xb);
+                    xb[pn.div_ceil(TILE) * steps * TILE_ELEMS..].fill(0);
+                    for pb in (0..pn).step_by(32) {
+                        let x0 = xb.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
+                        let x1 = x0.add(steps * TILE_ELEMS);
+                        let pm = 32.min(pn - pb);
+                        if pm <= TILE {
+                            // One X tile left: blocks of 16 x 64.
+                            for qb in (0..qn).step_by(64) {
+                                let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
+                                block_1x4(x0, y0, steps, &mut block);
+                                let qm = 64.min(qn - qb);
+                                let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
+                                write_block(
+                                    block.0.as_ptr(),
+                                    64,
+                                    pm,
+                                    qm,
+                                    alpha,
+                                    beta_here,
+                                    corner,
+                                    c.rs,
+                                    c.cs,
+                                );
+                            }
+                            continue;
+                        }
+                        for qb in (0..qn).step_by(32) {
+                            let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
+                            let y1 = y0.add(steps * TILE_ELEMS);
+                            block_2x2(x0, x1, y0, y1, steps, &mut block);
+                            // T[p][q] is C[q0 + qb + q][p0 + pb + p].
+                            let qm = 32.min(qn - qb);
+                            let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
+                            write_block(
+                                block.0.as_ptr(),
+                                32,
+                                pm,
+                                qm,
+                                alpha,
+                                beta_here,
+                                corner,
+                                c.rs,
+                                c.cs,
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    });
+    asm!("tilerelease", options(nostack));
+}
+
+/// [`gemm_seq`] on `t` threads: C cut into a grid of blocks of whole 32 x 32 tiles.
+///
+/// # Safety
+/// As [`gemm_seq`], and C's elements pairwise distinct.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm(
+    t: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Src,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
+    #[cfg(feature = "threads")]
+    if t > 1 {
+        use rayon::prelude::*;
+        let (tm, tn) = super::driver::grid(m, n, 32, 32, t);
+        if tm * tn > 1 {
+            let bm = m.div_ceil(32).div_ceil(tm) * 32;
+            let bn = n.div_ceil(32).div_ceil(tn) * 32;
+            (0..tm * tn).into_par_iter().for_each(|task| {
+                let (i0, j0) = ((task / tn) * bm, (task % tn) * bn);
+                if i0 >= m || j0 >= n {
+                    return;
+                }
+                // SAFETY: disjoint blocks of an injective C; A and B read-only.
+                unsafe {
+                    gemm_seq(
+                        bm.min(m - i0),
+                        bn.min(n - j0),
+                        k,
+                        alpha,
+                        a.at(i0, 0),
+                        b.at(0, j0),
+                        beta,
+                        c.at(i0, j0),
+                    )
+                }
+            });
+            return;
+        }
+    }
+    let _ = t;
+    gemm_seq(m, n, k, alpha, a, b, beta, c)
+}
