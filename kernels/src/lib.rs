@@ -14,6 +14,7 @@ pub mod par;
 pub mod precision;
 pub mod real;
 pub mod scalar;
+pub mod scratch;
 pub mod vector;
 
 pub use dispatch::{isa, Isa};

@@ -1,11 +1,14 @@
 //! The precision f32 matrix products may use: exact f32 (the default), or bf16 inputs with
-//! f32 sums on CPUs with AMX tiles (`gemm/amx.rs`), like PyTorch's
+//! f32 sums on CPUs with AMX tiles (`gemm/amx/`), like PyTorch's
 //! `torch.set_float32_matmul_precision("highest" | "medium")`.
 //!
 //! Process-wide, set by [`set_matmul_precision`] or the environment variable
-//! `HUMAIN_MATMUL_PRECISION=f32|bf16` (read on first use). It changes only f32 GEMMs and
-//! convolutions; f64 (what gradient checks use) is never rounded. Where bf16 is allowed but
-//! the CPU has no AMX, products stay in f32.
+//! `HUMAIN_MATMUL_PRECISION=f32|bf16` (read on first use). "bf16" allows, it does not force:
+//! f32 GEMMs (matmul, Linear, attention, convolution forward and backward) of at least
+//! 16 x 16 x 16 on the AVX-512 path go to the tiles; smaller ones, the skinny path (at most
+//! 8 columns), and every product under a lower path forced by `HUMAIN_ISA` stay f32. f64
+//! (what gradient checks use) is never rounded. Where bf16 is allowed but the CPU or the
+//! kernel gives no AMX tiles, products stay f32, with one warning on stderr.
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -78,7 +81,19 @@ pub fn set_matmul_precision(p: MatmulPrecision) {
 pub fn bf16_matmul_active() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        matmul_precision() == MatmulPrecision::Bf16 && crate::gemm::amx::available()
+        if matmul_precision() != MatmulPrecision::Bf16 {
+            return false;
+        }
+        let ok = crate::gemm::amx::available();
+        if !ok {
+            static WARNED: std::sync::Once = std::sync::Once::new();
+            WARNED.call_once(|| {
+                eprintln!(
+                    "warning: bf16 matmuls asked for, but this CPU or kernel gives no AMX tiles: products stay f32"
+                )
+            });
+        }
+        ok
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -1,4 +1,4 @@
-//! The bf16 tile GEMM (`gemm/amx.rs`), through the public f32 entry points with bf16
+//! The bf16 tile GEMM (`gemm/amx/`), through the public f32 entry points with bf16
 //! matmuls allowed. Its own test binary: the precision is process-wide.
 //!
 //! The reference is the exact (f64) product of the bf16-rounded inputs; the tiles sum in
@@ -27,25 +27,39 @@ fn values(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// One product C (m x n) = alpha A B + beta C with A stored transposed or not and C
-/// row- or column-major, on `threads`; checks against the bf16 reference and returns
-/// whether any element differs from the plain f32 result (the tiles were used).
+/// How C is stored.
+#[derive(Clone, Copy, Debug)]
+enum CLayout {
+    RowMajor,
+    ColMajor,
+    /// Neither stride 1, with gaps: (rs, cs) = (2, 2m + 1).
+    Strided,
+}
+
+/// One product C (m x n) = alpha A B + beta C with A stored transposed or not and C in
+/// `layout`, on `threads`; checks against the bf16 reference (and that C's gaps are
+/// untouched) and returns whether any element differs from the plain f32 result (the
+/// tiles were used).
 #[allow(clippy::too_many_arguments)]
 fn check(
     m: usize,
     n: usize,
     k: usize,
     a_t: bool,
-    c_col: bool,
+    layout: CLayout,
     alpha: f32,
     beta: f32,
     threads: usize,
 ) -> bool {
     let a = values(m * k, (m * 31 + k) as u64);
     let b = values(k * n, (n * 17 + k) as u64);
-    let c0 = values(m * n, 5);
     let (ars, acs) = if a_t { (1, m) } else { (k, 1) };
-    let (crs, ccs) = if c_col { (1, m) } else { (n, 1) };
+    let (crs, ccs) = match layout {
+        CLayout::RowMajor => (n, 1),
+        CLayout::ColMajor => (1, m),
+        CLayout::Strided => (2, 2 * m + 1),
+    };
+    let c0 = values((m - 1) * crs + (n - 1) * ccs + 1, 5);
     let mut c = c0.clone();
     set_matmul_precision(MatmulPrecision::Bf16);
     gemm_f32_threads(
@@ -89,10 +103,22 @@ fn check(
             let got = c[ci] as f64;
             assert!(
                 (got - want).abs() <= tol,
-                "{m}x{n}x{k} a_t {a_t} c_col {c_col} alpha {alpha} beta {beta} threads {threads}: C[{i}][{j}] = {got}, want {want} (tol {tol})"
+                "{m}x{n}x{k} a_t {a_t} {layout:?} alpha {alpha} beta {beta} threads {threads}: C[{i}][{j}] = {got}, want {want} (tol {tol})"
             );
             rounded |= (got - exact[ci] as f64).abs() > 1e-7 * (alpha.abs() as f64 * mag);
         }
+    }
+    let mut written = vec![false; c.len()];
+    for i in 0..m {
+        for j in 0..n {
+            written[i * crs + j * ccs] = true;
+        }
+    }
+    for (x, (&got, &was)) in c.iter().zip(&c0).enumerate() {
+        assert!(
+            written[x] || got.to_bits() == was.to_bits(),
+            "{m}x{n}x{k} {layout:?}: gap {x} written"
+        );
     }
     rounded
 }
@@ -118,13 +144,25 @@ fn tiles_match_the_bf16_reference_on_every_edge() {
         (100, 20, 513),
         (530, 40, 70),
         (64, 300, 1100),
+        // K exactly one and two chunks; large enough for two threads to split them, with
+        // the 1 x 4 block on the split (17 and 48 columns).
+        (40, 40, 512),
+        (33, 70, 1024),
+        (600, 48, 600),
+        (1000, 17, 513),
     ];
     let mut any_rounded = false;
     for &(m, n, k) in &shapes {
-        for (a_t, c_col) in [(false, false), (true, true), (false, true), (true, false)] {
+        for (a_t, layout) in [
+            (false, CLayout::RowMajor),
+            (true, CLayout::ColMajor),
+            (false, CLayout::ColMajor),
+            (true, CLayout::RowMajor),
+            (false, CLayout::Strided),
+        ] {
             for (alpha, beta) in [(1.0, 0.0), (0.5, 1.0), (-2.0, 0.25)] {
                 for threads in [1, 2] {
-                    any_rounded |= check(m, n, k, a_t, c_col, alpha, beta, threads);
+                    any_rounded |= check(m, n, k, a_t, layout, alpha, beta, threads);
                 }
             }
         }
@@ -140,21 +178,23 @@ fn beta_zero_does_not_read_c() {
     if !bf16_matmul_supported() {
         return;
     }
-    let (m, n, k) = (40, 36, 64);
-    let a = values(m * k, 1);
-    let b = values(k * n, 2);
-    let mut c = vec![f32::NAN; m * n];
-    set_matmul_precision(MatmulPrecision::Bf16);
-    gemm_f32_threads(
-        Isa::Avx512,
-        1,
-        1.0,
-        MatRef::row_major(&a, m, k),
-        MatRef::row_major(&b, k, n),
-        0.0,
-        MatMut::row_major(&mut c, m, n),
-    );
-    assert!(c.iter().all(|x| x.is_finite()));
+    // One K chunk on one thread, then two chunks (the second adds into C) on two.
+    for (m, n, k, threads) in [(40, 36, 64, 1), (300, 200, 1030, 2)] {
+        let a = values(m * k, 1);
+        let b = values(k * n, 2);
+        let mut c = vec![f32::NAN; m * n];
+        set_matmul_precision(MatmulPrecision::Bf16);
+        gemm_f32_threads(
+            Isa::Avx512,
+            threads,
+            1.0,
+            MatRef::row_major(&a, m, k),
+            MatRef::row_major(&b, k, n),
+            0.0,
+            MatMut::row_major(&mut c, m, n),
+        );
+        assert!(c.iter().all(|x| x.is_finite()), "{m}x{n}x{k}");
+    }
 }
 
 /// The implicit-im2col GEMM (A's column p the run `a[offs[p]..][..m]`, overlapping runs as

@@ -53,7 +53,8 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
     let y = x.conv2d(&w3, &same).unwrap();
     let dy = rand(y.shape(), 6, dt);
     let one = rand(&[1, 16, 13, 11], 7, dt);
-    let cases: Vec<(&str, Box<dyn Fn() -> Tensor>)> = vec![
+    type Op<'a> = Box<dyn Fn() -> Tensor + 'a>;
+    let cases: Vec<(&str, Op)> = vec![
         ("matmul", Box::new(|| a.matmul(&b).unwrap())),
         (
             "conv 3x3 (offset GEMM, one image per thread)",

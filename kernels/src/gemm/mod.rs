@@ -22,7 +22,7 @@
 //! `implicit.rs` is the same driver with A given as one contiguous run per K index (a
 //! convolution's taps over its padded image), packed straight from those runs.
 //!
-//! `amx.rs` takes both (strided and offset-run A) when bf16 products are allowed
+//! `amx/` takes both (strided and offset-run A) when bf16 products are allowed
 //! (`precision.rs`) and the CPU has AMX tiles: operands rounded to bf16 while packed, f32
 //! sums. Checked against the bf16 reference in `kernels/tests/gemm_bf16.rs`.
 //!

@@ -111,9 +111,12 @@ struct Block([f32; 32 * 32]);
 /// T[32 x 32] = X rows (two tiles from `x`) times Y columns (two tiles from `y`) over
 /// `steps` K steps, stored into `out`. Consecutive K steps of one tile are 1 KB apart.
 ///
+/// One `asm!` block from the zeroing to the store, declaring every tile register it uses:
+/// tile registers hold nothing the compiler knows of across blocks.
+///
 /// # Safety
-/// AMX available and configured with `CONFIG` on this thread; `x` and `y` hold two tile
-/// columns of `steps` tiles each, `x1 = x + steps` tiles, likewise `y1`.
+/// AMX available and configured with `CONFIG` on this thread; `x0`, `x1`, `y0`, `y1` each
+/// hold `steps` >= 1 consecutive tiles.
 unsafe fn block_2x2(
     x0: *const u16,
     x1: *const u16,
@@ -122,42 +125,49 @@ unsafe fn block_2x2(
     steps: usize,
     out: &mut Block,
 ) {
+    debug_assert!(steps >= 1);
+    let p = out.0.as_mut_ptr();
     asm!(
         "tilezero tmm0",
         "tilezero tmm1",
         "tilezero tmm2",
-        "tilezero tmm3"
-    );
-    for s in 0..steps {
-        let o = s * TILE_ELEMS;
-        asm!(
-            "tileloadd tmm4, [{x0} + {st}*1]",
-            "tileloadd tmm5, [{x1} + {st}*1]",
-            "tileloadd tmm6, [{y0} + {st}*1]",
-            "tileloadd tmm7, [{y1} + {st}*1]",
-            "tdpbf16ps tmm0, tmm4, tmm6",
-            "tdpbf16ps tmm1, tmm4, tmm7",
-            "tdpbf16ps tmm2, tmm5, tmm6",
-            "tdpbf16ps tmm3, tmm5, tmm7",
-            x0 = in(reg) x0.add(o),
-            x1 = in(reg) x1.add(o),
-            y0 = in(reg) y0.add(o),
-            y1 = in(reg) y1.add(o),
-            st = in(reg) 64usize,
-            options(nostack, readonly)
-        );
-    }
-    let p = out.0.as_mut_ptr();
-    asm!(
-        "tilestored [{p} + {st}*1], tmm0",
-        "tilestored [{p1} + {st}*1], tmm1",
-        "tilestored [{p2} + {st}*1], tmm2",
-        "tilestored [{p3} + {st}*1], tmm3",
+        "tilezero tmm3",
+        "2:",
+        "tileloadd tmm4, [{x0} + {st}*1]",
+        "tileloadd tmm5, [{x1} + {st}*1]",
+        "tileloadd tmm6, [{y0} + {st}*1]",
+        "tileloadd tmm7, [{y1} + {st}*1]",
+        "tdpbf16ps tmm0, tmm4, tmm6",
+        "tdpbf16ps tmm1, tmm4, tmm7",
+        "tdpbf16ps tmm2, tmm5, tmm6",
+        "tdpbf16ps tmm3, tmm5, tmm7",
+        "add {x0}, 1024",
+        "add {x1}, 1024",
+        "add {y0}, 1024",
+        "add {y1}, 1024",
+        "dec {n}",
+        "jnz 2b",
+        "tilestored [{p} + {ost}*1], tmm0",
+        "tilestored [{p} + {ost}*1 + 64], tmm1",
+        "tilestored [{p2} + {ost}*1], tmm2",
+        "tilestored [{p2} + {ost}*1 + 64], tmm3",
+        x0 = inout(reg) x0 => _,
+        x1 = inout(reg) x1 => _,
+        y0 = inout(reg) y0 => _,
+        y1 = inout(reg) y1 => _,
+        n = inout(reg) steps => _,
         p = in(reg) p,
-        p1 = in(reg) p.add(16),
         p2 = in(reg) p.add(16 * 32),
-        p3 = in(reg) p.add(16 * 32 + 16),
-        st = in(reg) 128usize,
+        st = in(reg) 64usize,
+        ost = in(reg) 128usize,
+        out("tmm0") _,
+        out("tmm1") _,
+        out("tmm2") _,
+        out("tmm3") _,
+        out("tmm4") _,
+        out("tmm5") _,
+        out("tmm6") _,
+        out("tmm7") _,
         options(nostack)
     );
 }
@@ -169,47 +179,54 @@ unsafe fn block_2x2(
 /// Y tiles fill the eight tile registers; the fourth Y tile reuses the first's register.
 ///
 /// # Safety
-/// As [`block_2x2`], with four Y tile columns of `steps` tiles each.
+/// As [`block_2x2`], with four Y tile columns of `steps` >= 1 tiles each.
 unsafe fn block_1x4(x: *const u16, y: *const u16, steps: usize, out: &mut Block) {
+    debug_assert!(steps >= 1);
+    let col = steps * TILE_ELEMS;
+    let p = out.0.as_mut_ptr();
     asm!(
         "tilezero tmm0",
         "tilezero tmm1",
         "tilezero tmm2",
-        "tilezero tmm3"
-    );
-    let col = steps * TILE_ELEMS;
-    for s in 0..steps {
-        let o = s * TILE_ELEMS;
-        asm!(
-            "tileloadd tmm4, [{x} + {st}*1]",
-            "tileloadd tmm5, [{y0} + {st}*1]",
-            "tileloadd tmm6, [{y1} + {st}*1]",
-            "tileloadd tmm7, [{y2} + {st}*1]",
-            "tdpbf16ps tmm0, tmm4, tmm5",
-            "tdpbf16ps tmm1, tmm4, tmm6",
-            "tdpbf16ps tmm2, tmm4, tmm7",
-            "tileloadd tmm5, [{y3} + {st}*1]",
-            "tdpbf16ps tmm3, tmm4, tmm5",
-            x = in(reg) x.add(o),
-            y0 = in(reg) y.add(o),
-            y1 = in(reg) y.add(o + col),
-            y2 = in(reg) y.add(o + 2 * col),
-            y3 = in(reg) y.add(o + 3 * col),
-            st = in(reg) 64usize,
-            options(nostack, readonly)
-        );
-    }
-    let p = out.0.as_mut_ptr();
-    asm!(
-        "tilestored [{p} + {st}*1], tmm0",
-        "tilestored [{p1} + {st}*1], tmm1",
-        "tilestored [{p2} + {st}*1], tmm2",
-        "tilestored [{p3} + {st}*1], tmm3",
+        "tilezero tmm3",
+        "2:",
+        "tileloadd tmm4, [{x} + {st}*1]",
+        "tileloadd tmm5, [{y0} + {st}*1]",
+        "tileloadd tmm6, [{y1} + {st}*1]",
+        "tileloadd tmm7, [{y2} + {st}*1]",
+        "tdpbf16ps tmm0, tmm4, tmm5",
+        "tdpbf16ps tmm1, tmm4, tmm6",
+        "tdpbf16ps tmm2, tmm4, tmm7",
+        "tileloadd tmm5, [{y3} + {st}*1]",
+        "tdpbf16ps tmm3, tmm4, tmm5",
+        "add {x}, 1024",
+        "add {y0}, 1024",
+        "add {y1}, 1024",
+        "add {y2}, 1024",
+        "add {y3}, 1024",
+        "dec {n}",
+        "jnz 2b",
+        "tilestored [{p} + {ost}*1], tmm0",
+        "tilestored [{p} + {ost}*1 + 64], tmm1",
+        "tilestored [{p} + {ost}*1 + 128], tmm2",
+        "tilestored [{p} + {ost}*1 + 192], tmm3",
+        x = inout(reg) x => _,
+        y0 = inout(reg) y => _,
+        y1 = inout(reg) y.add(col) => _,
+        y2 = inout(reg) y.add(2 * col) => _,
+        y3 = inout(reg) y.add(3 * col) => _,
+        n = inout(reg) steps => _,
         p = in(reg) p,
-        p1 = in(reg) p.add(16),
-        p2 = in(reg) p.add(32),
-        p3 = in(reg) p.add(48),
-        st = in(reg) 256usize,
+        st = in(reg) 64usize,
+        ost = in(reg) 256usize,
+        out("tmm0") _,
+        out("tmm1") _,
+        out("tmm2") _,
+        out("tmm3") _,
+        out("tmm4") _,
+        out("tmm5") _,
+        out("tmm6") _,
+        out("tmm7") _,
         options(nostack)
     );
 }
@@ -296,8 +313,9 @@ pub unsafe fn gemm_seq(
 /// [`gemm_seq`] with A(i, p) = `a_base[offs[p] + i]` (see `implicit.rs`).
 ///
 /// # Safety
-/// [`available`] is true; `offs` holds k offsets with `a_base[offs[p] + i]` readable for
-/// i < m; B and C as for [`gemm_seq`].
+/// [`available`] is true; `offs` holds k offsets and all of `a_base[0 .. max(offs) + m)` is
+/// readable (the whole source is rounded to bf16 first, gaps between runs included); B
+/// and C as for [`gemm_seq`].
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn gemm_seq_koffs(
     m: usize,
@@ -316,9 +334,8 @@ pub unsafe fn gemm_seq_koffs(
         .iter()
         .max()
         .map_or(0, |&o| o + m);
-    SOURCE16.with(|src| {
-        let mut src = src.borrow_mut();
-        src.resize(extent, 0);
+    crate::scratch::with(&SOURCE16, |src| {
+        crate::scratch::fit(src, extent, 0);
         vec::round_all(a_base, extent, src.as_mut_ptr());
         let a = AOperand::KOffsets {
             base: src.as_ptr(),
@@ -340,8 +357,11 @@ unsafe fn gemm_seq_a(
     c: Dst,
 ) {
     asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
-    PACKS.with(|packs| {
-        let (ya, xb) = &mut *packs.borrow_mut();
+    // Released however this returns (a panic included), so the thread does not keep the
+    // tile state, which makes every context switch save it.
+    let _release = TileRelease;
+    crate::scratch::with(&PACKS, |packs| {
+        let (ya, xb) = packs;
         let mut block = Block([0.0; 32 * 32]);
         for q0 in (0..m).step_by(QC) {
             let qn = QC.min(m - q0);
@@ -351,14 +371,14 @@ unsafe fn gemm_seq_a(
                 let steps = kn.div_ceil(TK);
                 let beta_here = if k0 == 0 { beta } else { 1.0 };
                 // A^T: element (kk, q) = A[q0 + q][k0 + kk].
-                ya.resize(qt * steps * TILE_ELEMS, 0);
+                crate::scratch::fit(ya, qt * steps * TILE_ELEMS, 0);
                 a.at(q0, k0).pack(qn, kn, ya);
                 ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..].fill(0);
                 for p0 in (0..n).step_by(PC) {
                     let pn = PC.min(n - p0);
                     let pt = pn.div_ceil(32) * 2;
                     // B^T: element (p, kk) = B[k0 + kk][p0 + p].
-                    xb.resize(pt * steps * TILE_ELEMS, 0);
+                    crate::scratch::fit(xb, pt * steps * TILE_ELEMS, 0);
                     pack_rows(b.ptr.add(k0 * b.rs + p0 * b.cs), b.cs, b.rs, pn, kn, xb);
                     xb[pn.div_ceil(TILE) * steps * TILE_ELEMS..].fill(0);
                     for pb in (0..pn).step_by(32) {
@@ -410,7 +430,17 @@ unsafe fn gemm_seq_a(
             }
         }
     });
-    asm!("tilerelease", options(nostack));
+}
+
+/// Releases this thread's tile state when dropped.
+struct TileRelease;
+
+impl Drop for TileRelease {
+    fn drop(&mut self) {
+        // SAFETY: only made after `ldtilecfg` on AMX hardware; `tilerelease` just returns
+        // the tiles to their initial state.
+        unsafe { asm!("tilerelease", options(nostack)) }
+    }
 }
 
 /// [`gemm_seq`] on `t` threads: C cut into a grid of blocks of whole 32 x 32 tiles.

@@ -179,7 +179,8 @@ unsafe fn scalar_tile(at: impl Fn(usize, usize) -> f32, rn: usize, jn: usize, ti
 }
 
 /// The AVX-512 packers: `vcvtne2ps2bf16` rounds 32 floats at once; pairs are interleaved
-/// by a 16-bit permute and columns written by 32-bit scatters.
+/// by a 16-bit permute, and tiles built column by column are turned into rows by an
+/// in-register 16 x 16 transpose of 32-bit lanes.
 pub(super) mod vec {
     use super::{TILE, TK};
     use std::arch::x86_64::*;
@@ -388,8 +389,15 @@ pub(super) mod vec {
 
 #[cfg(test)]
 mod tests {
-    use super::super::available;
     use super::*;
+
+    /// The packers' instructions (AVX512-BF16, -BW, -VL), which machines without AMX may
+    /// have too.
+    fn vector_packers_run_here() -> bool {
+        std::arch::is_x86_feature_detected!("avx512bf16")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+    }
 
     #[test]
     fn bf16_rounds_to_nearest_even() {
@@ -432,8 +440,8 @@ mod tests {
 
     #[test]
     fn packing_puts_each_element_in_its_tile_slot() {
-        if !available() {
-            return; // the packers use AVX512-BF16, which only AMX machines are sure to have
+        if !vector_packers_run_here() {
+            return;
         }
         // Tails in both directions (20 = 16 + 4 rows, 45 = 32 + 13 K, odd) and a value
         // per element that bf16 keeps exactly (small integers plus halves).
@@ -493,7 +501,7 @@ mod tests {
 
     #[test]
     fn transpose16_transposes() {
-        if !available() {
+        if !vector_packers_run_here() {
             return;
         }
         use std::arch::x86_64::*;
@@ -518,7 +526,7 @@ mod tests {
 
     #[test]
     fn vector_rounding_matches_the_scalar_one() {
-        if !available() {
+        if !vector_packers_run_here() {
             return;
         }
         // Ties, near-ties, signed zeros, subnormals, infinities, NaN, overflow to infinity.

@@ -66,15 +66,15 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let isa = humain_kernels::isa();
     let (runs, _) = split(s.b);
     let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
-        SCRATCH.with(|scratch| {
-            let (phases, wide) = &mut *scratch.borrow_mut();
+        humain_kernels::scratch::with(&SCRATCH, |scratch| {
+            let (phases, wide) = scratch;
             // The buffers are the thread's own, kept between calls (a batch-1 forward would
             // otherwise zero-fill and page-fault them in for every convolution): each image
             // overwrites the interior entries, and the padding is zeroed here.
-            phases.resize(sh * sw * phase, 0.0);
+            humain_kernels::scratch::fit(phases, sh * sw * phase, 0.0);
             zero_padding(phases, s, hq, wq, plane, phase, &used);
             // Written whole by the GEMM (beta = 0) before it is read.
-            wide.resize(og * m, 0.0);
+            humain_kernels::scratch::fit(wide, og * m, 0.0);
             for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
                 for gi in 0..s.g {
                     let planes = image_group(s, &xv, first + i, gi);
@@ -266,7 +266,10 @@ mod tests {
 
     /// The thread's scratch outlives a call: a call whose image is all NaN, then calls of
     /// other geometries whose padding falls where that image's values were, must still see
-    /// zeros there (any stale NaN would reach a real output).
+    /// zeros there (any stale NaN would reach a real output). Strides 1 to 3 and unequal,
+    /// padding past the kernel's half, a 3 x 1 kernel at stride 2 (one column phase),
+    /// groups, batch 2, and 16 -> 20 channels (wide enough for the bf16 tiles when those
+    /// are on).
     #[test]
     fn reused_scratch_leaves_no_stale_padding() {
         let mut rng = Rng::new(11);
@@ -277,29 +280,34 @@ mod tests {
                 conv2d_t::<f32>(x, w, &s).unwrap(),
             )
         };
-        let nan = Tensor::from_vec(vec![f32::NAN; 4 * 12 * 12], &[1, 4, 12, 12]).unwrap();
-        let w = rng.normal_tensor(&[3, 4, 3, 3], 0.0, 1.0, DType::F32);
-        for (h, pad, stride) in [(6, 2, 1), (9, 1, 2), (5, 3, 1), (12, 0, 1), (7, 2, 2)] {
-            let _ = conv(
-                &nan,
-                &w,
-                &Conv2dParams {
-                    padding: (0, 0),
-                    ..Default::default()
-                },
-            );
-            let x = rng.normal_tensor(&[1, 4, h, h + 1], 0.0, 1.0, DType::F32);
+        // (B, C, O, G, H, W, KH, KW, PH, PW, SH, SW)
+        let cases = [
+            (1, 4, 3, 1, 6, 7, 3, 3, 2, 2, 1, 1),
+            (1, 4, 3, 1, 9, 10, 3, 3, 1, 1, 2, 2),
+            (1, 4, 3, 1, 5, 6, 3, 3, 3, 3, 1, 1),
+            (1, 4, 3, 1, 12, 13, 3, 3, 0, 0, 1, 1),
+            (2, 4, 6, 2, 10, 9, 3, 3, 2, 1, 3, 3),
+            (1, 4, 3, 1, 8, 11, 3, 3, 1, 2, 1, 2),
+            (1, 4, 5, 1, 9, 9, 3, 1, 2, 0, 2, 2),
+            (2, 16, 20, 1, 11, 12, 3, 3, 1, 1, 1, 1),
+            (1, 16, 20, 1, 13, 13, 3, 3, 2, 2, 2, 2),
+        ];
+        for (b, c, o, g, h, w, kh, kw, ph, pw, sh, sw) in cases {
+            let nan = Tensor::from_vec(vec![f32::NAN; 16 * 14 * 14], &[1, 16, 14, 14]).unwrap();
+            let wn = rng.normal_tensor(&[3, 16, 3, 3], 0.0, 1.0, DType::F32);
+            let _ = conv(&nan, &wn, &Conv2dParams::default());
+            let x = rng.normal_tensor(&[b, c, h, w], 0.0, 1.0, DType::F32);
+            let wt = rng.normal_tensor(&[o, c / g, kh, kw], 0.0, 1.0, DType::F32);
             let p = Conv2dParams {
-                padding: (pad, pad),
-                stride: (stride, stride),
+                padding: (ph, pw),
+                stride: (sh, sw),
+                groups: g,
                 ..Default::default()
             };
-            let (got, want) = conv(&x, &w, &p);
+            let (got, want) = conv(&x, &wt, &p);
             for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
-                assert!(
-                    (a - e).abs() <= 1e-4 * (1.0 + e.abs()),
-                    "h {h} pad {pad} stride {stride}: {a} vs {e}"
-                );
+                let tol = 1e-4 * (1.0 + e.abs()) * (c * kh * kw) as f32;
+                assert!((a - e).abs() <= tol, "{b}x{c}x{h}x{w} -> {o}, k {kh}x{kw}, pad ({ph}, {pw}), stride ({sh}, {sw}): {a} vs {e}");
             }
         }
     }
