@@ -17,13 +17,18 @@ pub fn with<T: Default, R>(cell: &'static LocalKey<RefCell<T>>, f: impl FnOnce(&
     })
 }
 
-/// Sets `v` to `len` elements (new ones `fill`; old ones keep their values), giving memory
-/// back when the buffer holds over four times `len` and more than 16 MiB.
+/// Makes `v` hold at least `len` elements (new ones `fill`, the others keeping their
+/// values; the caller uses `v[..len]`). It does not shrink for a smaller call, which would
+/// refill on the next larger one, but gives memory back when the buffer holds over four
+/// times `len` and more than 16 MiB.
 pub fn fit<T: Clone>(v: &mut Vec<T>, len: usize, fill: T) {
-    v.resize(len, fill);
     let bytes = v.capacity() * std::mem::size_of::<T>();
     if v.capacity() > 4 * len && bytes > 16 << 20 {
+        v.truncate(len);
         v.shrink_to(len);
+    }
+    if v.len() < len {
+        v.resize(len, fill);
     }
 }
 
@@ -55,10 +60,16 @@ mod tests {
     fn fit_resizes_and_gives_back_large_buffers() {
         let mut v = vec![7u8; 64 << 20];
         fit(&mut v, 10, 0);
-        assert_eq!(v.len(), 10);
-        assert!(v.capacity() < 64 << 20, "capacity {}", v.capacity());
+        assert!(
+            v.len() >= 10 && v.capacity() < 64 << 20,
+            "capacity {}",
+            v.capacity()
+        );
         let mut w = vec![1u8; 100];
         fit(&mut w, 150, 0);
-        assert_eq!((&w[..100], &w[100..]), (&[1u8; 100][..], &[0u8; 50][..]));
+        assert_eq!((&w[..100], &w[100..150]), (&[1u8; 100][..], &[0u8; 50][..]));
+        // A smaller call keeps the buffer whole (no refill on the next larger one).
+        fit(&mut w, 20, 0);
+        assert_eq!(w.len(), 150);
     }
 }

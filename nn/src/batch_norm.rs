@@ -371,10 +371,62 @@ impl BatchNorm2d {
         Ok(y)
     }
 
-    fn eval_no_grad_then(&self, x: &Var, residual: Option<&Var>, relu: bool) -> Result<Var> {
-        let xv = x.value().contiguous();
-        let sh = xv.shape().to_vec();
-        let (c, s) = (sh[1], sh[2] * sh[3]);
+    /// `relu(bn(conv(x)) + residual)` (residual and ReLU optional): in eval mode without a
+    /// graph, for an f32 convolution without bias, the BatchNorm is applied as the
+    /// convolution writes its output (`Tensor::conv2d_then`), bit for bit what
+    /// [`forward_then`](Self::forward_then) gives on the convolution's output; otherwise
+    /// exactly that composition.
+    pub fn conv_then(
+        &self,
+        conv: &crate::conv::Conv2d,
+        x: &Var,
+        residual: Option<&Var>,
+        relu: bool,
+    ) -> Result<Var> {
+        let f32s = x.dtype() == humain_tensor::DType::F32
+            && conv.weight.dtype() == humain_tensor::DType::F32
+            && residual.is_none_or(|r| r.dtype() == humain_tensor::DType::F32);
+        let plain = conv.bias.is_none() && conv.weight.shape()[0] == self.channels();
+        if self.mode.is_training() || is_grad_enabled() || !f32s || !plain || x.rank() != 4 {
+            return self.forward_then(&conv.forward(x)?, residual, relu);
+        }
+        let (scale, shift) = self.eval_affine();
+        let (scale, shift): (Vec<f32>, Vec<f32>) = (
+            scale.iter().map(|&v| v as f32).collect(),
+            shift.iter().map(|&v| v as f32).collect(),
+        );
+        let res = residual.map(|r| r.value().contiguous());
+        let res_vals = res
+            .as_ref()
+            .map(|r| r.values::<f32>("batch_norm2d"))
+            .transpose()?;
+        // A residual of another shape than the output goes through the ops (broadcast or
+        // the ops' own error).
+        let xv = x.value();
+        let y = conv_output_shape(&xv, &conv.weight.value(), &conv.params);
+        if res
+            .as_ref()
+            .is_some_and(|r| Some(r.shape()) != y.as_deref())
+        {
+            return self.forward_then(&conv.forward(x)?, residual, relu);
+        }
+        let epi = humain_tensor::ConvEpilogue {
+            scale: &scale,
+            shift: &shift,
+            residual: res_vals.as_deref(),
+            relu,
+        };
+        Ok(Var::constant(xv.conv2d_then(
+            &conv.weight.value(),
+            &conv.params,
+            &epi,
+        )?))
+    }
+
+    /// The eval-mode map y = x * scale + shift per channel: scale = w / sqrt(rv + eps),
+    /// shift = b - rm * scale.
+    fn eval_affine(&self) -> (Vec<f64>, Vec<f64>) {
+        let c = self.channels();
         let f = |v: &Var| v.value().to_vec_f64();
         let (w, b, rm, rv) = (
             f(&self.weight),
@@ -384,6 +436,14 @@ impl BatchNorm2d {
         );
         let scale: Vec<f64> = (0..c).map(|i| w[i] / (rv[i] + self.eps).sqrt()).collect();
         let shift: Vec<f64> = (0..c).map(|i| b[i] - rm[i] * scale[i]).collect();
+        (scale, shift)
+    }
+
+    fn eval_no_grad_then(&self, x: &Var, residual: Option<&Var>, relu: bool) -> Result<Var> {
+        let xv = x.value().contiguous();
+        let sh = xv.shape().to_vec();
+        let (c, s) = (sh[1], sh[2] * sh[3]);
+        let (scale, shift) = self.eval_affine();
         let y = with_real!(xv.dtype(), "batch_norm2d", T => {
             let xs = xv.values::<T>("batch_norm2d")?;
             let res = residual.map(|r| r.value());
@@ -404,4 +464,24 @@ impl Module for BatchNorm2d {
         v.buffer("num_batches_tracked", &self.num_batches_tracked);
         v.mode(&self.mode);
     }
+}
+
+/// The output shape [B, O, OH, OW] of conv2d(x, w, p), or None when they do not fit (the
+/// convolution then reports the error).
+fn conv_output_shape(
+    x: &Tensor,
+    w: &Tensor,
+    p: &humain_tensor::Conv2dParams,
+) -> Option<Vec<usize>> {
+    let (xs, ws) = (x.shape(), w.shape());
+    if xs.len() != 4 || ws.len() != 4 || p.stride.0 == 0 || p.stride.1 == 0 {
+        return None;
+    }
+    let span = |n: usize, k: usize, pad: usize, d: usize, st: usize| {
+        let eff = d * (k.max(1) - 1) + 1;
+        (n + 2 * pad).checked_sub(eff).map(|v| v / st + 1)
+    };
+    let oh = span(xs[2], ws[2], p.padding.0, p.dilation.0, p.stride.0)?;
+    let ow = span(xs[3], ws[3], p.padding.1, p.dilation.1, p.stride.1)?;
+    Some(vec![xs[0], ws[0], oh, ow])
 }

@@ -44,14 +44,15 @@ impl BasicBlock {
         }
     }
     pub fn forward(&self, x: &Var) -> Result<Var> {
-        let h = self.bn1.forward_then(&self.conv1.forward(x)?, None, true)?;
+        // At inference each BatchNorm (with the ReLU and the residual) is applied as its
+        // convolution writes the output; in training, the ops composed.
+        let h = self.bn1.conv_then(&self.conv1, x, None, true)?;
         let skip = match &self.downsample {
-            Some((c, bn)) => bn.forward(&c.forward(x)?)?,
+            Some((c, bn)) => bn.conv_then(c, x, None, false)?,
             None => x.clone(),
         };
-        // relu(bn2(conv2(h)) + skip), one pass at inference.
-        self.bn2
-            .forward_then(&self.conv2.forward(&h)?, Some(&skip), true)
+        // relu(bn2(conv2(h)) + skip)
+        self.bn2.conv_then(&self.conv2, &h, Some(&skip), true)
     }
 }
 
@@ -142,7 +143,7 @@ impl ResNet {
     }
     /// [B, C, H, W] -> [B, out_dim] (or [B, last width] without fc).
     pub fn forward(&self, x: &Var) -> Result<Var> {
-        let mut h = self.bn1.forward_then(&self.conv1.forward(x)?, None, true)?;
+        let mut h = self.bn1.conv_then(&self.conv1, x, None, true)?;
         for stage in &self.layers {
             for b in stage {
                 h = b.forward(&h)?;

@@ -496,6 +496,69 @@ fn batch_norm_forward_then_equals_the_ops_composed() {
     }
 }
 
+/// relu(bn(conv(x)) + residual) with the BatchNorm applied as the convolution writes its
+/// output equals `forward_then` on the convolution's output, bit for bit: on the implicit
+/// f32 path (3 x 3 at strides 1 and 2, the 1 x 1 stride-2 shortcut, batch 1 and 2), on the
+/// im2col path (dilation 2), in f64 (the composition), and with a graph.
+#[test]
+fn batch_norm_conv_then_equals_forward_then_on_the_conv() {
+    for dt in [F32, DType::F64] {
+        for (k, stride, pad, dilation, batch) in [
+            // Batch 2 takes the implicit path on a pool of one or two threads, batch 1 on
+            // a pool of one (with two, one image is split across them: the im2col path).
+            (3, 1, 1, 1, 1),
+            (3, 1, 1, 1, 2),
+            (3, 2, 1, 1, 2),
+            (1, 2, 0, 1, 1),
+            (1, 2, 0, 1, 2),
+            (3, 1, 2, 2, 1),
+        ] {
+            let p = Conv2dParams {
+                stride: (stride, stride),
+                padding: (pad, pad),
+                dilation: (dilation, dilation),
+                groups: 1,
+            };
+            let conv = Conv2d::new(4, 5, k, p, false, &mut Init::new(3, dt));
+            let bn = BatchNorm2d::new(5, &Init::new(2, dt));
+            let skewed = input(&[4, 5, 3, 3], 5, dt)
+                .mul_scalar(3.0)
+                .unwrap()
+                .add_scalar(1.0)
+                .unwrap();
+            bn.forward(&Var::constant(skewed)).unwrap();
+            bn.weight.set_value(input(&[5], 6, dt)).unwrap();
+            bn.bias.set_value(input(&[5], 7, dt)).unwrap();
+            bn.eval();
+            let x = Var::constant(input(&[batch, 4, 9, 8], 8, dt));
+            let y_shape = conv.forward(&x).unwrap().shape().to_vec();
+            let r = Var::constant(input(&y_shape, 9, dt));
+            for residual in [None, Some(&r)] {
+                for relu in [false, true] {
+                    let want = no_grad(|| bn.forward_then(&conv.forward(&x)?, residual, relu))
+                        .unwrap()
+                        .value()
+                        .to_vec_f64();
+                    let got = no_grad(|| bn.conv_then(&conv, &x, residual, relu))
+                        .unwrap()
+                        .value()
+                        .to_vec_f64();
+                    assert_eq!(got, want, "{dt:?} k {k} stride {stride} dilation {dilation} batch {batch} residual {} relu {relu}", residual.is_some());
+                    // With a graph: the composition with a graph, the same values.
+                    let graph = bn.conv_then(&conv, &x, residual, relu).unwrap();
+                    let composed = bn
+                        .forward_then(&conv.forward(&x).unwrap(), residual, relu)
+                        .unwrap();
+                    assert_eq!(graph.value().to_vec_f64(), composed.value().to_vec_f64());
+                }
+            }
+            // A residual of the wrong shape is an error, as in the composed ops.
+            let bad = Var::constant(input(&[batch, 5, 2, 2], 10, dt));
+            assert!(no_grad(|| bn.conv_then(&conv, &x, Some(&bad), true)).is_err());
+        }
+    }
+}
+
 #[test]
 fn pooling_layers() {
     let xs = x(&[2, 2, 4, 4], 1);

@@ -14,7 +14,7 @@ pub mod tensor;
 pub use dtype::{DType, Elem, Storage};
 pub use error::{Error, Result};
 pub use layout::Layout;
-pub use ops::conv::Conv2dParams;
+pub use ops::conv::{Conv2dParams, ConvEpilogue};
 pub use ops::elementwise::{Binary, Unary};
 pub use ops::pool::Pool2d;
 pub use rng::Rng;

@@ -12,7 +12,10 @@ use humain_kernels::par::{collect_block_ranges, for_each_block_range, zeroed};
 use humain_kernels::{MatMut, MatRef, Real};
 use std::ops::Range;
 
+mod epilogue;
 mod implicit;
+
+pub use epilogue::ConvEpilogue;
 
 /// Stride, padding, dilation (each as (h, w)) and groups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -257,9 +260,28 @@ impl Tensor {
         let dt = check_same_dtype("conv2d", self, w)?;
         let s = ConvShape::new(self.shape(), w.shape(), p)?;
         if dt == crate::DType::F32 && implicit::applies(&s) {
-            return implicit::conv2d(self, w, &s);
+            return implicit::conv2d(self, w, &s, None);
         }
         with_real!(dt, "conv2d", T => conv2d_t::<T>(self, w, &s))
+    }
+
+    /// f32 `conv2d` with `epi` applied to each output value as it is written (see
+    /// [`ConvEpilogue`]): on the implicit path in the same pass, on the others after.
+    pub fn conv2d_then(&self, w: &Tensor, p: &Conv2dParams, epi: &ConvEpilogue) -> Result<Tensor> {
+        let dt = check_same_dtype("conv2d_then", self, w)?;
+        if dt != crate::DType::F32 {
+            return Err(Error::shape(
+                "conv2d_then",
+                &[self.shape(), w.shape()],
+                format!("wants f32 tensors, got {dt:?}"),
+            ));
+        }
+        let s = ConvShape::new(self.shape(), w.shape(), p)?;
+        epi.check(&[s.b, s.o, s.oh, s.ow])?;
+        if implicit::applies(&s) {
+            return implicit::conv2d(self, w, &s, Some(epi));
+        }
+        epi.apply_to(&conv2d_t::<f32>(self, w, &s)?)
     }
 }
 

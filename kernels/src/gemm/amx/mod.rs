@@ -373,14 +373,14 @@ unsafe fn gemm_seq_a(
                 // A^T: element (kk, q) = A[q0 + q][k0 + kk].
                 crate::scratch::fit(ya, qt * steps * TILE_ELEMS, 0);
                 a.at(q0, k0).pack(qn, kn, ya);
-                ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..].fill(0);
+                ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..qt * steps * TILE_ELEMS].fill(0);
                 for p0 in (0..n).step_by(PC) {
                     let pn = PC.min(n - p0);
                     let pt = pn.div_ceil(32) * 2;
                     // B^T: element (p, kk) = B[k0 + kk][p0 + p].
                     crate::scratch::fit(xb, pt * steps * TILE_ELEMS, 0);
                     pack_rows(b.ptr.add(k0 * b.rs + p0 * b.cs), b.cs, b.rs, pn, kn, xb);
-                    xb[pn.div_ceil(TILE) * steps * TILE_ELEMS..].fill(0);
+                    xb[pn.div_ceil(TILE) * steps * TILE_ELEMS..pt * steps * TILE_ELEMS].fill(0);
                     for pb in (0..pn).step_by(32) {
                         let x0 = xb.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
                         let x1 = x0.add(steps * TILE_ELEMS);

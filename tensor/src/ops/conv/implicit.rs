@@ -38,8 +38,15 @@ fn enabled() -> bool {
     *ON.get_or_init(|| std::env::var("HUMAIN_CONV_IMPLICIT").map_or(true, |v| v != "0"))
 }
 
-/// y = conv2d(x, w) for f32 x [B, C, H, W] and w [O, C/G, KH, KW] of shape `s`.
-pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
+/// y = conv2d(x, w) for f32 x [B, C, H, W] and w [O, C/G, KH, KW] of shape `s`. With an
+/// epilogue, each output value goes through it as it is cropped from the wide output (the
+/// caller checked its sizes).
+pub(super) fn conv2d(
+    x: &Tensor,
+    w: &Tensor,
+    s: &ConvShape,
+    epi: Option<&super::ConvEpilogue>,
+) -> Result<Tensor> {
     let (xv, wv) = (x.values::<f32>("conv2d")?, w.values::<f32>("conv2d")?);
     let g = &s.geom;
     let (sh, sw) = g.stride;
@@ -72,9 +79,11 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
             // otherwise zero-fill and page-fault them in for every convolution): each image
             // overwrites the interior entries, and the padding is zeroed here.
             humain_kernels::scratch::fit(phases, sh * sw * phase, 0.0);
+            let phases = &mut phases[..sh * sw * phase];
             zero_padding(phases, s, hq, wq, plane, phase, &used);
             // Written whole by the GEMM (beta = 0) before it is read.
             humain_kernels::scratch::fit(wide, og * m, 0.0);
+            let wide = &mut wide[..og * m];
             for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
                 for gi in 0..s.g {
                     let planes = image_group(s, &xv, first + i, gi);
@@ -125,10 +134,25 @@ pub(super) fn conv2d(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
                     let wide_t = MatMut::new(&mut wide[..og * m], m, og, 1, m);
                     gemm_f32_koffs(isa, 1.0, phases, &offs, wg, 0.0, wide_t);
                     let yg = &mut yb[gi * og * ohw..(gi + 1) * og * ohw];
-                    for (yo, wo) in yg.chunks_exact_mut(ohw).zip(wide.chunks_exact(m)) {
+                    let planes = yg.chunks_exact_mut(ohw).zip(wide.chunks_exact(m));
+                    for (oi, (yo, wo)) in planes.enumerate() {
+                        let oc = gi * og + oi;
+                        // The residual's plane for image first + i, channel oc.
+                        let res = epi
+                            .and_then(|e| e.residual)
+                            .map(|r| &r[((first + i) * s.o + oc) * ohw..][..ohw]);
                         for (yr, oh) in yo.chunks_exact_mut(s.ow).zip(0..s.oh) {
-                            for (o, &v) in yr.iter_mut().zip(&wo[oh * wq..oh * wq + s.ow]) {
-                                o.write(v);
+                            let row = &wo[oh * wq..oh * wq + s.ow];
+                            match epi {
+                                None => {
+                                    for (o, &v) in yr.iter_mut().zip(row) {
+                                        o.write(v);
+                                    }
+                                }
+                                Some(e) => {
+                                    let r = res.map(|r| &r[oh * s.ow..(oh + 1) * s.ow]);
+                                    e.write_row(yr, row, oc, r);
+                                }
                             }
                         }
                     }
@@ -250,7 +274,7 @@ mod tests {
                 ..Default::default()
             };
             let s = ConvShape::new(x.shape(), wt.shape(), &p).unwrap();
-            let got = conv2d(&x, &wt, &s).unwrap();
+            let got = conv2d(&x, &wt, &s, None).unwrap();
             let want = conv2d_t::<f32>(&x, &wt, &s).unwrap();
             assert_eq!(got.shape(), want.shape());
             for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
@@ -276,7 +300,7 @@ mod tests {
         let conv = |x: &Tensor, w: &Tensor, p: &Conv2dParams| {
             let s = ConvShape::new(x.shape(), w.shape(), p).unwrap();
             (
-                conv2d(x, w, &s).unwrap(),
+                conv2d(x, w, &s, None).unwrap(),
                 conv2d_t::<f32>(x, w, &s).unwrap(),
             )
         };
