@@ -589,3 +589,52 @@ fn sum_rows_of_product_is_mul_then_leading_sum() {
         Err(Error::Shape { .. })
     ));
 }
+
+/// `conv2d_then` refuses, with an error naming the op, an epilogue of the wrong size and
+/// tensors that are not f32; and applies scale, shift, residual and ReLU in that order.
+#[test]
+fn conv2d_then_checks_its_epilogue_and_applies_it() {
+    use humain_tensor::ConvEpilogue;
+    let x = rand(&[1, 2, 5, 5], 1, DType::F32);
+    let w = rand(&[3, 2, 3, 3], 2, DType::F32);
+    let p = Conv2dParams {
+        padding: (1, 1),
+        ..Conv2dParams::default()
+    };
+    let (scale, shift) = (vec![2.0f32, -1.0, 0.5], vec![0.25f32, 0.0, -0.5]);
+    let res: Vec<f32> = (0..75).map(|i| (i as f32 - 37.0) / 50.0).collect();
+    let short = [1.0f32; 2];
+    for bad in [
+        ConvEpilogue {
+            scale: &short,
+            shift: &shift,
+            residual: None,
+            relu: false,
+        },
+        ConvEpilogue {
+            scale: &scale,
+            shift: &shift,
+            residual: Some(&res[..74]),
+            relu: true,
+        },
+    ] {
+        let e = x.conv2d_then(&w, &p, &bad).unwrap_err().to_string();
+        assert!(e.contains("conv2d_then"), "{e}");
+    }
+    let x64 = rand(&[1, 2, 5, 5], 1, DType::F64);
+    let w64 = rand(&[3, 2, 3, 3], 2, DType::F64);
+    let ok = ConvEpilogue {
+        scale: &scale,
+        shift: &shift,
+        residual: Some(&res),
+        relu: true,
+    };
+    assert!(x64.conv2d_then(&w64, &p, &ok).is_err());
+    let y = x.conv2d(&w, &p).unwrap().to_vec_f32();
+    let got = x.conv2d_then(&w, &p, &ok).unwrap().to_vec_f32();
+    for (i, (&g, &v)) in got.iter().zip(&y).enumerate() {
+        let o = i / 25;
+        let want = ((v * scale[o] + shift[o]) + res[i]).max(0.0);
+        assert_eq!(g, want, "element {i}");
+    }
+}
