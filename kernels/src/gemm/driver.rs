@@ -137,6 +137,7 @@ impl AOperand {
 
 /// Packing buffers, 64-byte aligned, reused across calls on the same thread (a 64^3 GEMM
 /// must not pay an allocation).
+#[derive(Default)]
 struct Buffers {
     a: Vec<f32>,
     b: Vec<f32>,
@@ -212,16 +213,8 @@ unsafe fn gemm_seq_a(
     beta: f32,
     c: Dst,
 ) {
-    BUFFERS.with(|cell| match cell.try_borrow_mut() {
-        Ok(mut bufs) => gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut bufs),
-        // Only if a caller re-entered on this thread (gemm_seq never does): fresh buffers.
-        Err(_) => {
-            let mut fresh = Buffers {
-                a: Vec::new(),
-                b: Vec::new(),
-            };
-            gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, &mut fresh)
-        }
+    crate::scratch::with(&BUFFERS, |bufs| {
+        gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, bufs)
     })
 }
 
@@ -448,7 +441,6 @@ pub unsafe fn gemm_par(
     beta: f32,
     c: Dst,
 ) {
-    use rayon::prelude::*;
     // Large products get 2 or 4 blocks per thread, so that when a core is busy with another
     // process (or just slower) the idle threads steal the rest instead of waiting. Each
     // block packs its own copy of the shared operand, so small products keep one per thread.
@@ -467,14 +459,7 @@ pub unsafe fn gemm_par(
     if tm * tn <= 1 {
         return gemm_seq(kern, m, n, k, alpha, a, b, beta, c);
     }
-    let bm = m.div_ceil(kern.mr).div_ceil(tm) * kern.mr;
-    let bn = n.div_ceil(kern.nr).div_ceil(tn) * kern.nr;
-    (0..tm * tn).into_par_iter().for_each(|task| {
-        let (i0, j0) = ((task / tn) * bm, (task % tn) * bn);
-        if i0 >= m || j0 >= n {
-            return;
-        }
-        let (mm, nn) = (bm.min(m - i0), bn.min(n - j0));
+    for_each_block(m, n, kern.mr, kern.nr, tm, tn, |i0, j0, mm, nn| {
         // SAFETY: blocks are disjoint index ranges of an injective C.
         unsafe {
             gemm_seq(
@@ -489,6 +474,31 @@ pub unsafe fn gemm_par(
                 c.at(i0, j0),
             )
         };
+    });
+}
+
+/// Runs `block(i0, j0, rows, cols)` in parallel for each block of a tm x tn grid over an
+/// m x n C, every block a whole number of mr x nr tiles (the last row and column of blocks
+/// take the rest).
+#[cfg(feature = "threads")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn for_each_block(
+    m: usize,
+    n: usize,
+    mr: usize,
+    nr: usize,
+    tm: usize,
+    tn: usize,
+    block: impl Fn(usize, usize, usize, usize) + Sync,
+) {
+    use rayon::prelude::*;
+    let bm = m.div_ceil(mr).div_ceil(tm) * mr;
+    let bn = n.div_ceil(nr).div_ceil(tn) * nr;
+    (0..tm * tn).into_par_iter().for_each(|task| {
+        let (i0, j0) = ((task / tn) * bm, (task % tn) * bn);
+        if i0 < m && j0 < n {
+            block(i0, j0, bm.min(m - i0), bn.min(n - j0));
+        }
     });
 }
 

@@ -383,47 +383,24 @@ unsafe fn gemm_seq_a(
                     xb[pn.div_ceil(TILE) * steps * TILE_ELEMS..pt * steps * TILE_ELEMS].fill(0);
                     for pb in (0..pn).step_by(32) {
                         let x0 = xb.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
-                        let x1 = x0.add(steps * TILE_ELEMS);
                         let pm = 32.min(pn - pb);
-                        if pm <= TILE {
-                            // One X tile left: blocks of 16 x 64.
-                            for qb in (0..qn).step_by(64) {
-                                let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
-                                block_1x4(x0, y0, steps, &mut block);
-                                let qm = 64.min(qn - qb);
-                                let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
-                                write_block(
-                                    block.0.as_ptr(),
-                                    64,
-                                    pm,
-                                    qm,
-                                    alpha,
-                                    beta_here,
-                                    corner,
-                                    c.rs,
-                                    c.cs,
-                                );
-                            }
-                            continue;
-                        }
-                        for qb in (0..qn).step_by(32) {
+                        // One X tile left: blocks of 16 x 64, else of 32 x 32.
+                        let wide = pm <= TILE;
+                        let width = if wide { 64 } else { 32 };
+                        for qb in (0..qn).step_by(width) {
                             let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
-                            let y1 = y0.add(steps * TILE_ELEMS);
-                            block_2x2(x0, x1, y0, y1, steps, &mut block);
+                            if wide {
+                                block_1x4(x0, y0, steps, &mut block);
+                            } else {
+                                let (x1, y1) =
+                                    (x0.add(steps * TILE_ELEMS), y0.add(steps * TILE_ELEMS));
+                                block_2x2(x0, x1, y0, y1, steps, &mut block);
+                            }
                             // T[p][q] is C[q0 + qb + q][p0 + pb + p].
-                            let qm = 32.min(qn - qb);
+                            let qm = width.min(qn - qb);
                             let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
-                            write_block(
-                                block.0.as_ptr(),
-                                32,
-                                pm,
-                                qm,
-                                alpha,
-                                beta_here,
-                                corner,
-                                c.rs,
-                                c.cs,
-                            );
+                            let t = block.0.as_ptr();
+                            write_block(t, width, pm, qm, alpha, beta_here, corner, c.rs, c.cs);
                         }
                     }
                 }
@@ -461,21 +438,14 @@ pub unsafe fn gemm(
 ) {
     #[cfg(feature = "threads")]
     if t > 1 {
-        use rayon::prelude::*;
         let (tm, tn) = super::driver::grid(m, n, 32, 32, t);
         if tm * tn > 1 {
-            let bm = m.div_ceil(32).div_ceil(tm) * 32;
-            let bn = n.div_ceil(32).div_ceil(tn) * 32;
-            (0..tm * tn).into_par_iter().for_each(|task| {
-                let (i0, j0) = ((task / tn) * bm, (task % tn) * bn);
-                if i0 >= m || j0 >= n {
-                    return;
-                }
+            super::driver::for_each_block(m, n, 32, 32, tm, tn, |i0, j0, mm, nn| {
                 // SAFETY: disjoint blocks of an injective C; A and B read-only.
                 unsafe {
                     gemm_seq(
-                        bm.min(m - i0),
-                        bn.min(n - j0),
+                        mm,
+                        nn,
                         k,
                         alpha,
                         a.at(i0, 0),

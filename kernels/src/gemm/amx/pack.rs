@@ -41,22 +41,16 @@ pub(super) unsafe fn pack_rows(
     k: usize,
     out: &mut [u16],
 ) {
-    let steps = k.div_ceil(TK);
-    for t in 0..rows.div_ceil(TILE) {
-        let rn = TILE.min(rows - t * TILE);
-        for s in 0..steps {
-            let tile = out[(t * steps + s) * TILE_ELEMS..][..TILE_ELEMS].as_mut_ptr();
-            let kn = TK.min(k - s * TK);
-            let p = src.add(t * TILE * rs + s * TK * ks);
-            if ks == 1 {
-                vec::rows_along_k(p, rs, rn, kn, tile);
-            } else if rs == 1 {
-                vec::pairs_across(p, ks, rn, kn, tile);
-            } else {
-                scalar_tile(|r, kk| *p.add(r * rs + kk * ks), rn, kn, tile);
-            }
+    for_each_tile(rows, k, out, |t, s, rn, kn, tile| {
+        let p = src.add(t * TILE * rs + s * TK * ks);
+        if ks == 1 {
+            vec::rows_along_k(p, rs, rn, kn, tile);
+        } else if rs == 1 {
+            vec::pairs_across(p, ks, rn, kn, tile);
+        } else {
+            scalar_tile(|r, kk| *p.add(r * rs + kk * ks), rn, kn, tile);
         }
-    }
+    })
 }
 
 /// Packs `k` x `cols` of a strided operand into Y tiles (VNNI pairs): tile t of K step s
@@ -76,36 +70,30 @@ unsafe fn pack_pairs(
     k: usize,
     out: &mut [u16],
 ) {
-    let steps = k.div_ceil(TK);
-    for t in 0..cols.div_ceil(TILE) {
-        let qn = TILE.min(cols - t * TILE);
-        for s in 0..steps {
-            let tile = out[(t * steps + s) * TILE_ELEMS..][..TILE_ELEMS].as_mut_ptr();
-            let kn = TK.min(k - s * TK);
-            let p = src.add(s * TK * ks + t * TILE * cs);
-            if cs == 1 {
-                vec::pairs_along_q(|kk| p.add(kk * ks), qn, kn, tile);
-            } else if ks == 1 {
-                vec::rows_as_pairs(p, cs, qn, kn, tile);
-            } else {
-                // Slot (r, j) of the tile, j = 2q + half, is element (2r + half, q); an odd K
-                // end leaves the last pair's second half past K, which stays zero.
-                scalar_tile(
-                    |r, j| {
-                        let kk = 2 * r + j % 2;
-                        if kk < kn {
-                            *p.add(kk * ks + (j / 2) * cs)
-                        } else {
-                            0.0
-                        }
-                    },
-                    TILE.min(kn.div_ceil(2)),
-                    2 * qn,
-                    tile,
-                );
-            }
+    for_each_tile(cols, k, out, |t, s, qn, kn, tile| {
+        let p = src.add(s * TK * ks + t * TILE * cs);
+        if cs == 1 {
+            vec::pairs_along_q(|kk| p.add(kk * ks), qn, kn, tile);
+        } else if ks == 1 {
+            vec::rows_as_pairs(p, cs, qn, kn, tile);
+        } else {
+            // Slot (r, j) of the tile, j = 2q + half, is element (2r + half, q); an odd K
+            // end leaves the last pair's second half past K, which stays zero.
+            scalar_tile(
+                |r, j| {
+                    let kk = 2 * r + j % 2;
+                    if kk < kn {
+                        *p.add(kk * ks + (j / 2) * cs)
+                    } else {
+                        0.0
+                    }
+                },
+                TILE.min(kn.div_ceil(2)),
+                2 * qn,
+                tile,
+            );
         }
-    }
+    })
 }
 
 /// [`pack_pairs`] for A(q, kk) = `base[offs[kk] + q]` (a convolution's taps, see
@@ -121,14 +109,27 @@ unsafe fn pack_pairs_koffs(
     k: usize,
     out: &mut [u16],
 ) {
+    for_each_tile(cols, k, out, |t, s, qn, kn, tile| {
+        let taps = offs.add(s * TK);
+        vec::pairs_along_q16(|kk| base.add(*taps.add(kk) + t * TILE), qn, kn, tile);
+    })
+}
+
+/// Calls `fill(t, s, n, kn, tile)` for every tile of an operand of `lines` lines (rows of X,
+/// columns of Y) and K values `k`, in the packed order: line block t (its n <= 16 lines),
+/// K step s (its kn <= 32 values), and the tile's place in `out`.
+fn for_each_tile(
+    lines: usize,
+    k: usize,
+    out: &mut [u16],
+    mut fill: impl FnMut(usize, usize, usize, usize, *mut u16),
+) {
     let steps = k.div_ceil(TK);
-    for t in 0..cols.div_ceil(TILE) {
-        let qn = TILE.min(cols - t * TILE);
+    for t in 0..lines.div_ceil(TILE) {
+        let n = TILE.min(lines - t * TILE);
         for s in 0..steps {
             let tile = out[(t * steps + s) * TILE_ELEMS..][..TILE_ELEMS].as_mut_ptr();
-            let kn = TK.min(k - s * TK);
-            let taps = offs.add(s * TK);
-            vec::pairs_along_q16(|kk| base.add(*taps.add(kk) + t * TILE), qn, kn, tile);
+            fill(t, s, n, TK.min(k - s * TK), tile);
         }
     }
 }
