@@ -387,7 +387,7 @@ impl BatchNorm2d {
             && conv.weight.dtype() == humain_tensor::DType::F32
             && residual.is_none_or(|r| r.dtype() == humain_tensor::DType::F32);
         let plain = conv.bias.is_none() && conv.weight.shape()[0] == self.channels();
-        if self.mode.is_training() || is_grad_enabled() || !f32s || !plain || x.rank() != 4 {
+        if self.mode.is_training() || is_grad_enabled() || !f32s || !plain {
             return self.forward_then(&conv.forward(x)?, residual, relu);
         }
         let (scale, shift) = self.eval_affine();
@@ -395,21 +395,23 @@ impl BatchNorm2d {
             scale.iter().map(|&v| v as f32).collect(),
             shift.iter().map(|&v| v as f32).collect(),
         );
-        let res = residual.map(|r| r.value().contiguous());
+        let xv = x.value();
+        let res = residual.map(|r| r.value());
+        // A residual of another shape than the output goes through the ops (broadcast or
+        // the ops' own error), as do sizes that do not make a convolution.
+        let y =
+            humain_tensor::ops::conv::ConvShape::new(xv.shape(), conv.weight.shape(), &conv.params);
+        let fits = |r: &Tensor| {
+            y.as_ref()
+                .is_ok_and(|y| r.shape() == [y.b, y.o, y.oh, y.ow])
+        };
+        if y.is_err() || res.as_ref().is_some_and(|r| !fits(r)) {
+            return self.forward_then(&conv.forward(x)?, residual, relu);
+        }
         let res_vals = res
             .as_ref()
             .map(|r| r.values::<f32>("batch_norm2d"))
             .transpose()?;
-        // A residual of another shape than the output goes through the ops (broadcast or
-        // the ops' own error).
-        let xv = x.value();
-        let y = conv_output_shape(&xv, &conv.weight.value(), &conv.params);
-        if res
-            .as_ref()
-            .is_some_and(|r| Some(r.shape()) != y.as_deref())
-        {
-            return self.forward_then(&conv.forward(x)?, residual, relu);
-        }
         let epi = humain_tensor::ConvEpilogue {
             scale: &scale,
             shift: &shift,
@@ -464,24 +466,4 @@ impl Module for BatchNorm2d {
         v.buffer("num_batches_tracked", &self.num_batches_tracked);
         v.mode(&self.mode);
     }
-}
-
-/// The output shape [B, O, OH, OW] of conv2d(x, w, p), or None when they do not fit (the
-/// convolution then reports the error).
-fn conv_output_shape(
-    x: &Tensor,
-    w: &Tensor,
-    p: &humain_tensor::Conv2dParams,
-) -> Option<Vec<usize>> {
-    let (xs, ws) = (x.shape(), w.shape());
-    if xs.len() != 4 || ws.len() != 4 || p.stride.0 == 0 || p.stride.1 == 0 {
-        return None;
-    }
-    let span = |n: usize, k: usize, pad: usize, d: usize, st: usize| {
-        let eff = d * (k.max(1) - 1) + 1;
-        (n + 2 * pad).checked_sub(eff).map(|v| v / st + 1)
-    };
-    let oh = span(xs[2], ws[2], p.padding.0, p.dilation.0, p.stride.0)?;
-    let ow = span(xs[3], ws[3], p.padding.1, p.dilation.1, p.stride.1)?;
-    Some(vec![xs[0], ws[0], oh, ow])
 }

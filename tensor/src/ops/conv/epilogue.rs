@@ -5,6 +5,7 @@
 //! and sums in the same order), so the fused result equals the composed one bit for bit.
 
 use crate::{Error, Result, Tensor};
+use humain_kernels::par::collect_block_ranges;
 
 /// The per-channel affine map, residual and ReLU applied to a convolution's output.
 #[derive(Clone, Copy, Debug)]
@@ -44,22 +45,6 @@ impl ConvEpilogue<'_> {
         }
     }
 
-    /// The value written for output value v of channel o; `r` is the residual's value.
-    #[inline(always)]
-    pub(super) fn apply(&self, v: f32, o: usize, r: Option<f32>) -> f32 {
-        let y = v * self.scale[o] + self.shift[o];
-        let y = match r {
-            Some(r) => y + r,
-            None => y,
-        };
-        // As `relu` does it (NaN and -0 become 0).
-        match self.relu {
-            true if y > 0.0 => y,
-            true => 0.0,
-            false => y,
-        }
-    }
-
     /// One output row of channel o: out = epilogue(row), `res` the residual's row.
     #[inline]
     pub(super) fn write_row(
@@ -70,7 +55,7 @@ impl ConvEpilogue<'_> {
         res: Option<&[f32]>,
     ) {
         let (k, d) = (self.scale[o], self.shift[o]);
-        // The same arithmetic as `apply`, with the branches hoisted out of the loops.
+        // As `relu` does it (NaN and -0 become 0); the branches hoisted out of the loops.
         let relu = |y: f32| if y > 0.0 { y } else { 0.0 };
         match (res, self.relu) {
             (Some(r), true) => {
@@ -100,14 +85,19 @@ impl ConvEpilogue<'_> {
     pub(super) fn apply_to(&self, y: &Tensor) -> Result<Tensor> {
         let sh = y.shape().to_vec();
         let (o, s) = (sh[1], sh[2] * sh[3]);
-        let mut v = y.to_vec_f32();
-        for (i, plane) in v.chunks_mut(s.max(1)).enumerate() {
-            let oc = i % o;
-            for (j, x) in plane.iter_mut().enumerate() {
-                let r = self.residual.map(|r| r[i * s + j]);
-                *x = self.apply(*x, oc, r);
-            }
+        let planes = sh[0] * o;
+        if planes * s == 0 {
+            return Ok(y.clone());
         }
-        Tensor::from_vec(v, &sh)
+        let v = y.values::<f32>("conv2d_then")?;
+        // One plane (image, channel) per block, written row by row as the fused path does.
+        let out = collect_block_ranges(planes, s, 1, |first, run| {
+            for (i, out) in run.chunks_exact_mut(s).enumerate() {
+                let plane = first + i;
+                let res = self.residual.map(|r| &r[plane * s..(plane + 1) * s]);
+                self.write_row(out, &v[plane * s..(plane + 1) * s], plane % o, res);
+            }
+        });
+        Tensor::from_vec(out, &sh)
     }
 }

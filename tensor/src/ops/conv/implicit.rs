@@ -241,14 +241,58 @@ mod tests {
     use super::*;
     use crate::{DType, Rng};
 
+    /// (B, C, O, G, H, W, KH, KW, PH, PW, SH, SW)
+    type Case = (
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+    );
+
+    /// Random x [B, C, H, W] and w [O, C/G, KH, KW] of a case, and its parameters.
+    fn inputs(rng: &mut Rng, case: Case) -> (Tensor, Tensor, Conv2dParams) {
+        let (b, c, o, g, h, w, kh, kw, ph, pw, sh, sw) = case;
+        let x = rng.normal_tensor(&[b, c, h, w], 0.0, 1.0, DType::F32);
+        let wt = rng.normal_tensor(&[o, c / g, kh, kw], 0.0, 1.0, DType::F32);
+        let p = Conv2dParams {
+            stride: (sh, sw),
+            padding: (ph, pw),
+            groups: g,
+            ..Default::default()
+        };
+        (x, wt, p)
+    }
+
+    /// This path against the im2col one: |a - e| <= tol * C KH KW * (1 + |e|).
+    fn assert_matches_im2col(x: &Tensor, w: &Tensor, p: &Conv2dParams, tol: f32, case: Case) {
+        let s = ConvShape::new(x.shape(), w.shape(), p).unwrap();
+        let got = conv2d(x, w, &s, None).unwrap();
+        let want = conv2d_t::<f32>(x, w, &s).unwrap();
+        assert_eq!(got.shape(), want.shape());
+        let terms = (case.1 * case.6 * case.7) as f32;
+        for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
+            assert!(
+                (a - e).abs() <= tol * terms * (1.0 + e.abs()),
+                "{case:?}: {a} vs {e}"
+            );
+        }
+    }
+
     /// Against the im2col path, f32, over kernel sizes, strides (1, 2, 3, unequal),
     /// paddings (none, less and more than the kernel's half), groups, batch and non-square
     /// images, odd and even sizes (phases of unequal length).
     #[test]
     fn equals_the_im2col_path() {
         let mut rng = Rng::new(5);
-        // (B, C, O, G, H, W, KH, KW, PH, PW, SH, SW)
-        let cases = [
+        let cases: [Case; 14] = [
             (1, 3, 16, 1, 96, 96, 3, 3, 1, 1, 2, 2),
             (2, 4, 6, 2, 7, 9, 3, 3, 1, 1, 2, 2),
             (1, 3, 5, 1, 10, 11, 5, 5, 2, 2, 3, 3),
@@ -264,27 +308,9 @@ mod tests {
             (1, 16, 33, 1, 12, 12, 3, 3, 1, 1, 1, 1),
             (1, 8, 8, 1, 1, 1, 3, 3, 1, 1, 1, 1),
         ];
-        for (b, c, o, g, h, w, kh, kw, ph, pw, sh, sw) in cases {
-            let x = rng.normal_tensor(&[b, c, h, w], 0.0, 1.0, DType::F32);
-            let wt = rng.normal_tensor(&[o, c / g, kh, kw], 0.0, 1.0, DType::F32);
-            let p = Conv2dParams {
-                stride: (sh, sw),
-                padding: (ph, pw),
-                groups: g,
-                ..Default::default()
-            };
-            let s = ConvShape::new(x.shape(), wt.shape(), &p).unwrap();
-            let got = conv2d(&x, &wt, &s, None).unwrap();
-            let want = conv2d_t::<f32>(&x, &wt, &s).unwrap();
-            assert_eq!(got.shape(), want.shape());
-            for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
-                let tol = 1e-5 * (c * kh * kw) as f32;
-                assert!(
-                    (a - e).abs() <= tol * (1.0 + e.abs()),
-                    "{:?}: {a} vs {e}",
-                    (b, c, o, g, h, w, kh, kw, ph, pw)
-                );
-            }
+        for case in cases {
+            let (x, wt, p) = inputs(&mut rng, case);
+            assert_matches_im2col(&x, &wt, &p, 1e-5, case);
         }
     }
 
@@ -297,15 +323,10 @@ mod tests {
     #[test]
     fn reused_scratch_leaves_no_stale_padding() {
         let mut rng = Rng::new(11);
-        let conv = |x: &Tensor, w: &Tensor, p: &Conv2dParams| {
-            let s = ConvShape::new(x.shape(), w.shape(), p).unwrap();
-            (
-                conv2d(x, w, &s, None).unwrap(),
-                conv2d_t::<f32>(x, w, &s).unwrap(),
-            )
-        };
-        // (B, C, O, G, H, W, KH, KW, PH, PW, SH, SW)
-        let cases = [
+        let nan = Tensor::from_vec(vec![f32::NAN; 16 * 14 * 14], &[1, 16, 14, 14]).unwrap();
+        let wn = rng.normal_tensor(&[3, 16, 3, 3], 0.0, 1.0, DType::F32);
+        let s_nan = ConvShape::new(nan.shape(), wn.shape(), &Conv2dParams::default()).unwrap();
+        let cases: [Case; 9] = [
             (1, 4, 3, 1, 6, 7, 3, 3, 2, 2, 1, 1),
             (1, 4, 3, 1, 9, 10, 3, 3, 1, 1, 2, 2),
             (1, 4, 3, 1, 5, 6, 3, 3, 3, 3, 1, 1),
@@ -316,23 +337,10 @@ mod tests {
             (2, 16, 20, 1, 11, 12, 3, 3, 1, 1, 1, 1),
             (1, 16, 20, 1, 13, 13, 3, 3, 2, 2, 2, 2),
         ];
-        for (b, c, o, g, h, w, kh, kw, ph, pw, sh, sw) in cases {
-            let nan = Tensor::from_vec(vec![f32::NAN; 16 * 14 * 14], &[1, 16, 14, 14]).unwrap();
-            let wn = rng.normal_tensor(&[3, 16, 3, 3], 0.0, 1.0, DType::F32);
-            let _ = conv(&nan, &wn, &Conv2dParams::default());
-            let x = rng.normal_tensor(&[b, c, h, w], 0.0, 1.0, DType::F32);
-            let wt = rng.normal_tensor(&[o, c / g, kh, kw], 0.0, 1.0, DType::F32);
-            let p = Conv2dParams {
-                padding: (ph, pw),
-                stride: (sh, sw),
-                groups: g,
-                ..Default::default()
-            };
-            let (got, want) = conv(&x, &wt, &p);
-            for (a, e) in got.to_vec_f32().iter().zip(want.to_vec_f32()) {
-                let tol = 1e-4 * (1.0 + e.abs()) * (c * kh * kw) as f32;
-                assert!((a - e).abs() <= tol, "{b}x{c}x{h}x{w} -> {o}, k {kh}x{kw}, pad ({ph}, {pw}), stride ({sh}, {sw}): {a} vs {e}");
-            }
+        for case in cases {
+            let _ = conv2d(&nan, &wn, &s_nan, None).unwrap();
+            let (x, wt, p) = inputs(&mut rng, case);
+            assert_matches_im2col(&x, &wt, &p, 1e-4, case);
         }
     }
 
