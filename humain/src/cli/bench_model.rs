@@ -54,6 +54,16 @@ pub struct ModelBenchArgs {
     pub only: Option<String>,
 }
 
+impl ModelBenchArgs {
+    /// (warm-up, runs) of a case: none for the ones `--only` leaves out.
+    fn plan(&self, case: &str, runs: usize) -> (usize, usize) {
+        match self.only.as_deref() {
+            Some(o) if o != case => (0, 0),
+            _ => (self.warmup, runs),
+        }
+    }
+}
+
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
@@ -171,11 +181,7 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
     let goal = x.goal.clone();
     let latent = rng.normal_tensor(&[b, c.teacher.dim], 0.0, 1.0, DType::F32);
 
-    // (warm-up, runs) of a model: none for the one `--only` leaves out.
-    let plan = |model: &str| match a.only.as_deref() {
-        Some(o) if o != model => (0, 0),
-        _ => (a.warmup, runs),
-    };
+    let plan = |model: &str| a.plan(model, runs);
     let (teacher_ms, student_ms, tp, sp) = pool(threads)?.install(|| {
         let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
         teacher.train();
@@ -257,11 +263,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
     if b == 0 || runs == 0 {
         return Err("--batch and --runs must be positive".into());
     }
-    // (warm-up, runs) of a case: none for the ones `--only` leaves out.
-    let plan = |case: &str| match a.only.as_deref() {
-        Some(o) if o != case => (0, 0),
-        _ => (a.warmup, runs),
-    };
+    let plan = |case: &str| a.plan(case, runs);
     let mut rng = Rng::new(7);
     let x = teacher_input(&c, b, &mut rng);
     let (t, hw) = (c.t_obs, c.image_size);
