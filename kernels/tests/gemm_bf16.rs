@@ -243,3 +243,116 @@ fn offset_runs_match_the_bf16_reference() {
         }
     }
 }
+
+/// A convolution's product through `ConvGemm` (channel planes read through taps, the
+/// source in blocks of phases) on the tiles, against the bf16 reference: channel counts
+/// that pad to whole K steps, 16 to 64 outputs (1 x 4 and 2 x 2 blocks with tails), taps
+/// in several phases, C with gaps between its columns, beta 0 over NaN and beta 1, a
+/// reused packing, and a run that crosses its plane (which leaves the tiles' direct path).
+#[test]
+fn convolution_taps_match_the_bf16_reference() {
+    use humain_kernels::gemm::ConvGemm;
+    if !bf16_matmul_supported() {
+        return;
+    }
+    set_matmul_precision(MatmulPrecision::Bf16);
+    // A 3 x 3 kernel over a padded plane of width wq, stride 1 (one block).
+    let same = |wq: usize| -> Vec<usize> {
+        (0..3)
+            .flat_map(|ki| (0..3).map(move |kj| ki * wq + kj))
+            .collect()
+    };
+    // Stride 2: tap (ki, kj) in phase (ki % 2, kj % 2), each phase a block of C planes.
+    let down = |c: usize, plane: usize, wq: usize| -> Vec<usize> {
+        (0..3)
+            .flat_map(|ki| (0..3).map(move |kj| (ki, kj)))
+            .map(|(ki, kj)| ((ki % 2) * 2 + kj % 2) * c * plane + (ki / 2) * wq + kj / 2)
+            .collect()
+    };
+    // (channels, outputs, plane, taps, m, blocks in the source)
+    let cases: Vec<(usize, usize, usize, Vec<usize>, usize, usize)> = vec![
+        (16, 16, 100, same(10), 7 * 10 + 8, 1),
+        (20, 24, 12 * 9, same(9), 9 * 9 + 7, 1),
+        (32, 40, 36, down(32, 36, 6), 4 * 6 + 5, 4),
+        (48, 64, 49, vec![3 * 48 * 49 + 8], 40, 4),
+        (64, 20, 900, same(30), 27 * 30 + 28, 1),
+        // Runs of 60 from offset 50 in a plane of 100 cross into the next channel's plane.
+        (16, 16, 100, vec![0, 1, 50], 60, 1),
+    ];
+    for (ci, (channels, n, plane, taps, m, blocks)) in cases.into_iter().enumerate() {
+        let t_n = taps.len();
+        let k = channels * t_n;
+        let a = values(blocks * channels * plane + 64, 3 + ci as u64);
+        let b = values(k * n, 7 + ci as u64);
+        let cs = m + 3;
+        let prior = values((n - 1) * cs + m, 11);
+        let gemm = ConvGemm::new(
+            Isa::Avx512,
+            channels,
+            plane,
+            &taps,
+            MatRef::row_major(&b, k, n),
+        );
+        let packed = gemm.packed();
+        assert_eq!(packed.is_some(), channels >= 16, "case {ci}: packing");
+        for (alpha, beta) in [(1.5f32, 0.0f32), (1.0, 1.0)] {
+            let mut c = if beta == 0.0 {
+                let mut c = prior.clone();
+                for j in 0..n {
+                    c[j * cs..j * cs + m].fill(f32::NAN);
+                }
+                c
+            } else {
+                prior.clone()
+            };
+            gemm.run(alpha, &a, beta, MatMut::new(&mut c, m, n, 1, cs));
+            let mut rounded_somewhere = false;
+            for j in 0..n {
+                for gap in m..cs.min(prior.len() - j * cs) {
+                    assert_eq!(
+                        c[j * cs + gap].to_bits(),
+                        prior[j * cs + gap].to_bits(),
+                        "case {ci}: gap touched"
+                    );
+                }
+                for i in 0..m {
+                    let (mut sum, mut exact, mut mag) = (0.0f64, 0.0f64, 0.0f64);
+                    for ch in 0..channels {
+                        for (t, &tap) in taps.iter().enumerate() {
+                            let (x, w) = (a[tap + ch * plane + i], b[(ch * t_n + t) * n + j]);
+                            sum += bf16(x) * bf16(w);
+                            exact += x as f64 * w as f64;
+                            mag += (x as f64 * w as f64).abs();
+                        }
+                    }
+                    let before = beta as f64 * prior[j * cs + i] as f64;
+                    let want = alpha as f64 * sum + before;
+                    let tol =
+                        1e-6 * (k as f64).sqrt().max(4.0) * (alpha as f64 * mag + before.abs());
+                    let got = c[j * cs + i] as f64;
+                    assert!(
+                        (got - want).abs() <= tol,
+                        "case {ci} beta {beta}: C[{i}][{j}] = {got}, want {want}"
+                    );
+                    rounded_somewhere |= (got - (alpha as f64 * exact + before)).abs() > tol;
+                }
+            }
+            assert!(rounded_somewhere, "case {ci}: the f32 result: no tiles");
+            // The same packing again, reused: the same result to the bit.
+            if let Some(p) = &packed {
+                let again = ConvGemm::with_packed(
+                    Isa::Avx512,
+                    channels,
+                    plane,
+                    &taps,
+                    MatRef::row_major(&b, k, n),
+                    p,
+                );
+                let mut c2 = prior.clone();
+                again.run(alpha, &a, beta, MatMut::new(&mut c2, m, n, 1, cs));
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&c2), bits(&c), "case {ci}: reused packing");
+            }
+        }
+    }
+}

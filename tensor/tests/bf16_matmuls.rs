@@ -94,6 +94,38 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             "{name}: bf16 gave exactly the f32 result: the tiles were not used"
         );
     }
+    // The weights' tile packing kept between calls on few images (`ops/conv/packed.rs`)
+    // follows the weight tensor: the same weights again give the same result to the bit,
+    // and each new tensor of the same shape (made after the last one is dropped, so its
+    // memory may come back at the same address) its own result. Batch 2: one image per
+    // thread, the offset GEMM's path.
+    set_matmul_precision(MatmulPrecision::Bf16);
+    let first = x.conv2d(&w3, &same).unwrap().to_vec_f64();
+    let again = x.conv2d(&w3, &same).unwrap().to_vec_f64();
+    assert_eq!(first, again, "same weights, another result");
+    for seed in 20..26 {
+        let w = rand(&[24, 16, 3, 3], seed, dt);
+        let (rel, differed) = compare(|| x.conv2d(&w, &same).unwrap());
+        assert!(
+            rel < 2e-2 && differed,
+            "new weights (seed {seed}): {rel:e} from f32"
+        );
+        set_matmul_precision(MatmulPrecision::Bf16);
+        let twice = x.conv2d(&w, &same).unwrap().to_vec_f64();
+        set_matmul_precision(MatmulPrecision::F32);
+        let exact = x.conv2d(&w, &same).unwrap().to_vec_f64();
+        let scale = exact.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let off = exact
+            .iter()
+            .zip(&twice)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            off / scale < 2e-2,
+            "new weights (seed {seed}), second call: {:e} from f32",
+            off / scale
+        );
+    }
+    set_matmul_precision(MatmulPrecision::F32);
     // f64 (what gradient checks use) is never rounded.
     let a64 = rand(&[40, 64], 8, DType::F64);
     let b64 = rand(&[64, 50], 9, DType::F64);

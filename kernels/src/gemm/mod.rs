@@ -22,6 +22,9 @@
 //! `implicit.rs` is the same driver with A given as one contiguous run per K index (a
 //! convolution's taps over its padded image), packed straight from those runs.
 //!
+//! `conv.rs` is that product with the weights prepared once per convolution call, and on
+//! the tiles the image read in place (`amx/conv.rs`).
+//!
 //! `amx/` takes both (strided and offset-run A) when bf16 products are allowed
 //! (`precision.rs`) and the CPU has AMX tiles: operands rounded to bf16 while packed, f32
 //! sums. Checked against the bf16 reference in `kernels/tests/gemm_bf16.rs`.
@@ -32,6 +35,7 @@
 pub mod amx;
 pub mod batched;
 pub mod blocking;
+pub mod conv;
 mod driver;
 pub mod implicit;
 pub mod micro_avx2;
@@ -43,6 +47,7 @@ pub mod simple;
 pub(crate) mod skinny;
 
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
+pub use conv::{ConvGemm, PackedConv};
 pub use implicit::gemm_f32_koffs;
 
 use crate::dispatch::{self, Isa};

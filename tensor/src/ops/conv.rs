@@ -14,6 +14,7 @@ use std::ops::Range;
 
 mod epilogue;
 mod implicit;
+mod packed;
 
 pub use epilogue::ConvEpilogue;
 

@@ -20,9 +20,11 @@
 //!
 //! Linux lends the tile state to a process only on request (`arch_prctl`), made once.
 
+mod conv;
 mod pack;
 
 use super::driver::{Dst, Src};
+pub(crate) use conv::ConvTiles;
 pub use pack::{from_bf16, to_bf16};
 use pack::{pack_rows, vec, AOperand};
 use std::arch::asm;
@@ -108,23 +110,52 @@ static CONFIG: TileConfig = full_tiles();
 #[repr(C, align(64))]
 struct Block([f32; 32 * 32]);
 
-/// T[32 x 32] = X rows (two tiles from `x`) times Y columns (two tiles from `y`) over
-/// `steps` K steps, stored into `out`. Consecutive K steps of one tile are 1 KB apart.
+/// Where a block's Y tiles are: K step s of the first tile column at `base + offs[s]`
+/// (bytes), each later column `next` bytes on, rows `stride` bytes apart. The GEMM's packed
+/// tiles are `LINEAR` steps of 1 KB with 64-byte rows; a direct convolution's
+/// (`conv.rs`) are read in place from its channel-paired image.
+#[derive(Clone, Copy)]
+struct YTiles {
+    base: *const u8,
+    offs: *const usize,
+    stride: usize,
+    next: usize,
+}
+
+/// Byte offsets of consecutive packed tiles: the K steps of one packed chunk.
+static LINEAR: [usize; KC / TK] = {
+    let mut o = [0usize; KC / TK];
+    let mut s = 0;
+    while s < KC / TK {
+        o[s] = s * TILE_ELEMS * 2;
+        s += 1;
+    }
+    o
+};
+
+impl YTiles {
+    /// The packed tiles from `first` on: `steps` K steps of 1 KB, columns `steps` tiles apart.
+    fn packed(first: *const u16, steps: usize) -> YTiles {
+        debug_assert!(steps <= LINEAR.len());
+        YTiles {
+            base: first as *const u8,
+            offs: LINEAR.as_ptr(),
+            stride: 2 * TK,
+            next: steps * TILE_ELEMS * 2,
+        }
+    }
+}
+
+/// T[32 x 32] = X rows (two tiles from `x0`, `x1`) times Y columns (two tiles of `y`) over
+/// `steps` K steps, stored into `out`. Consecutive K steps of an X tile are 1 KB apart.
 ///
 /// One `asm!` block from the zeroing to the store, declaring every tile register it uses:
 /// tile registers hold nothing the compiler knows of across blocks.
 ///
 /// # Safety
-/// AMX available and configured with `CONFIG` on this thread; `x0`, `x1`, `y0`, `y1` each
-/// hold `steps` >= 1 consecutive tiles.
-unsafe fn block_2x2(
-    x0: *const u16,
-    x1: *const u16,
-    y0: *const u16,
-    y1: *const u16,
-    steps: usize,
-    out: &mut Block,
-) {
+/// AMX available and configured with `CONFIG` on this thread; `x0`, `x1` each hold
+/// `steps` >= 1 consecutive tiles, and `y` `steps` readable steps of two columns.
+unsafe fn block_2x2(x0: *const u16, x1: *const u16, y: YTiles, steps: usize, out: &mut Block) {
     debug_assert!(steps >= 1);
     let p = out.0.as_mut_ptr();
     asm!(
@@ -133,18 +164,20 @@ unsafe fn block_2x2(
         "tilezero tmm2",
         "tilezero tmm3",
         "2:",
-        "tileloadd tmm4, [{x0} + {st}*1]",
-        "tileloadd tmm5, [{x1} + {st}*1]",
-        "tileloadd tmm6, [{y0} + {st}*1]",
-        "tileloadd tmm7, [{y1} + {st}*1]",
+        "tileloadd tmm4, [{x0} + {xst}*1]",
+        "tileloadd tmm5, [{x1} + {xst}*1]",
+        "mov {t}, qword ptr [{yo}]",
+        "add {t}, {yb}",
+        "tileloadd tmm6, [{t} + {yst}*1]",
+        "add {t}, {ynx}",
+        "tileloadd tmm7, [{t} + {yst}*1]",
         "tdpbf16ps tmm0, tmm4, tmm6",
         "tdpbf16ps tmm1, tmm4, tmm7",
         "tdpbf16ps tmm2, tmm5, tmm6",
         "tdpbf16ps tmm3, tmm5, tmm7",
         "add {x0}, 1024",
         "add {x1}, 1024",
-        "add {y0}, 1024",
-        "add {y1}, 1024",
+        "add {yo}, 8",
         "dec {n}",
         "jnz 2b",
         "tilestored [{p} + {ost}*1], tmm0",
@@ -153,12 +186,15 @@ unsafe fn block_2x2(
         "tilestored [{p2} + {ost}*1 + 64], tmm3",
         x0 = inout(reg) x0 => _,
         x1 = inout(reg) x1 => _,
-        y0 = inout(reg) y0 => _,
-        y1 = inout(reg) y1 => _,
+        yo = inout(reg) y.offs => _,
+        yb = in(reg) y.base,
+        ynx = in(reg) y.next,
+        yst = in(reg) y.stride,
+        t = out(reg) _,
         n = inout(reg) steps => _,
         p = in(reg) p,
         p2 = in(reg) p.add(16 * 32),
-        st = in(reg) 64usize,
+        xst = in(reg) 64usize,
         ost = in(reg) 128usize,
         out("tmm0") _,
         out("tmm1") _,
@@ -172,17 +208,16 @@ unsafe fn block_2x2(
     );
 }
 
-/// T[16 x 64] = one X tile row (from `x`) times four Y tile columns (`y`, `y + steps`,
-/// `y + 2 steps`, `y + 3 steps` tiles), stored into `out` with row stride 64: for a C with
-/// at most 16 columns left (a convolution with 16 output channels), where a 2 x 2 block
-/// would spend half its products on a zero tile. Four accumulators, the X tile and three
-/// Y tiles fill the eight tile registers; the fourth Y tile reuses the first's register.
+/// T[16 x 64] = one X tile row (from `x`) times four Y tile columns of `y`, stored into
+/// `out` with row stride 64: for a C with at most 16 columns left (a convolution with 16
+/// output channels), where a 2 x 2 block would spend half its products on a zero tile.
+/// Four accumulators, the X tile and three Y tiles fill the eight tile registers; the
+/// fourth Y tile reuses the first's register.
 ///
 /// # Safety
-/// As [`block_2x2`], with four Y tile columns of `steps` >= 1 tiles each.
-unsafe fn block_1x4(x: *const u16, y: *const u16, steps: usize, out: &mut Block) {
+/// As [`block_2x2`], with `y` of four columns.
+unsafe fn block_1x4(x: *const u16, y: YTiles, steps: usize, out: &mut Block) {
     debug_assert!(steps >= 1);
-    let col = steps * TILE_ELEMS;
     let p = out.0.as_mut_ptr();
     asm!(
         "tilezero tmm0",
@@ -190,20 +225,22 @@ unsafe fn block_1x4(x: *const u16, y: *const u16, steps: usize, out: &mut Block)
         "tilezero tmm2",
         "tilezero tmm3",
         "2:",
-        "tileloadd tmm4, [{x} + {st}*1]",
-        "tileloadd tmm5, [{y0} + {st}*1]",
-        "tileloadd tmm6, [{y1} + {st}*1]",
-        "tileloadd tmm7, [{y2} + {st}*1]",
+        "tileloadd tmm4, [{x} + {xst}*1]",
+        "mov {t}, qword ptr [{yo}]",
+        "add {t}, {yb}",
+        "tileloadd tmm5, [{t} + {yst}*1]",
+        "add {t}, {ynx}",
+        "tileloadd tmm6, [{t} + {yst}*1]",
+        "add {t}, {ynx}",
+        "tileloadd tmm7, [{t} + {yst}*1]",
         "tdpbf16ps tmm0, tmm4, tmm5",
         "tdpbf16ps tmm1, tmm4, tmm6",
         "tdpbf16ps tmm2, tmm4, tmm7",
-        "tileloadd tmm5, [{y3} + {st}*1]",
+        "add {t}, {ynx}",
+        "tileloadd tmm5, [{t} + {yst}*1]",
         "tdpbf16ps tmm3, tmm4, tmm5",
         "add {x}, 1024",
-        "add {y0}, 1024",
-        "add {y1}, 1024",
-        "add {y2}, 1024",
-        "add {y3}, 1024",
+        "add {yo}, 8",
         "dec {n}",
         "jnz 2b",
         "tilestored [{p} + {ost}*1], tmm0",
@@ -211,13 +248,14 @@ unsafe fn block_1x4(x: *const u16, y: *const u16, steps: usize, out: &mut Block)
         "tilestored [{p} + {ost}*1 + 128], tmm2",
         "tilestored [{p} + {ost}*1 + 192], tmm3",
         x = inout(reg) x => _,
-        y0 = inout(reg) y => _,
-        y1 = inout(reg) y.add(col) => _,
-        y2 = inout(reg) y.add(2 * col) => _,
-        y3 = inout(reg) y.add(3 * col) => _,
+        yo = inout(reg) y.offs => _,
+        yb = in(reg) y.base,
+        ynx = in(reg) y.next,
+        yst = in(reg) y.stride,
+        t = out(reg) _,
         n = inout(reg) steps => _,
         p = in(reg) p,
-        st = in(reg) 64usize,
+        xst = in(reg) 64usize,
         ost = in(reg) 256usize,
         out("tmm0") _,
         out("tmm1") _,
@@ -389,12 +427,11 @@ unsafe fn gemm_seq_a(
                         let width = if wide { 64 } else { 32 };
                         for qb in (0..qn).step_by(width) {
                             let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
+                            let y = YTiles::packed(y0, steps);
                             if wide {
-                                block_1x4(x0, y0, steps, &mut block);
+                                block_1x4(x0, y, steps, &mut block);
                             } else {
-                                let (x1, y1) =
-                                    (x0.add(steps * TILE_ELEMS), y0.add(steps * TILE_ELEMS));
-                                block_2x2(x0, x1, y0, y1, steps, &mut block);
+                                block_2x2(x0, x0.add(steps * TILE_ELEMS), y, steps, &mut block);
                             }
                             // T[p][q] is C[q0 + qb + q][p0 + pb + p].
                             let qm = width.min(qn - qb);

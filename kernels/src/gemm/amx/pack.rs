@@ -341,6 +341,77 @@ pub(super) mod vec {
         }
     }
 
+    /// dst[2i] = bf16(a[i]), dst[2i + 1] = bf16(b[i]) for i < n: two channel planes side by
+    /// side (`conv.rs`'s paired image); a missing plane (None) is zeros.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn pair_planes(
+        a: Option<*const f32>,
+        b: Option<*const f32>,
+        n: usize,
+        dst: *mut u16,
+    ) {
+        let part = |p: Option<*const f32>, i: usize, r: usize| match p {
+            Some(p) => load(p.add(i), r),
+            None => _mm512_setzero_ps(),
+        };
+        let mut i = 0;
+        while i < n {
+            let r = (n - i).min(16);
+            let v = interleave(cvt2(part(a, i, r), part(b, i, r)));
+            let mask = if r == 16 {
+                u32::MAX
+            } else {
+                (1u32 << (2 * r)) - 1
+            };
+            _mm512_mask_storeu_epi16(dst.add(2 * i) as *mut _, mask, v);
+            i += 16;
+        }
+    }
+
+    /// A row tile of a convolution's weights with K reordered (tap, channel): row r is
+    /// output channel r (from `row0 + r * cs`), K value j channel j of this step, at
+    /// `row0 + r * cs + j * cstride`; rows from rn on and channels from cn on are zero.
+    /// Gathered 16 at a time: the channels of one tap are `cstride` (the tap count) apart.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn gathered_rows(
+        row0: *const f32,
+        cs: usize,
+        cstride: i32,
+        rn: usize,
+        cn: usize,
+        tile: *mut u16,
+    ) {
+        let idx = _mm512_mullo_epi32(
+            _mm512_set1_epi32(cstride),
+            _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        );
+        let mask = |n: usize| {
+            if n >= 16 {
+                0xFFFF
+            } else {
+                ((1u32 << n) - 1) as u16
+            }
+        };
+        let (m0, m1) = (mask(cn), mask(cn.saturating_sub(16)));
+        let zero = _mm512_setzero_ps();
+        for r in 0..TILE {
+            let v = if r < rn {
+                let p = row0.add(r * cs);
+                let lo = _mm512_mask_i32gather_ps::<4>(zero, m0, idx, p);
+                let hi = if m1 == 0 {
+                    zero
+                } else {
+                    let q = p.offset(16 * cstride as isize);
+                    _mm512_mask_i32gather_ps::<4>(zero, m1, idx, q)
+                };
+                cvt2(lo, hi)
+            } else {
+                _mm512_setzero_si512()
+            };
+            _mm512_storeu_si512(tile.add(r * TK) as *mut _, v);
+        }
+    }
+
     /// [`pairs_along_q`] over runs already in bf16: row r pairs the runs of K indices 2r
     /// and 2r + 1, 16 columns each, from `run(kk)`.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]

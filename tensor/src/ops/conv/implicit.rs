@@ -5,7 +5,7 @@
 //! buffer [C/G, Hp, Wp]. Computed at every position q = oh * Wp + ow of the padded width,
 //! the output reads for the tap (c, ki, kj) the contiguous run
 //! x_pad[c * Hp * Wp + ki * Wp + kj + q], so the GEMM y_wide[OG, M] = W_g [OG, KD] . A [KD, M]
-//! takes A as one offset per tap (`gemm_f32_koffs`) and packs those runs straight from the
+//! takes A as one offset per tap (`ConvGemm`, over `gemm_f32_koffs`) and packs those runs straight from the
 //! padded image: the [KD, M] columns, KH * KW times the input, are never written. The
 //! columns of each wide row past OW are junk, dropped when y_wide is compacted into y.
 //!
@@ -18,9 +18,8 @@
 
 use super::{image_group, split, ConvShape};
 use crate::{Result, Tensor};
-use humain_kernels::gemm::gemm_f32_koffs;
 use humain_kernels::par::collect_block_ranges;
-use humain_kernels::{MatMut, MatRef};
+use humain_kernels::MatMut;
 
 /// Whether this path takes the convolution: dilation 1, a kernel that is more than a
 /// point (a 1x1 stride-1 conv needs no columns anyway), and each GEMM on one thread
@@ -53,24 +52,26 @@ pub(super) fn conv2d(
     let (hp, wp) = (g.h + 2 * g.pad.0, g.w + 2 * g.pad.1);
     // One phase plane: [Hq, Wq]; a phase: [C/G, Hq, Wq].
     let (hq, wq) = (hp.div_ceil(sh), wp.div_ceil(sw));
-    let (cg, og, kd, ohw) = (s.cg(), s.og(), s.kdim(), s.oh * s.ow);
+    let (cg, og, ohw) = (s.cg(), s.og(), s.oh * s.ow);
     if s.o * ohw == 0 {
         return Tensor::from_vec(Vec::<f32>::new(), &[s.b, s.o, s.oh, s.ow]);
     }
     let (plane, phase) = (hq * wq, cg * hq * wq);
     // Positions of the wide output up to the last real one: (OH - 1) * Wq + OW.
     let m = (s.oh - 1) * wq + s.ow;
-    // Tap (c, ki, kj) in the weight's order [C/G, KH, KW].
-    let offs: Vec<usize> = (0..cg)
-        .flat_map(|c| (0..g.kh).flat_map(move |ki| (0..g.kw).map(move |kj| (c, ki, kj))))
-        .map(|(c, ki, kj)| {
-            ((ki % sh) * sw + kj % sw) * phase + c * plane + (ki / sh) * wq + kj / sw
-        })
+    // Tap (ki, kj) of channel 0; channel c is `plane` further (the weight's order is
+    // [C/G, KH, KW]: channel-major, as `ConvGemm` takes it).
+    let taps: Vec<usize> = (0..g.kh)
+        .flat_map(|ki| (0..g.kw).map(move |kj| (ki, kj)))
+        .map(|(ki, kj)| ((ki % sh) * sw + kj % sw) * phase + (ki / sh) * wq + kj / sw)
         .collect();
     // Phase (ri, rj) is read only if some tap has ki % SH == ri and kj % SW == rj: a 1x1
     // stride-2 convolution (a ResNet shortcut) reads one of its four.
     let used = |ri: usize, rj: usize| ri < g.kh.min(sh) && rj < g.kw.min(sw);
     let isa = humain_kernels::isa();
+    // Each group's weights, prepared once for every image (or kept from an earlier call,
+    // see `packed.rs`): B(k, o) = W_g[o, k], K-contiguous.
+    let gemms = super::packed::group_gemms(isa, w, &wv, s, plane, &taps);
     let (runs, _) = split(s.b);
     let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
         humain_kernels::scratch::with(&SCRATCH, |scratch| {
@@ -128,11 +129,9 @@ pub(super) fn conv2d(
                             }
                         }
                     }
-                    // B(k, o) = W_g[o, k]: K-contiguous, read in place by the kernel.
-                    let wg = MatRef::new(&wv[gi * og * kd..(gi + 1) * og * kd], kd, og, 1, kd);
                     // wide^T [M, OG]: unit stride along M, as the kernels want.
                     let wide_t = MatMut::new(&mut wide[..og * m], m, og, 1, m);
-                    gemm_f32_koffs(isa, 1.0, phases, &offs, wg, 0.0, wide_t);
+                    gemms[gi].run(1.0, phases, 0.0, wide_t);
                     let yg = &mut yb[gi * og * ohw..(gi + 1) * og * ohw];
                     let planes = yg.chunks_exact_mut(ohw).zip(wide.chunks_exact(m));
                     for (oi, (yo, wo)) in planes.enumerate() {

@@ -1,0 +1,203 @@
+//! A convolution straight on the tiles: the image side is never packed.
+//!
+//! The product is the offset-run GEMM of `implicit.rs`: C[M x N] with
+//! A(i, c * T + t) = a[taps[t] + c * P + i] (P the channel plane, T the taps, C channels)
+//! and B the weights (K = C * T rows, N output channels). The source is blocks of C planes
+//! (a convolution's stride phases): tap t reads block taps[t] / (C P) at offset
+//! taps[t] % (C P) within each plane.
+//!
+//! The tiles' Y operand (A^T, see `mod.rs`) wants 16 rows of 16 K pairs. Ordering K by
+//! (tap, channel) instead of (channel, tap) makes the pair of a Y row two neighbouring
+//! channels of one tap; so the source is copied once, rounded to bf16, into a
+//! channel-paired image (pair plane cp holds channels 2cp and 2cp + 1 side by side at each
+//! position), and every Y tile is a plain strided load from it: row r is pair plane
+//! cb * 16 + r, 16 positions (64 bytes) from the tap's offset. The implicit path instead
+//! paired every tap's run into packed tiles, nine times the image for a 3 x 3 kernel.
+//!
+//! Channels are padded with zero planes to a multiple of 32 (one K step is 16 pairs), so
+//! 16 channels cost twice the tile products, which the tiles have to spare. The weights
+//! are packed once per [`ConvTiles`] (once per convolution call, for all its images), in
+//! the same (tap, channel) order.
+
+use super::pack::{to_bf16, vec};
+use super::{block_1x4, block_2x2, write_block, Block, TileRelease, YTiles, CONFIG};
+use super::{TILE, TILE_ELEMS, TK};
+use crate::gemm::driver::{Dst, Src};
+use std::arch::asm;
+
+/// Positions read past the last one of a plane: a block of 64 positions (a 1 x 4 block)
+/// starting below the end.
+const MARGIN_POSITIONS: usize = 64;
+
+/// The weights packed for one convolution, and where each K step's Y tiles are.
+pub(crate) struct ConvTiles {
+    /// Output channels (C's columns).
+    n: usize,
+    channels: usize,
+    /// Channels rounded up to a multiple of 32: whole K steps.
+    padded: usize,
+    plane: usize,
+    /// Source blocks (phases) some tap reads, in the order of the paired image.
+    blocks: Vec<usize>,
+    /// K steps: T * padded / 32, ordered (tap, channel block).
+    steps: usize,
+    /// Byte offset in the paired image of each step's first Y tile at position 0.
+    yoffs: Vec<usize>,
+    /// X row tiles of the weights: output-channel tile o, step s at (o * steps + s) tiles.
+    x: Vec<u16>,
+}
+
+// SAFETY: plain owned data, read-only once built.
+unsafe impl Sync for ConvTiles {}
+
+impl ConvTiles {
+    /// Packs B (element (k, o) at `b.ptr[k * b.rs + o * b.cs]`, k = c * T + t) for a source
+    /// of `channels` planes of `plane` values read through `taps`.
+    ///
+    /// # Safety
+    /// B readable for k < channels * taps.len(), o < n; the tile unit usable.
+    pub(crate) unsafe fn new(
+        b: Src,
+        n: usize,
+        channels: usize,
+        plane: usize,
+        taps: &[usize],
+    ) -> ConvTiles {
+        let t_n = taps.len();
+        let padded = channels.div_ceil(TK) * TK;
+        let per_block = channels * plane;
+        let mut blocks: Vec<usize> = taps.iter().map(|&t| t / per_block).collect();
+        blocks.sort_unstable();
+        blocks.dedup();
+        let steps_per_tap = padded / TK;
+        let mut yoffs = Vec::with_capacity(t_n * steps_per_tap);
+        for &tap in taps {
+            let u = blocks.binary_search(&(tap / per_block)).unwrap_or(0);
+            let within = tap % per_block;
+            for cb in 0..steps_per_tap {
+                // Elements: block u, pair plane cb * 16, position `within`; two bytes each.
+                let elem = u * padded * plane + cb * TK * plane + 2 * within;
+                yoffs.push(2 * elem);
+            }
+        }
+        // The weights as X row tiles along K ordered (tap, channel), zero past the
+        // channels: output-channel tile o, step s = t * (padded / 32) + cb at tile
+        // o * steps + s. The channels of one tap are T rows of B apart.
+        let steps = yoffs.len();
+        let mut x = vec![0u16; n.div_ceil(TILE) * steps * TILE_ELEMS];
+        let cstride = t_n * b.rs;
+        let gather = cstride * (TK - 1) <= i32::MAX as usize;
+        for o0 in (0..n).step_by(TILE) {
+            for s in 0..steps {
+                let (t, c0) = (s / steps_per_tap, (s % steps_per_tap) * TK);
+                let tile = x.as_mut_ptr().add(((o0 / TILE) * steps + s) * TILE_ELEMS);
+                let (rn, cn) = (TILE.min(n - o0), TK.min(channels.saturating_sub(c0)));
+                let row0 = b.ptr.add(t * b.rs + o0 * b.cs + c0 * cstride);
+                if gather {
+                    vec::gathered_rows(row0, b.cs, cstride as i32, rn, cn, tile);
+                } else {
+                    for r in 0..rn {
+                        for j in 0..cn {
+                            *tile.add(r * TK + j) = to_bf16(*row0.add(r * b.cs + j * cstride));
+                        }
+                    }
+                }
+            }
+        }
+        ConvTiles {
+            n,
+            channels,
+            padded,
+            plane,
+            blocks,
+            steps,
+            yoffs,
+            x,
+        }
+    }
+
+    /// Whether this packing is of weights for n outputs over these planes and taps.
+    pub(crate) fn matches(&self, n: usize, channels: usize, plane: usize, taps: usize) -> bool {
+        (self.n, self.channels, self.plane, self.steps)
+            == (n, channels, plane, taps * self.padded / TK)
+    }
+
+    /// The source blocks (phases) the taps read: the source must hold every plane of them.
+    pub(crate) fn last_block(&self) -> usize {
+        self.blocks.last().copied().unwrap_or(0)
+    }
+
+    /// C[m x n] = alpha A B + beta C on this thread.
+    ///
+    /// # Safety
+    /// The planes of every block in `blocks` readable at `a`; each tap's offset within its
+    /// plane plus m at most the plane (no run crosses a plane); C writable for m x n and
+    /// overlapping nothing read.
+    pub(crate) unsafe fn run(&self, m: usize, alpha: f32, a: *const f32, beta: f32, c: Dst) {
+        let pairs_per_block = self.padded * self.plane;
+        let len = self.blocks.len() * pairs_per_block + 2 * MARGIN_POSITIONS;
+        crate::scratch::with(&PAIRED, |paired| {
+            crate::scratch::fit(paired, len, 0);
+            let per_block = self.channels * self.plane;
+            for (u, &blk) in self.blocks.iter().enumerate() {
+                let src = a.add(blk * per_block);
+                let dst = paired.as_mut_ptr().add(u * pairs_per_block);
+                for cp in 0..self.padded / 2 {
+                    let plane_of =
+                        |ch: usize| (ch < self.channels).then(|| src.add(ch * self.plane));
+                    let out = dst.add(cp * 2 * self.plane);
+                    vec::pair_planes(plane_of(2 * cp), plane_of(2 * cp + 1), self.plane, out);
+                }
+            }
+            paired[len - 2 * MARGIN_POSITIONS..len].fill(0);
+            self.blocks_on_tiles(m, alpha, paired.as_ptr(), beta, c);
+        })
+    }
+
+    /// The block loop: every 32 x 32 (or 16 x 64) block of C^T from the packed weights and
+    /// the paired image.
+    unsafe fn blocks_on_tiles(&self, m: usize, alpha: f32, paired: *const u16, beta: f32, c: Dst) {
+        asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
+        let _release = TileRelease;
+        let mut block = Block([0.0; 32 * 32]);
+        let steps = self.steps;
+        for pb in (0..self.n).step_by(32) {
+            let x0 = self.x.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
+            let pm = 32.min(self.n - pb);
+            let wide = pm <= TILE;
+            let width = if wide { 64 } else { 32 };
+            for qb in (0..m).step_by(width) {
+                let y = YTiles {
+                    // Position qb: one pair (4 bytes) per position.
+                    base: (paired as *const u8).add(4 * qb),
+                    offs: self.yoffs.as_ptr(),
+                    stride: 4 * self.plane,
+                    next: 4 * TILE,
+                };
+                if wide {
+                    block_1x4(x0, y, steps, &mut block);
+                } else {
+                    block_2x2(x0, x0.add(steps * TILE_ELEMS), y, steps, &mut block);
+                }
+                let qm = width.min(m - qb);
+                let corner = c.ptr.add(pb * c.cs + qb * c.rs);
+                write_block(
+                    block.0.as_ptr(),
+                    width,
+                    pm,
+                    qm,
+                    alpha,
+                    beta,
+                    corner,
+                    c.rs,
+                    c.cs,
+                );
+            }
+        }
+    }
+}
+
+thread_local! {
+    /// The channel-paired bf16 image of the source.
+    static PAIRED: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
+}
