@@ -5,7 +5,7 @@
 
 use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
 use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};
-use humain_tensor::{Conv2dParams, DType, Rng, Tensor};
+use humain_tensor::{Conv2dParams, ConvEpilogue, DType, Rng, Tensor};
 
 fn rand(shape: &[usize], seed: u64, dt: DType) -> Tensor {
     Rng::new(seed).uniform_tensor(shape, -1.0, 1.0, dt)
@@ -124,6 +124,29 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             "new weights (seed {seed}), second call: {:e} from f32",
             off / scale
         );
+    }
+    // The epilogue fused on the tiles (applied as the output is cropped) equals the
+    // convolution followed by the same arithmetic, bit for bit, on both strides.
+    set_matmul_precision(MatmulPrecision::Bf16);
+    let scale = rand(&[24], 30, dt).to_vec_f32();
+    let shift = rand(&[24], 31, dt).to_vec_f32();
+    for (p, label) in [(&same, "stride 1"), (&down, "stride 2")] {
+        let plain = x.conv2d(&w3, p).unwrap();
+        let residual = rand(plain.shape(), 32, dt).to_vec_f32();
+        let epi = ConvEpilogue {
+            scale: &scale,
+            shift: &shift,
+            residual: Some(&residual),
+            relu: true,
+        };
+        let fused = x.conv2d_then(&w3, p, &epi).unwrap().to_vec_f32();
+        let ohw = plain.shape()[2] * plain.shape()[3];
+        for (i, (&v, &f)) in plain.to_vec_f32().iter().zip(&fused).enumerate() {
+            let o = (i / ohw) % 24;
+            let a = (v * scale[o] + shift[o]) + residual[i];
+            let want = if a > 0.0 { a } else { 0.0 };
+            assert_eq!(f.to_bits(), want.to_bits(), "{label}: element {i}");
+        }
     }
     set_matmul_precision(MatmulPrecision::F32);
     // f64 (what gradient checks use) is never rounded.

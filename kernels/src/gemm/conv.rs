@@ -26,6 +26,42 @@ pub struct ConvGemm<'a> {
     tiles: Option<Arc<super::amx::ConvTiles>>,
 }
 
+/// One image's convolution geometry, for [`ConvGemm::run_image`]: input [C, H, W], zero
+/// padding and stride, the stride phases' planes [Hq, Wq] (Hq = ceil((H + 2 PH) / SH),
+/// Wq likewise), output [N, OH, OW]. The wide output runs over positions oh * Wq + ow.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvGeometry {
+    pub h: usize,
+    pub w: usize,
+    pub pad: (usize, usize),
+    pub stride: (usize, usize),
+    pub hq: usize,
+    pub wq: usize,
+    pub oh: usize,
+    pub ow: usize,
+}
+
+impl ConvGeometry {
+    /// Positions of the wide output up to the last real one: (OH - 1) * Wq + OW.
+    pub fn wide_positions(&self) -> usize {
+        (self.oh.max(1) - 1) * self.wq + self.ow
+    }
+}
+
+/// What each output value goes through as it is written, per output channel o:
+/// y = v * scale[o] + shift[o], then + residual, then ReLU (each optional): a BatchNorm
+/// folded in at inference (the tensor crate's `ConvEpilogue`, one image's part of it).
+#[derive(Clone, Copy, Debug)]
+pub struct OutputEpilogue<'a> {
+    /// [N]
+    pub scale: &'a [f32],
+    /// [N]
+    pub shift: &'a [f32],
+    /// [N, OH, OW]
+    pub residual: Option<&'a [f32]>,
+    pub relu: bool,
+}
+
 /// The tile packing of a [`ConvGemm`]'s weights, to reuse for the same weights later
 /// ([`ConvGemm::with_packed`]): an inference runs the same weights on every frame.
 #[derive(Clone)]
@@ -162,6 +198,52 @@ impl<'a> ConvGemm<'a> {
             };
             super::amx::ConvTiles::new(src, b.cols, channels, plane, taps)
         })
+    }
+
+    /// Whether [`ConvGemm::run_image`] takes images of this geometry (the tiles are in
+    /// use, and the geometry is one they read in place).
+    pub fn takes_image(&self, g: &ConvGeometry) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(tiles) = &self.tiles {
+            return tiles.takes_image(g, &self.within);
+        }
+        let _ = g;
+        false
+    }
+
+    /// y [N, OH, OW] = the convolution of one image x [C, H, W] (unpadded), through `epi`
+    /// if given, every element of y written: on the tiles, with no padded copy of x and no
+    /// wide output (the padding and the stride's phases are made while x is paired, the
+    /// crop to OW while y is written).
+    ///
+    /// Panics unless [`ConvGemm::takes_image`] holds and the slices have their sizes.
+    pub fn run_image(
+        &self,
+        x: &[f32],
+        g: &ConvGeometry,
+        epi: Option<&OutputEpilogue>,
+        y: &mut [std::mem::MaybeUninit<f32>],
+    ) {
+        assert!(
+            self.takes_image(g),
+            "conv gemm: run_image on a geometry it does not take"
+        );
+        let n = self.b.cols;
+        assert_eq!(x.len(), self.channels * g.h * g.w, "conv gemm: image size");
+        assert_eq!(y.len(), n * g.oh * g.ow, "conv gemm: output size");
+        if let Some(e) = epi {
+            assert!(
+                e.scale.len() == n
+                    && e.shift.len() == n
+                    && e.residual.is_none_or(|r| r.len() == y.len()),
+                "conv gemm: epilogue sizes"
+            );
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Some(tiles) = &self.tiles {
+            // SAFETY: `takes_image` holds and every slice was checked against its size.
+            unsafe { tiles.run_image(x.as_ptr(), g, epi, y.as_mut_ptr() as *mut f32) }
+        }
     }
 
     /// C[m x n] = alpha A B + beta C over the source `a` (blocks of `channels` planes), on

@@ -47,7 +47,7 @@ pub mod simple;
 pub(crate) mod skinny;
 
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
-pub use conv::{ConvGemm, PackedConv};
+pub use conv::{ConvGemm, ConvGeometry, OutputEpilogue, PackedConv};
 pub use implicit::gemm_f32_koffs;
 
 use crate::dispatch::{self, Isa};

@@ -22,6 +22,7 @@
 use super::pack::{to_bf16, vec};
 use super::{block_1x4, block_2x2, write_block, Block, TileRelease, YTiles, CONFIG};
 use super::{TILE, TILE_ELEMS, TK};
+use crate::gemm::conv::{ConvGeometry, OutputEpilogue};
 use crate::gemm::driver::{Dst, Src};
 use std::arch::asm;
 
@@ -154,9 +155,81 @@ impl ConvTiles {
         })
     }
 
+    /// Whether [`ConvTiles::run_image`] takes an image of this geometry: stride 1 or 2
+    /// along the width, the phases' planes the taps were given for, and at least 16 wide
+    /// positions, none of whose runs leaves its plane.
+    pub(crate) fn takes_image(&self, g: &ConvGeometry, within: &[usize]) -> bool {
+        let (sh, sw) = g.stride;
+        let m = g.wide_positions();
+        (sw == 1 || sw == 2)
+            && sh >= 1
+            && g.hq * g.wq == self.plane
+            && g.hq == (g.h + 2 * g.pad.0).div_ceil(sh)
+            && g.wq == (g.w + 2 * g.pad.1).div_ceil(sw)
+            && g.oh >= 1
+            && g.ow >= 1
+            && g.ow <= g.wq
+            && m >= 16
+            && self.last_block() < sh * sw
+            && within.iter().all(|&w| w + m <= self.plane)
+    }
+
+    /// One image straight from its unpadded planes x [C, H, W] into y [N, OH, OW]: the
+    /// paired phases built from x (padding as zeros, the stride's phases split on the way),
+    /// and each block of the product written to y through the crop to OW columns and the
+    /// epilogue.
+    ///
+    /// # Safety
+    /// [`ConvTiles::takes_image`] holds; x holds C * H * W values, y N * OH * OW, and the
+    /// epilogue's slices their sizes (N, and N * OH * OW for the residual).
+    pub(crate) unsafe fn run_image(
+        &self,
+        x: *const f32,
+        g: &ConvGeometry,
+        epi: Option<&OutputEpilogue>,
+        y: *mut f32,
+    ) {
+        let pairs_per_block = self.padded * self.plane;
+        let len = self.blocks.len() * pairs_per_block + 2 * MARGIN_POSITIONS;
+        let (sh, sw) = g.stride;
+        crate::scratch::with(&PAIRED, |paired| {
+            crate::scratch::fit(paired, len, 0);
+            let image = g.h * g.w;
+            for (u, &blk) in self.blocks.iter().enumerate() {
+                let (ri, rj) = (blk / sw, blk % sw);
+                let dst = paired.as_mut_ptr().add(u * pairs_per_block);
+                for cp in 0..self.padded / 2 {
+                    let out = dst.add(cp * 2 * self.plane);
+                    for rq in 0..g.hq {
+                        // Phase row rq is padded row rq * SH + ri: image row r, if inside.
+                        let r = (rq * sh + ri) as isize - g.pad.0 as isize;
+                        let row_of = |ch: usize| {
+                            (ch < self.channels && r >= 0 && (r as usize) < g.h)
+                                .then(|| x.add(ch * image + r as usize * g.w))
+                        };
+                        let first = rj as isize - g.pad.1 as isize;
+                        let (a, b) = (row_of(2 * cp), row_of(2 * cp + 1));
+                        vec::pair_phase_row(a, b, g.w, sw, first, g.wq, out.add(2 * rq * g.wq));
+                    }
+                }
+            }
+            paired[len - 2 * MARGIN_POSITIONS..len].fill(0);
+            let m = g.wide_positions();
+            self.for_each_block(m, paired.as_ptr(), |t, width, pb, pm, qb, qm| {
+                write_cropped(t, width, pb, pm, qb, qm, g, epi, y)
+            });
+        })
+    }
+
     /// The block loop: every 32 x 32 (or 16 x 64) block of C^T from the packed weights and
-    /// the paired image.
-    unsafe fn blocks_on_tiles(&self, m: usize, alpha: f32, paired: *const u16, beta: f32, c: Dst) {
+    /// the paired image, handed to `write(t, width, pb, pm, qb, qm)`: T[p][q] at
+    /// t[p * width + q] is C's element (qb + q, pb + p), for p < pm, q < qm.
+    unsafe fn for_each_block(
+        &self,
+        m: usize,
+        paired: *const u16,
+        mut write: impl FnMut(*const f32, usize, usize, usize, usize, usize),
+    ) {
         asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
         let _release = TileRelease;
         let mut block = Block([0.0; 32 * 32]);
@@ -179,20 +252,86 @@ impl ConvTiles {
                 } else {
                     block_2x2(x0, x0.add(steps * TILE_ELEMS), y, steps, &mut block);
                 }
-                let qm = width.min(m - qb);
-                let corner = c.ptr.add(pb * c.cs + qb * c.rs);
-                write_block(
-                    block.0.as_ptr(),
-                    width,
-                    pm,
-                    qm,
-                    alpha,
-                    beta,
-                    corner,
-                    c.rs,
-                    c.cs,
-                );
+                write(block.0.as_ptr(), width, pb, pm, qb, width.min(m - qb));
             }
+        }
+    }
+
+    /// C = alpha A B + beta C through [`write_block`].
+    unsafe fn blocks_on_tiles(&self, m: usize, alpha: f32, paired: *const u16, beta: f32, c: Dst) {
+        self.for_each_block(m, paired, |t, width, pb, pm, qb, qm| {
+            let corner = c.ptr.add(pb * c.cs + qb * c.rs);
+            write_block(t, width, pm, qm, alpha, beta, corner, c.rs, c.cs)
+        });
+    }
+}
+
+/// Writes a block of the wide output (positions q = oh * Wq + ow) into y [N, OH, OW]:
+/// columns from OW on are dropped, and each value goes through the epilogue, with the
+/// arithmetic of the tensor crate's `ConvEpilogue` (a product, then sums, then ReLU as
+/// max(v, 0), which maps NaN and -0 to 0 as `relu` does), so the result is the same to
+/// the bit.
+///
+/// # Safety
+/// As [`ConvTiles::run_image`]; t holds pm rows of `width` values.
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn write_cropped(
+    t: *const f32,
+    width: usize,
+    pb: usize,
+    pm: usize,
+    qb: usize,
+    qm: usize,
+    g: &ConvGeometry,
+    epi: Option<&OutputEpilogue>,
+    y: *mut f32,
+) {
+    use std::arch::x86_64::*;
+    // The block's runs of real columns, the same for every channel: (offset in the block
+    // row, offset in the output plane, length <= 16). At most 64 / 1 + 1 of them.
+    let mut runs = [(0u32, 0u32, 0u32); 80];
+    let mut n_runs = 0;
+    let (mut oh, mut ow) = (qb / g.wq, qb % g.wq);
+    let mut q = 0;
+    while q < qm {
+        if ow >= g.ow {
+            // Junk columns to the end of the wide row.
+            q += g.wq - ow;
+            (oh, ow) = (oh + 1, 0);
+            continue;
+        }
+        let len = (g.ow - ow).min(qm - q).min(16);
+        runs[n_runs] = (q as u32, (oh * g.ow + ow) as u32, len as u32);
+        n_runs += 1;
+        q += len;
+        ow += len;
+    }
+    let plane = g.oh * g.ow;
+    let zero = _mm512_setzero_ps();
+    for p in 0..pm {
+        let oc = pb + p;
+        let (src, dst) = (t.add(p * width), y.add(oc * plane));
+        let (k, d) = match epi {
+            Some(e) => (_mm512_set1_ps(e.scale[oc]), _mm512_set1_ps(e.shift[oc])),
+            None => (zero, zero),
+        };
+        let res = epi
+            .and_then(|e| e.residual)
+            .map(|r| r.as_ptr().add(oc * plane));
+        for &(from, to, len) in &runs[..n_runs] {
+            let mask = ((1u32 << len) - 1) as u16;
+            let mut v = _mm512_maskz_loadu_ps(mask, src.add(from as usize));
+            if let Some(e) = epi {
+                v = _mm512_add_ps(_mm512_mul_ps(v, k), d);
+                if let Some(r) = res {
+                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to as usize)));
+                }
+                if e.relu {
+                    v = _mm512_max_ps(v, zero);
+                }
+            }
+            _mm512_mask_storeu_ps(dst.add(to as usize), mask, v);
         }
     }
 }

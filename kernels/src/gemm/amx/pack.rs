@@ -412,6 +412,59 @@ pub(super) mod vec {
         }
     }
 
+    /// One row of a stride phase of two channels' images, paired (`conv.rs`): for
+    /// cq < wq, dst[2 cq + h] = bf16(x_h[cq * sw + first]) where that column lies in
+    /// [0, w), zero elsewhere (the padding); a missing channel (None) is zeros. `sw` is 1
+    /// or 2; stride 2 loads 32 columns and keeps the even ones.
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn pair_phase_row(
+        a: Option<*const f32>,
+        b: Option<*const f32>,
+        w: usize,
+        sw: usize,
+        first: isize,
+        wq: usize,
+        dst: *mut u16,
+    ) {
+        const EVEN: [i32; 16] = [0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30];
+        let even = _mm512_loadu_si512(EVEN.as_ptr() as *const _);
+        // Lanes l < 16 with 0 <= start + l < w.
+        let inside = |start: isize| -> u16 {
+            let lo = (-start).clamp(0, 16);
+            let hi = (w as isize - start).clamp(0, 16);
+            if hi <= lo {
+                0
+            } else {
+                (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16
+            }
+        };
+        let row = |x: Option<*const f32>, start: isize| -> __m512 {
+            let Some(x) = x else {
+                return _mm512_setzero_ps();
+            };
+            // Masked-off lanes are not read, so the pointer may point before the row.
+            let lo = _mm512_maskz_loadu_ps(inside(start), x.wrapping_offset(start));
+            if sw == 1 {
+                return lo;
+            }
+            let hi = _mm512_maskz_loadu_ps(inside(start + 16), x.wrapping_offset(start + 16));
+            _mm512_permutex2var_ps(lo, even, hi)
+        };
+        let mut cq = 0;
+        while cq < wq {
+            let start = (cq * sw) as isize + first;
+            let v = interleave(cvt2(row(a, start), row(b, start)));
+            let r = (wq - cq).min(16);
+            let mask = if r == 16 {
+                u32::MAX
+            } else {
+                (1u32 << (2 * r)) - 1
+            };
+            _mm512_mask_storeu_epi16(dst.add(2 * cq) as *mut _, mask, v);
+            cq += 16;
+        }
+    }
+
     /// [`pairs_along_q`] over runs already in bf16: row r pairs the runs of K indices 2r
     /// and 2r + 1, 16 columns each, from `run(kk)`.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]

@@ -18,6 +18,7 @@
 
 use super::{image_group, split, ConvShape};
 use crate::{Result, Tensor};
+use humain_kernels::gemm::{ConvGeometry, OutputEpilogue};
 use humain_kernels::par::collect_block_ranges;
 use humain_kernels::MatMut;
 
@@ -73,6 +74,36 @@ pub(super) fn conv2d(
     // see `packed.rs`): B(k, o) = W_g[o, k], K-contiguous.
     let gemms = super::packed::group_gemms(isa, w, &wv, s, plane, &taps);
     let (runs, _) = split(s.b);
+    let geom = ConvGeometry {
+        h: g.h,
+        w: g.w,
+        pad: g.pad,
+        stride: g.stride,
+        hq,
+        wq,
+        oh: s.oh,
+        ow: s.ow,
+    };
+    if gemms.iter().all(|gm| gm.takes_image(&geom)) {
+        // On the tiles: each image group read in place, no phases and no wide output.
+        let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
+            for (i, yb) in run.chunks_exact_mut(s.o * ohw).enumerate() {
+                for (gi, gm) in gemms.iter().enumerate() {
+                    let (o0, o1) = (gi * og, (gi + 1) * og);
+                    let from = ((first + i) * s.o + o0) * ohw;
+                    let epi = epi.map(|e| OutputEpilogue {
+                        scale: &e.scale[o0..o1],
+                        shift: &e.shift[o0..o1],
+                        residual: e.residual.map(|r| &r[from..from + og * ohw]),
+                        relu: e.relu,
+                    });
+                    let planes = image_group(s, &xv, first + i, gi);
+                    gm.run_image(planes, &geom, epi.as_ref(), &mut yb[o0 * ohw..o1 * ohw]);
+                }
+            }
+        });
+        return Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow]);
+    }
     let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
         humain_kernels::scratch::with(&SCRATCH, |scratch| {
             let (phases, wide) = scratch;
