@@ -200,6 +200,11 @@ impl ConvTiles {
                 let dst = paired.as_mut_ptr().add(u * pairs_per_block);
                 for cp in 0..self.padded / 2 {
                     let out = dst.add(cp * 2 * self.plane);
+                    if 2 * cp >= self.channels {
+                        // Both channels past the end: a plane of zeros.
+                        std::ptr::write_bytes(out, 0, 2 * self.plane);
+                        continue;
+                    }
                     for rq in 0..g.hq {
                         // Phase row rq is padded row rq * SH + ri: image row r, if inside.
                         let r = (rq * sh + ri) as isize - g.pad.0 as isize;
