@@ -95,6 +95,26 @@ pub fn collect_pieces<T: Copy + Send>(
     v
 }
 
+/// A new Vec of `n` copies of `fill`, each piece filled and then handed to
+/// `f(start, piece)` by the thread that filled it: for kernels that accumulate into their
+/// output, whose zeros are then written while the piece is in cache, across the pool,
+/// rather than by one thread over the whole buffer beforehand.
+pub fn collect_filled_pieces<T: Copy + Send + Sync>(
+    n: usize,
+    min: usize,
+    fill: T,
+    f: impl Fn(usize, &mut [T]) + Sync,
+) -> Vec<T> {
+    collect_pieces(n, min, |start, piece| {
+        for e in piece.iter_mut() {
+            e.write(fill);
+        }
+        // SAFETY: every element of the piece was just written.
+        let piece = unsafe { &mut *(piece as *mut [std::mem::MaybeUninit<T>] as *mut [T]) };
+        f(start, piece)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,7 @@ use crate::dtype::Elem;
 use crate::layout::{broadcast_shapes, for_each_indices};
 use crate::tensor::check_same_dtype;
 use crate::{with_real, Error, Result, Tensor};
-use humain_kernels::par::{collect_block_ranges, collect_pieces, for_each_piece, MIN_PIECE};
+use humain_kernels::par::{collect_block_ranges, collect_filled_pieces, collect_pieces, MIN_PIECE};
 use humain_kernels::Real;
 
 /// A one-input map. Variants with a number carry their constant.
@@ -149,11 +149,9 @@ fn zip_map<T: Elem>(x: &[T], y: &[T], f: impl Fn(T, T) -> T + Sync) -> Vec<T> {
 /// A slice kernel (`T::vexp` and kind) run piecewise across the pool. These kernels take a
 /// `&mut [T]`, so the output is zero-filled first.
 fn vector_map<T: Elem>(x: &[T], kernel: impl Fn(&[T], &mut [T]) + Sync) -> Vec<T> {
-    let mut y = vec![T::zero(); x.len()];
-    for_each_piece(&mut y, MIN_PIECE, |start, out| {
+    collect_filled_pieces(x.len(), MIN_PIECE, T::zero(), |start, out| {
         kernel(&x[start..start + out.len()], out)
-    });
-    y
+    })
 }
 
 /// The gradient of y = relu(x) from y alone: g where y > 0, else 0 (y > 0 exactly where

@@ -11,6 +11,7 @@ use crate::dtype::Elem;
 use crate::layout::{broadcast_shapes, for_each_indices, numel, Layout};
 use crate::tensor::check_same_dtype;
 use crate::{with_real, Error, Result, Tensor};
+use humain_kernels::par::{collect_filled_pieces, collect_pieces, MIN_PIECE};
 use humain_kernels::{MatMut, MatRef};
 
 fn matmul_t<T: Elem>(
@@ -43,16 +44,28 @@ fn matmul_t<T: Elem>(
     let (a_rs, a_cs) = (a.layout().strides()[ra - 2], a.layout().strides()[ra - 1]);
     let (b_rs, b_cs) = (b.layout().strides()[rb - 2], b.layout().strides()[rb - 1]);
     let rows = numel(batch) * m;
+    // C starts as the bias rows (the GEMM adds into it) or zeros, written across the pool:
+    // one thread filling a C of many MB cost more than the product on the tiles.
     let (mut out, beta) = match bias {
         Some(bias) => {
             let bv = bias.values::<T>("matmul_bias")?;
-            let mut out = Vec::with_capacity(rows * n);
-            for _ in 0..rows {
-                out.extend_from_slice(&bv);
-            }
+            let out = collect_pieces(rows * n, MIN_PIECE, |start, piece| {
+                // From column start % n, a row at a time.
+                let (mut j, mut rest) = (start.checked_rem(n).unwrap_or(0), piece);
+                while !rest.is_empty() {
+                    let (head, tail) = rest.split_at_mut((n - j).min(rest.len()));
+                    for (e, &b) in head.iter_mut().zip(&bv[j..]) {
+                        e.write(b);
+                    }
+                    (j, rest) = (0, tail);
+                }
+            });
             (out, T::one())
         }
-        None => (vec![T::zero(); rows * n], T::zero()),
+        None => (
+            collect_filled_pieces(rows * n, MIN_PIECE, T::zero(), |_, _| {}),
+            T::zero(),
+        ),
     };
     // One strided-batched GEMM when each operand's batch axes collapse to a single stride
     // (the usual case: contiguous batches, or a broadcast operand with stride 0). The

@@ -4,7 +4,7 @@
 
 use crate::layout::axis;
 use crate::{with_real, Error, Result, Tensor};
-use humain_kernels::par::{collect_block_ranges, MIN_PIECE};
+use humain_kernels::par::{collect_block_ranges, collect_filled_pieces, MIN_PIECE};
 use humain_kernels::Real;
 
 /// Runs `f(x_rows, cols) -> y_rows` on the tensor seen as rows along `ax`.
@@ -185,12 +185,23 @@ pub mod backward {
         with_real!(x.dtype(), "gelu backward", T => {
             let xs = x.values::<T>("gelu backward")?;
             let gs = dy.values::<T>("gelu backward")?;
-            let mut dx = vec![T::zero(); xs.len()];
-            if tanh_approx {
-                T::gelu_tanh_backward(&xs, &gs, &mut dx);
-            } else {
-                T::gelu_erf_backward(&xs, &gs, &mut dx);
+            if xs.len() != gs.len() {
+                return Err(Error::shape(
+                    "gelu backward",
+                    &[x.shape(), dy.shape()],
+                    "the input and the gradient must have one shape",
+                ));
             }
+            // Elementwise, so split across the pool; each piece is zeroed by its own thread
+            // just before the kernel adds into it.
+            let dx = collect_filled_pieces(xs.len(), MIN_PIECE, T::zero(), |start, out| {
+                let (x, g) = (&xs[start..start + out.len()], &gs[start..start + out.len()]);
+                if tanh_approx {
+                    T::gelu_tanh_backward(x, g, out);
+                } else {
+                    T::gelu_erf_backward(x, g, out);
+                }
+            });
             Tensor::from_vec(dx, x.shape())
         })
     }
