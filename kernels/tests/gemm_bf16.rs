@@ -246,7 +246,7 @@ fn offset_runs_match_the_bf16_reference() {
 
 /// A convolution's product through `ConvGemm` (channel planes read through taps, the
 /// source in blocks of phases) on the tiles, against the bf16 reference: channel counts
-/// that pad to whole K steps, 16 to 64 outputs (1 x 4 and 2 x 2 blocks with tails), taps
+/// that pad to whole K steps (and 16 on half steps), 16 to 64 outputs (1 x 4 and 2 x 2 blocks with tails), taps
 /// in several phases, C with gaps between its columns, beta 0 over NaN and beta 1, a
 /// reused packing, and a run that crosses its plane (which leaves the tiles' direct path).
 #[test]
@@ -272,6 +272,9 @@ fn convolution_taps_match_the_bf16_reference() {
     // (channels, outputs, plane, taps, m, blocks in the source)
     let cases: Vec<(usize, usize, usize, Vec<usize>, usize, usize)> = vec![
         (16, 16, 100, same(10), 7 * 10 + 8, 1),
+        // 16 channels (half K steps) with 40 outputs: 2 x 2 blocks, then a 1 x 4 block
+        // under the other half configuration.
+        (16, 40, 100, same(10), 7 * 10 + 8, 1),
         (20, 24, 12 * 9, same(9), 9 * 9 + 7, 1),
         (32, 40, 36, down(32, 36, 6), 4 * 6 + 5, 4),
         (48, 64, 49, vec![3 * 48 * 49 + 8], 40, 4),

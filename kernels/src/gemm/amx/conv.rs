@@ -14,14 +14,16 @@
 //! cb * 16 + r, 16 positions (64 bytes) from the tap's offset. The implicit path instead
 //! paired every tap's run into packed tiles, nine times the image for a 3 x 3 kernel.
 //!
-//! Channels are padded with zero planes to a multiple of 32 (one K step is 16 pairs), so
-//! 16 channels cost twice the tile products, which the tiles have to spare. The weights
+//! A K step is 16 pairs (32 channels), or 8 under a half tile configuration when there are
+//! at most 16 channels (a ResNet's first stage); channels are padded with zero planes to
+//! whole steps. The weights
 //! are packed once per [`ConvTiles`] (once per convolution call, for all its images), in
 //! the same (tap, channel) order.
 
 use super::pack::{to_bf16, vec};
-use super::{block_1x4, block_2x2, write_block, Block, TileRelease, YTiles, CONFIG};
-use super::{TILE, TILE_ELEMS, TK};
+use super::{block_1x4, block_2x2, write_block, Block, TileConfig, TileRelease, XTiles, YTiles};
+use super::{CONFIG, HALF_1X4, HALF_2X2};
+use super::{TILE, TK};
 use crate::gemm::conv::{ConvGeometry, OutputEpilogue};
 use crate::gemm::driver::{Dst, Src};
 use std::arch::asm;
@@ -35,12 +37,14 @@ pub(crate) struct ConvTiles {
     /// Output channels (C's columns).
     n: usize,
     channels: usize,
-    /// Channels rounded up to a multiple of 32: whole K steps.
+    /// Channels per K step: 32, or 16 with the half tile configurations.
+    kstep: usize,
+    /// Channels rounded up to whole K steps.
     padded: usize,
     plane: usize,
     /// Source blocks (phases) some tap reads, in the order of the paired image.
     blocks: Vec<usize>,
-    /// K steps: T * padded / 32, ordered (tap, channel block).
+    /// K steps: T * padded / kstep, ordered (tap, channel block).
     steps: usize,
     /// Byte offset in the paired image of each step's first Y tile at position 0.
     yoffs: Vec<usize>,
@@ -65,19 +69,21 @@ impl ConvTiles {
         taps: &[usize],
     ) -> ConvTiles {
         let t_n = taps.len();
-        let padded = channels.div_ceil(TK) * TK;
+        let kstep = if channels <= TK / 2 { TK / 2 } else { TK };
+        let padded = channels.div_ceil(kstep) * kstep;
         let per_block = channels * plane;
         let mut blocks: Vec<usize> = taps.iter().map(|&t| t / per_block).collect();
         blocks.sort_unstable();
         blocks.dedup();
-        let steps_per_tap = padded / TK;
+        let steps_per_tap = padded / kstep;
         let mut yoffs = Vec::with_capacity(t_n * steps_per_tap);
         for &tap in taps {
             let u = blocks.binary_search(&(tap / per_block)).unwrap_or(0);
             let within = tap % per_block;
             for cb in 0..steps_per_tap {
-                // Elements: block u, pair plane cb * 16, position `within`; two bytes each.
-                let elem = u * padded * plane + cb * TK * plane + 2 * within;
+                // Elements: block u, pair plane cb * kstep / 2, position `within`; two
+                // bytes each.
+                let elem = u * padded * plane + cb * kstep * plane + 2 * within;
                 yoffs.push(2 * elem);
             }
         }
@@ -85,21 +91,22 @@ impl ConvTiles {
         // channels: output-channel tile o, step s = t * (padded / 32) + cb at tile
         // o * steps + s. The channels of one tap are T rows of B apart.
         let steps = yoffs.len();
-        let mut x = vec![0u16; n.div_ceil(TILE) * steps * TILE_ELEMS];
+        let xtile = TILE * kstep;
+        let mut x = vec![0u16; n.div_ceil(TILE) * steps * xtile];
         let cstride = t_n * b.rs;
-        let gather = cstride * (TK - 1) <= i32::MAX as usize;
+        let gather = cstride * (kstep - 1) <= i32::MAX as usize;
         for o0 in (0..n).step_by(TILE) {
             for s in 0..steps {
-                let (t, c0) = (s / steps_per_tap, (s % steps_per_tap) * TK);
-                let tile = x.as_mut_ptr().add(((o0 / TILE) * steps + s) * TILE_ELEMS);
-                let (rn, cn) = (TILE.min(n - o0), TK.min(channels.saturating_sub(c0)));
+                let (t, c0) = (s / steps_per_tap, (s % steps_per_tap) * kstep);
+                let tile = x.as_mut_ptr().add(((o0 / TILE) * steps + s) * xtile);
+                let (rn, cn) = (TILE.min(n - o0), kstep.min(channels.saturating_sub(c0)));
                 let row0 = b.ptr.add(t * b.rs + o0 * b.cs + c0 * cstride);
                 if gather {
-                    vec::gathered_rows(row0, b.cs, cstride as i32, rn, cn, tile);
+                    vec::gathered_rows(row0, b.cs, cstride as i32, rn, cn, kstep, tile);
                 } else {
                     for r in 0..rn {
                         for j in 0..cn {
-                            *tile.add(r * TK + j) = to_bf16(*row0.add(r * b.cs + j * cstride));
+                            *tile.add(r * kstep + j) = to_bf16(*row0.add(r * b.cs + j * cstride));
                         }
                     }
                 }
@@ -108,6 +115,7 @@ impl ConvTiles {
         ConvTiles {
             n,
             channels,
+            kstep,
             padded,
             plane,
             blocks,
@@ -120,7 +128,7 @@ impl ConvTiles {
     /// Whether this packing is of weights for n outputs over these planes and taps.
     pub(crate) fn matches(&self, n: usize, channels: usize, plane: usize, taps: usize) -> bool {
         (self.n, self.channels, self.plane, self.steps)
-            == (n, channels, plane, taps * self.padded / TK)
+            == (n, channels, plane, taps * self.padded / self.kstep)
     }
 
     /// The source blocks (phases) the taps read: the source must hold every plane of them.
@@ -235,15 +243,31 @@ impl ConvTiles {
         paired: *const u16,
         mut write: impl FnMut(*const f32, usize, usize, usize, usize, usize),
     ) {
-        asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
         let _release = TileRelease;
         let mut block = Block([0.0; 32 * 32]);
         let steps = self.steps;
+        let xtile = TILE * self.kstep;
+        let xt = XTiles {
+            step: 2 * xtile,
+            stride: 2 * self.kstep,
+        };
+        // The configuration in force: full steps have one for both block shapes, half
+        // steps one per shape (their X and Y tiles sit in different registers).
+        let mut loaded: Option<*const TileConfig> = None;
         for pb in (0..self.n).step_by(32) {
-            let x0 = self.x.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
+            let x0 = self.x.as_ptr().add((pb / TILE) * steps * xtile);
             let pm = 32.min(self.n - pb);
             let wide = pm <= TILE;
             let width = if wide { 64 } else { 32 };
+            let config: *const TileConfig = match (self.kstep == TK, wide) {
+                (true, _) => &CONFIG,
+                (false, true) => &HALF_1X4,
+                (false, false) => &HALF_2X2,
+            };
+            if loaded != Some(config) {
+                asm!("ldtilecfg [{}]", in(reg) config, options(nostack, readonly));
+                loaded = Some(config);
+            }
             for qb in (0..m).step_by(width) {
                 let y = YTiles {
                     // Position qb: one pair (4 bytes) per position.
@@ -253,9 +277,9 @@ impl ConvTiles {
                     next: 4 * TILE,
                 };
                 if wide {
-                    block_1x4(x0, y, steps, &mut block);
+                    block_1x4(x0, xt, y, steps, &mut block);
                 } else {
-                    block_2x2(x0, x0.add(steps * TILE_ELEMS), y, steps, &mut block);
+                    block_2x2(x0, x0.add(steps * xtile), xt, y, steps, &mut block);
                 }
                 write(block.0.as_ptr(), width, pb, pm, qb, width.min(m - qb));
             }

@@ -93,18 +93,46 @@ fn request_tile_permission() -> bool {
 #[repr(C, align(64))]
 struct TileConfig([u8; 64]);
 
-const fn full_tiles() -> TileConfig {
+/// Palette 1 with tile t of `rows[t]` rows of `bytes[t]` bytes.
+const fn tiles(rows: [u8; 8], bytes: [u8; 8]) -> TileConfig {
     let mut b = [0u8; 64];
     b[0] = 1;
     let mut t = 0;
     while t < 8 {
-        b[16 + 2 * t] = 64; // bytes per row (u16, little end)
-        b[48 + t] = TILE as u8; // rows
+        b[16 + 2 * t] = bytes[t]; // bytes per row (u16, little end)
+        b[48 + t] = rows[t];
         t += 1;
     }
     TileConfig(b)
 }
-static CONFIG: TileConfig = full_tiles();
+/// Every tile 16 rows of 64 bytes: K steps of 32.
+static CONFIG: TileConfig = tiles([16; 8], [64; 8]);
+/// K steps of 16 (a convolution of 16 channels, `conv.rs`): X tiles 16 rows of 32 bytes,
+/// Y tiles 8 pair rows, for the registers of [`block_2x2`] (X tmm4-5, Y tmm6-7) and of
+/// [`block_1x4`] (X tmm4, Y tmm5-7).
+static HALF_2X2: TileConfig = tiles(
+    [16, 16, 16, 16, 16, 16, 8, 8],
+    [64, 64, 64, 64, 32, 32, 64, 64],
+);
+static HALF_1X4: TileConfig = tiles(
+    [16, 16, 16, 16, 16, 8, 8, 8],
+    [64, 64, 64, 64, 32, 64, 64, 64],
+);
+
+/// Where a block's X tiles are: K steps `step` bytes apart, rows `stride` bytes apart
+/// (the packed weights: 1 KB steps of 64-byte rows, or 512-byte steps of 32-byte rows
+/// under a half configuration).
+#[derive(Clone, Copy)]
+struct XTiles {
+    step: usize,
+    stride: usize,
+}
+
+/// X tiles of full K steps.
+const X_FULL: XTiles = XTiles {
+    step: TILE_ELEMS * 2,
+    stride: TK * 2,
+};
 
 /// Scratch for one block of T: 32 x 32 (row stride 32 f32) or 16 x 64 (row stride 64).
 #[repr(C, align(64))]
@@ -147,15 +175,23 @@ impl YTiles {
 }
 
 /// T[32 x 32] = X rows (two tiles from `x0`, `x1`) times Y columns (two tiles of `y`) over
-/// `steps` K steps, stored into `out`. Consecutive K steps of an X tile are 1 KB apart.
+/// `steps` K steps, stored into `out`; the X tiles' steps and rows as `xt` says.
 ///
 /// One `asm!` block from the zeroing to the store, declaring every tile register it uses:
 /// tile registers hold nothing the compiler knows of across blocks.
 ///
 /// # Safety
-/// AMX available and configured with `CONFIG` on this thread; `x0`, `x1` each hold
-/// `steps` >= 1 consecutive tiles, and `y` `steps` readable steps of two columns.
-unsafe fn block_2x2(x0: *const u16, x1: *const u16, y: YTiles, steps: usize, out: &mut Block) {
+/// AMX available and configured on this thread with `CONFIG`, or `HALF_2X2` for half K
+/// steps; `x0`, `x1` each hold `steps` >= 1 consecutive tiles, and `y` `steps` readable
+/// steps of two columns.
+unsafe fn block_2x2(
+    x0: *const u16,
+    x1: *const u16,
+    xt: XTiles,
+    y: YTiles,
+    steps: usize,
+    out: &mut Block,
+) {
     debug_assert!(steps >= 1);
     let p = out.0.as_mut_ptr();
     asm!(
@@ -175,8 +211,8 @@ unsafe fn block_2x2(x0: *const u16, x1: *const u16, y: YTiles, steps: usize, out
         "tdpbf16ps tmm1, tmm4, tmm7",
         "tdpbf16ps tmm2, tmm5, tmm6",
         "tdpbf16ps tmm3, tmm5, tmm7",
-        "add {x0}, 1024",
-        "add {x1}, 1024",
+        "add {x0}, {xs}",
+        "add {x1}, {xs}",
         "add {yo}, 8",
         "dec {n}",
         "jnz 2b",
@@ -194,7 +230,8 @@ unsafe fn block_2x2(x0: *const u16, x1: *const u16, y: YTiles, steps: usize, out
         n = inout(reg) steps => _,
         p = in(reg) p,
         p2 = in(reg) p.add(16 * 32),
-        xst = in(reg) 64usize,
+        xst = in(reg) xt.stride,
+        xs = in(reg) xt.step,
         ost = in(reg) 128usize,
         out("tmm0") _,
         out("tmm1") _,
@@ -215,8 +252,8 @@ unsafe fn block_2x2(x0: *const u16, x1: *const u16, y: YTiles, steps: usize, out
 /// fourth Y tile reuses the first's register.
 ///
 /// # Safety
-/// As [`block_2x2`], with `y` of four columns.
-unsafe fn block_1x4(x: *const u16, y: YTiles, steps: usize, out: &mut Block) {
+/// As [`block_2x2`] (`HALF_1X4` for half K steps), with `y` of four columns.
+unsafe fn block_1x4(x: *const u16, xt: XTiles, y: YTiles, steps: usize, out: &mut Block) {
     debug_assert!(steps >= 1);
     let p = out.0.as_mut_ptr();
     asm!(
@@ -239,7 +276,7 @@ unsafe fn block_1x4(x: *const u16, y: YTiles, steps: usize, out: &mut Block) {
         "add {t}, {ynx}",
         "tileloadd tmm5, [{t} + {yst}*1]",
         "tdpbf16ps tmm3, tmm4, tmm5",
-        "add {x}, 1024",
+        "add {x}, {xs}",
         "add {yo}, 8",
         "dec {n}",
         "jnz 2b",
@@ -255,7 +292,8 @@ unsafe fn block_1x4(x: *const u16, y: YTiles, steps: usize, out: &mut Block) {
         t = out(reg) _,
         n = inout(reg) steps => _,
         p = in(reg) p,
-        xst = in(reg) 64usize,
+        xst = in(reg) xt.stride,
+        xs = in(reg) xt.step,
         ost = in(reg) 256usize,
         out("tmm0") _,
         out("tmm1") _,
@@ -429,9 +467,10 @@ unsafe fn gemm_seq_a(
                             let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
                             let y = YTiles::packed(y0, steps);
                             if wide {
-                                block_1x4(x0, y, steps, &mut block);
+                                block_1x4(x0, X_FULL, y, steps, &mut block);
                             } else {
-                                block_2x2(x0, x0.add(steps * TILE_ELEMS), y, steps, &mut block);
+                                let x1 = x0.add(steps * TILE_ELEMS);
+                                block_2x2(x0, x1, X_FULL, y, steps, &mut block);
                             }
                             // T[p][q] is C[q0 + qb + q][p0 + pb + p].
                             let qm = width.min(qn - qb);

@@ -371,7 +371,8 @@ pub(super) mod vec {
     /// A row tile of a convolution's weights with K reordered (tap, channel): row r is
     /// output channel r (from `row0 + r * cs`), K value j channel j of this step, at
     /// `row0 + r * cs + j * cstride`; rows from rn on and channels from cn on are zero.
-    /// Gathered 16 at a time: the channels of one tap are `cstride` (the tap count) apart.
+    /// Rows of `width` values (32, or 16 for half steps). Gathered 16 at a time: the
+    /// channels of one tap are `cstride` (the tap count) apart.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn gathered_rows(
         row0: *const f32,
@@ -379,6 +380,7 @@ pub(super) mod vec {
         cstride: i32,
         rn: usize,
         cn: usize,
+        width: usize,
         tile: *mut u16,
     ) {
         let idx = _mm512_mullo_epi32(
@@ -394,6 +396,11 @@ pub(super) mod vec {
         };
         let (m0, m1) = (mask(cn), mask(cn.saturating_sub(16)));
         let zero = _mm512_setzero_ps();
+        let row_mask = if width >= TK {
+            u32::MAX
+        } else {
+            (1u32 << width) - 1
+        };
         for r in 0..TILE {
             let v = if r < rn {
                 let p = row0.add(r * cs);
@@ -408,7 +415,7 @@ pub(super) mod vec {
             } else {
                 _mm512_setzero_si512()
             };
-            _mm512_storeu_si512(tile.add(r * TK) as *mut _, v);
+            _mm512_mask_storeu_epi16(tile.add(r * width) as *mut _, row_mask, v);
         }
     }
 
