@@ -363,9 +363,11 @@ fn convolution_taps_match_the_bf16_reference() {
 /// `ConvGemm::run_image` (the image paired straight from its unpadded planes, the output
 /// cropped and put through the epilogue as it is written) against the definition of the
 /// convolution over the bf16-rounded inputs, and bit for bit against `run` on the padded
-/// phases followed by the crop and the epilogue in scalar code: strides 1 and 2, paddings
-/// 0 to 2, odd sizes, channel counts that pad, 16 to 40 outputs, with and without the
-/// epilogue, residual and ReLU, and NaN and -0 through the ReLU.
+/// phases followed by the crop and the epilogue in scalar code: strides 1 to 3 (unequal
+/// along the two axes too), paddings 0 to 2, odd sizes, rows of more than one 16-column
+/// chunk, channel counts that pad (and 16 on half steps), 16 to 40 outputs, with and
+/// without the epilogue, residual and ReLU, NaN and -0 through the ReLU, and every output
+/// written (y starts as a NaN no computation gives).
 #[test]
 fn convolution_images_match_the_definition_and_the_phase_path() {
     use humain_kernels::gemm::{ConvGemm, ConvGeometry, OutputEpilogue};
@@ -374,27 +376,31 @@ fn convolution_images_match_the_definition_and_the_phase_path() {
         return;
     }
     set_matmul_precision(MatmulPrecision::Bf16);
-    // (channels, outputs, h, w, kernel, pad, stride)
-    let cases: [(usize, usize, usize, usize, usize, usize, usize); 6] = [
-        (16, 16, 12, 12, 3, 1, 1),
-        (20, 24, 9, 13, 3, 1, 2),
-        (32, 40, 11, 7, 3, 2, 1),
-        (48, 16, 14, 10, 1, 0, 2),
-        (16, 32, 15, 15, 3, 0, 2),
-        (24, 20, 6, 6, 3, 1, 1),
+    // (channels, outputs, h, w, kernel, pad, (stride along h, along w))
+    type Case = (usize, usize, usize, usize, usize, usize, (usize, usize));
+    let cases: [Case; 9] = [
+        (16, 16, 12, 12, 3, 1, (1, 1)),
+        (20, 24, 9, 13, 3, 1, (2, 2)),
+        (32, 40, 11, 7, 3, 2, (1, 1)),
+        (48, 16, 14, 10, 1, 0, (2, 2)),
+        (16, 32, 15, 15, 3, 0, (2, 2)),
+        (24, 20, 6, 6, 3, 1, (1, 1)),
+        (16, 24, 7, 40, 3, 1, (1, 2)),
+        (20, 16, 13, 37, 3, 1, (3, 1)),
+        (32, 16, 5, 45, 3, 1, (1, 1)),
     ];
-    for (ci, &(c, n, h, w, kk, pad, st)) in cases.iter().enumerate() {
+    let unwritten = f32::from_bits(0x7FC0_1234);
+    for (ci, &(c, n, h, w, kk, pad, (sh, sw))) in cases.iter().enumerate() {
         let (hp, wp) = (h + 2 * pad, w + 2 * pad);
-        let (oh, ow) = ((hp - kk) / st + 1, (wp - kk) / st + 1);
-        let (hq, wq) = (hp.div_ceil(st), wp.div_ceil(st));
+        let (oh, ow) = ((hp - kk) / sh + 1, (wp - kk) / sw + 1);
+        let (hq, wq) = (hp.div_ceil(sh), wp.div_ceil(sw));
         let (plane, phase) = (hq * wq, c * hq * wq);
         let taps: Vec<usize> = (0..kk)
             .flat_map(|ki| (0..kk).map(move |kj| (ki, kj)))
-            .map(|(ki, kj)| ((ki % st) * st + kj % st) * phase + (ki / st) * wq + kj / st)
+            .map(|(ki, kj)| ((ki % sh) * sw + kj % sw) * phase + (ki / sh) * wq + kj / sw)
             .collect();
         let t_n = taps.len();
         let x = values(c * h * w, 40 + ci as u64);
-        // NaN (a shift) and -0 (a residual) reach the ReLU through the epilogue's inputs.
         let wts = values(n * c * t_n, 50 + ci as u64);
         // B(k, o) = W[o, k], k = channel * T + tap.
         let b = MatRef::new(&wts, c * t_n, n, 1, c * t_n);
@@ -403,24 +409,24 @@ fn convolution_images_match_the_definition_and_the_phase_path() {
             h,
             w,
             pad: (pad, pad),
-            stride: (st, st),
+            stride: (sh, sw),
             hq,
             wq,
             oh,
             ow,
         };
         assert!(gemm.takes_image(&g), "case {ci}: geometry refused");
-        // The phases, padded: phase (ri, rj) entry (rq, cq) is padded pixel (rq st + ri,
-        // cq st + rj).
-        let mut phases = vec![0.0f32; st * st * phase + 64];
-        for ri in 0..st {
-            for rj in 0..st {
+        // The phases, padded: phase (ri, rj) entry (rq, cq) is padded pixel
+        // (rq SH + ri, cq SW + rj).
+        let mut phases = vec![0.0f32; sh * sw * phase + 64];
+        for ri in 0..sh {
+            for rj in 0..sw {
                 for ch in 0..c {
                     for rq in 0..hq {
                         for cq in 0..wq {
-                            let (r, q) = (rq * st + ri, cq * st + rj);
+                            let (r, q) = (rq * sh + ri, cq * sw + rj);
                             if r >= pad && r < pad + h && q >= pad && q < pad + w {
-                                phases[(ri * st + rj) * phase + ch * plane + rq * wq + cq] =
+                                phases[(ri * sw + rj) * phase + ch * plane + rq * wq + cq] =
                                     x[ch * h * w + (r - pad) * w + (q - pad)];
                             }
                         }
@@ -431,29 +437,24 @@ fn convolution_images_match_the_definition_and_the_phase_path() {
         let m = g.wide_positions();
         let mut wide = vec![0.0f32; m * n];
         gemm.run(1.0, &phases, 0.0, MatMut::new(&mut wide, m, n, 1, m));
-        let scale: Vec<f32> = values(n, 60).iter().map(|v| v * 2.0).collect();
+        // Channel 0's shift is NaN; channel 1 is scaled by 0 and shifted by -0, which
+        // gives -0 for its negative products: the ReLU must turn both into +0.
+        let mut scale: Vec<f32> = values(n, 60).iter().map(|v| v * 2.0).collect();
         let mut shift = values(n, 61);
-        shift[0] = f32::NAN;
-        let mut residual = values(n * oh * ow, 62);
-        residual[1] = -0.0;
+        (scale[1], shift[0], shift[1]) = (0.0, f32::NAN, -0.0);
+        let residual = values(n * oh * ow, 62);
         let relu = |v: f32| if v > 0.0 { v } else { 0.0 };
-        for mode in 0..3 {
+        for mode in 0..4 {
             let epi = match mode {
                 0 => None,
-                1 => Some(OutputEpilogue {
-                    scale: &scale,
-                    shift: &shift,
-                    residual: None,
-                    relu: false,
-                }),
                 _ => Some(OutputEpilogue {
                     scale: &scale,
                     shift: &shift,
-                    residual: Some(&residual),
-                    relu: true,
+                    residual: (mode == 3).then_some(&residual[..]),
+                    relu: mode >= 2,
                 }),
             };
-            let mut y = vec![MaybeUninit::new(f32::NAN); n * oh * ow];
+            let mut y = vec![MaybeUninit::new(unwritten); n * oh * ow];
             gemm.run_image(&x, &g, epi.as_ref(), &mut y);
             let y: Vec<f32> = y.iter().map(|v| unsafe { v.assume_init() }).collect();
             for o in 0..n {
@@ -482,33 +483,39 @@ fn convolution_images_match_the_definition_and_the_phase_path() {
                             "case {ci} mode {mode}: y[{o}][{r}][{q}] = {}, phase path {want}",
                             y[at]
                         );
-                        if mode == 0 {
-                            // The definition, over the rounded inputs.
-                            let (mut sum, mut mag) = (0.0f64, 0.0f64);
-                            for ch in 0..c {
-                                for ki in 0..kk {
-                                    for kj in 0..kk {
-                                        let (pr, pc) = (r * st + ki, q * st + kj);
-                                        if pr < pad || pr >= pad + h || pc < pad || pc >= pad + w {
-                                            continue;
-                                        }
-                                        let xv = x[ch * h * w + (pr - pad) * w + (pc - pad)];
-                                        let wv = wts[o * c * t_n + ch * t_n + ki * kk + kj];
-                                        sum += bf16(xv) * bf16(wv);
-                                        mag += (xv as f64 * wv as f64).abs();
+                        if mode != 0 {
+                            continue;
+                        }
+                        // The definition, over the rounded inputs.
+                        let (mut sum, mut mag) = (0.0f64, 0.0f64);
+                        for ch in 0..c {
+                            for ki in 0..kk {
+                                for kj in 0..kk {
+                                    let (pr, pc) = (r * sh + ki, q * sw + kj);
+                                    if pr < pad || pr >= pad + h || pc < pad || pc >= pad + w {
+                                        continue;
                                     }
+                                    let xv = x[ch * h * w + (pr - pad) * w + (pc - pad)];
+                                    let wv = wts[o * c * t_n + ch * t_n + ki * kk + kj];
+                                    sum += bf16(xv) * bf16(wv);
+                                    mag += (xv as f64 * wv as f64).abs();
                                 }
                             }
-                            let tol = 1e-6 * ((c * t_n) as f64).sqrt().max(4.0) * mag;
-                            assert!(
-                                (y[at] as f64 - sum).abs() <= tol,
-                                "case {ci}: y[{o}][{r}][{q}] = {}, want {sum}",
-                                y[at]
-                            );
                         }
+                        let tol = 1e-6 * ((c * t_n) as f64).sqrt().max(4.0) * mag;
+                        assert!(
+                            (y[at] as f64 - sum).abs() <= tol,
+                            "case {ci}: y[{o}][{r}][{q}] = {}, want {sum}",
+                            y[at]
+                        );
                     }
                 }
             }
         }
+        // Channel 1 did reach the ReLU as -0: some of its products are negative.
+        assert!(
+            (0..oh).any(|r| (0..ow).any(|q| wide[m + r * wq + q] < 0.0)),
+            "case {ci}"
+        );
     }
 }

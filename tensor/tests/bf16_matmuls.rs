@@ -96,9 +96,12 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
     }
     // The weights' tile packing kept between calls on few images (`ops/conv/packed.rs`)
     // follows the weight tensor: the same weights again give the same result to the bit,
-    // and each new tensor of the same shape (made after the last one is dropped, so its
-    // memory may come back at the same address) its own result. Batch 2: one image per
-    // thread, the offset GEMM's path.
+    // and each new tensor of the same shape its own result. (Were an entry not to hold its
+    // tensor, the dropped tensor's memory came back at the same address for the next one,
+    // and this failed.) At least one image per pool thread and under 16: the direct tile
+    // path, which is where packings are kept.
+    let few = humain_kernels::gemm::available_threads().clamp(2, 15);
+    let x = rand(&[few, 16, 13, 11], 1, dt);
     set_matmul_precision(MatmulPrecision::Bf16);
     let first = x.conv2d(&w3, &same).unwrap().to_vec_f64();
     let again = x.conv2d(&w3, &same).unwrap().to_vec_f64();
@@ -125,7 +128,7 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             off / scale
         );
     }
-    // The epilogue fused on the tiles (applied as the output is cropped) equals the
+    // The epilogue fused on the tiles (applied as the output is written back) equals the
     // convolution followed by the same arithmetic, bit for bit, on both strides.
     set_matmul_precision(MatmulPrecision::Bf16);
     let scale = rand(&[24], 30, dt).to_vec_f32();

@@ -9,6 +9,7 @@
 
 use super::{check_view, gemm_f32_koffs, MatMut, MatRef};
 use crate::dispatch::Isa;
+#[cfg(target_arch = "x86_64")]
 use std::sync::Arc;
 
 /// The weights B [C * T, N] of a convolution over `channels` planes of `plane` values read
@@ -92,7 +93,7 @@ impl<'a> ConvGemm<'a> {
     /// the same B, channels, plane and taps (the caller's promise). When the tiles are not
     /// in use now (bf16 switched off since), the packing is ignored.
     ///
-    /// Panics on a packing of another shape.
+    /// Panics on a packing of another shape or for other taps.
     pub fn with_packed(
         isa: Isa,
         channels: usize,
@@ -106,8 +107,8 @@ impl<'a> ConvGemm<'a> {
         {
             let t = &packed.tiles;
             assert!(
-                t.matches(b.cols, channels, plane, taps.len()),
-                "conv gemm: packed weights of another shape"
+                t.matches(b.cols, channels, plane, taps),
+                "conv gemm: packed weights of another shape or other taps"
             );
             if Self::tiles_apply(isa, channels, plane, b) {
                 return ConvGemm {
@@ -167,9 +168,9 @@ impl<'a> ConvGemm<'a> {
         }
     }
 
-    /// The tile form of the weights, when this product goes to the tiles: the AVX-512 path
-    /// with bf16 allowed and AMX usable, and at least 16 channels (fewer would be mostly
-    /// zero planes) and 16 output channels.
+    /// Whether this product goes to the tiles: the AVX-512 path with bf16 allowed and AMX
+    /// usable, at least 16 channels (fewer would be mostly zero planes) and 16 output
+    /// channels.
     #[cfg(target_arch = "x86_64")]
     fn tiles_apply(isa: Isa, channels: usize, plane: usize, b: MatRef<f32>) -> bool {
         isa.min(crate::dispatch::detected()) == Isa::Avx512
@@ -178,9 +179,7 @@ impl<'a> ConvGemm<'a> {
             && super::amx_applies(16, b.cols, b.rows)
     }
 
-    /// The tile form of the weights, when this product goes to the tiles: the AVX-512 path
-    /// with bf16 allowed and AMX usable, and at least 16 channels (fewer would be mostly
-    /// zero planes) and 16 output channels.
+    /// The tile form of the weights (see [`ConvGemm::tiles_apply`]).
     #[cfg(target_arch = "x86_64")]
     fn tiles(
         isa: Isa,

@@ -50,10 +50,9 @@ pub(crate) struct ConvTiles {
     yoffs: Vec<usize>,
     /// X row tiles of the weights: output-channel tile o, step s at (o * steps + s) tiles.
     x: Vec<u16>,
+    /// The taps the packing was made for (`yoffs` holds their offsets).
+    taps: Vec<usize>,
 }
-
-// SAFETY: plain owned data, read-only once built.
-unsafe impl Sync for ConvTiles {}
 
 impl ConvTiles {
     /// Packs B (element (k, o) at `b.ptr[k * b.rs + o * b.cs]`, k = c * T + t) for a source
@@ -88,7 +87,7 @@ impl ConvTiles {
             }
         }
         // The weights as X row tiles along K ordered (tap, channel), zero past the
-        // channels: output-channel tile o, step s = t * (padded / 32) + cb at tile
+        // channels: output-channel tile o, step s = t * (padded / kstep) + cb at tile
         // o * steps + s. The channels of one tap are T rows of B apart.
         let steps = yoffs.len();
         let xtile = TILE * kstep;
@@ -122,13 +121,15 @@ impl ConvTiles {
             steps,
             yoffs,
             x,
+            taps: taps.to_vec(),
         }
     }
 
-    /// Whether this packing is of weights for n outputs over these planes and taps.
-    pub(crate) fn matches(&self, n: usize, channels: usize, plane: usize, taps: usize) -> bool {
-        (self.n, self.channels, self.plane, self.steps)
-            == (n, channels, plane, taps * self.padded / self.kstep)
+    /// Whether this packing is of weights for n outputs over these planes and taps: the
+    /// tile reads follow the packing's own taps, so a reuse with other taps would read
+    /// outside what the bounds checks (made on the new taps) allow.
+    pub(crate) fn matches(&self, n: usize, channels: usize, plane: usize, taps: &[usize]) -> bool {
+        (self.n, self.channels, self.plane) == (n, channels, plane) && self.taps == taps
     }
 
     /// The source blocks (phases) the taps read: the source must hold every plane of them.
@@ -243,7 +244,6 @@ impl ConvTiles {
         paired: *const u16,
         mut write: impl FnMut(*const f32, usize, usize, usize, usize, usize),
     ) {
-        let _release = TileRelease;
         let mut block = Block([0.0; 32 * 32]);
         let steps = self.steps;
         let xtile = TILE * self.kstep;
@@ -254,6 +254,7 @@ impl ConvTiles {
         // The configuration in force: full steps have one for both block shapes, half
         // steps one per shape (their X and Y tiles sit in different registers).
         let mut loaded: Option<*const TileConfig> = None;
+        let mut release: Option<TileRelease> = None;
         for pb in (0..self.n).step_by(32) {
             let x0 = self.x.as_ptr().add((pb / TILE) * steps * xtile);
             let pm = 32.min(self.n - pb);
@@ -267,6 +268,12 @@ impl ConvTiles {
             if loaded != Some(config) {
                 asm!("ldtilecfg [{}]", in(reg) config, options(nostack, readonly));
                 loaded = Some(config);
+                // Released however this returns (once, at the end), now that tiles are
+                // configured. (Not `get_or_insert`: a second guard made and dropped there
+                // would release the tiles at once.)
+                if release.is_none() {
+                    release = Some(TileRelease);
+                }
             }
             for qb in (0..m).step_by(width) {
                 let y = YTiles {
@@ -318,8 +325,9 @@ unsafe fn write_cropped(
 ) {
     use std::arch::x86_64::*;
     // The block's runs of real columns, the same for every channel: (offset in the block
-    // row, offset in the output plane, length <= 16). At most 64 / 1 + 1 of them.
-    let mut runs = [(0u32, 0u32, 0u32); 80];
+    // row, offset in the output plane, length <= 16). Each is at least one of the block's
+    // at most 64 positions.
+    let mut runs = [(0usize, 0usize, 0usize); 64];
     let mut n_runs = 0;
     let (mut oh, mut ow) = (qb / g.wq, qb % g.wq);
     let mut q = 0;
@@ -331,7 +339,7 @@ unsafe fn write_cropped(
             continue;
         }
         let len = (g.ow - ow).min(qm - q).min(16);
-        runs[n_runs] = (q as u32, (oh * g.ow + ow) as u32, len as u32);
+        runs[n_runs] = (q, oh * g.ow + ow, len);
         n_runs += 1;
         q += len;
         ow += len;
@@ -350,17 +358,17 @@ unsafe fn write_cropped(
             .map(|r| r.as_ptr().add(oc * plane));
         for &(from, to, len) in &runs[..n_runs] {
             let mask = ((1u32 << len) - 1) as u16;
-            let mut v = _mm512_maskz_loadu_ps(mask, src.add(from as usize));
+            let mut v = _mm512_maskz_loadu_ps(mask, src.add(from));
             if let Some(e) = epi {
                 v = _mm512_add_ps(_mm512_mul_ps(v, k), d);
                 if let Some(r) = res {
-                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to as usize)));
+                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to)));
                 }
                 if e.relu {
                     v = _mm512_max_ps(v, zero);
                 }
             }
-            _mm512_mask_storeu_ps(dst.add(to as usize), mask, v);
+            _mm512_mask_storeu_ps(dst.add(to), mask, v);
         }
     }
 }

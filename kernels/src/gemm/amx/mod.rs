@@ -89,7 +89,8 @@ fn request_tile_permission() -> bool {
     }
 }
 
-/// The tile configuration: palette 1, all eight tiles 16 rows of 64 bytes.
+/// A tile configuration for `ldtilecfg`: the palette, then each tile's bytes per row and
+/// rows.
 #[repr(C, align(64))]
 struct TileConfig([u8; 64]);
 
@@ -182,8 +183,8 @@ impl YTiles {
 ///
 /// # Safety
 /// AMX available and configured on this thread with `CONFIG`, or `HALF_2X2` for half K
-/// steps; `x0`, `x1` each hold `steps` >= 1 consecutive tiles, and `y` `steps` readable
-/// steps of two columns.
+/// steps; `x0`, `x1` each hold `steps` >= 1 tiles `xt.step` bytes apart, and `y` `steps`
+/// readable steps of two columns.
 unsafe fn block_2x2(
     x0: *const u16,
     x1: *const u16,

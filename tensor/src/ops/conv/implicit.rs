@@ -5,9 +5,10 @@
 //! buffer [C/G, Hp, Wp]. Computed at every position q = oh * Wp + ow of the padded width,
 //! the output reads for the tap (c, ki, kj) the contiguous run
 //! x_pad[c * Hp * Wp + ki * Wp + kj + q], so the GEMM y_wide[OG, M] = W_g [OG, KD] . A [KD, M]
-//! takes A as one offset per tap (`ConvGemm`, over `gemm_f32_koffs`) and packs those runs straight from the
-//! padded image: the [KD, M] columns, KH * KW times the input, are never written. The
-//! columns of each wide row past OW are junk, dropped when y_wide is compacted into y.
+//! takes A as one offset per tap (`ConvGemm`, over `gemm_f32_koffs`) and packs those runs
+//! straight from the padded image: the [KD, M] columns, KH * KW times the input, are never
+//! written. The columns of each wide row past OW are junk, dropped when y_wide is compacted
+//! into y.
 //!
 //! A stride S becomes stride 1 by splitting the padded image into its S_H x S_W phases
 //! (rows congruent to ri mod SH, columns to rj mod SW), each [C/G, Hq, Wq] with
@@ -15,6 +16,11 @@
 //! tap (c, ki, kj) is again one run, x_phase(ki % SH, kj % SW)[c, ki / SH, kj / SW] + q with
 //! q = oh * Wq + ow.
 //! Each image is computed by one thread, as on the im2col path.
+//!
+//! With bf16 products on the tiles (`ConvGemm::takes_image`), the padded phases and the
+//! wide output are not built at all: the kernel pairs the unpadded image into its tile
+//! layout, making the padding and phases as it goes, and writes y through the crop and the
+//! epilogue itself (`humain_kernels::gemm::amx`'s `conv.rs`).
 
 use super::{image_group, split, ConvShape};
 use crate::{Result, Tensor};

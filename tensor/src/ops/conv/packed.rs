@@ -11,6 +11,12 @@
 //! storage's address names its contents while the entry keeps a clone of the tensor, which
 //! stops the address from being reused. The key adds the view (shape, strides, offset) and
 //! the geometry the packing depends on.
+//!
+//! What that costs: an entry keeps its weights' storage alive (for a model's own weights,
+//! memory that is alive anyway), and an optimiser updating those weights finds them shared
+//! and copies instead of updating in place. Training batches reach 16 images per call
+//! (32 samples of 6 frames in the demo), so they do not come here; a training run on fewer
+//! would keep at most `CAPACITY` past versions of its weights.
 
 use super::ConvShape;
 use crate::Tensor;
@@ -76,27 +82,36 @@ pub(super) fn group_gemms<'a>(
         plane,
         taps: taps.to_vec(),
     };
-    let mut kept = KEPT.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(i) = kept.iter().position(|e| e.key == key) {
-        // Most recent last.
-        let entry = kept.remove(i);
-        let gemms = (0..s.g)
-            .map(|gi| ConvGemm::with_packed(isa, cg, plane, taps, weights(gi), &entry.packed[gi]))
-            .collect();
-        kept.push(entry);
-        return gemms;
+    let lock = || KEPT.lock().unwrap_or_else(|e| e.into_inner());
+    {
+        let mut kept = lock();
+        if let Some(i) = kept.iter().position(|e| e.key == key) {
+            // Most recent last.
+            let entry = kept.remove(i);
+            let gemms = (0..s.g)
+                .map(|gi| {
+                    ConvGemm::with_packed(isa, cg, plane, taps, weights(gi), &entry.packed[gi])
+                })
+                .collect();
+            kept.push(entry);
+            return gemms;
+        }
     }
+    // Packed without the lock held, so other threads' convolutions do not wait on it.
     let gemms = fresh();
     let packed: Option<Vec<PackedConv>> = gemms.iter().map(|g| g.packed()).collect();
     if let Some(packed) = packed {
-        if kept.len() >= CAPACITY {
-            kept.remove(0);
+        let mut kept = lock();
+        if !kept.iter().any(|e| e.key == key) {
+            if kept.len() >= CAPACITY {
+                kept.remove(0);
+            }
+            kept.push(Entry {
+                key,
+                _weights: w.clone(),
+                packed,
+            });
         }
-        kept.push(Entry {
-            key,
-            _weights: w.clone(),
-            packed,
-        });
     }
     gemms
 }
