@@ -178,6 +178,9 @@ impl ConvTiles {
             && g.oh >= 1
             && g.ow >= 1
             && g.ow <= g.wq
+            && g.oh
+                .checked_mul(g.ow)
+                .is_some_and(|p| p <= u32::MAX as usize)
             && m >= 16
             && self.last_block() < sh * sw
             && within.iter().all(|&w| w + m <= self.plane)
@@ -327,7 +330,7 @@ unsafe fn write_cropped(
     // The block's runs of real columns, the same for every channel: (offset in the block
     // row, offset in the output plane, length <= 16). Each is at least one of the block's
     // at most 64 positions.
-    let mut runs = [(0usize, 0usize, 0usize); 64];
+    let mut runs = [(0u32, 0u32, 0u32); 64];
     let mut n_runs = 0;
     let (mut oh, mut ow) = (qb / g.wq, qb % g.wq);
     let mut q = 0;
@@ -339,7 +342,8 @@ unsafe fn write_cropped(
             continue;
         }
         let len = (g.ow - ow).min(qm - q).min(16);
-        runs[n_runs] = (q, oh * g.ow + ow, len);
+        // In u32 (`takes_image` bounds the plane): a small array to clear per block.
+        runs[n_runs] = (q as u32, (oh * g.ow + ow) as u32, len as u32);
         n_runs += 1;
         q += len;
         ow += len;
@@ -358,17 +362,17 @@ unsafe fn write_cropped(
             .map(|r| r.as_ptr().add(oc * plane));
         for &(from, to, len) in &runs[..n_runs] {
             let mask = ((1u32 << len) - 1) as u16;
-            let mut v = _mm512_maskz_loadu_ps(mask, src.add(from));
+            let mut v = _mm512_maskz_loadu_ps(mask, src.add(from as usize));
             if let Some(e) = epi {
                 v = _mm512_add_ps(_mm512_mul_ps(v, k), d);
                 if let Some(r) = res {
-                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to)));
+                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to as usize)));
                 }
                 if e.relu {
                     v = _mm512_max_ps(v, zero);
                 }
             }
-            _mm512_mask_storeu_ps(dst.add(to), mask, v);
+            _mm512_mask_storeu_ps(dst.add(to as usize), mask, v);
         }
     }
 }
