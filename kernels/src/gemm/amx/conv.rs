@@ -217,17 +217,21 @@ impl ConvTiles {
                         std::ptr::write_bytes(out, 0, 2 * self.plane);
                         continue;
                     }
-                    for rq in 0..g.hq {
-                        // Phase row rq is padded row rq * SH + ri: image row r, if inside.
-                        let r = (rq * sh + ri) as isize - g.pad.0 as isize;
-                        let row_of = |ch: usize| {
-                            (ch < self.channels && r >= 0 && (r as usize) < g.h)
-                                .then(|| x.add(ch * image + r as usize * g.w))
-                        };
-                        let first = rj as isize - g.pad.1 as isize;
-                        let (a, b) = (row_of(2 * cp), row_of(2 * cp + 1));
-                        vec::pair_phase_row(a, b, g.w, sw, first, g.wq, out.add(2 * rq * g.wq));
-                    }
+                    // Phase (ri, rj) row rq, column cq is padded pixel (rq SH + ri, cq SW + rj).
+                    let (row0, col0) = (
+                        ri as isize - g.pad.0 as isize,
+                        rj as isize - g.pad.1 as isize,
+                    );
+                    let second = (2 * cp + 1 < self.channels).then(|| x.add((2 * cp + 1) * image));
+                    vec::pair_phase_plane(
+                        x.add(2 * cp * image),
+                        second,
+                        (g.h, g.w),
+                        (sh, sw),
+                        (row0, col0),
+                        (g.hq, g.wq),
+                        out,
+                    );
                 }
             }
             paired[len - 2 * MARGIN_POSITIONS..len].fill(0);

@@ -419,18 +419,21 @@ pub(super) mod vec {
         }
     }
 
-    /// One row of a stride phase of two channels' images, paired (`conv.rs`): for
-    /// cq < wq, dst[2 cq + h] = bf16(x_h[cq * sw + first]) where that column lies in
-    /// [0, w), zero elsewhere (the padding); a missing channel (None) is zeros. `sw` is 1
-    /// or 2; stride 2 loads 32 columns and keeps the even ones.
+    /// One stride phase of two channels' images, paired (`conv.rs`): for rq < hq and
+    /// cq < wq, dst[2 (rq wq + cq) + h] = bf16(x_h[r][c]) with r = rq sh + row0 and
+    /// c = cq sw + col0 where that pixel lies in [0, h) x [0, w), zero elsewhere (the
+    /// padding); `b` None is a zero channel. `sw` is 1 or 2 (stride 2 loads 32 columns and
+    /// keeps the even ones). Column chunk by chunk, so each chunk's masks are worked out
+    /// once for all rows.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
-    pub unsafe fn pair_phase_row(
-        a: Option<*const f32>,
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn pair_phase_plane(
+        a: *const f32,
         b: Option<*const f32>,
-        w: usize,
-        sw: usize,
-        first: isize,
-        wq: usize,
+        (h, w): (usize, usize),
+        (sh, sw): (usize, usize),
+        (row0, col0): (isize, isize),
+        (hq, wq): (usize, usize),
         dst: *mut u16,
     ) {
         const EVEN: [i32; 16] = [0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30];
@@ -445,29 +448,39 @@ pub(super) mod vec {
                 (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16
             }
         };
-        let row = |x: Option<*const f32>, start: isize| -> __m512 {
-            let Some(x) = x else {
-                return _mm512_setzero_ps();
-            };
-            // Masked-off lanes are not read, so the pointer may point before the row.
-            let lo = _mm512_maskz_loadu_ps(inside(start), x.wrapping_offset(start));
-            if sw == 1 {
-                return lo;
-            }
-            let hi = _mm512_maskz_loadu_ps(inside(start + 16), x.wrapping_offset(start + 16));
-            _mm512_permutex2var_ps(lo, even, hi)
-        };
         let mut cq = 0;
         while cq < wq {
-            let start = (cq * sw) as isize + first;
-            let v = interleave(cvt2(row(a, start), row(b, start)));
+            let start = (cq * sw) as isize + col0;
+            let (m_lo, m_hi) = (inside(start), inside(start + 16));
             let r = (wq - cq).min(16);
-            let mask = if r == 16 {
+            let store = if r == 16 {
                 u32::MAX
             } else {
                 (1u32 << (2 * r)) - 1
             };
-            _mm512_mask_storeu_epi16(dst.add(2 * cq) as *mut _, mask, v);
+            // Masked-off lanes are not read, so a pointer may point before its row.
+            let load = |row: *const f32| -> __m512 {
+                let lo = _mm512_maskz_loadu_ps(m_lo, row.wrapping_offset(start));
+                if sw == 1 {
+                    return lo;
+                }
+                let hi = _mm512_maskz_loadu_ps(m_hi, row.wrapping_offset(start + 16));
+                _mm512_permutex2var_ps(lo, even, hi)
+            };
+            for rq in 0..hq {
+                let ir = (rq * sh) as isize + row0;
+                let v = if ir >= 0 && (ir as usize) < h {
+                    let at = ir as usize * w;
+                    let vb = match b {
+                        Some(b) => load(b.add(at)),
+                        None => _mm512_setzero_ps(),
+                    };
+                    interleave(cvt2(load(a.add(at)), vb))
+                } else {
+                    _mm512_setzero_si512()
+                };
+                _mm512_mask_storeu_epi16(dst.add(2 * (rq * wq + cq)) as *mut _, store, v);
+            }
             cq += 16;
         }
     }
