@@ -31,11 +31,14 @@ use humain_kernels::MatMut;
 /// Whether this path takes the convolution: dilation 1, a kernel that is more than a
 /// point (a 1x1 stride-1 conv needs no columns anyway), and each GEMM on one thread
 /// (images split over the threads, or one thread in all: the offset GEMM does not split
-/// one product).
+/// one product). With bf16 products on the tiles, also fewer images than threads: one
+/// image straight on the tiles on one thread beat the im2col path's product split over
+/// two (a streamed frame on a pool of 2: 0.54 against 1.06-1.29 ms).
 pub(super) fn applies(s: &ConvShape) -> bool {
     let g = &s.geom;
+    let one_gemm_per_thread = split(s.b).1 == 1 || humain_kernels::precision::bf16_matmul_active();
     // Empty planes (only padding to convolve) stay on the im2col path, which zero-fills.
-    g.dilation == (1, 1) && g.h * g.w > 0 && !s.is_pointwise() && split(s.b).1 == 1 && enabled()
+    g.dilation == (1, 1) && g.h * g.w > 0 && !s.is_pointwise() && one_gemm_per_thread && enabled()
 }
 
 /// Experiment knob HUMAIN_CONV_IMPLICIT=0 sends every convolution to the im2col path.
