@@ -108,25 +108,14 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
     assert_eq!(first, again, "same weights, another result");
     for seed in 20..26 {
         let w = rand(&[24, 16, 3, 3], seed, dt);
-        let (rel, differed) = compare(|| x.conv2d(&w, &same).unwrap());
-        assert!(
-            rel < 2e-2 && differed,
-            "new weights (seed {seed}): {rel:e} from f32"
-        );
-        set_matmul_precision(MatmulPrecision::Bf16);
-        let twice = x.conv2d(&w, &same).unwrap().to_vec_f64();
-        set_matmul_precision(MatmulPrecision::F32);
-        let exact = x.conv2d(&w, &same).unwrap().to_vec_f64();
-        let scale = exact.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let off = exact
-            .iter()
-            .zip(&twice)
-            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-        assert!(
-            off / scale < 2e-2,
-            "new weights (seed {seed}), second call: {:e} from f32",
-            off / scale
-        );
+        // The first bf16 call packs the weights and keeps them; the second finds them.
+        for call in ["first", "second"] {
+            let (rel, differed) = compare(|| x.conv2d(&w, &same).unwrap());
+            assert!(
+                rel < 2e-2 && differed,
+                "new weights (seed {seed}), {call} call: {rel:e} from f32"
+            );
+        }
     }
     // The epilogue fused on the tiles (applied as the output is written back) equals the
     // convolution followed by the same arithmetic, bit for bit, on both strides.

@@ -18,9 +18,6 @@ pub struct ConvGemm<'a> {
     isa: Isa,
     b: MatRef<'a, f32>,
     channels: usize,
-    plane: usize,
-    /// Each tap's offset within its plane: no run may cross a plane on the tiles.
-    within: Vec<usize>,
     /// The offset of every K index (channel-major), for the f32 path.
     offs: Vec<usize>,
     #[cfg(target_arch = "x86_64")]
@@ -155,13 +152,10 @@ impl<'a> ConvGemm<'a> {
         let offs = (0..channels)
             .flat_map(|c| taps.iter().map(move |&t| t + c * plane))
             .collect();
-        let per_block = (channels * plane).max(1);
         ConvGemm {
             isa,
             b,
             channels,
-            plane,
-            within: taps.iter().map(|&t| t % per_block).collect(),
             offs,
             #[cfg(target_arch = "x86_64")]
             tiles: None,
@@ -204,7 +198,7 @@ impl<'a> ConvGemm<'a> {
     pub fn takes_image(&self, g: &ConvGeometry) -> bool {
         #[cfg(target_arch = "x86_64")]
         if let Some(tiles) = &self.tiles {
-            return tiles.takes_image(g, &self.within);
+            return tiles.takes_image(g);
         }
         let _ = g;
         false
@@ -253,13 +247,7 @@ impl<'a> ConvGemm<'a> {
         #[cfg(target_arch = "x86_64")]
         if let Some(tiles) = &self.tiles {
             let m = c.rows;
-            let per_block = self.channels * self.plane;
-            // On the tiles each plane is paired whole, so no run may cross one.
-            let fits = m >= 16
-                && alpha != 0.0
-                && self.within.iter().all(|&w| w + m <= self.plane)
-                && (tiles.last_block() + 1) * per_block <= a.len();
-            if fits {
+            if alpha != 0.0 && tiles.takes_source(m, a.len()) {
                 assert_eq!(
                     c.cols, self.b.cols,
                     "conv gemm: C has {} columns, B {}",

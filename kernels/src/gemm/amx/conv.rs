@@ -133,8 +133,24 @@ impl ConvTiles {
     }
 
     /// The source blocks (phases) the taps read: the source must hold every plane of them.
-    pub(crate) fn last_block(&self) -> usize {
+    fn last_block(&self) -> usize {
         self.blocks.last().copied().unwrap_or(0)
+    }
+
+    /// Whether runs of m positions from every tap stay inside the tap's plane (each plane
+    /// is paired whole, so a run may not cross into the next).
+    fn runs_stay_in_planes(&self, m: usize) -> bool {
+        let per_block = self.channels * self.plane;
+        self.taps.iter().all(|&t| t % per_block + m <= self.plane)
+    }
+
+    /// Whether [`ConvTiles::run`] takes a product of m rows over a source of `len` values:
+    /// at least 16 rows, no run leaving its plane, and every plane of the blocks read
+    /// inside the source.
+    pub(crate) fn takes_source(&self, m: usize, len: usize) -> bool {
+        m >= 16
+            && self.runs_stay_in_planes(m)
+            && (self.last_block() + 1) * self.channels * self.plane <= len
     }
 
     /// C[m x n] = alpha A B + beta C on this thread.
@@ -144,30 +160,52 @@ impl ConvTiles {
     /// plane plus m at most the plane (no run crosses a plane); C writable for m x n and
     /// overlapping nothing read.
     pub(crate) unsafe fn run(&self, m: usize, alpha: f32, a: *const f32, beta: f32, c: Dst) {
+        let per_block = self.channels * self.plane;
+        // Each block's channel planes paired as they are: one row of `plane` values.
+        let pair = |blk: usize, ch: usize, out: *mut u16| {
+            let first = a.add(blk * per_block + ch * self.plane);
+            let second = (ch + 1 < self.channels).then(|| first.add(self.plane));
+            let whole = (1, self.plane);
+            vec::pair_phase_plane(first, second, whole, (1, 1), (0, 0), whole, out)
+        };
+        self.with_paired(pair, |paired| {
+            self.blocks_on_tiles(m, alpha, paired, beta, c)
+        })
+    }
+
+    /// Builds the paired image in this thread's scratch and hands it to `then`:
+    /// `pair(blk, ch, out)` pairs channels ch and ch + 1 (if there is one) of source block
+    /// blk into the pair plane at `out`. Pair planes past the channels are zero, and so is
+    /// the margin read past the last plane.
+    unsafe fn with_paired<R>(
+        &self,
+        pair: impl Fn(usize, usize, *mut u16),
+        then: impl FnOnce(*const u16) -> R,
+    ) -> R {
         let pairs_per_block = self.padded * self.plane;
         let len = self.blocks.len() * pairs_per_block + 2 * MARGIN_POSITIONS;
         crate::scratch::with(&PAIRED, |paired| {
             crate::scratch::fit(paired, len, 0);
-            let per_block = self.channels * self.plane;
             for (u, &blk) in self.blocks.iter().enumerate() {
-                let src = a.add(blk * per_block);
                 let dst = paired.as_mut_ptr().add(u * pairs_per_block);
                 for cp in 0..self.padded / 2 {
-                    let plane_of =
-                        |ch: usize| (ch < self.channels).then(|| src.add(ch * self.plane));
                     let out = dst.add(cp * 2 * self.plane);
-                    vec::pair_planes(plane_of(2 * cp), plane_of(2 * cp + 1), self.plane, out);
+                    if 2 * cp < self.channels {
+                        pair(blk, 2 * cp, out);
+                    } else {
+                        std::ptr::write_bytes(out, 0, 2 * self.plane);
+                    }
                 }
             }
             paired[len - 2 * MARGIN_POSITIONS..len].fill(0);
-            self.blocks_on_tiles(m, alpha, paired.as_ptr(), beta, c);
+            then(paired.as_ptr())
         })
     }
 
     /// Whether [`ConvTiles::run_image`] takes an image of this geometry: stride 1 or 2
     /// along the width, the phases' planes the taps were given for, and at least 16 wide
     /// positions, none of whose runs leaves its plane.
-    pub(crate) fn takes_image(&self, g: &ConvGeometry, within: &[usize]) -> bool {
+    pub(crate) fn takes_image(&self, g: &ConvGeometry) -> bool {
         let (sh, sw) = g.stride;
         let m = g.wide_positions();
         (sw == 1 || sw == 2)
@@ -183,7 +221,7 @@ impl ConvTiles {
                 .is_some_and(|p| p <= u32::MAX as usize)
             && m >= 16
             && self.last_block() < sh * sw
-            && within.iter().all(|&w| w + m <= self.plane)
+            && self.runs_stay_in_planes(m)
     }
 
     /// One image straight from its unpadded planes x [C, H, W] into y [N, OH, OW]: the
@@ -201,44 +239,25 @@ impl ConvTiles {
         epi: Option<&OutputEpilogue>,
         y: *mut f32,
     ) {
-        let pairs_per_block = self.padded * self.plane;
-        let len = self.blocks.len() * pairs_per_block + 2 * MARGIN_POSITIONS;
-        let (sh, sw) = g.stride;
-        crate::scratch::with(&PAIRED, |paired| {
-            crate::scratch::fit(paired, len, 0);
-            let image = g.h * g.w;
-            for (u, &blk) in self.blocks.iter().enumerate() {
-                let (ri, rj) = (blk / sw, blk % sw);
-                let dst = paired.as_mut_ptr().add(u * pairs_per_block);
-                for cp in 0..self.padded / 2 {
-                    let out = dst.add(cp * 2 * self.plane);
-                    if 2 * cp >= self.channels {
-                        // Both channels past the end: a plane of zeros.
-                        std::ptr::write_bytes(out, 0, 2 * self.plane);
-                        continue;
-                    }
-                    // Phase (ri, rj) row rq, column cq is padded pixel (rq SH + ri, cq SW + rj).
-                    let (row0, col0) = (
-                        ri as isize - g.pad.0 as isize,
-                        rj as isize - g.pad.1 as isize,
-                    );
-                    let second = (2 * cp + 1 < self.channels).then(|| x.add((2 * cp + 1) * image));
-                    vec::pair_phase_plane(
-                        x.add(2 * cp * image),
-                        second,
-                        (g.h, g.w),
-                        (sh, sw),
-                        (row0, col0),
-                        (g.hq, g.wq),
-                        out,
-                    );
-                }
-            }
-            paired[len - 2 * MARGIN_POSITIONS..len].fill(0);
-            let m = g.wide_positions();
-            self.for_each_block(m, paired.as_ptr(), |t, width, pb, pm, qb, qm| {
+        let sw = g.stride.1;
+        let image = g.h * g.w;
+        // Block (ri, rj) row rq, column cq is padded pixel (rq SH + ri, cq SW + rj).
+        let pair = |blk: usize, ch: usize, out: *mut u16| {
+            let (ri, rj) = (blk / sw, blk % sw);
+            let origin = (
+                ri as isize - g.pad.0 as isize,
+                rj as isize - g.pad.1 as isize,
+            );
+            let first = x.add(ch * image);
+            let second = (ch + 1 < self.channels).then(|| first.add(image));
+            let phase = (g.hq, g.wq);
+            vec::pair_phase_plane(first, second, (g.h, g.w), g.stride, origin, phase, out)
+        };
+        let m = g.wide_positions();
+        self.with_paired(pair, |paired| {
+            self.for_each_block(m, paired, |t, width, pb, pm, qb, qm| {
                 write_cropped(t, width, pb, pm, qb, qm, g, epi, y)
-            });
+            })
         })
     }
 

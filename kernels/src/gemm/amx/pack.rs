@@ -341,33 +341,6 @@ pub(super) mod vec {
         }
     }
 
-    /// dst[2i] = bf16(a[i]), dst[2i + 1] = bf16(b[i]) for i < n: two channel planes side by
-    /// side (`conv.rs`'s paired image); a missing plane (None) is zeros.
-    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
-    pub unsafe fn pair_planes(
-        a: Option<*const f32>,
-        b: Option<*const f32>,
-        n: usize,
-        dst: *mut u16,
-    ) {
-        let part = |p: Option<*const f32>, i: usize, r: usize| match p {
-            Some(p) => load(p.add(i), r),
-            None => _mm512_setzero_ps(),
-        };
-        let mut i = 0;
-        while i < n {
-            let r = (n - i).min(16);
-            let v = interleave(cvt2(part(a, i, r), part(b, i, r)));
-            let mask = if r == 16 {
-                u32::MAX
-            } else {
-                (1u32 << (2 * r)) - 1
-            };
-            _mm512_mask_storeu_epi16(dst.add(2 * i) as *mut _, mask, v);
-            i += 16;
-        }
-    }
-
     /// A row tile of a convolution's weights with K reordered (tap, channel): row r is
     /// output channel r (from `row0 + r * cs`), K value j channel j of this step, at
     /// `row0 + r * cs + j * cstride`; rows from rn on and channels from cn on are zero.
