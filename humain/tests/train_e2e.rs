@@ -14,8 +14,10 @@ use humain_nn::ModuleExt;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+/// A fresh scratch directory under Cargo's per-target tmp dir (`target/tmp`), named by the
+/// test, so that repeated runs reuse it instead of filling the system's /tmp.
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("humain-train-{}-{name}", std::process::id()));
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("train-e2e-{name}"));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d

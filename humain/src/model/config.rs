@@ -300,5 +300,6 @@ mod tests {
         assert!(ModelConfig::resolve("/no/such/file.json")
             .unwrap_err()
             .contains("neither"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
