@@ -71,6 +71,12 @@ proptest! {
             let a = if ta { v[0].transpose(-1, -2)? } else { v[0].clone() };
             let b = if tb { v[1].transpose(-1, -2)? } else { v[1].clone() };
             a.matmul_bias(&b, &v[2])
+        }, &[a.clone(), b.clone(), c.clone()]);
+        // The product by a model's weights: with a graph, the same op and gradients.
+        assert_grads(move |v| {
+            let a = if ta { v[0].transpose(-1, -2)? } else { v[0].clone() };
+            let b = if tb { v[1].transpose(-1, -2)? } else { v[1].clone() };
+            a.matmul_weights(&b, Some(&v[2]))
         }, &[a, b, c]);
     }
 }

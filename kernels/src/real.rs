@@ -112,6 +112,38 @@ pub trait Real:
         )
     }
 
+    /// [`Real::gemm_batched`] reading B's kept tile packing where a product takes it
+    /// (`gemm::KeptOperand`, made for f32 only: other types compute without it).
+    ///
+    /// # Safety
+    /// As [`gemm_batched_f32_kept`](crate::gemm::gemm_batched_f32_kept).
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn gemm_batched_kept(
+        batch: usize,
+        alpha: Self,
+        a: MatRef<Self>,
+        a_batch_stride: usize,
+        b: MatRef<Self>,
+        b_batch_stride: usize,
+        beta: Self,
+        c: MatMut<Self>,
+        c_batch_stride: usize,
+        kept: &crate::gemm::KeptOperand,
+    ) {
+        let _ = kept;
+        Self::gemm_batched(
+            batch,
+            alpha,
+            a,
+            a_batch_stride,
+            b,
+            b_batch_stride,
+            beta,
+            c,
+            c_batch_stride,
+        )
+    }
+
     // Elementwise over contiguous slices (x and y of equal length).
     fn vexp(x: &[Self], y: &mut [Self]) {
         scalar::map(x, y, Self::exp)
@@ -270,6 +302,31 @@ impl Real for f32 {
             beta,
             c,
             c_batch_stride,
+        )
+    }
+    unsafe fn gemm_batched_kept(
+        batch: usize,
+        alpha: f32,
+        a: MatRef<f32>,
+        a_batch_stride: usize,
+        b: MatRef<f32>,
+        b_batch_stride: usize,
+        beta: f32,
+        c: MatMut<f32>,
+        c_batch_stride: usize,
+        kept: &crate::gemm::KeptOperand,
+    ) {
+        crate::gemm::gemm_batched_f32_kept(
+            batch,
+            alpha,
+            a,
+            a_batch_stride,
+            b,
+            b_batch_stride,
+            beta,
+            c,
+            c_batch_stride,
+            kept,
         )
     }
     fn vexp(x: &[f32], y: &mut [f32]) {

@@ -42,10 +42,8 @@ impl Linear {
         }
         let rows: usize = lead.iter().product();
         let (x, wt) = (x.reshape(&[rows, i])?, self.weight.transpose(0, 1)?);
-        let y = match &self.bias {
-            Some(b) => x.matmul_bias(&wt, b)?,
-            None => x.matmul(&wt)?,
-        };
+        // Without a graph (inference) the weights' tile packing is kept between calls.
+        let y = x.matmul_weights(&wt, self.bias.as_ref())?;
         let mut shape = lead.to_vec();
         shape.push(o);
         y.reshape(&shape)

@@ -116,6 +116,10 @@ impl Tensor {
     pub fn dim(&self, a: isize) -> Result<usize> {
         Ok(self.shape()[axis("dim", a, self.rank())?])
     }
+    /// Whether some other tensor (a view, a clone) holds this one's storage too.
+    pub(crate) fn storage_held_elsewhere(&self) -> bool {
+        Arc::strong_count(&self.storage) > 1
+    }
     /// True if both share the same storage buffer (a view of the other).
     pub fn shares_storage(&self, other: &Tensor) -> bool {
         Arc::ptr_eq(&self.storage, &other.storage)

@@ -140,6 +140,38 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             assert_eq!(f.to_bits(), want.to_bits(), "{label}: element {i}");
         }
     }
+    // A product by a model's weights (`matmul_weights`, a Linear's W^T view of W [N, K])
+    // equals `matmul_bias` bit for bit, on the first call (which packs and keeps W) and
+    // later ones (which read the kept packing), batch axes included; and like the
+    // convolutions' packings it follows the weight tensor: each new W of the same shape
+    // gets its own result, not a dropped one's at the same address.
+    set_matmul_precision(MatmulPrecision::Bf16);
+    let tokens = rand(&[2, 40, 64], 40, dt);
+    let bias = rand(&[48], 41, dt);
+    for seed in 42..48 {
+        let w = rand(&[48, 64], seed, dt);
+        let wt = w.transpose(0, 1).unwrap();
+        let plain = tokens.matmul_bias(&wt, &bias).unwrap().to_vec_f32();
+        for call in ["first", "second"] {
+            let kept = tokens
+                .matmul_weights(&wt, Some(&bias))
+                .unwrap()
+                .to_vec_f32();
+            let same = plain
+                .iter()
+                .zip(&kept)
+                .all(|(p, k)| p.to_bits() == k.to_bits());
+            assert!(
+                same,
+                "weights of seed {seed}, {call} call: not matmul_bias's result"
+            );
+        }
+        let (rel, differed) = compare(|| tokens.matmul_weights(&wt, None).unwrap());
+        assert!(
+            rel < 2e-2 && differed,
+            "matmul_weights without a bias: {rel:e}"
+        );
+    }
     set_matmul_precision(MatmulPrecision::F32);
     // f64 (what gradient checks use) is never rounded.
     let a64 = rand(&[40, 64], 8, DType::F64);

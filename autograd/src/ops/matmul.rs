@@ -40,6 +40,26 @@ impl Var {
             },
         ))
     }
+
+    /// `self.matmul(weights)` (+ `bias`) for a model's weights [K, N] (a Linear's W^T).
+    /// While a graph is recorded it is exactly `matmul` / `matmul_bias`; without one (no
+    /// grad, as at inference) it goes to `Tensor::matmul_weights`, which keeps the
+    /// weights' tile packing between calls. The values are the same either way.
+    pub fn matmul_weights(&self, weights: &Var, bias: Option<&Var>) -> Result<Var> {
+        let records = crate::graph::is_grad_enabled()
+            && (self.requires_grad()
+                || weights.requires_grad()
+                || bias.is_some_and(|b| b.requires_grad()));
+        match bias {
+            _ if !records => {
+                let b = bias.map(|b| b.value());
+                let y = self.value().matmul_weights(&weights.value(), b.as_ref())?;
+                Ok(Var::constant(y))
+            }
+            Some(b) => self.matmul_bias(weights, b),
+            None => self.matmul(weights),
+        }
+    }
 }
 
 /// dA = dC B^T and dB = A^T dC for C = A B, each where `needs` asks for it.

@@ -134,6 +134,43 @@ pub fn gemm_batched_f32_with(
     c: MatMut<f32>,
     c_batch_stride: usize,
 ) {
+    // SAFETY: no kept packing to trust.
+    unsafe {
+        gemm_batched_f32_on(
+            isa,
+            batch,
+            alpha,
+            a,
+            a_batch_stride,
+            b,
+            b_batch_stride,
+            beta,
+            c,
+            c_batch_stride,
+            None,
+        )
+    }
+}
+
+/// [`gemm_batched_f32_with`], reading B's tile packing from `kept` where a product takes it
+/// (`kept.rs`).
+///
+/// # Safety
+/// As [`gemm_batched_f32_kept`](super::gemm_batched_f32_kept) when `kept` is given.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn gemm_batched_f32_on(
+    isa: Isa,
+    batch: usize,
+    alpha: f32,
+    a: MatRef<f32>,
+    a_batch_stride: usize,
+    b: MatRef<f32>,
+    b_batch_stride: usize,
+    beta: f32,
+    c: MatMut<f32>,
+    c_batch_stride: usize,
+    kept: Option<&super::KeptOperand>,
+) {
     check_all(
         batch,
         &a,
@@ -167,7 +204,7 @@ pub fn gemm_batched_f32_with(
         let ai = a0.offset(i * a_batch_stride);
         let bi = b0.offset(i * b_batch_stride);
         let ci = c0.offset(i * c_batch_stride);
-        super::gemm_raw(isa, threads, m, n, k, alpha, ai, bi, beta, ci)
+        super::gemm_raw(isa, threads, m, n, k, alpha, ai, bi, beta, ci, kept)
     };
     let per_matrix = driver::threads_for(m, n, k, avail);
     let total = driver::threads_for(m, n, k.saturating_mul(batch), avail);

@@ -25,6 +25,9 @@
 //! `conv.rs` is that product with the weights prepared once per convolution call, and on
 //! the tiles the image read in place (`amx/conv.rs`).
 //!
+//! `kept.rs` keeps a right operand's tile packing for later products by it (inference's
+//! weights).
+//!
 //! `amx/` takes both (strided and offset-run A) when bf16 products are allowed
 //! (`precision.rs`) and the CPU has AMX tiles: operands rounded to bf16 while packed, f32
 //! sums. Checked against the bf16 reference in `kernels/tests/gemm_bf16.rs`.
@@ -38,6 +41,7 @@ pub mod blocking;
 pub mod conv;
 mod driver;
 pub mod implicit;
+mod kept;
 pub mod micro_avx2;
 pub mod micro_avx512;
 pub mod micro_scalar;
@@ -49,6 +53,7 @@ pub(crate) mod skinny;
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
 pub use conv::{ConvGemm, ConvGeometry, OutputEpilogue, PackedConv};
 pub use implicit::gemm_f32_koffs;
+pub use kept::{gemm_batched_f32_kept, KeptOperand};
 
 use crate::dispatch::{self, Isa};
 use driver::{Dst, Kernel, Src};
@@ -264,6 +269,7 @@ pub fn gemm_f32_threads(
             src(&b),
             beta,
             dst,
+            None,
         )
     }
 }
@@ -337,6 +343,7 @@ pub(crate) unsafe fn gemm_raw(
     b: Src,
     beta: f32,
     c: Dst,
+    kept: Option<&KeptOperand>,
 ) {
     if m == 0 || n == 0 {
         return;
@@ -368,8 +375,13 @@ pub(crate) unsafe fn gemm_raw(
     }
     #[cfg(target_arch = "x86_64")]
     if isa.min(dispatch::detected()) == Isa::Avx512 && amx_applies(m, n, k) {
-        return amx::gemm(t, m, n, k, alpha, a, b, beta, c);
+        let a = match kept.and_then(|kp| kp.as_driver_a(a, m, k)) {
+            Some(packed) => packed,
+            None => amx::AOperand::Strided(a),
+        };
+        return amx::gemm_a(t, m, n, k, alpha, a, b, beta, c);
     }
+    let _ = kept;
     let kern = kernel(isa);
     #[cfg(feature = "threads")]
     if t > 1 {

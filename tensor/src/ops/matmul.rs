@@ -9,11 +9,21 @@
 
 use crate::dtype::Elem;
 use crate::layout::{broadcast_shapes, for_each_indices, numel, Layout};
+use crate::ops::kept::KeptFor;
 use crate::tensor::check_same_dtype;
 use crate::{with_real, Error, Result, Tensor};
+use humain_kernels::gemm::KeptOperand;
 use humain_kernels::par::{collect_filled_pieces, collect_pieces, MIN_PIECE};
 use humain_kernels::{MatMut, MatRef};
+use std::sync::Arc;
 
+/// Products by a model's weights keep this many packings (`matmul_weights`): the base
+/// teacher's and student's Linear layers and the backbone's, with room.
+const KEPT_CAPACITY: usize = 512;
+
+static KEPT: KeptFor<Arc<KeptOperand>> = KeptFor::new(KEPT_CAPACITY);
+
+#[allow(clippy::too_many_arguments)]
 fn matmul_t<T: Elem>(
     a: &Tensor,
     b: &Tensor,
@@ -22,6 +32,7 @@ fn matmul_t<T: Elem>(
     k: usize,
     n: usize,
     bias: Option<&Tensor>,
+    kept: Option<&KeptOperand>,
 ) -> Result<Tensor> {
     let (ra, rb) = (a.rank(), b.rank());
     // Batch-only layouts (each operand expanded to the common batch shape) give the offset
@@ -76,7 +87,14 @@ fn matmul_t<T: Elem>(
             let am = MatRef::new(&sa[la.offset()..], m, k, a_rs, a_cs);
             let bm = MatRef::new(&sb[lb.offset()..], k, n, b_rs, b_cs);
             let cm = MatMut::row_major(&mut out, m, n);
-            T::gemm_batched(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n);
+            match kept {
+                // SAFETY: `kept` was made from this b (`matmul_weights`: the cache entry
+                // holds b's storage, which no op changes once made).
+                Some(kp) => unsafe {
+                    T::gemm_batched_kept(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n, kp)
+                },
+                None => T::gemm_batched(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n),
+            }
         }
         let mut shape = batch.to_vec();
         shape.extend_from_slice(&[m, n]);
@@ -103,6 +121,12 @@ impl Tensor {
 
     /// `self.matmul(other) + bias` for a bias [N], in one GEMM.
     pub fn matmul_bias(&self, other: &Tensor, bias: &Tensor) -> Result<Tensor> {
+        self.check_bias(other, bias)?;
+        self.matmul_impl(other, Some(bias))
+    }
+
+    /// A bias [N] of the product's dtype.
+    fn check_bias(&self, other: &Tensor, bias: &Tensor) -> Result<()> {
         check_same_dtype("matmul_bias", self, bias)?;
         let n = other.shape().last().copied().unwrap_or(0);
         if bias.shape() != [n] {
@@ -112,10 +136,47 @@ impl Tensor {
                 format!("the bias must be [N] = [{n}]"),
             ));
         }
-        self.matmul_impl(other, Some(bias))
+        Ok(())
+    }
+
+    /// `self.matmul(weights)`, plus `bias` [N] if given, where `weights` [K, N] are a
+    /// model's (the same tensor on every call, as at inference: a Linear's W^T). With bf16
+    /// products on the tiles, their tile packing is made once and kept for later calls
+    /// (`kept.rs`; about 9% of the base teacher's batch-1 forward went to repacking). The
+    /// result equals that of `matmul` / `matmul_bias` bit for bit.
+    pub fn matmul_weights(&self, weights: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+        if let Some(b) = bias {
+            self.check_bias(weights, b)?;
+        }
+        let keeps = weights.rank() == 2
+            && weights.dtype() == crate::DType::F32
+            && humain_kernels::precision::bf16_matmul_active();
+        if !keeps {
+            return self.matmul_impl(weights, bias);
+        }
+        let kept = KEPT.get(weights, &[]).or_else(|| {
+            // The storage itself, where the product will read B (a view of it, as a
+            // transposed weight is): the packing is recognised by that address.
+            let values = <f32 as Elem>::slice(weights.storage())?;
+            let (l, (k, n)) = (weights.layout(), (weights.shape()[0], weights.shape()[1]));
+            let view = MatRef::new(&values[l.offset()..], k, n, l.strides()[0], l.strides()[1]);
+            let kp = Arc::new(KeptOperand::new(view)?);
+            KEPT.insert(weights, &[], kp.clone());
+            Some(kp)
+        });
+        self.matmul_with(weights, bias, kept.as_deref())
     }
 
     fn matmul_impl(&self, other: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+        self.matmul_with(other, bias, None)
+    }
+
+    fn matmul_with(
+        &self,
+        other: &Tensor,
+        bias: Option<&Tensor>,
+        kept: Option<&KeptOperand>,
+    ) -> Result<Tensor> {
         let dt = check_same_dtype("matmul", self, other)?;
         let (ra, rb) = (self.rank(), other.rank());
         if ra < 2 || rb < 2 {
@@ -135,7 +196,7 @@ impl Tensor {
             ));
         }
         let batch = broadcast_shapes("matmul", &self.shape()[..ra - 2], &other.shape()[..rb - 2])?;
-        with_real!(dt, "matmul", T => matmul_t::<T>(self, other, &batch, m, k, n, bias))
+        with_real!(dt, "matmul", T => matmul_t::<T>(self, other, &batch, m, k, n, bias, kept))
     }
 }
 

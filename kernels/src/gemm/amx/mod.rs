@@ -26,7 +26,8 @@ mod pack;
 use super::driver::{Dst, Src};
 pub(crate) use conv::ConvTiles;
 pub use pack::{from_bf16, to_bf16};
-use pack::{pack_rows, vec, AOperand};
+use pack::{pack_rows, vec};
+pub(crate) use pack::{AOperand, KeptTiles};
 use std::arch::asm;
 use std::sync::OnceLock;
 
@@ -448,9 +449,16 @@ unsafe fn gemm_seq_a(
                 let steps = kn.div_ceil(TK);
                 let beta_here = if k0 == 0 { beta } else { 1.0 };
                 // A^T: element (kk, q) = A[q0 + q][k0 + kk].
-                crate::scratch::fit(ya, qt * steps * TILE_ELEMS, 0);
-                a.at(q0, k0).pack(qn, kn, ya);
-                ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..qt * steps * TILE_ELEMS].fill(0);
+                let a_here = a.at(q0, k0);
+                let y_tiles = match a_here.kept_tiles(kn) {
+                    Some(kept) => kept,
+                    None => {
+                        crate::scratch::fit(ya, qt * steps * TILE_ELEMS, 0);
+                        a_here.pack(qn, kn, ya);
+                        ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..qt * steps * TILE_ELEMS].fill(0);
+                        ya.as_ptr()
+                    }
+                };
                 for p0 in (0..n).step_by(PC) {
                     let pn = PC.min(n - p0);
                     let pt = pn.div_ceil(32) * 2;
@@ -465,7 +473,7 @@ unsafe fn gemm_seq_a(
                         let wide = pm <= TILE;
                         let width = if wide { 64 } else { 32 };
                         for qb in (0..qn).step_by(width) {
-                            let y0 = ya.as_ptr().add((qb / TILE) * steps * TILE_ELEMS);
+                            let y0 = y_tiles.add((qb / TILE) * steps * TILE_ELEMS);
                             let y = YTiles::packed(y0, steps);
                             if wide {
                                 block_1x4(x0, X_FULL, y, steps, &mut block);
@@ -513,14 +521,34 @@ pub unsafe fn gemm(
     beta: f32,
     c: Dst,
 ) {
+    gemm_a(t, m, n, k, alpha, AOperand::Strided(a), b, beta, c)
+}
+
+/// [`gemm`] with A as an [`AOperand`]: by strides, or a kept packing of it.
+///
+/// # Safety
+/// As [`gemm`]; a kept packing is of an A [m, k] whose values are still those packed.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn gemm_a(
+    t: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: AOperand,
+    b: Src,
+    beta: f32,
+    c: Dst,
+) {
     #[cfg(feature = "threads")]
     if t > 1 {
         let (tm, tn) = super::driver::grid(m, n, 32, 32, t);
         if tm * tn > 1 {
             super::driver::for_each_block(m, n, 32, 32, tm, tn, |i0, j0, mm, nn| {
-                // SAFETY: disjoint blocks of an injective C; A and B read-only.
+                // SAFETY: disjoint blocks of an injective C; A and B read-only; the blocks
+                // start at whole tiles (i0 a multiple of 32), as a kept A needs.
                 unsafe {
-                    gemm_seq(
+                    gemm_seq_a(
                         mm,
                         nn,
                         k,
@@ -536,5 +564,5 @@ pub unsafe fn gemm(
         }
     }
     let _ = t;
-    gemm_seq(m, n, k, alpha, a, b, beta, c)
+    gemm_seq_a(m, n, k, alpha, a, b, beta, c)
 }

@@ -4,7 +4,7 @@
 //! Each layout has a path per operand layout: the contiguous one streams, the transposed
 //! one goes through an in-register 16 x 16 transpose, any other through scalar code.
 
-use super::{TILE, TILE_ELEMS, TK};
+use super::{KC, TILE, TILE_ELEMS, TK};
 use crate::gemm::driver::Src;
 
 /// f32 to bfloat16 as `vcvtne2ps2bf16` does it: round to nearest even, NaN stays a
@@ -135,7 +135,7 @@ fn for_each_tile(
 }
 
 /// How the tile GEMM reads A: by strides, or one run per K index (an implicit im2col) of
-/// a source rounded to bf16 beforehand.
+/// a source rounded to bf16 beforehand, or already packed ([`KeptTiles`], read in place).
 #[derive(Clone, Copy)]
 pub(crate) enum AOperand {
     Strided(Src),
@@ -143,10 +143,65 @@ pub(crate) enum AOperand {
         base: *const u16,
         offs: *const usize,
     },
+    /// The block of a [`KeptTiles`] packing from row tile `tile` and K index `k0` on.
+    Kept {
+        tiles: *const u16,
+        row_tiles: usize,
+        tile: usize,
+        k0: usize,
+    },
+}
+
+// SAFETY: like `Src`, read-only views of data that outlives the product, shared by the
+// threads of one GEMM call.
+unsafe impl Send for AOperand {}
+unsafe impl Sync for AOperand {}
+
+/// Y tiles of a whole A [M, K], packed once to be read in place by every later product by
+/// the same A (`gemm_seq_a` skips its packing). K chunk j (KC values from j * KC on) holds,
+/// for each of `row_tiles` tiles of 16 rows, its K steps one after another: the layout
+/// `gemm_seq_a` packs one chunk into, for all of A's rows at once. `row_tiles` counts four
+/// zero tiles past the last row, which a block of four Y tiles starting in the last rows
+/// reads (its columns past M are computed and dropped, as in a packed chunk).
+pub(crate) struct KeptTiles {
+    pub(crate) data: Vec<u16>,
+    row_tiles: usize,
+}
+
+impl KeptTiles {
+    /// Packs A [m, k] (element (i, p) at `a.ptr[i * a.rs + p * a.cs]`).
+    ///
+    /// # Safety
+    /// Those elements readable; AVX512-BF16, -BW and -VL available.
+    pub(crate) unsafe fn pack(a: Src, m: usize, k: usize) -> KeptTiles {
+        let row_tiles = m.div_ceil(TILE) + 4;
+        let full_steps = KC / TK;
+        let chunks = k.div_ceil(KC);
+        let mut data = vec![0u16; chunks * row_tiles * full_steps * TILE_ELEMS];
+        for (j, k0) in (0..k).step_by(KC).enumerate() {
+            let kn = KC.min(k - k0);
+            let at = j * row_tiles * full_steps * TILE_ELEMS;
+            let chunk = &mut data[at..at + row_tiles * kn.div_ceil(TK) * TILE_ELEMS];
+            AOperand::Strided(a.at(0, k0)).pack(m, kn, chunk);
+        }
+        KeptTiles { data, row_tiles }
+    }
+
+    /// The whole packed A, for the tile GEMM.
+    pub(crate) fn operand(&self) -> AOperand {
+        AOperand::Kept {
+            tiles: self.data.as_ptr(),
+            row_tiles: self.row_tiles,
+            tile: 0,
+            k0: 0,
+        }
+    }
 }
 
 impl AOperand {
     /// The block of A from row i, column p on.
+    /// A kept packing's blocks start at whole row tiles and K chunks: `i` a multiple of 16
+    /// (the GEMM's blocks are of 32 rows) and `p` of KC.
     pub(super) unsafe fn at(self, i: usize, p: usize) -> AOperand {
         match self {
             AOperand::Strided(a) => AOperand::Strided(a.at(i, p)),
@@ -154,13 +209,44 @@ impl AOperand {
                 base: base.add(i),
                 offs: offs.add(p),
             },
+            AOperand::Kept {
+                tiles,
+                row_tiles,
+                tile,
+                k0,
+            } => {
+                debug_assert!(i.is_multiple_of(TILE) && p.is_multiple_of(KC));
+                AOperand::Kept {
+                    tiles,
+                    row_tiles,
+                    tile: tile + i / TILE,
+                    k0: k0 + p,
+                }
+            }
         }
     }
-    /// Y tiles of A^T for rows [0, rows) and K [0, k) of this block.
+    /// Y tiles of A^T for rows [0, rows) and K [0, k) of this block, into `out` (a kept
+    /// packing is not packed again: see [`AOperand::kept_tiles`]).
     pub(super) unsafe fn pack(self, rows: usize, k: usize, out: &mut [u16]) {
         match self {
             AOperand::Strided(a) => pack_pairs(a.ptr, a.cs, a.rs, rows, k, out),
             AOperand::KOffsets { base, offs } => pack_pairs_koffs(base, offs, rows, k, out),
+            AOperand::Kept { .. } => {}
+        }
+    }
+    /// Where this block's Y tiles (of `k` K values) already are, for a kept packing.
+    pub(super) unsafe fn kept_tiles(self, k: usize) -> Option<*const u16> {
+        match self {
+            AOperand::Kept {
+                tiles,
+                row_tiles,
+                tile,
+                k0,
+            } => {
+                let chunk = (k0 / KC) * row_tiles * (KC / TK) * TILE_ELEMS;
+                Some(tiles.add(chunk + tile * k.div_ceil(TK) * TILE_ELEMS))
+            }
+            _ => None,
         }
     }
 }

@@ -7,22 +7,16 @@
 //! few, the weights never change, and repacking them each frame cost about as much as
 //! their products. So calls on few images look their weights up here first.
 //!
-//! A tensor's storage never changes once made (every op returns new storage), so the
-//! storage's address names its contents while the entry keeps a clone of the tensor, which
-//! stops the address from being reused. The key adds the view (shape, strides, offset) and
-//! the geometry the packing depends on.
-//!
-//! What that costs: an entry keeps its weights' storage alive (for a model's own weights,
-//! memory that is alive anyway), and an optimiser updating those weights finds them shared
-//! and copies instead of updating in place. Training batches reach 16 images per call
-//! (32 samples of 6 frames in the demo), so they do not come here; a training run on fewer
-//! would keep at most `CAPACITY` past versions of its weights.
+//! The entries live in a [`KeptFor`] (`ops/kept.rs`: keyed by the weight tensor's storage,
+//! which an entry holds). Training batches reach 16 images per call (32 samples of 6
+//! frames in the demo), so they do not come here; a training run on fewer would keep at
+//! most `CAPACITY` past versions of its weights.
 
 use super::ConvShape;
+use crate::ops::kept::KeptFor;
 use crate::Tensor;
 use humain_kernels::gemm::{ConvGemm, PackedConv};
 use humain_kernels::{Isa, MatRef};
-use std::sync::Mutex;
 
 /// Calls on at least this many images pack afresh and are not kept: the packing is
 /// spread over enough images there (a training batch), and new weights every step would
@@ -32,26 +26,8 @@ const KEEP_BELOW_IMAGES: usize = 16;
 /// Entries kept: a network's convolutions (the base student has 13), with room for two.
 const CAPACITY: usize = 32;
 
-#[derive(PartialEq)]
-struct Key {
-    storage: usize,
-    shape: Vec<usize>,
-    strides: Vec<usize>,
-    offset: usize,
-    groups: usize,
-    plane: usize,
-    taps: Vec<usize>,
-}
-
-struct Entry {
-    key: Key,
-    /// Holds the storage, so its address is not reused while the entry lives.
-    _weights: Tensor,
-    /// One packing per group.
-    packed: Vec<PackedConv>,
-}
-
-static KEPT: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+/// One packing per group.
+static KEPT: KeptFor<Vec<PackedConv>> = KeptFor::new(CAPACITY);
 
 /// The GEMM of each group of a convolution with weights `w` (values `wv`, [O, C/G * T]
 /// row-major) over phases of `plane` values read through `taps`.
@@ -73,45 +49,16 @@ pub(super) fn group_gemms<'a>(
     if s.b >= KEEP_BELOW_IMAGES || !humain_kernels::precision::bf16_matmul_active() {
         return fresh();
     }
-    let key = Key {
-        storage: w.storage() as *const _ as usize,
-        shape: w.shape().to_vec(),
-        strides: w.layout().strides().to_vec(),
-        offset: w.layout().offset(),
-        groups: s.g,
-        plane,
-        taps: taps.to_vec(),
-    };
-    let lock = || KEPT.lock().unwrap_or_else(|e| e.into_inner());
-    {
-        let mut kept = lock();
-        if let Some(i) = kept.iter().position(|e| e.key == key) {
-            // Most recent last.
-            let entry = kept.remove(i);
-            let gemms = (0..s.g)
-                .map(|gi| {
-                    ConvGemm::with_packed(isa, cg, plane, taps, weights(gi), &entry.packed[gi])
-                })
-                .collect();
-            kept.push(entry);
-            return gemms;
-        }
+    // The geometry the packing depends on, beside the weights' view.
+    let extra: Vec<usize> = [s.g, plane].iter().chain(taps).copied().collect();
+    if let Some(packed) = KEPT.get(w, &extra) {
+        return (0..s.g)
+            .map(|gi| ConvGemm::with_packed(isa, cg, plane, taps, weights(gi), &packed[gi]))
+            .collect();
     }
-    // Packed without the lock held, so other threads' convolutions do not wait on it.
     let gemms = fresh();
-    let packed: Option<Vec<PackedConv>> = gemms.iter().map(|g| g.packed()).collect();
-    if let Some(packed) = packed {
-        let mut kept = lock();
-        if !kept.iter().any(|e| e.key == key) {
-            if kept.len() >= CAPACITY {
-                kept.remove(0);
-            }
-            kept.push(Entry {
-                key,
-                _weights: w.clone(),
-                packed,
-            });
-        }
+    if let Some(packed) = gemms.iter().map(|g| g.packed()).collect::<Option<Vec<_>>>() {
+        KEPT.insert(w, &extra, packed);
     }
     gemms
 }
