@@ -531,6 +531,13 @@ fn a_kept_right_operand_gives_the_same_products() {
         return;
     }
     set_matmul_precision(MatmulPrecision::Bf16);
+    if humain_kernels::isa() < Isa::Avx512 {
+        // A lower path forced (HUMAIN_ISA): products never reach the tiles, so a packing
+        // would never be read and none is made.
+        let w = values(16 * 16, 1);
+        assert!(KeptOperand::new(MatRef::row_major(&w, 16, 16)).is_none());
+        return;
+    }
     let mut kept_any = false;
     for &(m, k, n, batch) in &[
         (16, 16, 16, 1),
