@@ -353,10 +353,52 @@ fn gather<T: Copy>(v: &[T], l: &Layout) -> Vec<T> {
             l.offset(),
         );
         outer.for_each_index(|i| out.extend_from_slice(&v[i..i + inner]));
+    } else if r >= 2 && l.strides()[r - 2] == 1 && l.shape()[r - 2] > 1 && l.numel() > 0 {
+        // The last two axes a transposed matrix (the gradient of a transpose on its way
+        // into a reshape): element at a time, each read is a stride apart and the loop
+        // does not vectorise; in square blocks, both sides stay in cache.
+        let (rows, cols, col_stride) = (l.shape()[r - 2], l.shape()[r - 1], l.strides()[r - 1]);
+        let outer = Layout::new(
+            l.shape()[..r - 2].to_vec(),
+            l.strides()[..r - 2].to_vec(),
+            l.offset(),
+        );
+        let spare = out.spare_capacity_mut();
+        let mut at = 0;
+        outer.for_each_index(|base| {
+            let dst = &mut spare[at..at + rows * cols];
+            transpose_into(&v[base..], rows, cols, col_stride, dst);
+            at += rows * cols;
+        });
+        // SAFETY: the blocks wrote every one of the numel elements reserved above.
+        unsafe { out.set_len(l.numel()) };
     } else {
         l.for_each_index(|i| out.push(v[i]));
     }
     out
+}
+
+/// dst[a * cols + b] = src[a + b * col_stride] for a < rows, b < cols, in blocks of 16 x 16.
+fn transpose_into<T: Copy>(
+    src: &[T],
+    rows: usize,
+    cols: usize,
+    col_stride: usize,
+    dst: &mut [std::mem::MaybeUninit<T>],
+) {
+    const TB: usize = 16;
+    for a0 in (0..rows).step_by(TB) {
+        let a1 = (a0 + TB).min(rows);
+        for b0 in (0..cols).step_by(TB) {
+            let b1 = (b0 + TB).min(cols);
+            for a in a0..a1 {
+                let row = &mut dst[a * cols..(a + 1) * cols];
+                for b in b0..b1 {
+                    row[b].write(src[a + b * col_stride]);
+                }
+            }
+        }
+    }
 }
 
 fn infer_shape(n: usize, shape: &[usize], from: &[usize]) -> Result<Vec<usize>> {

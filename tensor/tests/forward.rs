@@ -168,6 +168,34 @@ proptest! {
     }
 }
 
+/// `contiguous` of views whose last two axes are a transposed matrix (the blocked copy),
+/// at sizes across its 16 x 16 blocks, narrowed (a column stride past the rows) and under
+/// a batch axis, against index arithmetic on the source.
+#[test]
+fn transposed_copies_match_the_definition() {
+    for &(b, m, n, cut) in &[
+        (1, 2, 3, 0),
+        (3, 40, 37, 0),
+        (2, 16, 16, 5),
+        (1, 1, 50, 0),
+        (2, 33, 70, 9),
+    ] {
+        let x = rand(&[b, m, n], (b * m + n) as u64, DType::F32);
+        let xv = x.to_vec_f64();
+        // [b, n - cut, m] with element (i, j, a) = x[i, a, cut + j].
+        let y = x.narrow(2, cut, n - cut).unwrap().transpose(1, 2).unwrap();
+        let mut want = Vec::new();
+        for i in 0..b {
+            for j in 0..n - cut {
+                for a in 0..m {
+                    want.push(xv[(i * m + a) * n + cut + j]);
+                }
+            }
+        }
+        assert_eq!(y.contiguous().to_vec_f64(), want, "{b}x{m}x{n} cut {cut}");
+    }
+}
+
 #[test]
 fn views_copy_nothing() {
     let x = rand(&[4, 6], 1, DType::F32);
