@@ -7,6 +7,7 @@
 //! so on, and gets the SIMD, multithreaded path for `f32` and the plain (reference-grade)
 //! path for `f64`, which gradient checks use.
 
+pub mod awake;
 pub mod dispatch;
 pub mod gemm;
 pub mod im2col;

@@ -188,6 +188,7 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
         let mut opt = adamw(&teacher);
         let (w, r) = plan("teacher");
         let teacher_ms = time_ms(w, r, || {
+            let _awake = humain_kernels::awake::keep_awake();
             let out = teacher.forward(&x).map_err(err)?;
             let grads = mse(&out.traj, &target)
                 .map_err(err)?
@@ -201,6 +202,7 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
         let mut opt = adamw(&student);
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
+            let _awake = humain_kernels::awake::keep_awake();
             let out = student.forward(&images, &goal).map_err(err)?;
             let (loss, _, _) =
                 distillation(&out.traj, &target, &out.projected, &latent, 1.0).map_err(err)?;

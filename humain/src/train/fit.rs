@@ -300,6 +300,8 @@ pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<Tra
         let (mut sum, mut count) = (0.0, 0usize);
         for (i, b) in ds.batches_in_order(order, opts.batch_size, 2).enumerate() {
             let b = task.convert(&b.map_err(|e| e.to_string())?)?;
+            // The step's thousand-odd parallel ops, without a wake-up each (`awake.rs`).
+            let _awake = humain_kernels::awake::keep_awake();
             let b = task.augment(b, step)?;
             opt.set_lr(schedule.lr_at(step));
             let (loss, _parts) = task.loss(&b)?;
