@@ -1,9 +1,10 @@
-//! Dropout: in train mode zeroes each element with probability p and scales the rest by
-//! 1 / (1 - p) (inverted dropout, as PyTorch); in eval mode, and for p = 0, the identity.
+//! Dropout: in train mode zeroes each element with probability p (in steps of 2^-16) and
+//! scales the rest by 1 / (1 - p) (inverted dropout, as PyTorch); in eval mode, and for
+//! p = 0, the identity.
 
 use crate::module::{Mode, Module, Visitor};
 use humain_autograd::Var;
-use humain_tensor::{with_real, Error, Result, Rng, Tensor};
+use humain_tensor::{Error, Result, Rng};
 use std::sync::Mutex;
 
 pub struct Dropout {
@@ -32,16 +33,14 @@ impl Dropout {
         }
         let keep = 1.0 - self.p;
         let scale = 1.0 / keep;
-        // The mask is drawn straight in x's dtype: an f64 buffer converted afterwards cost
-        // a second pass and twice the memory (a few % of the teacher's train step).
-        let m = with_real!(x.dtype(), "dropout", T => {
-            let (on, off) = (scale as T, 0.0 as T);
-            let mut rng = self.rng.lock().expect("dropout rng poisoned");
-            let mask: Vec<T> = (0..x.numel())
-                .map(|_| if rng.uniform() < keep { on } else { off })
-                .collect();
-            Tensor::from_vec(mask, x.shape())
-        })?;
+        // Drawn straight in x's dtype and in parallel, each element from a counter-based
+        // hash of a per-call seed (`Rng::bernoulli_mask`): a serial stream of one draw per
+        // element had been 3.5% of the bf16 teacher's train step.
+        let m = self
+            .rng
+            .lock()
+            .expect("dropout rng poisoned")
+            .bernoulli_mask(x.shape(), keep, scale, x.dtype())?;
         x.mul(&Var::constant(m))
     }
 }

@@ -63,10 +63,112 @@ impl Rng {
             .collect();
         Tensor::from_f64s(&v, shape, dtype).expect("sizes agree")
     }
+    /// A dropout mask: each element `scale` with probability `keep` (in steps of 2^-16),
+    /// else 0, from a fresh seed of this generator (so one call after another differ, and
+    /// a seeded run repeats). Each element is a function of the seed and its index alone
+    /// (`bernoulli_bits`), so the mask is drawn in parallel and the same on any number
+    /// of threads.
+    pub fn bernoulli_mask(
+        &mut self,
+        shape: &[usize],
+        keep: f64,
+        scale: f64,
+        dtype: DType,
+    ) -> crate::Result<Tensor> {
+        let seed = self.next_u64();
+        // keep * 2^16 values of 16 bits fall under the threshold.
+        let threshold = (keep.clamp(0.0, 1.0) * 65536.0).round() as u32;
+        let n: usize = shape.iter().product();
+        crate::with_real!(dtype, "bernoulli_mask", T => {
+            use humain_kernels::Real;
+            let (on, off) = (T::from_f64(scale), T::from_f64(0.0));
+            let mask = humain_kernels::par::collect_pieces(n, humain_kernels::par::MIN_PIECE, |start, piece| {
+                let mut word = 0u64;
+                // Four elements per hash word: element i is the (i % 4)-th quarter of word
+                // i / 4 (`bernoulli_bits`), a piece's first word possibly in part.
+                for (i, e) in (start..).zip(piece.iter_mut()) {
+                    if i % 4 == 0 || i == start {
+                        word = bernoulli_word(seed, i / 4) >> (16 * (i % 4));
+                    }
+                    e.write(if (word & 0xFFFF) < threshold as u64 { on } else { off });
+                    word >>= 16;
+                }
+            });
+            Tensor::from_vec(mask, shape)
+        })
+    }
     pub fn normal_tensor(&mut self, shape: &[usize], mean: f64, std: f64, dtype: DType) -> Tensor {
         let v: Vec<f64> = (0..shape.iter().product())
             .map(|_| mean + std * self.normal())
             .collect();
         Tensor::from_f64s(&v, shape, dtype).expect("sizes agree")
+    }
+}
+
+/// 16 random bits for element `i` of a mask drawn with `seed`: a quarter of word i / 4
+/// of splitmix64's stream (a statistically sound one: the output function of xoshiro's own
+/// seeding, above), the definition the mask is tested against.
+#[cfg(test)]
+fn bernoulli_bits(seed: u64, i: usize) -> u32 {
+    ((bernoulli_word(seed, i / 4) >> (16 * (i % 4))) & 0xFFFF) as u32
+}
+
+/// Word k of a mask's stream: splitmix64's output for counter k + 1.
+#[inline]
+fn bernoulli_word(seed: u64, k: usize) -> u64 {
+    let mut x = seed.wrapping_add((k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{bernoulli_bits, Rng};
+    use crate::DType;
+
+    #[test]
+    fn bernoulli_masks_keep_their_share_and_are_functions_of_seed_and_index() {
+        let n = 200_003;
+        for (keep, scale) in [(0.9, 1.0 / 0.9), (0.5, 2.0), (0.1, 10.0), (1.0, 1.0)] {
+            let mut rng = Rng::new(11);
+            let seed = rng.clone().next_u64();
+            let m = rng
+                .bernoulli_mask(&[n], keep, scale, DType::F64)
+                .unwrap()
+                .to_vec_f64();
+            // Exactly the index function, whatever pieces the pool cut it into.
+            let t = (keep * 65536.0).round() as u32;
+            for (i, &v) in m.iter().enumerate() {
+                let want = if bernoulli_bits(seed, i) < t {
+                    scale
+                } else {
+                    0.0
+                };
+                assert_eq!(v, want, "keep {keep}, element {i}");
+            }
+            let kept = m.iter().filter(|&&v| v != 0.0).count() as f64 / n as f64;
+            assert!((kept - keep).abs() < 0.005, "keep {keep}: kept {kept}");
+            // Neighbours (bits of one hash word) are independent: both kept at keep^2.
+            let both = m.windows(2).filter(|w| w[0] != 0.0 && w[1] != 0.0).count() as f64;
+            assert!(
+                (both / (n - 1) as f64 - keep * keep).abs() < 0.005,
+                "keep {keep}"
+            );
+            // The next call draws another mask.
+            let again = rng
+                .bernoulli_mask(&[n], keep, scale, DType::F64)
+                .unwrap()
+                .to_vec_f64();
+            assert!(keep == 1.0 || again != m);
+        }
+        // One seed, the same mask in f32.
+        let m64 = Rng::new(3)
+            .bernoulli_mask(&[1000], 0.7, 1.0, DType::F64)
+            .unwrap();
+        let m32 = Rng::new(3)
+            .bernoulli_mask(&[1000], 0.7, 1.0, DType::F32)
+            .unwrap();
+        assert_eq!(m64.to_vec_f64(), m32.to_vec_f64());
     }
 }
