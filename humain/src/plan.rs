@@ -79,6 +79,8 @@ impl Planner {
             ));
         }
         let x = frame.reshape(&[1, 3, s, s]).map_err(|e| e.to_string())?;
+        // On a pool of several threads, its ops without a wake-up each (`awake.rs`).
+        let _awake = humain_kernels::awake::keep_awake();
         let tok = no_grad(|| self.student.frame_tokens(&Var::constant(x)))
             .map_err(|e| e.to_string())?
             .value();
@@ -116,6 +118,7 @@ impl Planner {
             .and_then(|t| t.unsqueeze(0))
             .map_err(|e| e.to_string())?;
         let g = Tensor::from_vec(goal.to_vec(), &[1, 2]).map_err(|e| e.to_string())?;
+        let _awake = humain_kernels::awake::keep_awake();
         let out = no_grad(|| {
             self.student
                 .plan_from_tokens(&Var::constant(tokens), &Var::constant(g))
