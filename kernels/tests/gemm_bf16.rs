@@ -520,13 +520,38 @@ fn convolution_images_match_the_definition_and_the_phase_path() {
     }
 }
 
+/// C = A B over `batch` matrices (A's `m * k` apart, B broadcast), C starting from `c0`
+/// (beta 0.5), without and with the packing `kept`: the two results.
+fn plain_and_kept(
+    batch: usize,
+    a: MatRef<f32>,
+    b: MatRef<f32>,
+    kept: &humain_kernels::gemm::KeptOperand,
+    c0: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    use humain_kernels::gemm::{gemm_batched_f32, gemm_batched_f32_kept};
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let (mut plain, mut with_kept) = (c0.to_vec(), c0.to_vec());
+    let c = MatMut::row_major(&mut plain, m, n);
+    gemm_batched_f32(batch, 1.0, a, m * k, b, 0, 0.5, c, m * n);
+    let c = MatMut::row_major(&mut with_kept, m, n);
+    // SAFETY: the callers pass a packing of this b, or (on purpose, to see it ignored or
+    // read) of another matrix; the product only reads it.
+    unsafe { gemm_batched_f32_kept(batch, 1.0, a, m * k, b, 0, 0.5, c, m * n, kept) };
+    (plain, with_kept)
+}
+
+fn same_bits(x: &[f32], y: &[f32]) -> bool {
+    x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits())
+}
+
 /// A kept packing of B (`KeptOperand`) gives the product without it bit for bit: one and
 /// two K chunks, N past whole 32-column blocks (the 1 x 4 block at the end), a few tokens
 /// and enough for the pool to split C, a batch broadcasting B, and B both row-major and
 /// the transpose of a Linear's [N, K] weight. A B at another address is not taken for it.
 #[test]
 fn a_kept_right_operand_gives_the_same_products() {
-    use humain_kernels::gemm::{gemm_batched_f32, gemm_batched_f32_kept, KeptOperand};
+    use humain_kernels::gemm::KeptOperand;
     if !bf16_matmul_supported() {
         return;
     }
@@ -538,7 +563,6 @@ fn a_kept_right_operand_gives_the_same_products() {
         assert!(KeptOperand::new(MatRef::row_major(&w, 16, 16)).is_none());
         return;
     }
-    let mut kept_any = false;
     for &(m, k, n, batch) in &[
         (16, 16, 16, 1),
         (20, 128, 40, 1),
@@ -549,79 +573,32 @@ fn a_kept_right_operand_gives_the_same_products() {
         (50, 1100, 17, 2),
     ] {
         let a = values(batch * m * k, (m + k) as u64);
+        let a_m = MatRef::row_major(&a, m, k);
         let w = values(k * n, (k * 7 + n) as u64);
+        // Another B (other values, another address).
+        let w2: Vec<f32> = w.iter().map(|x| x * 0.5 + 0.25).collect();
+        let c0 = values(batch * m * n, 9);
         for transposed in [false, true] {
             // B [K, N]: row-major, or W^T of a weight W [N, K].
-            let b = if transposed {
-                MatRef::new(&w, k, n, 1, k)
+            let (b, b2) = if transposed {
+                (MatRef::new(&w, k, n, 1, k), MatRef::new(&w2, k, n, 1, k))
             } else {
-                MatRef::row_major(&w, k, n)
+                (MatRef::row_major(&w, k, n), MatRef::row_major(&w2, k, n))
             };
             let kept = KeptOperand::new(b).expect("bf16 is on and B reaches the tiles");
-            kept_any |= kept.bytes() > 0;
-            let a_m = MatRef::row_major(&a, m, k);
-            let mut plain = values(batch * m * n, 9);
-            let mut with_kept = plain.clone();
-            let (c_plain, c_kept) = (
-                MatMut::row_major(&mut plain, m, n),
-                MatMut::row_major(&mut with_kept, m, n),
-            );
-            gemm_batched_f32(batch, 1.0, a_m, m * k, b, 0, 0.5, c_plain, m * n);
-            // SAFETY: `kept` was made from this b, unchanged since.
-            unsafe {
-                gemm_batched_f32_kept(batch, 1.0, a_m, m * k, b, 0, 0.5, c_kept, m * n, &kept)
-            };
-            let same = plain
-                .iter()
-                .zip(&with_kept)
-                .all(|(x, y)| x.to_bits() == y.to_bits());
-            assert!(same, "{m}x{k}x{n} batch {batch} transposed {transposed}");
-
-            // Another B (other values, another address) with the first one's packing.
-            let w2: Vec<f32> = w.iter().map(|x| x * 0.5 + 0.25).collect();
-            let b2 = if transposed {
-                MatRef::new(&w2, k, n, 1, k)
-            } else {
-                MatRef::row_major(&w2, k, n)
-            };
-            let mut plain2 = vec![0.0f32; batch * m * n];
-            let mut kept2 = plain2.clone();
-            gemm_batched_f32(
-                batch,
-                1.0,
-                a_m,
-                m * k,
-                b2,
-                0,
-                0.0,
-                MatMut::row_major(&mut plain2, m, n),
-                m * n,
-            );
-            // SAFETY: a packing of other data: recognised by its address, not used.
-            unsafe {
-                gemm_batched_f32_kept(
-                    batch,
-                    1.0,
-                    a_m,
-                    m * k,
-                    b2,
-                    0,
-                    0.0,
-                    MatMut::row_major(&mut kept2, m, n),
-                    m * n,
-                    &kept,
-                )
-            };
+            assert!(kept.bytes() >= k * n * 2);
+            let (plain, with_kept) = plain_and_kept(batch, a_m, b, &kept, &c0);
             assert!(
-                plain2
-                    .iter()
-                    .zip(&kept2)
-                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                same_bits(&plain, &with_kept),
+                "{m}x{k}x{n} batch {batch} transposed {transposed}"
+            );
+            let (plain, with_kept) = plain_and_kept(batch, a_m, b2, &kept, &c0);
+            assert!(
+                same_bits(&plain, &with_kept),
                 "{m}x{k}x{n}: another B computed with the first one's packing"
             );
         }
     }
-    assert!(kept_any);
 
     // That the packing is what the product reads: B's values changed behind it (what the
     // safety contract forbids, and the tensor crate's cache prevents) leave the kept
@@ -630,35 +607,11 @@ fn a_kept_right_operand_gives_the_same_products() {
     let a = values(m * k, 3);
     let mut w = values(k * n, 4);
     let kept = KeptOperand::new(MatRef::row_major(&w, k, n)).unwrap();
-    let mut old = vec![0.0f32; m * n];
+    let c0 = vec![0.0f32; m * n];
     let a_m = MatRef::row_major(&a, m, k);
-    gemm_batched_f32(
-        1,
-        1.0,
-        a_m,
-        0,
-        MatRef::row_major(&w, k, n),
-        0,
-        0.0,
-        MatMut::row_major(&mut old, m, n),
-        0,
-    );
+    let (old, _) = plain_and_kept(1, a_m, MatRef::row_major(&w, k, n), &kept, &c0);
     w.iter_mut().for_each(|x| *x = -*x);
-    let mut stale = vec![0.0f32; m * n];
-    // SAFETY: the packing is of other values than b's now; the product only reads them.
-    unsafe {
-        gemm_batched_f32_kept(
-            1,
-            1.0,
-            a_m,
-            0,
-            MatRef::row_major(&w, k, n),
-            0,
-            0.0,
-            MatMut::row_major(&mut stale, m, n),
-            0,
-            &kept,
-        )
-    };
+    let (new, stale) = plain_and_kept(1, a_m, MatRef::row_major(&w, k, n), &kept, &c0);
+    assert_ne!(old, new);
     assert_eq!(old, stale, "the kept packing was not read");
 }
