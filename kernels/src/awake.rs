@@ -34,8 +34,14 @@ impl Drop for Awake {
     }
 }
 
-/// Keeps the other threads of the current rayon pool awake until the guard is dropped
-/// (a no-op outside a pool of more than one thread, or without the `threads` feature).
+/// Keeps the other threads of the current rayon pool awake until the guard is dropped.
+///
+/// Call it from the thread that drives the work, inside the pool (`install`; `fit` runs
+/// itself on a pool worker for that), not from within a parallel job: a spinning job a
+/// worker picked up while waiting in a join holds that join up until the guard drops or
+/// the spinner idles out. A no-op outside a pool (the ops there are injected into the
+/// global pool and waited for anyway), in a pool of one thread, or without the `threads`
+/// feature.
 pub fn keep_awake() -> Awake {
     let stop = Arc::new(AtomicBool::new(false));
     #[cfg(feature = "threads")]

@@ -212,7 +212,32 @@ fn read_log(path: &Path) -> Vec<EpochLog> {
 }
 
 /// Trains `task` on `ds`. Returns the per-epoch log and where the best model is.
-pub fn fit(task: &mut dyn Task, ds: &Dataset, opts: &TrainOptions) -> Result<TrainReport, String> {
+pub fn fit(
+    task: &mut (dyn Task + Send),
+    ds: &Dataset,
+    opts: &TrainOptions,
+) -> Result<TrainReport, String> {
+    if rayon::current_thread_index().is_some() {
+        return fit_here(task, ds, opts);
+    }
+    // Called from outside a thread pool (the CLI's main thread): run on a pool of its own,
+    // as many threads as the global one. Each parallel op is then a join on a worker, not
+    // a job injected into the pool and waited for (a wake-up of the caller per op), and
+    // the step's `keep_awake` has the pool's other workers to keep awake. Not the global
+    // pool itself: the batch loader's thread decodes on it, and a training loop blocked
+    // on the next batch there could leave it no worker to decode with.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(rayon::current_num_threads())
+        .build()
+        .map_err(|e| format!("cannot start the training threads: {e}"))?;
+    pool.install(|| fit_here(task, ds, opts))
+}
+
+fn fit_here(
+    task: &mut (dyn Task + Send),
+    ds: &Dataset,
+    opts: &TrainOptions,
+) -> Result<TrainReport, String> {
     if opts.epochs == 0 || opts.batch_size == 0 {
         return Err("epochs and batch size must be at least 1".into());
     }
