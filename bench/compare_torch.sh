@@ -22,7 +22,7 @@ bin="$root/target/release/humain"
 [[ "$rounds" =~ ^[1-9][0-9]*$ ]] || { echo "ROUNDS must be a positive integer, got '$rounds'" >&2; exit 1; }
 out="$(mktemp -d)"
 # The raw outputs are summarised below; keep them with KEEP_RAW=1.
-[[ -n "${KEEP_RAW:-}" ]] && echo "raw outputs in $out" || trap 'rm -rf "$out"' EXIT
+[[ "${KEEP_RAW:-0}" != 0 ]] && echo "raw outputs in $out" || trap 'rm -rf "$out"' EXIT
 for r in $(seq 1 "$rounds"); do
   echo "round $r: load average before: $(cut -d' ' -f1-3 /proc/loadavg)"
   /usr/bin/time -v "$py" "$peer" --threads 2 --json >"$out/torch.$r.json" 2>"$out/torch.$r.time"

@@ -14,13 +14,41 @@ use humain_nn::ModuleExt;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-/// A fresh scratch directory under Cargo's per-target tmp dir (`target/tmp`), named by the
-/// test, so that repeated runs reuse it instead of filling the system's /tmp.
+/// A fresh scratch directory under Cargo's per-target tmp dir (`target/tmp`), not the
+/// system's /tmp, named by the process and the test (two runs at once do not share one).
+/// Each test removes its own when it passes ([`done`]); the first call also removes what
+/// runs of more than an hour ago left (the shared dataset, a failed test's files).
 fn tmp(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("train-e2e-{name}"));
+    let root = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    static SWEPT: OnceLock<()> = OnceLock::new();
+    SWEPT.get_or_init(|| {
+        let old = |e: &std::fs::DirEntry| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let age = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok());
+            name.starts_with("train-e2e-") && age.is_some_and(|a| a.as_secs() > 3600)
+        };
+        for e in std::fs::read_dir(root)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(old)
+        {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    });
+    let d = root.join(format!("train-e2e-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// Removes a passing test's scratch directory.
+fn done(dir: &Path) {
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// Ten samples of short episodes at the tiny configuration's 64x64, generated once.
@@ -108,6 +136,7 @@ fn fit_writes_best_and_last_checkpoints_the_log_and_its_plot() {
             .unwrap()
             .has_optimizer()
     );
+    done(&dir);
 }
 
 #[test]
@@ -138,6 +167,7 @@ fn the_hum_teacher_and_a_distilled_student_train_end_to_end() {
         load_model(&sout).unwrap(),
         LoadedModel::Student(_)
     ));
+    done(&dir);
 }
 
 #[test]
@@ -189,6 +219,7 @@ fn resuming_an_interrupted_run_equals_the_uninterrupted_run() {
         moved > 1e-3,
         "training did not move the parameters ({moved})"
     );
+    done(&dir);
 }
 
 #[test]
@@ -239,6 +270,7 @@ fn backbone_weights_load_with_hugging_face_names_and_a_prefix() {
         .err()
         .expect("a missing tensor must fail");
     assert!(e.to_string().contains("layernorm.weight"), "{e}");
+    done(&dir);
 }
 
 #[test]
@@ -285,4 +317,5 @@ fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
     assert_eq!(hit2, 0, "another backbone must miss the cache");
     assert_ne!(path2, path0);
     assert_ne!(rows2, rows0);
+    done(&dir);
 }

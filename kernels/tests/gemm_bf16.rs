@@ -574,44 +574,40 @@ fn a_kept_right_operand_gives_the_same_products() {
     ] {
         let a = values(batch * m * k, (m + k) as u64);
         let a_m = MatRef::row_major(&a, m, k);
-        let w = values(k * n, (k * 7 + n) as u64);
+        let mut w = values(k * n, (k * 7 + n) as u64);
         // Another B (other values, another address).
         let w2: Vec<f32> = w.iter().map(|x| x * 0.5 + 0.25).collect();
         let c0 = values(batch * m * n, 9);
         for transposed in [false, true] {
             // B [K, N]: row-major, or W^T of a weight W [N, K].
-            let (b, b2) = if transposed {
-                (MatRef::new(&w, k, n, 1, k), MatRef::new(&w2, k, n, 1, k))
-            } else {
-                (MatRef::row_major(&w, k, n), MatRef::row_major(&w2, k, n))
-            };
-            let kept = KeptOperand::new(b).expect("bf16 is on and B reaches the tiles");
+            let (rs, cs) = if transposed { (1, k) } else { (n, 1) };
+            let kept = KeptOperand::new(MatRef::new(&w, k, n, rs, cs))
+                .expect("bf16 is on and B reaches the tiles");
             assert!(kept.bytes() >= k * n * 2);
-            let (plain, with_kept) = plain_and_kept(batch, a_m, b, &kept, &c0);
+            let (plain, with_kept) =
+                plain_and_kept(batch, a_m, MatRef::new(&w, k, n, rs, cs), &kept, &c0);
             assert!(
                 same_bits(&plain, &with_kept),
                 "{m}x{k}x{n} batch {batch} transposed {transposed}"
             );
-            let (plain, with_kept) = plain_and_kept(batch, a_m, b2, &kept, &c0);
+            let (plain2, kept2) =
+                plain_and_kept(batch, a_m, MatRef::new(&w2, k, n, rs, cs), &kept, &c0);
             assert!(
-                same_bits(&plain, &with_kept),
+                same_bits(&plain2, &kept2),
                 "{m}x{k}x{n}: another B computed with the first one's packing"
             );
+            // That the packing is what the product reads, in every block and K chunk: B's
+            // values changed behind it (what the safety contract forbids, and the tensor
+            // crate's cache prevents) leave the kept product at the old B's.
+            w.iter_mut().for_each(|x| *x = -*x);
+            let (changed, stale) =
+                plain_and_kept(batch, a_m, MatRef::new(&w, k, n, rs, cs), &kept, &c0);
+            assert!(!same_bits(&changed, &plain));
+            assert!(
+                same_bits(&stale, &plain),
+                "{m}x{k}x{n}: the kept packing was not read"
+            );
+            w.iter_mut().for_each(|x| *x = -*x);
         }
     }
-
-    // That the packing is what the product reads: B's values changed behind it (what the
-    // safety contract forbids, and the tensor crate's cache prevents) leave the kept
-    // product at the old B's.
-    let (m, k, n) = (40, 96, 64);
-    let a = values(m * k, 3);
-    let mut w = values(k * n, 4);
-    let kept = KeptOperand::new(MatRef::row_major(&w, k, n)).unwrap();
-    let c0 = vec![0.0f32; m * n];
-    let a_m = MatRef::row_major(&a, m, k);
-    let (old, _) = plain_and_kept(1, a_m, MatRef::row_major(&w, k, n), &kept, &c0);
-    w.iter_mut().for_each(|x| *x = -*x);
-    let (new, stale) = plain_and_kept(1, a_m, MatRef::row_major(&w, k, n), &kept, &c0);
-    assert_ne!(old, new);
-    assert_eq!(old, stale, "the kept packing was not read");
 }

@@ -83,16 +83,7 @@ impl Rng {
             use humain_kernels::Real;
             let (on, off) = (T::from_f64(scale), T::from_f64(0.0));
             let mask = humain_kernels::par::collect_pieces(n, humain_kernels::par::MIN_PIECE, |start, piece| {
-                let mut word = 0u64;
-                // Four elements per hash word: element i is the (i % 4)-th quarter of word
-                // i / 4 (`bernoulli_bits`), a piece's first word possibly in part.
-                for (i, e) in (start..).zip(piece.iter_mut()) {
-                    if i % 4 == 0 || i == start {
-                        word = bernoulli_word(seed, i / 4) >> (16 * (i % 4));
-                    }
-                    e.write(if (word & 0xFFFF) < threshold as u64 { on } else { off });
-                    word >>= 16;
-                }
+                fill_mask(seed, threshold, on, off, start, piece)
             });
             Tensor::from_vec(mask, shape)
         })
@@ -108,6 +99,31 @@ impl Rng {
 /// 16 random bits for element `i` of a mask drawn with `seed`: a quarter of word i / 4
 /// of splitmix64's stream (a statistically sound one: the output function of xoshiro's own
 /// seeding, above), the definition the mask is tested against.
+/// Elements start.. of a mask: `on` where the element's 16 bits fall under `threshold`.
+/// Four elements per hash word: element i is the (i % 4)-th quarter of word i / 4
+/// (`bernoulli_bits`), a piece's first word possibly in part.
+fn fill_mask<T: Copy>(
+    seed: u64,
+    threshold: u32,
+    on: T,
+    off: T,
+    start: usize,
+    piece: &mut [std::mem::MaybeUninit<T>],
+) {
+    let mut word = 0u64;
+    for (i, e) in (start..).zip(piece.iter_mut()) {
+        if i % 4 == 0 || i == start {
+            word = bernoulli_word(seed, i / 4) >> (16 * (i % 4));
+        }
+        e.write(if (word & 0xFFFF) < threshold as u64 {
+            on
+        } else {
+            off
+        });
+        word >>= 16;
+    }
+}
+
 #[cfg(test)]
 fn bernoulli_bits(seed: u64, i: usize) -> u32 {
     ((bernoulli_word(seed, i / 4) >> (16 * (i % 4))) & 0xFFFF) as u32
@@ -124,7 +140,7 @@ fn bernoulli_word(seed: u64, k: usize) -> u64 {
 
 #[cfg(test)]
 mod tests {
-    use super::{bernoulli_bits, Rng};
+    use super::{bernoulli_bits, fill_mask, Rng};
     use crate::DType;
 
     #[test]
@@ -161,6 +177,21 @@ mod tests {
                 .unwrap()
                 .to_vec_f64();
             assert!(keep == 1.0 || again != m);
+        }
+        // Pieces starting anywhere in a word (the pool cuts them by its thread count):
+        // each element still its own quarter.
+        for start in 0..9 {
+            let mut piece = vec![std::mem::MaybeUninit::<u8>::uninit(); 11];
+            fill_mask(5, 30_000, 1u8, 0u8, start, &mut piece);
+            // SAFETY (below): fill_mask writes every element of its piece.
+            for (j, e) in piece.iter().enumerate() {
+                let want = u8::from(bernoulli_bits(5, start + j) < 30_000);
+                assert_eq!(
+                    unsafe { e.assume_init() },
+                    want,
+                    "start {start}, element {j}"
+                );
+            }
         }
         // One seed, the same mask in f32.
         let m64 = Rng::new(3)

@@ -153,7 +153,9 @@ pub(crate) enum AOperand {
 }
 
 // SAFETY: like `Src`, read-only views of data that outlives the product, shared by the
-// threads of one GEMM call.
+// threads of one GEMM call. `KOffsets` points into the calling thread's `SOURCE16`, so it
+// must stay on that thread: `gemm_seq_koffs` runs `gemm_seq_a` itself, never `gemm_a`
+// with more than one thread.
 unsafe impl Send for AOperand {}
 unsafe impl Sync for AOperand {}
 
@@ -176,8 +178,11 @@ impl KeptTiles {
     pub(crate) unsafe fn pack(a: Src, m: usize, k: usize) -> KeptTiles {
         let row_tiles = m.div_ceil(TILE) + 4;
         let full_steps = KC / TK;
+        // Every chunk but the last is KC long; the last holds only its own K steps.
         let chunks = k.div_ceil(KC);
-        let mut data = vec![0u16; chunks * row_tiles * full_steps * TILE_ELEMS];
+        let last_steps = (k - (chunks - 1) * KC).div_ceil(TK);
+        let len = ((chunks - 1) * full_steps + last_steps) * row_tiles * TILE_ELEMS;
+        let mut data = vec![0u16; len];
         for (j, k0) in (0..k).step_by(KC).enumerate() {
             let kn = KC.min(k - k0);
             let at = j * row_tiles * full_steps * TILE_ELEMS;
