@@ -112,11 +112,14 @@ pub trait Real:
         )
     }
 
-    /// [`Real::gemm_batched`] reading B's kept tile packing where a product takes it
-    /// (`gemm::KeptOperand`, made for f32 only: other types compute without it).
+    /// [`Real::gemm_batched`] reading B's kept tile packing, if given, wherever a product
+    /// takes the tiles with B as its packed operand (`gemm/kept.rs`; f32 only, other
+    /// types compute without it). The results equal `gemm_batched`'s bit for bit.
     ///
     /// # Safety
-    /// As [`gemm_batched_f32_kept`](crate::gemm::gemm_batched_f32_kept).
+    /// A `kept` was made by [`KeptOperand::new`](crate::gemm::KeptOperand::new) from this
+    /// `b`'s slice and view, and b's values have not changed since (a packing of other
+    /// data is recognised by its address and not used; one of the same address is trusted).
     #[allow(clippy::too_many_arguments)]
     unsafe fn gemm_batched_kept(
         batch: usize,
@@ -128,7 +131,7 @@ pub trait Real:
         beta: Self,
         c: MatMut<Self>,
         c_batch_stride: usize,
-        kept: &crate::gemm::KeptOperand,
+        kept: Option<&crate::gemm::KeptOperand>,
     ) {
         let _ = kept;
         Self::gemm_batched(
@@ -314,9 +317,10 @@ impl Real for f32 {
         beta: f32,
         c: MatMut<f32>,
         c_batch_stride: usize,
-        kept: &crate::gemm::KeptOperand,
+        kept: Option<&crate::gemm::KeptOperand>,
     ) {
-        crate::gemm::gemm_batched_f32_kept(
+        crate::gemm::batched::gemm_batched_f32_on(
+            crate::dispatch::isa(),
             batch,
             alpha,
             a,

@@ -529,7 +529,8 @@ fn plain_and_kept(
     kept: &humain_kernels::gemm::KeptOperand,
     c0: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
-    use humain_kernels::gemm::{gemm_batched_f32, gemm_batched_f32_kept};
+    use humain_kernels::gemm::gemm_batched_f32;
+    use humain_kernels::Real;
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let (mut plain, mut with_kept) = (c0.to_vec(), c0.to_vec());
     let c = MatMut::row_major(&mut plain, m, n);
@@ -537,7 +538,7 @@ fn plain_and_kept(
     let c = MatMut::row_major(&mut with_kept, m, n);
     // SAFETY: the callers pass a packing of this b, or (on purpose, to see it ignored or
     // read) of another matrix; the product only reads it.
-    unsafe { gemm_batched_f32_kept(batch, 1.0, a, m * k, b, 0, 0.5, c, m * n, kept) };
+    unsafe { f32::gemm_batched_kept(batch, 1.0, a, m * k, b, 0, 0.5, c, m * n, Some(kept)) };
     (plain, with_kept)
 }
 

@@ -156,7 +156,7 @@ pub fn gemm_batched_f32_with(
 /// (`kept.rs`).
 ///
 /// # Safety
-/// As [`gemm_batched_f32_kept`](super::gemm_batched_f32_kept) when `kept` is given.
+/// As [`Real::gemm_batched_kept`](crate::Real::gemm_batched_kept) when `kept` is given.
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn gemm_batched_f32_on(
     isa: Isa,

@@ -4,7 +4,7 @@
 //! batch of one token set after another): with bf16 products on the AMX tiles every call
 //! rounds and packs B again, which for a few tokens costs about what their products cost
 //! (the teacher at batch 1: 9% of its time in that packing). [`KeptOperand::new`] packs B
-//! once; [`gemm_batched_f32_kept`] reads that packing in place.
+//! once; `Real::gemm_batched_kept` reads that packing in place.
 //!
 //! Which operand the tiles pack as what: `gemm_raw` computes a row-major C as its
 //! transpose, C^T [N, M] = B^T A^T, so B^T is the driver's A, whose packing the tile GEMM
@@ -14,7 +14,7 @@
 //! [`gemm_batched_f32`](super::gemm_batched_f32) does: the result is the same bit for bit
 //! either way.
 
-use super::{check_view, MatMut, MatRef};
+use super::{check_view, MatRef};
 #[cfg(target_arch = "x86_64")]
 use super::{driver::Src, Isa};
 
@@ -91,40 +91,4 @@ impl KeptOperand {
             && (m, k) == (self.n, self.k);
         same.then(|| self.tiles.operand())
     }
-}
-
-/// [`gemm_batched_f32`](super::gemm_batched_f32) with B's tile packing `kept`, read in place
-/// wherever a product takes the tiles with B as its packed operand; every other product
-/// computes as without it. The results equal those of `gemm_batched_f32` bit for bit.
-///
-/// # Safety
-/// `kept` was made by [`KeptOperand::new`] from this `b`'s slice and view (a packing of
-/// other data is recognised by its address and not used, but one of the same address is
-/// trusted), and b's values have not changed since.
-#[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm_batched_f32_kept(
-    batch: usize,
-    alpha: f32,
-    a: MatRef<f32>,
-    a_batch_stride: usize,
-    b: MatRef<f32>,
-    b_batch_stride: usize,
-    beta: f32,
-    c: MatMut<f32>,
-    c_batch_stride: usize,
-    kept: &KeptOperand,
-) {
-    super::batched::gemm_batched_f32_on(
-        crate::dispatch::isa(),
-        batch,
-        alpha,
-        a,
-        a_batch_stride,
-        b,
-        b_batch_stride,
-        beta,
-        c,
-        c_batch_stride,
-        Some(kept),
-    )
 }

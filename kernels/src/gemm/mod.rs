@@ -53,7 +53,7 @@ pub(crate) mod skinny;
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
 pub use conv::{ConvGemm, ConvGeometry, OutputEpilogue, PackedConv};
 pub use implicit::gemm_f32_koffs;
-pub use kept::{gemm_batched_f32_kept, KeptOperand};
+pub use kept::KeptOperand;
 
 use crate::dispatch::{self, Isa};
 use driver::{Dst, Kernel, Src};
@@ -379,7 +379,7 @@ pub(crate) unsafe fn gemm_raw(
             Some(packed) => packed,
             None => amx::AOperand::Strided(a),
         };
-        return amx::gemm_a(t, m, n, k, alpha, a, b, beta, c);
+        return amx::gemm(t, m, n, k, alpha, a, b, beta, c);
     }
     let _ = kept;
     let kern = kernel(isa);

@@ -4,8 +4,9 @@
 //!
 //! A tensor's storage never changes once made (every op returns new storage), so the
 //! storage's address names its contents while an entry keeps a clone of the tensor, which
-//! stops the address from being reused. The key adds the view (shape, strides, offset) and
-//! whatever else the kept work depends on (`extra`: a convolution's geometry).
+//! stops the address from being reused. An entry is found by that storage, the view
+//! (shape, strides, offset) and whatever else the kept work depends on (`extra`: a
+//! convolution's geometry).
 //!
 //! What that costs: an entry keeps its weights' storage alive (for a model's own weights,
 //! memory that is alive anyway), and an optimiser updating those weights finds them shared
@@ -17,32 +18,19 @@
 use crate::Tensor;
 use std::sync::Mutex;
 
-#[derive(PartialEq)]
-struct Key {
-    storage: usize,
-    shape: Vec<usize>,
-    strides: Vec<usize>,
-    offset: usize,
-    extra: Vec<usize>,
-}
-
-impl Key {
-    fn of(w: &Tensor, extra: &[usize]) -> Key {
-        Key {
-            storage: w.storage() as *const _ as usize,
-            shape: w.shape().to_vec(),
-            strides: w.layout().strides().to_vec(),
-            offset: w.layout().offset(),
-            extra: extra.to_vec(),
-        }
-    }
-}
-
 struct Entry<P> {
-    key: Key,
-    /// Holds the storage, so its address is not reused while the entry lives.
+    /// The weights the payload is for. Holding them holds their storage, so its address is
+    /// not reused while the entry lives: the storage and the view name the contents.
     weights: Tensor,
+    /// What else the payload depends on.
+    extra: Vec<usize>,
     kept: P,
+}
+
+impl<P> Entry<P> {
+    fn is_for(&self, w: &Tensor, extra: &[usize]) -> bool {
+        self.weights.shares_storage(w) && self.weights.layout() == w.layout() && self.extra == extra
+    }
 }
 
 /// Up to `capacity` payloads P, each for one weight tensor (and `extra`).
@@ -66,9 +54,8 @@ impl<P: Clone> KeptFor<P> {
 
     /// What was kept for `w` (and `extra`), if anything; it becomes the most recent.
     pub(crate) fn get(&self, w: &Tensor, extra: &[usize]) -> Option<P> {
-        let key = Key::of(w, extra);
         let mut entries = self.lock();
-        let i = entries.iter().position(|e| e.key == key)?;
+        let i = entries.iter().position(|e| e.is_for(w, extra))?;
         // Most recent last.
         let entry = entries.remove(i);
         let kept = entry.kept.clone();
@@ -79,9 +66,8 @@ impl<P: Clone> KeptFor<P> {
     /// Keeps `kept` for `w` (and `extra`), unless another thread kept one meanwhile. Make
     /// it without the lock held, so other threads' lookups do not wait on the work.
     pub(crate) fn insert(&self, w: &Tensor, extra: &[usize], kept: P) {
-        let key = Key::of(w, extra);
         let mut entries = self.lock();
-        if entries.iter().any(|e| e.key == key) {
+        if entries.iter().any(|e| e.is_for(w, extra)) {
             return;
         }
         // Entries whose weights no one else holds any more (a model dropped, or a weight
@@ -91,8 +77,8 @@ impl<P: Clone> KeptFor<P> {
             entries.remove(0);
         }
         entries.push(Entry {
-            key,
             weights: w.clone(),
+            extra: extra.to_vec(),
             kept,
         });
     }

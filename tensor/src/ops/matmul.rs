@@ -87,14 +87,9 @@ fn matmul_t<T: Elem>(
             let am = MatRef::new(&sa[la.offset()..], m, k, a_rs, a_cs);
             let bm = MatRef::new(&sb[lb.offset()..], k, n, b_rs, b_cs);
             let cm = MatMut::row_major(&mut out, m, n);
-            match kept {
-                // SAFETY: `kept` was made from this b (`matmul_weights`: the cache entry
-                // holds b's storage, which no op changes once made).
-                Some(kp) => unsafe {
-                    T::gemm_batched_kept(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n, kp)
-                },
-                None => T::gemm_batched(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n),
-            }
+            // SAFETY: a `kept` was made from this b (`matmul_weights`: the cache entry holds
+            // b's storage, which no op changes once made).
+            unsafe { T::gemm_batched_kept(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n, kept) }
         }
         let mut shape = batch.to_vec();
         shape.extend_from_slice(&[m, n]);

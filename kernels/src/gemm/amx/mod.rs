@@ -370,30 +370,12 @@ thread_local! {
     static PACKS: std::cell::RefCell<(Vec<u16>, Vec<u16>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
-/// C[m x n] = alpha A B + beta C on this thread, A and B rounded to bf16. m, n, k > 0.
-///
-/// # Safety
-/// [`available`] is true; the views are valid for m, n, k and C overlaps neither A nor B.
-#[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm_seq(
-    m: usize,
-    n: usize,
-    k: usize,
-    alpha: f32,
-    a: Src,
-    b: Src,
-    beta: f32,
-    c: Dst,
-) {
-    gemm_seq_a(m, n, k, alpha, AOperand::Strided(a), b, beta, c)
-}
-
-/// [`gemm_seq`] with A(i, p) = `a_base[offs[p] + i]` (see `implicit.rs`).
+/// [`gemm_seq_a`] with A(i, p) = `a_base[offs[p] + i]` (see `implicit.rs`).
 ///
 /// # Safety
 /// [`available`] is true; `offs` holds k offsets and all of `a_base[0 .. max(offs) + m)` is
 /// readable (the whole source is rounded to bf16 first, gaps between runs included); B
-/// and C as for [`gemm_seq`].
+/// and C as for [`gemm_seq_a`].
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn gemm_seq_koffs(
     m: usize,
@@ -423,6 +405,11 @@ pub unsafe fn gemm_seq_koffs(
     })
 }
 
+/// C[m x n] = alpha A B + beta C on this thread, A and B rounded to bf16. m, n, k > 0.
+///
+/// # Safety
+/// [`available`] is true; the views are valid for m, n, k and C overlaps neither A nor B;
+/// a kept A is a packing of an A [m, k] whose values are still those packed.
 #[allow(clippy::too_many_arguments)]
 unsafe fn gemm_seq_a(
     m: usize,
@@ -505,31 +492,13 @@ impl Drop for TileRelease {
     }
 }
 
-/// [`gemm_seq`] on `t` threads: C cut into a grid of blocks of whole 32 x 32 tiles.
+/// C[m x n] = alpha A B + beta C, A and B rounded to bf16 (A by strides, or a kept
+/// packing of it), on `t` threads: C cut into a grid of blocks of whole 32 x 32 tiles.
 ///
 /// # Safety
-/// As [`gemm_seq`], and C's elements pairwise distinct.
+/// As [`gemm_seq_a`], and C's elements pairwise distinct.
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm(
-    t: usize,
-    m: usize,
-    n: usize,
-    k: usize,
-    alpha: f32,
-    a: Src,
-    b: Src,
-    beta: f32,
-    c: Dst,
-) {
-    gemm_a(t, m, n, k, alpha, AOperand::Strided(a), b, beta, c)
-}
-
-/// [`gemm`] with A as an [`AOperand`]: by strides, or a kept packing of it.
-///
-/// # Safety
-/// As [`gemm`]; a kept packing is of an A [m, k] whose values are still those packed.
-#[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn gemm_a(
+pub(crate) unsafe fn gemm(
     t: usize,
     m: usize,
     n: usize,

@@ -154,7 +154,7 @@ pub(crate) enum AOperand {
 
 // SAFETY: like `Src`, read-only views of data that outlives the product, shared by the
 // threads of one GEMM call. `KOffsets` points into the calling thread's `SOURCE16`, so it
-// must stay on that thread: `gemm_seq_koffs` runs `gemm_seq_a` itself, never `gemm_a`
+// must stay on that thread: `gemm_seq_koffs` runs `gemm_seq_a` itself, never `gemm`
 // with more than one thread.
 unsafe impl Send for AOperand {}
 unsafe impl Sync for AOperand {}

@@ -67,8 +67,17 @@ pub(super) fn conv2d(
         return Tensor::from_vec(Vec::<f32>::new(), &[s.b, s.o, s.oh, s.ow]);
     }
     let (plane, phase) = (hq * wq, cg * hq * wq);
-    // Positions of the wide output up to the last real one: (OH - 1) * Wq + OW.
-    let m = (s.oh - 1) * wq + s.ow;
+    let geom = ConvGeometry {
+        h: g.h,
+        w: g.w,
+        pad: g.pad,
+        stride: g.stride,
+        hq,
+        wq,
+        oh: s.oh,
+        ow: s.ow,
+    };
+    let m = geom.wide_positions();
     // Tap (ki, kj) of channel 0; channel c is `plane` further (the weight's order is
     // [C/G, KH, KW]: channel-major, as `ConvGemm` takes it).
     let taps: Vec<usize> = (0..g.kh)
@@ -83,16 +92,6 @@ pub(super) fn conv2d(
     // see `packed.rs`): B(k, o) = W_g[o, k], K-contiguous.
     let gemms = super::packed::group_gemms(isa, w, &wv, s, plane, &taps);
     let (runs, _) = split(s.b);
-    let geom = ConvGeometry {
-        h: g.h,
-        w: g.w,
-        pad: g.pad,
-        stride: g.stride,
-        hq,
-        wq,
-        oh: s.oh,
-        ow: s.ow,
-    };
     if gemms.iter().all(|gm| gm.takes_image(&geom)) {
         // On the tiles: each image group read in place, no phases and no wide output.
         let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
