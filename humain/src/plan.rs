@@ -100,9 +100,52 @@ impl Planner {
         }
         self.push_frame(&normalise_rgb(rgb, w, h)?)
     }
+    /// Whether this planner's student also needs the robot's odometry
+    /// (`plan_with_odometry`); the paper's student does not.
+    pub fn takes_odometry(&self) -> bool {
+        self.student.takes_odometry()
+    }
     /// The P waypoints (x forward, y left, metres, in the current robot frame) towards
     /// `goal` (same frame).
     pub fn plan(&self, goal: [f32; 2]) -> Result<Vec<[f32; 2]>, String> {
+        if self.takes_odometry() {
+            return Err("this student also plans from the robot's odometry: use plan_with_odometry (humain infer --odometry)".into());
+        }
+        self.plan_inner(goal, None)
+    }
+    /// As `plan`, for a student trained with `StudentConfig::odometry`: `poses` are the
+    /// robot's T observed poses (x, y, yaw; the frames' times, oldest first) in the
+    /// current robot frame, so the last is (0, 0, 0).
+    pub fn plan_with_odometry(
+        &self,
+        goal: [f32; 2],
+        poses: &[[f32; 3]],
+    ) -> Result<Vec<[f32; 2]>, String> {
+        if !self.takes_odometry() {
+            return Err("this student plans from frames and the goal alone: use plan".into());
+        }
+        let t = self.frames_needed();
+        if poses.len() != t {
+            return Err(format!(
+                "the odometry needs the {t} poses of the observed frames, got {}",
+                poses.len()
+            ));
+        }
+        if !poses.iter().flatten().all(|v| v.is_finite()) {
+            return Err(format!("the odometry {poses:?} is not finite"));
+        }
+        let r: Vec<f32> = poses
+            .iter()
+            .flat_map(|&[x, y, yaw]| [x, y, yaw.cos(), yaw.sin()])
+            .collect();
+        let r = Tensor::from_vec(r, &[1, t, 4]).map_err(|e| e.to_string())?;
+        self.plan_inner(goal, Some(r))
+    }
+    fn plan_inner(
+        &self,
+        goal: [f32; 2],
+        odometry: Option<Tensor>,
+    ) -> Result<Vec<[f32; 2]>, String> {
         if !self.ready() {
             return Err(format!(
                 "the planner has {} of the {} frames it needs",
@@ -120,8 +163,12 @@ impl Planner {
         let g = Tensor::from_vec(goal.to_vec(), &[1, 2]).map_err(|e| e.to_string())?;
         let _awake = humain_kernels::awake::keep_awake();
         let out = no_grad(|| {
-            self.student
-                .plan_from_tokens(&Var::constant(tokens), &Var::constant(g))
+            let odometry = odometry.map(Var::constant);
+            self.student.plan_from_tokens(
+                &Var::constant(tokens),
+                &Var::constant(g),
+                odometry.as_ref(),
+            )
         })
         .map_err(|e| e.to_string())?;
         let v = out.traj.value().to_vec_f32();
@@ -161,7 +208,7 @@ mod tests {
         let goal = Tensor::from_vec(vec![3.0f32, -1.0], &[1, 2]).unwrap();
         let batch = no_grad(|| {
             p.student
-                .forward(&Var::constant(images), &Var::constant(goal))
+                .forward(&Var::constant(images), &Var::constant(goal), None)
         })
         .unwrap()
         .traj
@@ -173,5 +220,63 @@ mod tests {
         }
         assert!(p.push_rgb(&[0u8; 10], 2, 2).is_err());
         assert!(p.plan([f32::NAN, 0.0]).is_err());
+    }
+
+    #[test]
+    fn an_odometry_student_plans_from_the_poses_as_its_batch_forward_does() {
+        let mut c = ModelConfig::tiny();
+        c.student.odometry = true;
+        let student = Student::new(&c, &mut humain_nn::Init::f32(6)).unwrap();
+        let mut rng = Rng::new(8);
+        let s = c.image_size;
+        let frames: Vec<Tensor> = (0..c.t_obs)
+            .map(|_| rng.uniform_tensor(&[3, s, s], -2.0, 2.0, DType::F32))
+            .collect();
+        let mut p = Planner::new(student);
+        for f in &frames {
+            p.push_frame(f).unwrap();
+        }
+        assert!(p.takes_odometry());
+        assert!(p.plan([3.0, -1.0]).unwrap_err().contains("odometry"));
+        // Driving forward at 1 m/s while turning left a little.
+        let poses: Vec<[f32; 3]> = (0..c.t_obs)
+            .map(|k| {
+                let back = (c.t_obs - 1 - k) as f32;
+                [-0.25 * back, 0.02 * back * back, -0.05 * back]
+            })
+            .collect();
+        let streamed = p.plan_with_odometry([3.0, -1.0], &poses).unwrap();
+        let r: Vec<f32> = poses
+            .iter()
+            .flat_map(|&[x, y, yaw]| [x, y, yaw.cos(), yaw.sin()])
+            .collect();
+        let odometry = Tensor::from_vec(r, &[1, c.t_obs, 4]).unwrap();
+        let refs: Vec<&Tensor> = frames.iter().collect();
+        let images = Tensor::stack(&refs, 0).unwrap().unsqueeze(0).unwrap();
+        let goal = Tensor::from_vec(vec![3.0f32, -1.0], &[1, 2]).unwrap();
+        let batch = no_grad(|| {
+            p.student.forward(
+                &Var::constant(images),
+                &Var::constant(goal),
+                Some(&Var::constant(odometry)),
+            )
+        })
+        .unwrap()
+        .traj
+        .value()
+        .to_vec_f32();
+        for (a, b) in streamed.iter().flat_map(|w| w.iter()).zip(&batch) {
+            assert!((a - b).abs() < 1e-4, "streamed {a} vs batch {b}");
+        }
+        // Other poses, another plan; a wrong count or a NaN is an error.
+        let standing = vec![[0.0f32; 3]; c.t_obs];
+        assert_ne!(
+            p.plan_with_odometry([3.0, -1.0], &standing).unwrap(),
+            streamed
+        );
+        assert!(p.plan_with_odometry([3.0, -1.0], &poses[1..]).is_err());
+        let mut bad = poses.clone();
+        bad[0][1] = f32::NAN;
+        assert!(p.plan_with_odometry([3.0, -1.0], &bad).is_err());
     }
 }

@@ -203,7 +203,7 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
             let _awake = humain_kernels::awake::keep_awake();
-            let out = student.forward(&images, &goal).map_err(err)?;
+            let out = student.forward(&images, &goal, None).map_err(err)?;
             let (loss, _, _) =
                 distillation(&out.traj, &target, &out.projected, &latent, 1.0).map_err(err)?;
             opt.step(&loss.backward().map_err(err)?).map_err(err)
@@ -279,7 +279,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
         student.eval();
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
-            no_grad(|| student.forward(&images, &x.goal)).map_err(err)?;
+            no_grad(|| student.forward(&images, &x.goal, None)).map_err(err)?;
             Ok(())
         })?;
 

@@ -86,6 +86,14 @@ impl DemoScale {
     }
 }
 
+/// The demo's trained models, in training order (each `<name>.safetensors` in --out).
+const TRAINED: [&str; 4] = [
+    "teacher",
+    "student",
+    "student-nodistill",
+    "student-odometry",
+];
+
 fn gen_split(
     dir: &Path,
     split: Split,
@@ -274,6 +282,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         lambda: 1.0,
         config: None,
         no_augment: false,
+        odometry: false,
     })?;
     train_student(&StudentArgs {
         common: common("student-nodistill", scale.student_epochs),
@@ -281,10 +290,21 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         lambda: 0.0,
         config: Some(scale.config.into()),
         no_augment: false,
+        odometry: false,
+    })?;
+    // Not the paper's: the distilled student given the odometry too, for what a student
+    // that sees the robot's speed gains (docs/models.md).
+    train_student(&StudentArgs {
+        common: common("student-odometry", scale.student_epochs),
+        teacher: Some(teacher_path.clone()),
+        lambda: 1.0,
+        config: None,
+        no_augment: false,
+        odometry: true,
     })?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
-    let models: Vec<(String, PathBuf)> = ["teacher", "student", "student-nodistill"]
+    let models: Vec<(String, PathBuf)> = TRAINED
         .iter()
         .map(|n| (n.to_string(), out.join(format!("{n}.safetensors"))))
         .collect();
@@ -361,17 +381,19 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         md,
         "## Error by the robot's speed at t0\n\n\
          Speed at t0 is the last observed step times the data rate (what constant velocity \
-         extrapolates). The teacher and constant velocity know it from the odometry; the \
-         student has to see it in the frames.\n\n\
+         extrapolates). The teacher and constant velocity know it from the odometry (and so \
+         does `student-odometry`); the student has to see it in the frames.\n\n\
          Test:\n\n{}\nOOD:\n\n{}\n![ADE by speed](ade_by_speed.png)\n\n## Training curves\n",
         speed_table(&test_bins, &names),
         speed_table(&ood_bins, &names)
     );
-    for n in ["teacher", "student", "student-nodistill"] {
+    for n in TRAINED {
         let _ = writeln!(md, "![{n} loss]({n}.loss.png)\n");
     }
     let _ = writeln!(md, "The constant-velocity baseline extrapolates the robot's last observed step. \
-        `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0).");
+        `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0). \
+        `student-odometry` is not the paper's: the distilled student given the robot's odometry (its T observed poses) beside the frames and the goal, \
+        to show what seeing the robot's own speed is worth (docs/models.md).");
     std::fs::write(out.join("report.md"), md).map_err(|e| format!("cannot write report: {e}"))?;
     eprintln!(
         "demo: report in {} ({:.0} s)",

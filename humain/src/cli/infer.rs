@@ -15,6 +15,11 @@ pub struct InferArgs {
     /// The goal X,Y in metres in the robot frame (x forward, y left).
     #[arg(long, allow_hyphen_values = true)]
     pub goal: String,
+    /// For a student trained with `--odometry` only: the robot's pose at each frame,
+    /// oldest first, as X,Y,YAW (metres, radians) in the robot frame of the last frame
+    /// (so the last is 0,0,0), separated by ';' (e.g. "-1.2,0,0;-1,0,0;...;0,0,0").
+    #[arg(long, allow_hyphen_values = true)]
+    pub odometry: Option<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -49,7 +54,24 @@ pub fn run(a: InferArgs) -> Result<(), String> {
     if goal.len() != 2 {
         return Err(format!("--goal must be X,Y in metres, got '{}'", a.goal));
     }
-    let plan = planner.plan([goal[0], goal[1]])?;
+    let goal = [goal[0], goal[1]];
+    let plan = match (&a.odometry, planner.takes_odometry()) {
+        (Some(text), true) => planner.plan_with_odometry(goal, &parse_poses(text)?)?,
+        (None, false) => planner.plan(goal)?,
+        (None, true) => {
+            return Err(format!(
+                "{} also plans from the robot's odometry: give --odometry with the {} poses",
+                a.model.display(),
+                planner.frames_needed()
+            ))
+        }
+        (Some(_), false) => {
+            return Err(format!(
+                "{} plans from the frames and the goal alone; it takes no --odometry",
+                a.model.display()
+            ))
+        }
+    };
     if a.json {
         println!("{}", serde_json::json!({ "waypoints": plan }));
     } else {
@@ -63,4 +85,36 @@ pub fn run(a: InferArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// "x,y,yaw;x,y,yaw;..." -> poses.
+fn parse_poses(text: &str) -> Result<Vec<[f32; 3]>, String> {
+    text.split(';')
+        .map(|pose| {
+            let v: Vec<f32> = pose
+                .split(',')
+                .map(|v| v.trim().parse::<f32>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| format!("--odometry: '{pose}' is not X,Y,YAW"))?;
+            match v[..] {
+                [x, y, yaw] => Ok([x, y, yaw]),
+                _ => Err(format!("--odometry: '{pose}' is not X,Y,YAW")),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_poses;
+
+    #[test]
+    fn odometry_poses_parse_and_bad_ones_are_named() {
+        assert_eq!(
+            parse_poses("-1,0.5,0.1; 0,0,0").unwrap(),
+            vec![[-1.0, 0.5, 0.1], [0.0, 0.0, 0.0]]
+        );
+        assert!(parse_poses("1,2").unwrap_err().contains("'1,2'"));
+        assert!(parse_poses("1,2,x;0,0,0").unwrap_err().contains("'1,2,x'"));
+    }
 }

@@ -5,7 +5,7 @@ use crate::data::Dataset;
 use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::{ModelConfig, Variant};
 use crate::train::distill::StudentTask;
-use crate::train::fit::{fit, TrainOptions, TrainReport};
+use crate::train::fit::{fit, Task, TrainOptions, TrainReport};
 use crate::train::teacher::TeacherTask;
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -80,6 +80,11 @@ pub struct StudentArgs {
     /// Train without the photometric jitter of the student's images.
     #[arg(long)]
     pub no_augment: bool,
+    /// Not the paper's student: give it the robot's odometry too (the T observed poses,
+    /// `StudentConfig::odometry`; docs/models.md says why). Deploy it with
+    /// `humain infer --odometry`.
+    #[arg(long)]
+    pub odometry: bool,
 }
 
 impl Common {
@@ -166,15 +171,12 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
         (None, Some(c)) => ModelConfig::resolve(c)?,
         (None, None) => return Err("give --teacher FILE (or --config with --lambda 0)".into()),
     };
+    let mut config = config;
+    config.student.odometry |= a.odometry;
     let mut task = StudentTask::new(&config, teacher, a.lambda, a.common.seed)?;
     task.augment = !a.no_augment;
-    let name = if a.lambda == 0.0 {
-        "student-nodistill"
-    } else {
-        "student"
-    };
     let r = fit(&mut task, &ds, &a.common.options())?;
-    summary(name, &r);
+    summary(&task.name(), &r);
     Ok(r)
 }
 

@@ -98,6 +98,7 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
                 s.forward(
                     &Var::constant(mb.images.clone()),
                     &Var::constant(mb.goal.clone()),
+                    Some(&Var::constant(mb.robot.clone())),
                 )
             })
             .map_err(|e| e.to_string())?

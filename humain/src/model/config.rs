@@ -80,6 +80,12 @@ pub struct StudentConfig {
     /// Metres per model unit for positions (see `ModelConfig` and docs/models.md).
     #[serde(default = "unit_metres")]
     pub position_unit_m: f64,
+    /// Not in the paper (off in `tiny` and `base`): the student also gets the robot's
+    /// odometry, the T observed poses (x, y, cos yaw, sin yaw in the t0 frame, the
+    /// teacher's robot history), as T more tokens after the goal. A vision-only student
+    /// cannot see the robot's own speed (docs/models.md); every robot has its odometry.
+    #[serde(default)]
+    pub odometry: bool,
 }
 
 /// Position units: the data are in metres (goals about 15 m away, waypoints up to about
@@ -157,6 +163,7 @@ impl ModelConfig {
                 head_hidden: 128,
                 dropout: 0.1,
                 position_unit_m: STUDENT_POSITION_UNIT_M,
+                odometry: false,
             },
         }
     }
@@ -194,6 +201,7 @@ impl ModelConfig {
                 head_hidden: 64,
                 dropout: 0.0,
                 position_unit_m: STUDENT_POSITION_UNIT_M,
+                odometry: false,
             },
         }
     }
@@ -300,6 +308,16 @@ mod tests {
         assert!(ModelConfig::resolve("/no/such/file.json")
             .unwrap_err()
             .contains("neither"));
+        // A file from before `student.odometry` existed: the paper's student.
+        let mut v = serde_json::to_value(ModelConfig::tiny()).unwrap();
+        v["student"].as_object_mut().unwrap().remove("odometry");
+        std::fs::write(&p, v.to_string()).unwrap();
+        assert!(
+            !ModelConfig::resolve(p.to_str().unwrap())
+                .unwrap()
+                .student
+                .odometry
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -2,7 +2,9 @@
 //!
 //! B batch, T frames, D_s width, D teacher width, P future steps.
 //! 1. a ResNet turns each frame into one token [B, T, D_s];
-//! 2. tokens [CLS, frame_1..frame_T, goal] + learned positions, two pre-LN blocks;
+//! 2. tokens [CLS, frame_1..frame_T, goal] + learned positions, two pre-LN blocks
+//!    (with `StudentConfig::odometry`, not in the paper: T more tokens after the goal, one
+//!    per observed robot pose, MLP(4 -> D_s -> D_s) as the teacher's robot tokens);
 //! 3. phi(CLS) = Linear(D_s -> D): the projected CLS, distilled towards the teacher latent;
 //! 4. head MLP(D -> 128 -> 2P) on phi(CLS).
 //!
@@ -29,9 +31,11 @@ pub struct Student {
     pub cnn: ResNet,
     /// [1, 1, D_s]
     pub cls: Var,
-    /// [1, T + 2, D_s]
+    /// [1, T + 2, D_s], or [1, 2T + 2, D_s] with odometry tokens.
     pub pos_embed: Var,
     pub goal_mlp: Mlp,
+    /// Only with `StudentConfig::odometry`.
+    pub odometry_mlp: Option<Mlp>,
     pub blocks: Vec<TransformerBlock>,
     pub projector: Linear,
     pub head: Mlp,
@@ -57,8 +61,11 @@ impl Student {
             config: config.clone(),
             cnn: ResNet::new(&cnn_cfg, init)?,
             cls: tn(&[1, 1, s.dim], init),
-            pos_embed: tn(&[1, config.t_obs + 2, s.dim], init),
+            pos_embed: tn(&[1, Self::tokens(config), s.dim], init),
             goal_mlp: Mlp::new(&[2, s.dim, s.dim], Activation::Gelu, init),
+            odometry_mlp: s
+                .odometry
+                .then(|| Mlp::new(&[4, s.dim, s.dim], Activation::Gelu, init)),
             blocks: (0..s.blocks)
                 .map(|_| TransformerBlock::new(&block, init))
                 .collect::<Result<_>>()?,
@@ -71,13 +78,30 @@ impl Student {
         })
     }
 
+    /// The transformer's sequence length: CLS, T frames, the goal (and T poses).
+    fn tokens(c: &ModelConfig) -> usize {
+        c.t_obs + 2 + if c.student.odometry { c.t_obs } else { 0 }
+    }
+
+    /// Whether this student plans from the robot's odometry too (see `forward`).
+    pub fn takes_odometry(&self) -> bool {
+        self.odometry_mlp.is_some()
+    }
+
     /// One token per frame: [F, 3, H, W] -> [F, D_s].
     pub fn frame_tokens(&self, frames: &Var) -> Result<Var> {
         self.cnn.forward(frames)
     }
 
-    /// From frame tokens [B, T, D_s] and the goal [B, 2].
-    pub fn plan_from_tokens(&self, tokens: &Var, goal: &Var) -> Result<StudentOutput> {
+    /// From frame tokens [B, T, D_s], the goal [B, 2] and, for a student that takes it,
+    /// the odometry [B, T, 4] (the robot history of the dataset; ignored by one that
+    /// does not, missing for one that does is an error).
+    pub fn plan_from_tokens(
+        &self,
+        tokens: &Var,
+        goal: &Var,
+        odometry: Option<&Var>,
+    ) -> Result<StudentOutput> {
         let c = &self.config;
         let (t, ds) = (c.t_obs, c.student.dim);
         let s = tokens.shape().to_vec();
@@ -96,7 +120,33 @@ impl Student {
             .goal_mlp
             .forward(&goal.mul_scalar(1.0 / unit)?)?
             .reshape(&[b, 1, ds])?;
-        let mut x = Var::concat(&[&cls, tokens, &goal], 1)?.add(&self.pos_embed)?;
+        let mut x = match &self.odometry_mlp {
+            None => Var::concat(&[&cls, tokens, &goal], 1)?,
+            Some(mlp) => {
+                let r = odometry.ok_or_else(|| {
+                    Error::other(
+                        "student",
+                        "this student also plans from the robot's odometry (the T observed poses), and none was given",
+                    )
+                })?;
+                if r.shape() != [b, t, 4] {
+                    return Err(Error::shape(
+                        "student",
+                        &[r.shape()],
+                        format!("odometry must be [{b}, {t}, 4]"),
+                    ));
+                }
+                // x, y in model units; cos, sin of the yaw as they are.
+                let scale = Var::constant(humain_tensor::Tensor::from_f64s(
+                    &[1.0 / unit, 1.0 / unit, 1.0, 1.0],
+                    &[4],
+                    r.dtype(),
+                )?);
+                let robot = mlp.forward(&r.mul(&scale)?)?;
+                Var::concat(&[&cls, tokens, &goal, &robot], 1)?
+            }
+        };
+        x = x.add(&self.pos_embed)?;
         for blk in &self.blocks {
             x = blk.forward(&x, None)?;
         }
@@ -110,8 +160,13 @@ impl Student {
         Ok(StudentOutput { traj, projected })
     }
 
-    /// images [B, T, 3, H, W], goal [B, 2].
-    pub fn forward(&self, images: &Var, goal: &Var) -> Result<StudentOutput> {
+    /// images [B, T, 3, H, W], goal [B, 2], odometry [B, T, 4] (see `plan_from_tokens`).
+    pub fn forward(
+        &self,
+        images: &Var,
+        goal: &Var,
+        odometry: Option<&Var>,
+    ) -> Result<StudentOutput> {
         let s = images.shape().to_vec();
         let (t, hw) = (self.config.t_obs, self.config.image_size);
         if s.len() != 5 || s[1] != t || s[2] != 3 || s[3] != hw || s[4] != hw {
@@ -123,7 +178,11 @@ impl Student {
         }
         let b = s[0];
         let tokens = self.frame_tokens(&images.reshape(&[b * t, 3, hw, hw])?)?;
-        self.plan_from_tokens(&tokens.reshape(&[b, t, self.config.student.dim])?, goal)
+        self.plan_from_tokens(
+            &tokens.reshape(&[b, t, self.config.student.dim])?,
+            goal,
+            odometry,
+        )
     }
 }
 
@@ -133,6 +192,10 @@ impl Module for Student {
         v.param("cls_token", &self.cls);
         v.param("pos_embed", &self.pos_embed);
         v.child("goal_mlp", &self.goal_mlp);
+        v.optional(
+            "odometry_mlp",
+            self.odometry_mlp.as_ref().map(|m| m as &dyn Module),
+        );
         v.children("blocks", &self.blocks);
         v.child("projector", &self.projector);
         v.child("head", &self.head);

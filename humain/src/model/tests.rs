@@ -229,7 +229,7 @@ fn the_student_overfits_and_distillation_pulls_its_cls_to_the_latent() {
     let mut feat = Vec::new();
     let (first, last) = overfit(
         || {
-            let out = student.forward(&images, &goal).unwrap();
+            let out = student.forward(&images, &goal, None).unwrap();
             let (total, _, l_feat) =
                 distillation(&out.traj, &target, &out.projected, &latent, 1.0).unwrap();
             feat.push(l_feat.value().item().unwrap());
@@ -246,6 +246,81 @@ fn the_student_overfits_and_distillation_pulls_its_cls_to_the_latent() {
         feat[0],
         feat.last().unwrap()
     );
+}
+
+#[test]
+fn the_odometry_student_reads_the_poses_and_a_step_moves_all_its_parameters() {
+    let mut c = ModelConfig::tiny();
+    let mut rng = Rng::new(31);
+    let b = 2;
+    let images = Var::constant(rand(
+        &mut rng,
+        &[b, c.t_obs, 3, c.image_size, c.image_size],
+        DType::F32,
+    ));
+    let goal = Var::constant(rand(&mut rng, &[b, 2], DType::F32));
+    let odo_a = Var::constant(rand(&mut rng, &[b, c.t_obs, 4], DType::F32));
+    let odo_b = Var::constant(rand(&mut rng, &[b, c.t_obs, 4], DType::F32));
+    let plan = |s: &Student, o: Option<&Var>| {
+        s.forward(&images, &goal, o)
+            .map(|out| out.traj.value().to_vec_f64())
+    };
+
+    // The paper's student: no odometry parameters, and given poses it ignores them.
+    let spec = Student::new(&c, &mut Init::f32(5)).unwrap();
+    eval_mode(&spec);
+    assert!(!spec.takes_odometry());
+    assert!(spec
+        .named_parameters()
+        .iter()
+        .all(|(n, _)| !n.contains("odometry")));
+    assert_eq!(
+        plan(&spec, None).unwrap(),
+        plan(&spec, Some(&odo_a)).unwrap()
+    );
+
+    c.student.odometry = true;
+    let student = Student::new(&c, &mut Init::f32(5)).unwrap();
+    eval_mode(&student);
+    assert!(student.takes_odometry());
+    let (a, bb) = (
+        plan(&student, Some(&odo_a)).unwrap(),
+        plan(&student, Some(&odo_b)).unwrap(),
+    );
+    let diff = a
+        .iter()
+        .zip(&bb)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(diff > 1e-4, "other poses moved the plan by only {diff}");
+    let e = plan(&student, None).unwrap_err().to_string();
+    assert!(e.contains("odometry"), "{e}");
+    let wrong = Var::constant(rand(&mut rng, &[b, c.t_obs, 3], DType::F32));
+    assert!(plan(&student, Some(&wrong)).is_err());
+
+    // One training step moves every parameter, the odometry MLP's among them.
+    student.train();
+    let target = Var::constant(rand(&mut rng, &[b, c.t_pred, 2], DType::F32));
+    let params = student.named_parameters();
+    assert!(params.iter().any(|(n, _)| n.starts_with("odometry_mlp.")));
+    let before: Vec<Vec<f64>> = params.iter().map(|(_, v)| v.value().to_vec_f64()).collect();
+    let mut opt = AdamW::new(
+        student.trainable_parameters(),
+        AdamWConfig {
+            lr: 1e-2,
+            ..Default::default()
+        },
+    );
+    let out = student.forward(&images, &goal, Some(&odo_a)).unwrap();
+    let g = mse(&out.traj, &target).unwrap().backward().unwrap();
+    opt.step(&g).unwrap();
+    for ((name, v), b) in params.iter().zip(before) {
+        let now = v.value().to_vec_f64();
+        assert!(
+            now.iter().zip(&b).any(|(x, y)| x != y),
+            "{name} did not move"
+        );
+    }
 }
 
 #[test]

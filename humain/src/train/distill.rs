@@ -110,11 +110,13 @@ impl StudentTask {
 
 impl Task for StudentTask {
     fn name(&self) -> String {
-        if self.lambda == 0.0 {
-            "student-nodistill".into()
+        let odometry = if self.student.takes_odometry() {
+            "-odometry"
         } else {
-            "student".into()
-        }
+            ""
+        };
+        let distill = if self.lambda == 0.0 { "-nodistill" } else { "" };
+        format!("student{odometry}{distill}")
     }
     fn module(&self) -> &dyn Module {
         &self.student
@@ -156,6 +158,7 @@ impl Task for StudentTask {
             .forward(
                 &Var::constant(b.images.clone()),
                 &Var::constant(b.goal.clone()),
+                Some(&Var::constant(b.robot.clone())),
             )
             .map_err(|e| e.to_string())?;
         let latent = if self.lambda == 0.0 {
