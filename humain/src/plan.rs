@@ -2,7 +2,8 @@
 //!
 //! Frames arrive one at a time. Each new frame costs one CNN pass: its frame token goes
 //! into a ring buffer of the last T tokens, and `plan(goal)` runs only the small
-//! transformer and head over the buffer. D_s token width, T frames, P waypoints.
+//! transformer and head over the buffer (`plan_with_odometry(goal, poses)` for a student
+//! trained with the robot's odometry too). D_s token width, T frames, P waypoints.
 
 use crate::data::dataset::{IMAGENET_MEAN, IMAGENET_STD};
 use crate::model::bundle::{load_model, LoadedModel};
@@ -114,8 +115,9 @@ impl Planner {
         self.plan_inner(goal, None)
     }
     /// As `plan`, for a student trained with `StudentConfig::odometry`: `poses` are the
-    /// robot's T observed poses (x, y, yaw; the frames' times, oldest first) in the
-    /// current robot frame, so the last is (0, 0, 0).
+    /// robot's T observed poses (x, y in metres, yaw in radians; at the frames' times,
+    /// oldest first) in any fixed frame, such as the odometry's own. They are re-expressed
+    /// in the robot frame of the last, as the dataset's robot history is.
     pub fn plan_with_odometry(
         &self,
         goal: [f32; 2],
@@ -134,11 +136,7 @@ impl Planner {
         if !poses.iter().flatten().all(|v| v.is_finite()) {
             return Err(format!("the odometry {poses:?} is not finite"));
         }
-        let r: Vec<f32> = poses
-            .iter()
-            .flat_map(|&[x, y, yaw]| [x, y, yaw.cos(), yaw.sin()])
-            .collect();
-        let r = Tensor::from_vec(r, &[1, t, 4]).map_err(|e| e.to_string())?;
+        let r = Tensor::from_vec(in_last_frame(poses), &[1, t, 4]).map_err(|e| e.to_string())?;
         self.plan_inner(goal, Some(r))
     }
     fn plan_inner(
@@ -174,6 +172,21 @@ impl Planner {
         let v = out.traj.value().to_vec_f32();
         Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
     }
+}
+
+/// Poses (x, y, yaw) in a fixed frame -> rows (x, y, cos yaw, sin yaw) in the robot frame
+/// of the last pose (x forward, y left), flattened: the dataset's robot history layout.
+fn in_last_frame(poses: &[[f32; 3]]) -> Vec<f32> {
+    let [x0, y0, yaw0] = *poses.last().expect("checked non-empty");
+    let (c, s) = (yaw0.cos(), yaw0.sin());
+    poses
+        .iter()
+        .flat_map(|&[x, y, yaw]| {
+            let (dx, dy) = (x - x0, y - y0);
+            let rel = yaw - yaw0;
+            [c * dx + s * dy, -s * dx + c * dy, rel.cos(), rel.sin()]
+        })
+        .collect()
 }
 
 fn student_eval(s: &Student) {
@@ -267,6 +280,23 @@ mod tests {
         .to_vec_f32();
         for (a, b) in streamed.iter().flat_map(|w| w.iter()).zip(&batch) {
             assert!((a - b).abs() < 1e-4, "streamed {a} vs batch {b}");
+        }
+        // The same poses in another fixed frame (turned and shifted), the same plan.
+        let (turn, shift) = (0.7f32, [3.0f32, -2.0]);
+        let moved: Vec<[f32; 3]> = poses
+            .iter()
+            .map(|&[x, y, yaw]| {
+                let (c, s) = (turn.cos(), turn.sin());
+                [
+                    c * x - s * y + shift[0],
+                    s * x + c * y + shift[1],
+                    yaw + turn,
+                ]
+            })
+            .collect();
+        let again = p.plan_with_odometry([3.0, -1.0], &moved).unwrap();
+        for (a, b) in again.iter().flatten().zip(streamed.iter().flatten()) {
+            assert!((a - b).abs() < 1e-4, "in another frame {a} vs {b}");
         }
         // Other poses, another plan; a wrong count or a NaN is an error.
         let standing = vec![[0.0f32; 3]; c.t_obs];

@@ -6,10 +6,13 @@
 use humain::data::Dataset;
 use humain::model::bundle::{load_model, LoadedModel};
 use humain::model::{ModelConfig, Variant};
+use humain::plan::Planner;
+use humain::train::batch::ModelBatch;
 use humain::train::distill::StudentTask;
-use humain::train::fit::{fit, sibling, TrainOptions};
+use humain::train::fit::{fit, sibling, Task, TrainOptions};
 use humain::train::teacher::TeacherTask;
 use humain::world::{self, GenConfig, Split};
+use humain_autograd::{no_grad, Var};
 use humain_nn::ModuleExt;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -167,6 +170,67 @@ fn the_hum_teacher_and_a_distilled_student_train_end_to_end() {
         load_model(&sout).unwrap(),
         LoadedModel::Student(_)
     ));
+    done(&dir);
+}
+
+#[test]
+fn an_odometry_student_trains_reloads_and_plans_from_poses_in_any_frame() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("odometry");
+    let out = dir.join("odometry.safetensors");
+    let mut c = ModelConfig::tiny();
+    c.student.odometry = true;
+    let mut st = StudentTask::new(&c, None, 0.0, 4).unwrap();
+    st.verbose = false;
+    assert_eq!(st.name(), "student-odometry-nodistill");
+    let r = fit(&mut st, &ds, &opts(&out, 2)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    let LoadedModel::Student(s) = load_model(&out).unwrap() else {
+        panic!("not a student")
+    };
+    assert!(s.takes_odometry());
+    s.eval();
+
+    // One sample: the reloaded student on the dataset's own robot history ...
+    let b = ds.batches_in_order(vec![0], 1, 1).next().unwrap().unwrap();
+    let mb = ModelBatch::from_batch(&b, &c).unwrap();
+    let expected = no_grad(|| {
+        s.forward(
+            &Var::constant(mb.images.clone()),
+            &Var::constant(mb.goal.clone()),
+            Some(&Var::constant(mb.robot.clone())),
+        )
+    })
+    .unwrap()
+    .traj
+    .value()
+    .to_vec_f32();
+    // ... and the deployed planner on the same poses given in another fixed frame.
+    let mut planner = Planner::from_checkpoint(&out).unwrap();
+    let (t, hw) = (c.t_obs, c.image_size);
+    for k in 0..t {
+        let frame = mb.images.narrow(1, k, 1).unwrap().reshape(&[3, hw, hw]);
+        planner.push_frame(&frame.unwrap()).unwrap();
+    }
+    let h = mb.robot.to_vec_f32();
+    let (turn, shift) = (-2.1f32, [40.0f32, 7.5]);
+    let (ct, sn) = (turn.cos(), turn.sin());
+    let poses: Vec<[f32; 3]> = h
+        .chunks(4)
+        .map(|r| {
+            let yaw = r[3].atan2(r[2]);
+            [
+                ct * r[0] - sn * r[1] + shift[0],
+                sn * r[0] + ct * r[1] + shift[1],
+                yaw + turn,
+            ]
+        })
+        .collect();
+    let g = mb.goal.to_vec_f32();
+    let planned = planner.plan_with_odometry([g[0], g[1]], &poses).unwrap();
+    for (a, e) in planned.iter().flatten().zip(&expected) {
+        assert!((a - e).abs() < 1e-3, "planner {a} vs the batch forward {e}");
+    }
     done(&dir);
 }
 

@@ -203,7 +203,9 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
             let _awake = humain_kernels::awake::keep_awake();
-            let out = student.forward(&images, &goal, None).map_err(err)?;
+            let out = student
+                .forward(&images, &goal, Some(&x.robot))
+                .map_err(err)?;
             let (loss, _, _) =
                 distillation(&out.traj, &target, &out.projected, &latent, 1.0).map_err(err)?;
             opt.step(&loss.backward().map_err(err)?).map_err(err)
@@ -279,7 +281,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
         student.eval();
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
-            no_grad(|| student.forward(&images, &x.goal, None)).map_err(err)?;
+            no_grad(|| student.forward(&images, &x.goal, Some(&x.robot))).map_err(err)?;
             Ok(())
         })?;
 
@@ -300,7 +302,12 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
         let (w, r) = plan("stream");
         let stream_ms = time_ms(w, r, || {
             planner.push_frame(next.next().expect("one frame per run"))?;
-            planner.plan([3.0, -1.0]).map(|_| ())
+            if planner.takes_odometry() {
+                let poses: Vec<[f32; 3]> = (0..t).map(|k| [0.25 * k as f32, 0.0, 0.0]).collect();
+                planner.plan_with_odometry([3.0, -1.0], &poses).map(|_| ())
+            } else {
+                planner.plan([3.0, -1.0]).map(|_| ())
+            }
         })?;
         Ok::<_, String>((student_ms, teacher_ms, stream_ms))
     })?;

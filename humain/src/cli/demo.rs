@@ -1,6 +1,7 @@
 //! `humain demo`: the whole system on embedded defaults. Generates train, test and OOD
 //! data, trains the teacher, distills the student, trains the same student without
-//! distillation, evaluates all of them and constant velocity on test and OOD, prints the
+//! distillation and (not in the paper) a distilled student that also gets the robot's
+//! odometry, evaluates all of them and constant velocity on test and OOD, prints the
 //! table and writes a Markdown report with figures.
 
 use super::eval::evaluate_with_predictions;

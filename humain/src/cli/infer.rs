@@ -16,8 +16,8 @@ pub struct InferArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub goal: String,
     /// For a student trained with `--odometry` only: the robot's pose at each frame,
-    /// oldest first, as X,Y,YAW (metres, radians) in the robot frame of the last frame
-    /// (so the last is 0,0,0), separated by ';' (e.g. "-1.2,0,0;-1,0,0;...;0,0,0").
+    /// oldest first, as X,Y,YAW (metres, radians) in one fixed frame (the odometry's, or
+    /// the last frame's robot frame), separated by ';' (e.g. "-1.2,0,0;-1,0,0;...;0,0,0").
     #[arg(long, allow_hyphen_values = true)]
     pub odometry: Option<String>,
     #[arg(long)]
@@ -26,6 +26,23 @@ pub struct InferArgs {
 
 pub fn run(a: InferArgs) -> Result<(), String> {
     let mut planner = Planner::from_checkpoint(&a.model)?;
+    let poses = match (&a.odometry, planner.takes_odometry()) {
+        (Some(text), true) => Some(parse_poses(text)?),
+        (None, false) => None,
+        (None, true) => {
+            return Err(format!(
+                "{} also plans from the robot's odometry: give --odometry with the {} poses",
+                a.model.display(),
+                planner.frames_needed()
+            ))
+        }
+        (Some(_), false) => {
+            return Err(format!(
+                "{} plans from the frames and the goal alone; it takes no --odometry",
+                a.model.display()
+            ))
+        }
+    };
     if a.frames.len() != planner.frames_needed() {
         return Err(format!(
             "--frames needs {} files, got {}",
@@ -55,22 +72,11 @@ pub fn run(a: InferArgs) -> Result<(), String> {
         return Err(format!("--goal must be X,Y in metres, got '{}'", a.goal));
     }
     let goal = [goal[0], goal[1]];
-    let plan = match (&a.odometry, planner.takes_odometry()) {
-        (Some(text), true) => planner.plan_with_odometry(goal, &parse_poses(text)?)?,
-        (None, false) => planner.plan(goal)?,
-        (None, true) => {
-            return Err(format!(
-                "{} also plans from the robot's odometry: give --odometry with the {} poses",
-                a.model.display(),
-                planner.frames_needed()
-            ))
-        }
-        (Some(_), false) => {
-            return Err(format!(
-                "{} plans from the frames and the goal alone; it takes no --odometry",
-                a.model.display()
-            ))
-        }
+    let plan = match &poses {
+        Some(p) => planner
+            .plan_with_odometry(goal, p)
+            .map_err(|e| format!("--odometry: {e}"))?,
+        None => planner.plan(goal)?,
     };
     if a.json {
         println!("{}", serde_json::json!({ "waypoints": plan }));

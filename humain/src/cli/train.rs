@@ -14,7 +14,8 @@ use std::path::PathBuf;
 pub enum TrainCommand {
     /// Train the Oracle Teacher on privileged inputs.
     Teacher(TeacherArgs),
-    /// Distill a trained teacher into the vision-only student (--lambda 0: no distillation).
+    /// Distill a trained teacher into the vision-only student (--lambda 0: no distillation;
+    /// --odometry: a student that gets the robot's odometry too).
     Student(StudentArgs),
 }
 
@@ -82,7 +83,7 @@ pub struct StudentArgs {
     pub no_augment: bool,
     /// Not the paper's student: give it the robot's odometry too (the T observed poses,
     /// `StudentConfig::odometry`; docs/models.md says why). Deploy it with
-    /// `humain infer --odometry`.
+    /// `humain infer --odometry`. A configuration with `"odometry": true` has it already.
     #[arg(long)]
     pub odometry: bool,
 }

@@ -1,4 +1,5 @@
-//! The Sensorimotor Student: plans from images and the goal alone.
+//! The Sensorimotor Student: plans from images and the goal alone (or, not in the paper,
+//! from the robot's odometry too: `StudentConfig::odometry`).
 //!
 //! B batch, T frames, D_s width, D teacher width, P future steps.
 //! 1. a ResNet turns each frame into one token [B, T, D_s];
