@@ -205,18 +205,20 @@ fn the_teacher_overfits_a_few_samples() {
     assert!(last < 0.02 * first, "teacher loss {first} -> {last}");
 }
 
+/// Random student images [B, T, 3, H, W] and goals [B, 2].
+fn student_input(c: &ModelConfig, b: usize, rng: &mut Rng) -> (Var, Var) {
+    let hw = c.image_size;
+    let images = Var::constant(rand(rng, &[b, c.t_obs, 3, hw, hw], DType::F32));
+    (images, Var::constant(rand(rng, &[b, 2], DType::F32)))
+}
+
 #[test]
 fn the_student_overfits_and_distillation_pulls_its_cls_to_the_latent() {
     let c = ModelConfig::tiny();
     let student = Student::new(&c, &mut Init::f32(12)).unwrap();
     let mut rng = Rng::new(13);
     let b = 2;
-    let images = Var::constant(rand(
-        &mut rng,
-        &[b, c.t_obs, 3, c.image_size, c.image_size],
-        DType::F32,
-    ));
-    let goal = Var::constant(rand(&mut rng, &[b, 2], DType::F32));
+    let (images, goal) = student_input(&c, b, &mut rng);
     let target = Var::constant(rand(&mut rng, &[b, c.t_pred, 2], DType::F32));
     let latent = rand(&mut rng, &[b, c.teacher.dim], DType::F32);
     let mut opt = AdamW::new(
@@ -253,12 +255,7 @@ fn the_odometry_student_reads_the_poses_and_a_step_moves_all_its_parameters() {
     let mut c = ModelConfig::tiny();
     let mut rng = Rng::new(31);
     let b = 2;
-    let images = Var::constant(rand(
-        &mut rng,
-        &[b, c.t_obs, 3, c.image_size, c.image_size],
-        DType::F32,
-    ));
-    let goal = Var::constant(rand(&mut rng, &[b, 2], DType::F32));
+    let (images, goal) = student_input(&c, b, &mut rng);
     let odo_a = Var::constant(rand(&mut rng, &[b, c.t_obs, 4], DType::F32));
     let odo_b = Var::constant(rand(&mut rng, &[b, c.t_obs, 4], DType::F32));
     let plan = |s: &Student, o: Option<&Var>| {
