@@ -70,8 +70,9 @@ impl DemoScale {
         }
     }
     /// Sized to train in about an hour on two cores. Measured 2026-12-16 (load about 1-2):
-    /// 50 min 52 s and 1.94 GB peak RSS with these 6,000 training samples (data 2 min,
-    /// teacher 16 min, the two students 14 min each); 17 min 16 s and 958 MB with 2,000.
+    /// 52 min 40 s and 1.95 GB peak RSS with these 6,000 training samples and the three
+    /// students (data 2 min, teacher 12 min, students 12-15 min each); before the odometry
+    /// student, 50 min 52 s (teacher 16 min) and 17 min 16 s and 958 MB with 2,000.
     pub fn full() -> DemoScale {
         DemoScale {
             config: "base",
