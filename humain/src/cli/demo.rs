@@ -60,8 +60,9 @@ impl DemoScale {
             // Evaluation is cheap next to training; more samples, steadier figures.
             test_samples: 240,
             ood_samples: 240,
-            // Sized to finish well within 5 minutes on two cores (measured 2026-12-16: 174 s
-            // with the test build's binary in `.ci/run`, load about 1).
+            // Sized to finish well within 5 minutes on two cores (measured 2026-12-16: 169 s
+            // for all four models with the test build's binary in `.ci/run`, 138 s with
+            // the release build).
             teacher_epochs: 30,
             student_epochs: 10,
             batch_size: 32,
