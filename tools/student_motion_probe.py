@@ -12,12 +12,19 @@ velocity's, overall and on the samples where the robot is slow (< 0.3 m/s at t0)
     python3 tools/student_motion_probe.py --data humain-demo/data --input rgb+diff
     python3 tools/student_motion_probe.py --data humain-demo/data --input rgb+diff \
         --train humain-demo/data/train,other-camera/train --per-dir 480
+    python3 tools/student_motion_probe.py --data humain-demo/data --aux-odometry 1
+    python3 tools/student_motion_probe.py --data humain-demo/data --odometry
 
 `--input rgb+diff` feeds each frame's difference from the previous one as three more
 channels (a deviation from the spec's 3-channel stem, tried here only). `--train` takes
 several training directories (e.g. one generated with another camera through
 `humain gen --config`), `--per-dir` the samples taken from each. Needs torch, numpy and
 pillow.
+
+`--aux-odometry W` adds W times a visual-odometry loss in training: an MLP on each frame's
+output token recovers that frame's pose (the robot history, x and y in 4 m units). The
+planner is unchanged at test time. `--odometry` gives the student the robot history as T
+more tokens after the goal (the `StudentConfig::odometry` of the Rust student).
 """
 import argparse, json, struct, time
 
@@ -52,9 +59,10 @@ def in_frame(pose0, p):
 
 def load(root):
     """Frames [B, T, 3, H, W] (ImageNet-normalised), future [B, 12, 2], goal [B, 2], the
-    constant-velocity plan [B, 12, 2] and the speed at t0 [B]."""
+    constant-velocity plan [B, 12, 2], the speed at t0 [B] and the robot history [B, T, 4]
+    (x, y, cos yaw, sin yaw in the t0 frame)."""
     rows = json.load(open(f"{root}/index.json"))["samples"]
-    frames, fut, goal, cv, speed, episodes = [], [], [], [], [], {}
+    frames, fut, goal, cv, speed, hist, episodes = [], [], [], [], [], [], {}
     for ep, t0, g in rows:
         if ep not in episodes:
             episodes[ep] = read_safetensors(f"{root}/episodes/e{ep:06d}.safetensors")
@@ -67,11 +75,20 @@ def load(root):
         step = -in_frame(pose[t0], pose[t0 - 1])
         cv.append(np.array([step * k for k in range(1, 13)]))
         speed.append(e["robot_speed"][t0])
+        yaw = pose[t0 - 5:t0 + 1, 2] - pose[t0, 2]
+        hist.append(np.concatenate([in_frame(pose[t0], pose[t0 - 5:t0 + 1]),
+                                    np.cos(yaw)[:, None], np.sin(yaw)[:, None]], -1))
     x = torch.tensor(np.stack(frames)).float().div(255).permute(0, 1, 4, 2, 3)
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 1, 3, 1, 1)
     std = torch.tensor([0.229, 0.224, 0.225]).view(1, 1, 3, 1, 1)
     return ((x - mean) / std, torch.tensor(np.array(fut)).float(),
-            torch.tensor(np.array(goal)).float(), np.array(cv), np.array(speed))
+            torch.tensor(np.array(goal)).float(), np.array(cv), np.array(speed),
+            torch.tensor(np.array(hist)).float())
+
+
+def in_units(hist):
+    """The robot history with x, y in the student's 4 m position units."""
+    return torch.cat([hist[..., :2] / 4, hist[..., 2:]], -1)
 
 
 class BasicBlock(nn.Module):
@@ -90,7 +107,7 @@ class BasicBlock(nn.Module):
 
 
 class Student(nn.Module):
-    def __init__(self, cin, widths=(8, 16, 24, 32), stem=8, d=32, t=6):
+    def __init__(self, cin, odometry=False, aux=False, widths=(8, 16, 24, 32), stem=8, d=32, t=6):
         super().__init__()
         layers = [nn.Conv2d(cin, stem, 3, 2, 1, bias=False), nn.BatchNorm2d(stem), nn.ReLU()]
         prev = stem
@@ -101,16 +118,22 @@ class Student(nn.Module):
         self.cnn = nn.Sequential(*layers)
         self.goal = nn.Sequential(nn.Linear(2, d), nn.GELU(), nn.Linear(d, d))
         self.cls = nn.Parameter(torch.zeros(1, 1, d))
-        self.pos = nn.Parameter(torch.randn(1, t + 2, d) * 0.02)
+        self.pos = nn.Parameter(torch.randn(1, (2 * t if odometry else t) + 2, d) * 0.02)
+        self.robot = nn.Sequential(nn.Linear(4, d), nn.GELU(), nn.Linear(d, d)) if odometry else None
         self.block = nn.TransformerEncoderLayer(d, 2, 4 * d, 0.0, batch_first=True,
                                                 norm_first=True, activation="gelu")
         self.head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 64), nn.GELU(), nn.Linear(64, 24))
+        self.odo = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 64), nn.GELU(), nn.Linear(64, 4)) if aux else None
 
-    def forward(self, x, goal):
+    def forward(self, x, goal, hist):
+        """The plan [B, 12, 2] and, with the auxiliary head, each frame's pose [B, T, 4]."""
         b, t = x.shape[:2]
         f = self.cnn(x.flatten(0, 1)).view(b, t, -1)
-        z = torch.cat([self.cls.expand(b, -1, -1), f, self.goal(goal / 10).unsqueeze(1)], 1)
-        return self.head(self.block(z + self.pos)[:, 0]).view(b, 12, 2)
+        z = [self.cls.expand(b, -1, -1), f, self.goal(goal / 10).unsqueeze(1)]
+        if self.robot is not None:
+            z.append(self.robot(in_units(hist)))
+        o = self.block(torch.cat(z, 1) + self.pos)
+        return self.head(o[:, 0]).view(b, 12, 2), None if self.odo is None else self.odo(o[:, 1:t + 1])
 
 
 def main():
@@ -121,12 +144,15 @@ def main():
     ap.add_argument("--per-dir", type=int, default=10**9)
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--aux-odometry", type=float, default=0.0, metavar="W")
+    ap.add_argument("--odometry", action="store_true")
+    ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args()
     torch.manual_seed(a.seed)
-    torch.set_num_threads(2)
+    torch.set_num_threads(a.threads)
     parts = [load(p) for p in (a.train or f"{a.data}/train").split(",")]
     train = tuple(torch.cat([p[i][:a.per_dir] for p in parts]) if torch.is_tensor(parts[0][i])
-                  else np.concatenate([p[i][:a.per_dir] for p in parts]) for i in range(5))
+                  else np.concatenate([p[i][:a.per_dir] for p in parts]) for i in range(6))
     test, ood = load(f"{a.data}/test"), load(f"{a.data}/ood")
 
     def inputs(x):
@@ -135,7 +161,7 @@ def main():
         diff = torch.cat([torch.zeros_like(x[:, :1]), x[:, 1:] - x[:, :-1]], 1)
         return torch.cat([x, diff], 2)
 
-    net = Student(3 if a.input == "rgb" else 6)
+    net = Student(3 if a.input == "rgb" else 6, a.odometry, a.aux_odometry > 0)
     steps = a.epochs * ((len(train[1]) + 31) // 32)
     opt = torch.optim.AdamW(net.parameters(), 1e-3, weight_decay=0.01)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, 1e-3, total_steps=steps, pct_start=0.1)
@@ -146,7 +172,7 @@ def main():
     def report(split):
         net.eval()
         with torch.no_grad():
-            p = net(inputs(split[0]), split[2]).numpy()
+            p = net(inputs(split[0]), split[2], split[5])[0].numpy()
         net.train()
         y = split[1].numpy()
         ours, cv, slow = ade(p, y), ade(split[3], y), split[4] < 0.3
@@ -159,7 +185,10 @@ def main():
             x = train[0][i]
             # Photometric jitter: one gain and offset per sample and channel, all frames alike.
             x = x * (0.75 + 0.5 * torch.rand(len(i), 1, 3, 1, 1)) + (-0.4 + 0.8 * torch.rand(len(i), 1, 3, 1, 1))
-            loss = ((net(inputs(x), train[2][i]) - train[1][i]) ** 2).mean()
+            p, poses = net(inputs(x), train[2][i], train[5][i])
+            loss = ((p - train[1][i]) ** 2).mean()
+            if poses is not None:
+                loss = loss + a.aux_odometry * ((poses - in_units(train[5][i])) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), 1.0)

@@ -5,7 +5,7 @@
 //! transformer and head over the buffer (`plan_with_odometry(goal, poses)` for a student
 //! trained with the robot's odometry too). D_s token width, T frames, P waypoints.
 
-use crate::data::dataset::{IMAGENET_MEAN, IMAGENET_STD};
+use crate::data::dataset::{robot_history_in_last_frame, IMAGENET_MEAN, IMAGENET_STD};
 use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::Student;
 use humain_autograd::{no_grad, Var};
@@ -136,7 +136,8 @@ impl Planner {
         if !poses.iter().flatten().all(|v| v.is_finite()) {
             return Err(format!("the odometry {poses:?} is not finite"));
         }
-        let r = Tensor::from_vec(in_last_frame(poses), &[1, t, 4]).map_err(|e| e.to_string())?;
+        let r = Tensor::from_vec(robot_history_in_last_frame(poses), &[1, t, 4])
+            .map_err(|e| e.to_string())?;
         self.plan_inner(goal, Some(r))
     }
     fn plan_inner(
@@ -172,21 +173,6 @@ impl Planner {
         let v = out.traj.value().to_vec_f32();
         Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
     }
-}
-
-/// Poses (x, y, yaw) in a fixed frame -> rows (x, y, cos yaw, sin yaw) in the robot frame
-/// of the last pose (x forward, y left), flattened: the dataset's robot history layout.
-fn in_last_frame(poses: &[[f32; 3]]) -> Vec<f32> {
-    let [x0, y0, yaw0] = *poses.last().expect("checked non-empty");
-    let (c, s) = (yaw0.cos(), yaw0.sin());
-    poses
-        .iter()
-        .flat_map(|&[x, y, yaw]| {
-            let (dx, dy) = (x - x0, y - y0);
-            let rel = yaw - yaw0;
-            [c * dx + s * dy, -s * dx + c * dy, rel.cos(), rel.sin()]
-        })
-        .collect()
 }
 
 fn student_eval(s: &Student) {

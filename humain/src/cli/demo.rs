@@ -279,32 +279,23 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         backbone: None,
         token_cache: false,
     })?;
-    train_student(&StudentArgs {
-        common: common("student", scale.student_epochs),
-        teacher: Some(teacher_path.clone()),
-        lambda: 1.0,
-        config: None,
-        no_augment: false,
-        odometry: false,
-    })?;
-    train_student(&StudentArgs {
-        common: common("student-nodistill", scale.student_epochs),
-        teacher: None,
-        lambda: 0.0,
-        config: Some(scale.config.into()),
-        no_augment: false,
-        odometry: false,
-    })?;
+    // Distilled (lambda > 0) from the teacher, whose configuration it takes; without
+    // distillation from the scale's configuration.
+    let student = |name: &str, lambda: f64, odometry: bool| {
+        train_student(&StudentArgs {
+            common: common(name, scale.student_epochs),
+            teacher: (lambda > 0.0).then(|| teacher_path.clone()),
+            lambda,
+            config: (lambda == 0.0).then(|| scale.config.into()),
+            no_augment: false,
+            odometry,
+        })
+    };
+    student("student", 1.0, false)?;
+    student("student-nodistill", 0.0, false)?;
     // Not the paper's: the distilled student given the odometry too, for what a student
     // that sees the robot's speed gains (docs/models.md).
-    train_student(&StudentArgs {
-        common: common("student-odometry", scale.student_epochs),
-        teacher: Some(teacher_path.clone()),
-        lambda: 1.0,
-        config: None,
-        no_augment: false,
-        odometry: true,
-    })?;
+    student("student-odometry", 1.0, true)?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
     let models: Vec<(String, PathBuf)> = TRAINED

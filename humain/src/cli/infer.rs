@@ -43,6 +43,8 @@ pub fn run(a: InferArgs) -> Result<(), String> {
             ))
         }
     };
+    let goal = numbers::<2>(&a.goal)
+        .ok_or_else(|| format!("--goal must be X,Y in metres, got '{}'", a.goal))?;
     if a.frames.len() != planner.frames_needed() {
         return Err(format!(
             "--frames needs {} files, got {}",
@@ -62,16 +64,6 @@ pub fn run(a: InferArgs) -> Result<(), String> {
         };
         planner.push_rgb(img.as_raw(), s as usize, s as usize)?;
     }
-    let goal: Vec<f32> = a
-        .goal
-        .split(',')
-        .map(|v| v.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("--goal must be X,Y in metres, got '{}'", a.goal))?;
-    if goal.len() != 2 {
-        return Err(format!("--goal must be X,Y in metres, got '{}'", a.goal));
-    }
-    let goal = [goal[0], goal[1]];
     let plan = match &poses {
         Some(p) => planner
             .plan_with_odometry(goal, p)
@@ -93,19 +85,21 @@ pub fn run(a: InferArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// "a,b,..." -> exactly N numbers, or None.
+fn numbers<const N: usize>(text: &str) -> Option<[f32; N]> {
+    let v: Vec<f32> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .ok()?;
+    v.try_into().ok()
+}
+
 /// "x,y,yaw;x,y,yaw;..." -> poses.
 fn parse_poses(text: &str) -> Result<Vec<[f32; 3]>, String> {
     text.split(';')
         .map(|pose| {
-            let v: Vec<f32> = pose
-                .split(',')
-                .map(|v| v.trim().parse::<f32>())
-                .collect::<Result<_, _>>()
-                .map_err(|_| format!("--odometry: '{pose}' is not X,Y,YAW"))?;
-            match v[..] {
-                [x, y, yaw] => Ok([x, y, yaw]),
-                _ => Err(format!("--odometry: '{pose}' is not X,Y,YAW")),
-            }
+            numbers::<3>(pose).ok_or_else(|| format!("--odometry: '{pose}' is not X,Y,YAW"))
         })
         .collect()
 }

@@ -160,7 +160,7 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
         },
         None => None,
     };
-    let config = match (&teacher, &a.config) {
+    let mut config = match (&teacher, &a.config) {
         (Some(t), None) => t.teacher.config.clone(),
         (Some(t), Some(c)) => {
             let c = ModelConfig::resolve(c)?;
@@ -172,7 +172,6 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
         (None, Some(c)) => ModelConfig::resolve(c)?,
         (None, None) => return Err("give --teacher FILE (or --config with --lambda 0)".into()),
     };
-    let mut config = config;
     config.student.odometry |= a.odometry;
     let mut task = StudentTask::new(&config, teacher, a.lambda, a.common.seed)?;
     task.augment = !a.no_augment;

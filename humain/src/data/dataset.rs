@@ -29,6 +29,24 @@ impl fmt::Display for DataError {
 
 impl std::error::Error for DataError {}
 
+/// Poses (x, y, yaw) in a fixed frame, oldest first -> the robot history layout: rows
+/// (x, y, cos yaw, sin yaw) in the robot frame of the last pose (x forward, y left),
+/// flattened. The dataset's samples and the deployed planner's odometry both go through it.
+pub fn robot_history_in_last_frame(poses: &[[f32; 3]]) -> Vec<f32> {
+    let Some(&[x0, y0, yaw0]) = poses.last() else {
+        return Vec::new();
+    };
+    let (s0, c0) = yaw0.sin_cos();
+    poses
+        .iter()
+        .flat_map(|&[x, y, yaw]| {
+            let (dx, dy) = (x - x0, y - y0);
+            let a = yaw - yaw0;
+            [c0 * dx + s0 * dy, -s0 * dx + c0 * dy, a.cos(), a.sin()]
+        })
+        .collect()
+}
+
 fn err<T>(path: &Path, what: impl Into<String>) -> Result<T, DataError> {
     Err(DataError {
         path: path.to_path_buf(),
@@ -472,13 +490,13 @@ impl Inner {
         };
         let rot = |x: f32, y: f32| (c0 * x + s0 * y, -s0 * x + c0 * y);
         let first = t0 + 1 - t_n;
-        let mut robot_history = Vec::with_capacity(t_n * 4);
-        for f in first..=t0 {
-            let (x, y, yaw) = pose(f);
-            let (rx, ry) = to_robot(x, y);
-            let a = yaw - yaw0;
-            robot_history.extend_from_slice(&[rx, ry, a.cos(), a.sin()]);
-        }
+        let observed: Vec<[f32; 3]> = (first..=t0)
+            .map(|f| {
+                let (x, y, yaw) = pose(f);
+                [x, y, yaw]
+            })
+            .collect();
+        let robot_history = robot_history_in_last_frame(&observed);
         let mut future = Vec::with_capacity(p_n * 2);
         for f in t0 + 1..=t0 + p_n {
             let (x, y, _) = pose(f);

@@ -13,6 +13,7 @@
 //! buffer of frame tokens and pay one CNN pass per new frame.
 
 use super::config::ModelConfig;
+use super::teacher::robot_history_in_units;
 use humain_autograd::Var;
 use humain_nn::{
     Activation, BlockConfig, Init, Linear, Mlp, Module, ResNet, ResNetConfig, TransformerBlock,
@@ -130,20 +131,8 @@ impl Student {
                         "this student also plans from the robot's odometry (the T observed poses), and none was given",
                     )
                 })?;
-                if r.shape() != [b, t, 4] {
-                    return Err(Error::shape(
-                        "student",
-                        &[r.shape()],
-                        format!("odometry must be [{b}, {t}, 4]"),
-                    ));
-                }
-                // x, y in model units; cos, sin of the yaw as they are.
-                let scale = Var::constant(humain_tensor::Tensor::from_f64s(
-                    &[1.0 / unit, 1.0 / unit, 1.0, 1.0],
-                    &[4],
-                    r.dtype(),
-                )?);
-                let robot = mlp.forward(&r.mul(&scale)?)?;
+                let r = robot_history_in_units("student", "odometry", r, t, Some(b), unit)?;
+                let robot = mlp.forward(&r)?;
                 Var::concat(&[&cls, tokens, &goal, &robot], 1)?
             }
         };

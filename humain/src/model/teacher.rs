@@ -45,6 +45,36 @@ pub struct TeacherOutput {
     pub human_future: Option<Var>,
 }
 
+/// A robot history [B, T, 4] = (x, y, cos yaw, sin yaw) in model units (see
+/// `TeacherConfig::position_unit_m`): x, y divided by `unit` metres, the heading's cos and
+/// sin kept. Checks the shape, with B fixed to `batch` when given; `what` names the input
+/// in the error. The teacher's robot tokens and the odometry student's read it.
+pub(crate) fn robot_history_in_units(
+    op: &'static str,
+    what: &str,
+    history: &Var,
+    t: usize,
+    batch: Option<usize>,
+    unit: f64,
+) -> Result<Var> {
+    let rs = history.shape();
+    if rs.len() != 3 || rs[1] != t || rs[2] != 4 || batch.is_some_and(|b| rs[0] != b) {
+        let b = batch.map_or("B".to_string(), |b| b.to_string());
+        return Err(Error::shape(
+            op,
+            &[rs],
+            format!("{what} must be [{b}, {t}, 4]"),
+        ));
+    }
+    Var::concat(
+        &[
+            &history.narrow(2, 0, 2)?.mul_scalar(1.0 / unit)?,
+            &history.narrow(2, 2, 2)?,
+        ],
+        2,
+    )
+}
+
 /// One social-robot interaction layer.
 pub struct SocialLayer {
     pub temporal: TransformerBlock,
@@ -125,25 +155,10 @@ impl Teacher {
     /// The agent tokens after the social-robot interaction stage: [B, T, A, D].
     pub fn social_tokens(&self, x: &TeacherInput) -> Result<Var> {
         let (d, t) = (self.config.teacher.dim, self.config.t_obs);
-        let rs = x.robot.shape().to_vec();
-        if rs.len() != 3 || rs[1] != t || rs[2] != 4 {
-            return Err(Error::shape(
-                "teacher",
-                &[&rs],
-                format!("robot history must be [B, {t}, 4]"),
-            ));
-        }
-        let b = rs[0];
-        // Positions in model units (see TeacherConfig::position_unit_m): x, y scaled, the
-        // heading's cos and sin kept.
-        let inv = 1.0 / self.config.teacher.position_unit_m;
-        let robot_in = Var::concat(
-            &[
-                &x.robot.narrow(2, 0, 2)?.mul_scalar(inv)?,
-                &x.robot.narrow(2, 2, 2)?,
-            ],
-            2,
-        )?;
+        let unit = self.config.teacher.position_unit_m;
+        let robot_in = robot_history_in_units("teacher", "robot history", &x.robot, t, None, unit)?;
+        let b = robot_in.shape()[0];
+        let inv = 1.0 / unit;
         let time = self.time_embed.reshape(&[t, 1, d])?;
         let robot_type = self.agent_embed.narrow(0, 0, 1)?.reshape(&[d])?;
         // [B, T, D] -> [B, T, 1, D]
