@@ -5,7 +5,7 @@ the robot's speed, and what would help it?
 A PyTorch replica of the tiny student (per-frame ResNet with global average pooling,
 CLS + frames + goal transformer, MLP head; the widths of `ModelConfig::tiny`) trained on
 a `humain demo --quick` dataset to plan the 12 waypoints, with per-sample photometric
-jitter as in `humain/src/train/augment.rs`. It prints test and OOD ADE beside constant
+jitter as in `humain/app/src/train/augment.rs`. It prints test and OOD ADE beside constant
 velocity's, overall and on the samples where the robot is slow (< 0.3 m/s at t0).
 
     python3 tools/student_motion_probe.py --data humain-demo/data --input rgb

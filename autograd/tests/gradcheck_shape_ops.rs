@@ -1,4 +1,6 @@
 //! Gradient checks of reductions, views and matmul (with and without a bias), over shapes, axes and strided inputs.
+// Test configurations read best as edits of the default, and inputs as literal slices.
+#![allow(clippy::field_reassign_with_default, clippy::cloned_ref_to_slice_refs)]
 
 mod common;
 use common::*;

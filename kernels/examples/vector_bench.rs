@@ -51,7 +51,7 @@ fn main() {
         let y = &mut y as *mut Vec<f32>;
         let dx = &mut dx as *mut Vec<f32>;
         let (mean, rstd) = (&mut mean as *mut Vec<f32>, &mut rstd as *mut Vec<f32>);
-        // SAFETY (bench only): the closures run one at a time, never concurrently.
+        // SAFETY: (bench only) the closures run one at a time, never concurrently.
         unsafe {
             kernels.push(("exp", Box::new(move |i| exp_f32_with(i, x, &mut *y))));
             kernels.push(("tanh", Box::new(move |i| tanh_f32_with(i, x, &mut *y))));

@@ -62,11 +62,10 @@ pub fn keep_awake() -> Awake {
     Awake { stop }
 }
 
-/// Experiment knob HUMAIN_KEEP_AWAKE=0 lets the threads sleep as rayon has them.
+/// `HUMAIN_KEEP_AWAKE=0` lets the threads sleep as rayon has them (`config.rs`).
 #[cfg(feature = "threads")]
 fn enabled() -> bool {
-    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var("HUMAIN_KEEP_AWAKE").map_or(true, |v| v != "0"))
+    crate::config::env().keep_awake
 }
 
 /// Threads in [`spin`] now, and how many times one entered it (for the tests).

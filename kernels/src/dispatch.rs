@@ -45,11 +45,12 @@ pub fn isa() -> Isa {
     static ISA: OnceLock<Isa> = OnceLock::new();
     *ISA.get_or_init(|| {
         let best = detected();
-        match std::env::var("HUMAIN_ISA").ok().as_deref() {
-            Some("scalar") => Isa::Scalar,
-            Some("avx2") => best.min(Isa::Avx2),
-            Some("avx512") => best.min(Isa::Avx512),
-            _ => best,
+        use crate::config::IsaRequest;
+        match crate::config::env().isa {
+            Some(IsaRequest::Scalar) => Isa::Scalar,
+            Some(IsaRequest::Avx2) => best.min(Isa::Avx2),
+            Some(IsaRequest::Avx512) => best.min(Isa::Avx512),
+            None => best,
         }
     })
 }

@@ -8,12 +8,14 @@
 //! path for `f64`, which gradient checks use.
 
 pub mod awake;
+pub mod config;
 pub mod dispatch;
 pub mod gemm;
 pub mod im2col;
 pub mod par;
 pub mod precision;
 pub mod real;
+pub mod rng;
 pub mod scalar;
 pub mod scratch;
 pub mod vector;

@@ -27,7 +27,7 @@ pub fn for_each_block_range<T: Send>(
     pieces: usize,
     f: impl Fn(usize, &mut [T]) + Sync,
 ) {
-    let blocks = if block == 0 { 0 } else { out.len() / block };
+    let blocks = out.len().checked_div(block).unwrap_or(0);
     assert_eq!(
         blocks * block,
         out.len(),

@@ -58,12 +58,10 @@ pub fn matmul_precision() -> MatmulPrecision {
         1 => MatmulPrecision::F32,
         2 => MatmulPrecision::Bf16,
         _ => {
-            let p = match std::env::var("HUMAIN_MATMUL_PRECISION") {
-                Ok(v) => MatmulPrecision::parse(&v).unwrap_or_else(|e| {
-                    eprintln!("warning: HUMAIN_MATMUL_PRECISION: {e}; using f32");
-                    MatmulPrecision::F32
-                }),
-                Err(_) => MatmulPrecision::F32,
+            // A malformed value is reported by `config::check` (the CLI refuses it).
+            let p = match &crate::config::env().matmul_precision {
+                Some(v) => MatmulPrecision::parse(v).unwrap_or(MatmulPrecision::F32),
+                None => MatmulPrecision::F32,
             };
             // Another thread may have set it meanwhile: keep theirs.
             let _ = PRECISION.compare_exchange(0, code(p), Ordering::Relaxed, Ordering::Relaxed);

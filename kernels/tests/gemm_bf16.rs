@@ -456,6 +456,7 @@ fn convolution_images_match_the_definition_and_the_phase_path() {
             };
             let mut y = vec![MaybeUninit::new(unwritten); n * oh * ow];
             gemm.run_image(&x, &g, epi.as_ref(), &mut y);
+            // SAFETY: every element was initialised (to `unwritten`) before the run.
             let y: Vec<f32> = y.iter().map(|v| unsafe { v.assume_init() }).collect();
             for o in 0..n {
                 for r in 0..oh {

@@ -66,7 +66,7 @@ pub struct MultiHeadAttention {
 impl MultiHeadAttention {
     /// Self-attention of width `dim` (or cross-attention from a context of width `kv_dim`).
     pub fn new(dim: usize, kv_dim: usize, heads: usize, init: &mut Init) -> Result<Self> {
-        if heads == 0 || dim % heads != 0 {
+        if heads == 0 || !dim.is_multiple_of(heads) {
             return Err(Error::other(
                 "attention",
                 format!("width {dim} is not divisible into {heads} heads"),

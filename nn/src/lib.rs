@@ -5,9 +5,9 @@
 //! - Layers, one file each: [`linear`], [`embedding`], [`layer_norm`], [`dropout`],
 //!   [`activation`], [`mlp`], [`attention`], [`transformer`], [`conv`], [`batch_norm`],
 //!   [`pool`], [`resnet`], [`vit`]; PyTorch initialisation in [`init`].
-//! - [`optim`]: AdamW, SGD, gradient clipping, LR schedules.
+//! - [`optim`]: AdamW, SGD, gradient clipping, LR schedules; [`work_scope`]: a burst of
+//!   work (a training step, a planned frame) that keeps the thread pool awake.
 //! - [`checkpoint`] over [`safetensors`] (hand-written reader/writer, [`json`]).
-//! - [`gradcheck`]: finite-difference checks of a whole module's parameters.
 //!
 //! Shape letters: B batch, T tokens, D width, h heads, C channels, H, W image size.
 //!
@@ -48,7 +48,6 @@ pub mod checkpoint;
 pub mod conv;
 pub mod dropout;
 pub mod embedding;
-pub mod gradcheck;
 pub mod init;
 pub mod json;
 pub mod layer_norm;
@@ -61,6 +60,7 @@ pub mod resnet;
 pub mod safetensors;
 pub mod transformer;
 pub mod vit;
+pub mod work_scope;
 
 pub use activation::Activation;
 pub use attention::{masked_softmax, MultiHeadAttention};
@@ -78,3 +78,4 @@ pub use pool::{AvgPool2d, GlobalAvgPool2d, MaxPool2d};
 pub use resnet::{BasicBlock, ResNet, ResNetConfig};
 pub use transformer::{BlockConfig, TransformerBlock};
 pub use vit::{Vit, VitConfig};
+pub use work_scope::WorkScope;

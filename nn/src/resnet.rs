@@ -1,7 +1,7 @@
 //! ResNet with BasicBlocks (torchvision names: conv1, bn1, layer1.0.conv1, ...,
-//! layer1.0.downsample.{0,1}, fc). The student CNN of the spec is `ResNetConfig::student`:
-//! stem Conv3x3(3 -> 16, s2) + BN + ReLU (no max-pool), four stages of one block each,
-//! widths 16/32/64/128, strides 1/2/2/2, global average pool, Linear(128 -> out).
+//! layer1.0.downsample.{0,1}, fc): a stem Conv3x3 (stride `stem_stride`) + BN + ReLU (no
+//! max-pool), stages of BasicBlocks, global average pool, an optional Linear. The
+//! application picks the stages (the student's CNN: `humain::model::Student::cnn_config`).
 //!
 //! Shapes: x [B, 3, H, W] -> [B, out].
 
@@ -78,19 +78,6 @@ pub struct ResNetConfig {
     pub stages: Vec<(usize, usize, usize)>,
     /// Width of the final Linear (None: stop after global pooling).
     pub out_dim: Option<usize>,
-}
-
-impl ResNetConfig {
-    /// The spec's student CNN producing `out_dim`-wide frame tokens.
-    pub fn student(out_dim: usize) -> Self {
-        ResNetConfig {
-            in_channels: 3,
-            stem_channels: 16,
-            stem_stride: 2,
-            stages: vec![(16, 1, 1), (32, 2, 1), (64, 2, 1), (128, 2, 1)],
-            out_dim: Some(out_dim),
-        }
-    }
 }
 
 pub struct ResNet {

@@ -37,22 +37,6 @@ pub struct VitConfig {
 }
 
 impl VitConfig {
-    /// The teacher's frozen backbone in the spec: 96 x 96, patch 16, width 192, depth 6,
-    /// 3 heads, 4 registers: 36 + 1 + 4 = 41 tokens.
-    pub fn teacher_backbone() -> Self {
-        VitConfig {
-            image_size: 96,
-            patch_size: 16,
-            in_channels: 3,
-            dim: 192,
-            depth: 6,
-            heads: 3,
-            mlp_ratio: 4,
-            num_register_tokens: 4,
-            layerscale_init: 1.0,
-            eps: 1e-6,
-        }
-    }
     pub fn num_patches(&self) -> usize {
         let g = self.image_size / self.patch_size.max(1);
         g * g
@@ -193,7 +177,7 @@ pub struct Vit {
 impl Vit {
     /// Tokens trunc-normal(0.02), patch projection PyTorch's conv default, norms ones/zeros.
     pub fn new(cfg: &VitConfig, init: &mut Init) -> Result<Vit> {
-        if cfg.patch_size == 0 || cfg.image_size % cfg.patch_size != 0 {
+        if cfg.patch_size == 0 || !cfg.image_size.is_multiple_of(cfg.patch_size) {
             return Err(Error::other(
                 "vit",
                 format!(

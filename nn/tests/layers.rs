@@ -594,9 +594,20 @@ fn basic_block_with_projection_gradcheck_and_step() {
     });
 }
 
+/// A four-stage ResNet-18-style net (the shape of the student's CNN), `out_dim` wide.
+fn four_stage_resnet(out_dim: usize) -> ResNetConfig {
+    ResNetConfig {
+        in_channels: 3,
+        stem_channels: 16,
+        stem_stride: 2,
+        stages: vec![(16, 1, 1), (32, 2, 1), (64, 2, 1), (128, 2, 1)],
+        out_dim: Some(out_dim),
+    }
+}
+
 #[test]
-fn resnet_student_shapes_names_and_step() {
-    let cfg = ResNetConfig::student(128);
+fn resnet_four_stages_shapes_names_and_step() {
+    let cfg = four_stage_resnet(128);
     let r = ResNet::new(&cfg, &mut Init::f32(1)).unwrap();
     let names: Vec<String> = r.named_parameters().into_iter().map(|p| p.0).collect();
     assert_eq!(names[0], "conv1.weight");
@@ -672,7 +683,13 @@ fn vit_block_and_model_gradcheck_names_and_step() {
         v.get("embeddings.position_embeddings").unwrap().shape(),
         [1, 5, 4]
     );
-    let t = VitConfig::teacher_backbone();
+    // 96 px in patches of 16: 36 patches, the CLS token and 4 registers.
+    let t = VitConfig {
+        image_size: 96,
+        patch_size: 16,
+        num_register_tokens: 4,
+        ..tiny_vit()
+    };
     assert_eq!(t.num_tokens(), 41);
     let v = Vit::new(&cfg, &mut Init::f32(1)).unwrap();
     one_step_moves_every_parameter(&v, || {
@@ -710,7 +727,7 @@ fn freezing_stops_gradients_and_counts() {
 
 #[test]
 fn train_eval_reaches_nested_layers() {
-    let r = ResNet::new(&ResNetConfig::student(8), &mut Init::f32(1)).unwrap();
+    let r = ResNet::new(&four_stage_resnet(8), &mut Init::f32(1)).unwrap();
     r.eval();
     assert!(!r.layers[3][0]
         .downsample

@@ -95,7 +95,7 @@ impl Storage {
     }
     /// From little-endian raw bytes; None if the length is not a multiple of the element size.
     pub fn from_le_bytes(dtype: DType, bytes: &[u8]) -> Option<Storage> {
-        if bytes.len() % dtype.size_in_bytes() != 0 {
+        if !bytes.len().is_multiple_of(dtype.size_in_bytes()) {
             return None;
         }
         // pod_collect_to_vec copies, so unaligned input is fine.

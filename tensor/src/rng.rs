@@ -1,37 +1,27 @@
-//! A small seeded random number generator (xoshiro256**, seeded through splitmix64), so
-//! initialisation and data shuffling are reproducible without a dependency.
+//! The engine's seeded random number generator (xoshiro256**, seeded through splitmix64:
+//! the core in `humain_kernels::rng`), so initialisation, shuffling and dropout masks are
+//! reproducible without a dependency.
 
 use crate::{DType, Tensor};
+use humain_kernels::rng::{splitmix64, Xoshiro256, GOLDEN_GAMMA};
 
 #[derive(Clone, Debug)]
 pub struct Rng {
-    s: [u64; 4],
+    core: Xoshiro256,
 }
 
 impl Rng {
+    /// Seeded from splitmix64's stream at `seed` (its first four outputs).
     pub fn new(seed: u64) -> Rng {
-        let mut z = seed;
-        let mut next = || {
-            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut x = z;
-            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            x ^ (x >> 31)
-        };
+        let s = std::array::from_fn(|i| {
+            splitmix64(seed.wrapping_add((i as u64).wrapping_mul(GOLDEN_GAMMA)))
+        });
         Rng {
-            s: [next(), next(), next(), next()],
+            core: Xoshiro256::from_state(s),
         }
     }
     pub fn next_u64(&mut self) -> u64 {
-        let r = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = self.s[1] << 17;
-        self.s[2] ^= self.s[0];
-        self.s[3] ^= self.s[1];
-        self.s[1] ^= self.s[2];
-        self.s[0] ^= self.s[3];
-        self.s[2] ^= t;
-        self.s[3] = self.s[3].rotate_left(45);
-        r
+        self.core.next_u64()
     }
     /// Uniform in [0, 1).
     pub fn uniform(&mut self) -> f64 {
@@ -132,16 +122,29 @@ fn bernoulli_bits(seed: u64, i: usize) -> u32 {
 /// Word k of a mask's stream: splitmix64's output for counter k + 1.
 #[inline]
 fn bernoulli_word(seed: u64, k: usize) -> u64 {
-    let mut x = seed.wrapping_add((k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
+    splitmix64(seed.wrapping_add((k as u64).wrapping_mul(GOLDEN_GAMMA)))
 }
 
 #[cfg(test)]
 mod tests {
     use super::{bernoulli_bits, fill_mask, Rng};
     use crate::DType;
+
+    #[test]
+    fn the_stream_is_the_one_checkpoints_were_initialised_with() {
+        // Computed outside Rust from the definition (splitmix64's stream at the seed, then
+        // xoshiro256**): a change here changes every seeded initialisation.
+        let mut r = Rng::new(42);
+        let got: Vec<u64> = (0..3).map(|_| r.next_u64()).collect();
+        assert_eq!(
+            got,
+            [
+                0x1578_0b2e_0c2e_c716,
+                0x6104_d986_6d11_3a7e,
+                0xae17_5332_39e4_99a1
+            ]
+        );
+    }
 
     #[test]
     fn bernoulli_masks_keep_their_share_and_are_functions_of_seed_and_index() {

@@ -414,7 +414,7 @@ fn infer_shape(n: usize, shape: &[usize], from: &[usize]) -> Result<Vec<usize>> 
         return Ok(shape.to_vec());
     }
     let known: usize = shape.iter().filter(|&&d| d != usize::MAX).product();
-    if known == 0 || n % known != 0 {
+    if known == 0 || !n.is_multiple_of(known) {
         return Err(Error::shape(
             "reshape",
             &[from, shape],

@@ -198,7 +198,7 @@ pub(crate) unsafe fn gemm_batched_f32_on(
     let c_injective = injective(&[(c.rs, m), (c.cs, n)]);
     let all_injective = injective(&[(c.rs, m), (c.cs, n), (c_batch_stride, batch)]);
     let avail = super::available_threads();
-    // SAFETY (both paths): every matrix of the batch was checked to lie inside its slice,
+    // SAFETY: (both paths) every matrix of the batch was checked to lie inside its slice,
     // C is a unique borrow (no overlap with A, B); concurrent writes only to an injective C.
     let one = |i: usize, threads: usize| unsafe {
         let ai = a0.offset(i * a_batch_stride);

@@ -76,8 +76,11 @@ pub struct Dst {
 // SAFETY: the threaded split hands each task a disjoint block of C (checked injective by the
 // caller) and shared read-only A and B, which the borrow of the caller's slices keeps alive.
 unsafe impl Send for Src {}
+// SAFETY: as above: A and B are only read, by every task.
 unsafe impl Sync for Src {}
+// SAFETY: as above: each task writes only its own block of C.
 unsafe impl Send for Dst {}
+// SAFETY: as above: no two tasks write one element (C injective, checked by the caller).
 unsafe impl Sync for Dst {}
 
 impl Src {
@@ -357,27 +360,17 @@ unsafe fn gemm_seq_in(
 /// many M tiles reuse the packed panel (packed panels also avoid the cache-set conflicts of
 /// NR columns a power-of-two stride apart).
 fn read_b_in_place(m: usize, mr: usize, b: Src) -> bool {
-    let mode = b_mode();
-    b.rs == 1 && b.cs != 0 && (mode == 2 || (mode == 0 && m <= 16 * mr))
+    use crate::config::BMode;
+    let mode = crate::config::env().gemm_b;
+    b.rs == 1 && b.cs != 0 && (mode == BMode::InPlace || (mode == BMode::Auto && m <= 16 * mr))
 }
 
 /// The longest K stride of A (in elements: 2 KiB) for which the kernel packs A itself.
 const MAX_FUSED_A_STRIDE: usize = 512;
 
-/// Experiment knob HUMAIN_GEMM_FUSE_A=0 turns fused A packing off.
+/// Fused A packing (on unless the `experiments` knob `HUMAIN_GEMM_FUSE_A=0`, `config.rs`).
 fn fuse_mode() -> bool {
-    static MODE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *MODE.get_or_init(|| std::env::var("HUMAIN_GEMM_FUSE_A").map_or(true, |v| v != "0"))
-}
-
-/// Experiment knob HUMAIN_GEMM_B=packed|inplace (default: the heuristic).
-fn b_mode() -> u8 {
-    static MODE: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
-    *MODE.get_or_init(|| match std::env::var("HUMAIN_GEMM_B").ok().as_deref() {
-        Some("packed") => 1,
-        Some("inplace") => 2,
-        _ => 0,
-    })
+    crate::config::env().gemm_fuse_a
 }
 
 /// Below this many flops per thread, another thread costs more (wake-up, a second packing
@@ -553,6 +546,8 @@ mod tests {
                     rs: 1,
                     cs: m,
                 };
+                // SAFETY: A, B and C are the whole of live vectors of the sizes and
+                // strides given, and C is borrowed uniquely.
                 unsafe { gemm_seq(&kern, m, n, k, 1.0, src_a, src_b, 0.0, dst) };
                 // Small integers: every path is exact.
                 assert_eq!(c, want, "MR {} NR {} m {m}", kern.mr, kern.nr);

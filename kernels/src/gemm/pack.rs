@@ -135,6 +135,7 @@ mod tests {
         let src: Vec<f32> = (0..len).map(|x| x as f32 + 1.0).collect();
         let panels = rows.div_ceil(R);
         let mut dst = vec![f32::NAN; panels * R * cols];
+        // SAFETY: src holds every (row, col) the strides reach; dst holds panels * R * cols.
         unsafe { pack_panels::<R>(src.as_ptr(), rows, cols, rs, cs, dst.as_mut_ptr()) };
         for q in 0..panels {
             for p in 0..cols {

@@ -3,9 +3,9 @@
 
 #![allow(dead_code)]
 
+use humain_autograd::gradcheck::check_leaves;
 use humain_autograd::gradcheck::Tolerance;
 use humain_autograd::{Result, Var};
-use humain_nn::gradcheck::check_leaves;
 use humain_nn::{AdamW, AdamWConfig, Module, ModuleExt, Optimizer};
 use humain_tensor::{DType, Rng, Tensor};
 

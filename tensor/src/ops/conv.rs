@@ -72,7 +72,7 @@ impl ConvShape {
             ));
         }
         let g = p.groups;
-        if g == 0 || x[1] % g != 0 || w[0] % g != 0 || w[1] * g != x[1] {
+        if g == 0 || !x[1].is_multiple_of(g) || !w[0].is_multiple_of(g) || w[1] * g != x[1] {
             return Err(err(&format!("channels do not split into {g} groups")));
         }
         let geom = ConvGeom {

@@ -88,7 +88,7 @@ fn sum_leading_rows<T: Elem>(x: &[T], d: usize) -> Vec<T> {
     if d > 0 {
         for row in x.chunks_exact(d) {
             for (o, &v) in out.iter_mut().zip(row) {
-                *o = *o + v;
+                *o += v;
             }
         }
     }

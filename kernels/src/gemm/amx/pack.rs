@@ -157,6 +157,7 @@ pub(crate) enum AOperand {
 // must stay on that thread: `gemm_seq_koffs` runs `gemm_seq_a` itself, never `gemm`
 // with more than one thread.
 unsafe impl Send for AOperand {}
+// SAFETY: as for `Send`, above: shared read-only by the threads of one call.
 unsafe impl Sync for AOperand {}
 
 /// Y tiles of a whole A [M, K], packed once to be read in place by every later product by
@@ -662,6 +663,7 @@ mod tests {
         for (src, rs, ks) in layouts(rows, k, value) {
             // As X (rows of K): slot (r, kk) of tile (t, s) is element (16t + r, 32s + kk).
             let mut out = vec![7u16; tiles * TILE_ELEMS];
+            // SAFETY: src holds rows x k at strides (rs, ks); out holds every tile.
             unsafe { pack_rows(src.as_ptr(), rs, ks, rows, k, &mut out) };
             for t in 0..rows.div_ceil(TILE) {
                 for st in 0..steps {
@@ -682,6 +684,7 @@ mod tests {
             // The same buffer read as Y, K x cols with element (kk, q) = value(q, kk): slot
             // (r, 2q + half) of tile (t, s) is K index 32s + 2r + half of column 16t + q.
             let mut pairs = vec![7u16; tiles * TILE_ELEMS];
+            // SAFETY: the same buffer read as k x rows at strides (ks, rs); pairs holds every tile.
             unsafe { pack_pairs(src.as_ptr(), ks, rs, rows, k, &mut pairs) };
             for t in 0..rows.div_ceil(TILE) {
                 for st in 0..steps {
@@ -714,18 +717,23 @@ mod tests {
             return;
         }
         use std::arch::x86_64::*;
+        // SAFETY (this test's intrinsics): AVX-512F is present (checked above), and every
+        // load and store reads or writes 16 u32 inside a live buffer of that many or more.
         let mut m = [unsafe { _mm512_setzero_si512() }; 16];
         let src: Vec<u32> = (0..256).collect();
         for (i, row) in m.iter_mut().enumerate() {
+            // SAFETY: as above.
             *row = unsafe { _mm512_loadu_si512(src[i * 16..].as_ptr() as *const _) };
         }
         #[target_feature(enable = "avx512f")]
         unsafe fn run(m: &mut [__m512i; 16]) {
             vec::transpose16(m)
         }
+        // SAFETY: as above.
         unsafe { run(&mut m) };
         for (i, row) in m.iter().enumerate() {
             let mut out = [0u32; 16];
+            // SAFETY: as above.
             unsafe { _mm512_storeu_si512(out.as_mut_ptr() as *mut _, *row) };
             for (j, &v) in out.iter().enumerate() {
                 assert_eq!(v, (j * 16 + i) as u32, "({i}, {j})");
@@ -762,6 +770,8 @@ mod tests {
             *x = specials[i % specials.len()] * if i >= 16 { -1.0 } else { 1.0 };
         }
         let mut tile = vec![0u16; TILE_ELEMS];
+        // SAFETY: the vector packers run here (checked above); src holds TK values at
+        // stride 1 and the tile holds TILE_ELEMS.
         unsafe { vec::rows_along_k(src.as_ptr(), 0, 1, TK, tile.as_mut_ptr()) };
         for (i, &x) in src.iter().enumerate() {
             let (got, want) = (tile[i], to_bf16(x));

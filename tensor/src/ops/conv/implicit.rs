@@ -41,10 +41,10 @@ pub(super) fn applies(s: &ConvShape) -> bool {
     g.dilation == (1, 1) && g.h * g.w > 0 && !s.is_pointwise() && one_gemm_per_thread && enabled()
 }
 
-/// Experiment knob HUMAIN_CONV_IMPLICIT=0 sends every convolution to the im2col path.
+/// On unless the `experiments` knob `HUMAIN_CONV_IMPLICIT=0` sends every convolution to
+/// the im2col path (`humain_kernels::config`).
 fn enabled() -> bool {
-    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var("HUMAIN_CONV_IMPLICIT").map_or(true, |v| v != "0"))
+    humain_kernels::config::env().conv_implicit
 }
 
 /// y = conv2d(x, w) for f32 x [B, C, H, W] and w [O, C/G, KH, KW] of shape `s`. With an

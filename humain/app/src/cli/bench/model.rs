@@ -1,0 +1,370 @@
+//! `humain bench train-step` and `humain bench infer`: whole-model timings of the `base`
+//! configuration on random inputs of the right shapes, median of several runs after
+//! warm-up, f32. These are the figures compared with the PyTorch peer
+//! (`shared/peers/torch_humain.py`, same shapes, same losses, same optimiser).
+//!
+//! B batch, T frames, M humans, J keypoints, N visual tokens, Dv backbone width, P future
+//! steps, H = W image size.
+//! - train-step (default B = 32, 2 threads): forward, backward and one AdamW step.
+//!   Teacher (`full`): inputs [B, T, N, Dv] visual tokens, robot [B, T, 4], keypoints
+//!   [B, T, M, J, 3], positions and facing [B, T, M, 2], presence [B, T, M], goal [B, 2];
+//!   loss MSE(traj). The frozen ViT backbone is not in the step: in training its tokens
+//!   are computed once and cached. Student: images [B, T, 3, H, W], goal [B, 2]; loss
+//!   MSE(traj) + MSE(projected CLS, a fixed teacher latent). Train mode (dropout, batch
+//!   statistics), no gradient clipping (the peer has none).
+//! - infer (default B = 1, 1 thread): eval mode, no graph. Student on six frames; teacher
+//!   from cached visual tokens; a streamed frame is one `Planner::push_frame` (one CNN
+//!   pass) plus one `Planner::plan`.
+//!
+//! Reproduce: `cargo run --release -p humain -- bench train-step --json` and
+//! `cargo run --release -p humain -- bench infer --json`.
+
+use crate::model::loss::{distillation, mse};
+use crate::model::{ModelConfig, Student, Teacher, TeacherInput, Variant};
+use crate::plan::Planner;
+use humain_autograd::{no_grad, Var};
+use humain_nn::{AdamW, AdamWConfig, Init, ModuleExt, Optimizer};
+use humain_tensor::{DType, Rng, Tensor};
+use serde_json::{json, Value};
+use std::time::Instant;
+
+#[derive(clap::Args, Debug)]
+pub struct ModelBenchArgs {
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed runs per case (the median is reported).
+    #[arg(long)]
+    pub runs: Option<usize>,
+    /// Untimed warm-up runs per case.
+    #[arg(long, default_value_t = 2)]
+    pub warmup: usize,
+    /// Samples per batch (train-step: 32, infer: 1).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Threads (train-step: 2, infer: 1).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Configuration: `base` (the spec), `tiny`, or a JSON file.
+    #[arg(long, default_value = "base")]
+    pub config: String,
+    /// Time just one case, for a profiler: `teacher` or `student` (train-step and infer),
+    /// or `stream` (infer).
+    #[arg(long, value_parser = ["teacher", "student", "stream"])]
+    pub only: Option<String>,
+}
+
+impl ModelBenchArgs {
+    /// (warm-up, runs) of a case: none for the ones `--only` leaves out.
+    fn plan(&self, case: &str, runs: usize) -> (usize, usize) {
+        match self.only.as_deref() {
+            Some(o) if o != case => (0, 0),
+            _ => (self.warmup, runs),
+        }
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
+/// Milliseconds of each of `runs` calls after `warmup` untimed ones.
+fn time_ms(
+    warmup: usize,
+    runs: usize,
+    mut f: impl FnMut() -> Result<(), String>,
+) -> Result<Vec<f64>, String> {
+    let mut out = Vec::with_capacity(runs);
+    for i in 0..warmup + runs {
+        let t0 = Instant::now();
+        f()?;
+        if i >= warmup {
+            out.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(out)
+}
+
+fn err(e: humain_tensor::Error) -> String {
+    e.to_string()
+}
+
+/// Random teacher inputs of the configuration's shapes, about 60% of the humans present.
+fn teacher_input(c: &ModelConfig, b: usize, rng: &mut Rng) -> TeacherInput {
+    let (t, m, j) = (c.t_obs, c.max_humans, 30);
+    let mut normal =
+        |shape: &[usize]| Var::constant(rng.normal_tensor(shape, 0.0, 1.0, DType::F32));
+    let vis = normal(&[b, t, c.visual_tokens(), c.backbone.width]);
+    let robot = normal(&[b, t, 4]);
+    let goal = normal(&[b, 2]);
+    let keypoints = normal(&[b, t, m, j, 3]);
+    let pos = normal(&[b, t, m, 2]);
+    let facing = normal(&[b, t, m, 2]);
+    let present: Vec<f32> = (0..b * t * m)
+        .map(|_| if rng.uniform() > 0.4 { 1.0 } else { 0.0 })
+        .collect();
+    TeacherInput {
+        vis,
+        robot,
+        goal,
+        keypoints,
+        pos,
+        facing,
+        present: Tensor::from_vec(present, &[b, t, m]).expect("presence shape"),
+    }
+}
+
+fn adamw(m: &dyn humain_nn::Module) -> AdamW {
+    AdamW::new(
+        m.trainable_parameters(),
+        AdamWConfig {
+            lr: 3e-4,
+            ..Default::default()
+        },
+    )
+}
+
+fn pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    if threads == 0 {
+        return Err("--threads must be at least 1".into());
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())
+}
+
+fn print(out: &Value, json_out: bool, title: &str, keys: &[&str]) -> Result<(), String> {
+    if json_out {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(out).map_err(|e| e.to_string())?
+        );
+    } else {
+        println!(
+            "{title} ({} config, batch {}, {} threads, median of {} after {} warm-up)",
+            out["config"], out["batch"], out["threads"], out["runs"], out["warmup"]
+        );
+        for k in keys {
+            println!("  {k:<26} {:>9.2} ms", out[*k].as_f64().unwrap_or(f64::NAN));
+        }
+    }
+    Ok(())
+}
+
+pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
+    let c = ModelConfig::resolve(&a.config)?;
+    let (b, threads, runs) = (
+        a.batch.unwrap_or(32),
+        a.threads.unwrap_or(2),
+        a.runs.unwrap_or(5),
+    );
+    if b == 0 || runs == 0 {
+        return Err("--batch and --runs must be positive".into());
+    }
+    if a.only.as_deref() == Some("stream") {
+        return Err(
+            "--only stream is a case of `bench infer`; train-step has teacher and student".into(),
+        );
+    }
+    let mut rng = Rng::new(7);
+    let x = teacher_input(&c, b, &mut rng);
+    let target = Var::constant(rng.normal_tensor(&[b, c.t_pred, 2], 0.0, 1.0, DType::F32));
+    let (t, hw) = (c.t_obs, c.image_size);
+    let images = Var::constant(rng.normal_tensor(&[b, t, 3, hw, hw], 0.0, 1.0, DType::F32));
+    let goal = x.goal.clone();
+    let latent = rng.normal_tensor(&[b, c.teacher.dim], 0.0, 1.0, DType::F32);
+
+    let plan = |model: &str| a.plan(model, runs);
+    let (teacher_ms, student_ms, tp, sp) = pool(threads)?.install(|| {
+        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
+        teacher.train();
+        let mut opt = adamw(&teacher);
+        let (w, r) = plan("teacher");
+        let teacher_ms = time_ms(w, r, || {
+            let _scope = humain_nn::WorkScope::begin();
+            let out = teacher.forward(&x).map_err(err)?;
+            let grads = mse(&out.traj, &target)
+                .map_err(err)?
+                .backward()
+                .map_err(err)?;
+            opt.step(&grads).map_err(err)
+        })?;
+
+        let student = Student::new(&c, &mut Init::f32(2)).map_err(err)?;
+        student.train();
+        let mut opt = adamw(&student);
+        let (w, r) = plan("student");
+        let student_ms = time_ms(w, r, || {
+            let _scope = humain_nn::WorkScope::begin();
+            let out = student
+                .forward(&images, &goal, Some(&x.robot))
+                .map_err(err)?;
+            let (loss, _, _) =
+                distillation(&out.traj, &target, &out.projected, &latent, 1.0).map_err(err)?;
+            opt.step(&loss.backward().map_err(err)?).map_err(err)
+        })?;
+        Ok::<_, String>((
+            teacher_ms,
+            student_ms,
+            teacher.num_parameters(),
+            student.num_parameters(),
+        ))
+    })?;
+
+    let out = json!({
+        "bench": "train-step",
+        "config": c.name,
+        "dtype": "f32",
+        "matmul_precision": if humain_kernels::precision::bf16_matmul_active() { "bf16" } else { "f32" },
+        "batch": b,
+        "threads": threads,
+        "warmup": a.warmup,
+        "runs": runs,
+        "statistic": "median",
+        "step": "forward + backward + AdamW, train mode, no gradient clipping",
+        "teacher_train_step_ms": median(&teacher_ms),
+        "student_train_step_ms": median(&student_ms),
+        "teacher_runs_ms": teacher_ms,
+        "student_runs_ms": student_ms,
+        "teacher_params": tp,
+        "student_params": sp,
+        "teacher_note": "variant full; inputs are cached backbone tokens, the frozen ViT is not in the step",
+        "shapes": {
+            "teacher": {
+                "vis": [b, t, c.visual_tokens(), c.backbone.width],
+                "robot": [b, t, 4],
+                "keypoints": [b, t, c.max_humans, 30, 3],
+                "pos": [b, t, c.max_humans, 2],
+                "facing": [b, t, c.max_humans, 2],
+                "present": [b, t, c.max_humans],
+                "goal": [b, 2],
+            },
+            "student": { "images": [b, t, 3, hw, hw], "goal": [b, 2] },
+        },
+    });
+    print(
+        &out,
+        a.json,
+        "bench train-step",
+        &["teacher_train_step_ms", "student_train_step_ms"],
+    )
+}
+
+pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
+    let c = ModelConfig::resolve(&a.config)?;
+    let (b, threads, runs) = (
+        a.batch.unwrap_or(1),
+        a.threads.unwrap_or(1),
+        a.runs.unwrap_or(21),
+    );
+    if b == 0 || runs == 0 {
+        return Err("--batch and --runs must be positive".into());
+    }
+    let plan = |case: &str| a.plan(case, runs);
+    let mut rng = Rng::new(7);
+    let x = teacher_input(&c, b, &mut rng);
+    let (t, hw) = (c.t_obs, c.image_size);
+    let images = Var::constant(rng.normal_tensor(&[b, t, 3, hw, hw], 0.0, 1.0, DType::F32));
+    let frames: Vec<Tensor> = (0..t + runs + a.warmup)
+        .map(|_| rng.normal_tensor(&[3, hw, hw], 0.0, 1.0, DType::F32))
+        .collect();
+
+    let (student_ms, teacher_ms, stream_ms) = pool(threads)?.install(|| {
+        let student = Student::new(&c, &mut Init::f32(2)).map_err(err)?;
+        student.eval();
+        let (w, r) = plan("student");
+        let student_ms = time_ms(w, r, || {
+            no_grad(|| student.forward(&images, &x.goal, Some(&x.robot))).map_err(err)?;
+            Ok(())
+        })?;
+
+        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
+        teacher.eval();
+        let (w, r) = plan("teacher");
+        let teacher_ms = time_ms(w, r, || {
+            no_grad(|| teacher.forward(&x)).map_err(err)?;
+            Ok(())
+        })?;
+
+        // The stream: fill the ring buffer, then time one new frame + one plan each.
+        let mut planner = Planner::new(Student::new(&c, &mut Init::f32(2)).map_err(err)?);
+        for f in &frames[..t] {
+            planner.push_frame(f)?;
+        }
+        let mut next = frames[t..].iter();
+        let (w, r) = plan("stream");
+        let stream_ms = time_ms(w, r, || {
+            planner.push_frame(next.next().expect("one frame per run"))?;
+            if planner.takes_odometry() {
+                let poses: Vec<[f32; 3]> = (0..t).map(|k| [0.25 * k as f32, 0.0, 0.0]).collect();
+                planner.plan_with_odometry([3.0, -1.0], &poses).map(|_| ())
+            } else {
+                planner.plan([3.0, -1.0]).map(|_| ())
+            }
+        })?;
+        Ok::<_, String>((student_ms, teacher_ms, stream_ms))
+    })?;
+
+    let out = json!({
+        "bench": "infer",
+        "config": c.name,
+        "dtype": "f32",
+        "matmul_precision": if humain_kernels::precision::bf16_matmul_active() { "bf16" } else { "f32" },
+        "batch": b,
+        "threads": threads,
+        "warmup": a.warmup,
+        "runs": runs,
+        "statistic": "median",
+        "mode": "eval, no graph",
+        "student_infer_b1_ms": median(&student_ms),
+        "teacher_infer_b1_ms": median(&teacher_ms),
+        "student_stream_frame_ms": median(&stream_ms),
+        "student_runs_ms": student_ms,
+        "teacher_runs_ms": teacher_ms,
+        "stream_runs_ms": stream_ms,
+        "teacher_note": "variant full; inputs are cached backbone tokens, the frozen ViT is not included",
+        "stream_note": "one Planner::push_frame (one CNN pass, batch 1) + one Planner::plan",
+        "shapes": {
+            "student": { "images": [b, t, 3, hw, hw], "goal": [b, 2] },
+            "teacher_vis": [b, t, c.visual_tokens(), c.backbone.width],
+            "stream_frame": [3, hw, hw],
+        },
+    });
+    print(
+        &out,
+        a.json,
+        "bench infer",
+        &[
+            "student_infer_b1_ms",
+            "teacher_infer_b1_ms",
+            "student_stream_frame_ms",
+        ],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::{run, Cli};
+    use clap::Parser;
+
+    #[test]
+    fn model_benches_run_on_tiny() {
+        for cmd in ["train-step", "infer"] {
+            let cli = Cli::try_parse_from([
+                "humain", "bench", cmd, "--json", "--config", "tiny", "--batch", "2", "--runs",
+                "1", "--warmup", "0",
+            ])
+            .unwrap();
+            run(cli).unwrap();
+        }
+        let bad = Cli::try_parse_from(["humain", "bench", "infer", "--threads", "0"]).unwrap();
+        assert!(run(bad).is_err());
+    }
+}

@@ -1,0 +1,401 @@
+//! `humain demo`: the whole system on embedded defaults. Generates train, test and OOD
+//! data, trains the teacher, distills the student, trains the same student without
+//! distillation and (not in the paper) a distilled student that also gets the robot's
+//! odometry, evaluates all of them and constant velocity on test and OOD, prints the
+//! table and writes a Markdown report with figures.
+
+use super::eval::evaluate_with_predictions;
+use super::train::{train_student, train_teacher, Common, StudentArgs, TeacherArgs};
+use crate::eval::by_speed::{ade_by_speed, speeds_at_t0, SpeedBin, SPEED_EDGES};
+use crate::eval::run::EvalReport;
+use crate::eval::run::Predictions;
+use crate::report::canvas::{Canvas, BLACK, PALETTE, WHITE};
+use clap::Args;
+use humain_data::Dataset;
+use humain_world::{self as world, GenConfig, Split};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// The small version CI runs: tiny models, small data, a few minutes.
+    #[arg(long)]
+    pub quick: bool,
+    /// Where data, models and the report go.
+    #[arg(long, default_value = "humain-demo")]
+    pub out: PathBuf,
+    /// Print {"test": <eval json>, "ood": <eval json>} on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The sizes of one demo run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DemoScale {
+    pub config: &'static str,
+    pub train_samples: usize,
+    pub test_samples: usize,
+    pub ood_samples: usize,
+    pub teacher_epochs: usize,
+    pub student_epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    /// Frames between the t0 of consecutive samples of an episode (the generator's
+    /// `window_stride`). Wider than the generator's default of 3 so that a fixed number of
+    /// samples comes from more episodes: at the quick scale, 480 samples from 50 episodes
+    /// instead of 17 took the tiny teacher's OOD ADE from 0.660 to 0.400 m (40 epochs,
+    /// 400-sample test and OOD sets of stride 8). Likewise 960 samples over 480 took the
+    /// students' test ADE from 0.55 to 0.49-0.52 m for 12 epochs each, where 30 epochs on
+    /// 480 samples gave 0.53 and a worse OOD ADE (0.65 against 0.57).
+    pub window_stride: usize,
+}
+
+impl DemoScale {
+    pub fn quick() -> DemoScale {
+        DemoScale {
+            config: "tiny",
+            train_samples: 960,
+            // Evaluation is cheap next to training; more samples, steadier figures.
+            test_samples: 240,
+            ood_samples: 240,
+            // Sized to finish well within 5 minutes on two cores (measured 2026-12-16: 169 s
+            // for all four models with the test build's binary in `.ci/run`, 138 s with
+            // the release build).
+            teacher_epochs: 30,
+            student_epochs: 10,
+            batch_size: 32,
+            lr: 1e-3,
+            window_stride: 8,
+        }
+    }
+    /// Sized to train in about an hour on two cores. Measured 2026-12-16 (load about 1-2):
+    /// 52 min 40 s and 1.95 GB peak RSS with these 6,000 training samples and the three
+    /// students (data 2 min, teacher 12 min, students 12-15 min each); before the odometry
+    /// student, 50 min 52 s (teacher 16 min) and 17 min 16 s and 958 MB with 2,000.
+    pub fn full() -> DemoScale {
+        DemoScale {
+            config: "base",
+            train_samples: 6000,
+            test_samples: 400,
+            ood_samples: 400,
+            teacher_epochs: 20,
+            student_epochs: 8,
+            batch_size: 32,
+            lr: 3e-4,
+            window_stride: 8,
+        }
+    }
+}
+
+/// The demo's trained models, in training order (each `<name>.safetensors` in --out).
+const TRAINED: [&str; 4] = [
+    "teacher",
+    "student",
+    "student-nodistill",
+    "student-odometry",
+];
+
+fn gen_split(
+    dir: &Path,
+    split: Split,
+    samples: usize,
+    seed: u64,
+    image: usize,
+    window_stride: usize,
+    verbose: bool,
+) -> Result<(), String> {
+    if dir.join("manifest.json").exists() {
+        if verbose {
+            eprintln!("demo: reusing {}", dir.display());
+        }
+        return Ok(());
+    }
+    let mut cfg = GenConfig::for_split(split);
+    cfg.camera.width = image;
+    cfg.camera.height = image;
+    cfg.window_stride = window_stride;
+    let mut progress = |_: &world::Progress| {};
+    let s = world::generate(&cfg, split, samples, seed, dir, &mut progress)?;
+    if verbose {
+        eprintln!(
+            "demo: generated {} {} samples ({} images) in {:.1}s",
+            s.samples, s.split, s.images, s.seconds
+        );
+    }
+    Ok(())
+}
+
+/// A grouped bar chart of ADE: one group per (label, ADE per method), one bar per method
+/// of `names` (a method missing from a group, such as in an empty bin, has no bar).
+fn ade_chart(
+    title: &str,
+    groups: &[(String, BTreeMap<String, f64>)],
+    names: &[String],
+    path: &Path,
+) -> Result<(), String> {
+    let w = (160 + 45 * (groups.len() * names.len()) as u32).max(640);
+    let h = 360u32;
+    let mut c = Canvas::new(w, h, WHITE);
+    let max = groups
+        .iter()
+        .flat_map(|(_, g)| g.values().copied())
+        .fold(0.0f64, f64::max)
+        .max(1e-6);
+    let (left, bottom, top) = (60i64, 40i64, 64i64);
+    let ph = h as i64 - top - bottom;
+    let group_w = (w as i64 - left - 20) / groups.len().max(1) as i64;
+    let bar_w = (group_w - 30) / names.len().max(1) as i64;
+    c.text(left, 10, title, 2, BLACK);
+    for (g, (label, values)) in groups.iter().enumerate() {
+        let x0 = left + g as i64 * group_w + 15;
+        for (i, n) in names.iter().enumerate() {
+            let Some(&v) = values.get(n) else { continue };
+            let bh = (v / max * ph as f64) as i64;
+            let x = x0 + i as i64 * bar_w;
+            c.fill_rect(
+                x,
+                top + ph - bh,
+                x + bar_w - 4,
+                top + ph,
+                PALETTE[i % PALETTE.len()],
+            );
+            c.text(x, top + ph - bh - 10, &format!("{v:.2}"), 1, BLACK);
+        }
+        let lw = Canvas::text_width(label, 1);
+        c.text(x0 + (group_w - 30 - lw) / 2, top + ph + 8, label, 1, BLACK);
+    }
+    // Legend in one row under the title, clear of the bars.
+    let mut x = left;
+    for (i, n) in names.iter().enumerate() {
+        c.fill_rect(x, 32, x + 10, 40, PALETTE[i % PALETTE.len()]);
+        c.text(x + 14, 32, n, 1, BLACK);
+        x += 24 + Canvas::text_width(n, 1);
+    }
+    c.save_png(path)
+}
+
+/// Rows of speed bins, a column per method: mean ADE (m) and the bin's sample count.
+fn speed_table(bins: &[SpeedBin], names: &[String]) -> String {
+    let mut s = String::from("| speed at t0 | samples |");
+    for n in names {
+        let _ = write!(s, " {n} |");
+    }
+    s.push_str("\n|---|---|");
+    s.push_str(&"---|".repeat(names.len()));
+    s.push('\n');
+    for b in bins {
+        let _ = write!(s, "| {} | {} |", b.label(), b.samples);
+        for n in names {
+            match b.ade.get(n) {
+                Some(v) => {
+                    let _ = write!(s, " {v:.3} |");
+                }
+                None => s.push_str(" - |"),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The data rate of a dataset (Hz).
+fn config_rate_hz(dir: &Path) -> Result<f64, String> {
+    Ok(Dataset::open(dir)
+        .map_err(|e| e.to_string())?
+        .manifest()
+        .rate_hz as f64)
+}
+
+fn markdown_table(r: &EvalReport) -> String {
+    let mut s = String::from("| method | ADE (m) | FDE (m) | AOE (rad) | ADE@1s | ADE@2s | min dist to human (m) | near-miss < 0.5 m |\n|---|---|---|---|---|---|---|---|\n");
+    for (n, m) in &r.methods {
+        let _ = writeln!(
+            s,
+            "| {n} | {:.3} ± {:.3} | {:.3} ± {:.3} | {:.3} ± {:.3} | {:.3} | {:.3} | {:.2} | {:.1}% |",
+            m.ade.mean, m.ade.std, m.fde.mean, m.fde.std, m.aoe.mean, m.aoe.std, m.ade_1s.mean, m.ade_2s.mean, m.min_human_distance.mean, 100.0 * m.near_miss_rate
+        );
+    }
+    s
+}
+
+pub fn run(a: DemoArgs) -> Result<(), String> {
+    let scale = if a.quick {
+        DemoScale::quick()
+    } else {
+        DemoScale::full()
+    };
+    let verbose = true;
+    let start = Instant::now();
+    let config = crate::model::ModelConfig::resolve(scale.config)?;
+    let out = &a.out;
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let data = |s: &str| out.join("data").join(s);
+    gen_split(
+        &data("train"),
+        Split::Train,
+        scale.train_samples,
+        1,
+        config.image_size,
+        scale.window_stride,
+        verbose,
+    )?;
+    gen_split(
+        &data("test"),
+        Split::Test,
+        scale.test_samples,
+        2,
+        config.image_size,
+        scale.window_stride,
+        verbose,
+    )?;
+    gen_split(
+        &data("ood"),
+        Split::Ood,
+        scale.ood_samples,
+        3,
+        config.image_size,
+        scale.window_stride,
+        verbose,
+    )?;
+    let t_data = start.elapsed().as_secs_f64();
+
+    let common = |name: &str, epochs: usize| Common {
+        data: data("train"),
+        out: out.join(format!("{name}.safetensors")),
+        epochs,
+        batch_size: scale.batch_size,
+        lr: scale.lr,
+        seed: 0,
+        resume: false,
+        threads: None,
+    };
+    let teacher_path = out.join("teacher.safetensors");
+    train_teacher(&TeacherArgs {
+        common: common("teacher", scale.teacher_epochs),
+        variant: "full".into(),
+        config: scale.config.into(),
+        backbone: None,
+        token_cache: false,
+    })?;
+    // Distilled (lambda > 0) from the teacher, whose configuration it takes; without
+    // distillation from the scale's configuration.
+    let student = |name: &str, lambda: f64, odometry: bool| {
+        train_student(&StudentArgs {
+            common: common(name, scale.student_epochs),
+            teacher: (lambda > 0.0).then(|| teacher_path.clone()),
+            lambda,
+            config: (lambda == 0.0).then(|| scale.config.into()),
+            no_augment: false,
+            odometry,
+        })
+    };
+    student("student", 1.0, false)?;
+    student("student-nodistill", 0.0, false)?;
+    // Not the paper's: the distilled student given the odometry too, for what a student
+    // that sees the robot's speed gains (docs/models.md).
+    student("student-odometry", 1.0, true)?;
+    let t_train = start.elapsed().as_secs_f64() - t_data;
+
+    let models: Vec<(String, PathBuf)> = TRAINED
+        .iter()
+        .map(|n| (n.to_string(), out.join(format!("{n}.safetensors"))))
+        .collect();
+    let (test, test_pred) =
+        evaluate_with_predictions(&data("test"), &models, true, scale.batch_size)?;
+    let (ood, ood_pred) = evaluate_with_predictions(&data("ood"), &models, true, scale.batch_size)?;
+    let total = start.elapsed().as_secs_f64();
+
+    eprint!("\n{}\n{}", test.table(), ood.table());
+    let names: Vec<String> = test.methods.keys().cloned().collect();
+    let means = |r: &EvalReport| -> BTreeMap<String, f64> {
+        r.methods
+            .iter()
+            .map(|(n, m)| (n.clone(), m.ade.mean))
+            .collect()
+    };
+    ade_chart(
+        "ADE (m), lower is better",
+        &[("test".into(), means(&test)), ("ood".into(), means(&ood))],
+        &names,
+        &out.join("ade.png"),
+    )?;
+    let rate = config_rate_hz(&data("test"))?;
+    let by_speed = |p: &BTreeMap<String, Predictions>| -> Result<Vec<SpeedBin>, String> {
+        let cv = p
+            .get("constant-velocity")
+            .ok_or("demo: the constant-velocity baseline is missing")?;
+        ade_by_speed(p, &speeds_at_t0(cv, rate), &SPEED_EDGES)
+    };
+    let (test_bins, ood_bins) = (by_speed(&test_pred)?, by_speed(&ood_pred)?);
+    let groups: Vec<(String, BTreeMap<String, f64>)> = [("test", &test_bins), ("ood", &ood_bins)]
+        .iter()
+        .flat_map(|(split, bins)| {
+            bins.iter()
+                .map(move |b| (format!("{split} {}", b.label()), b.ade.clone()))
+        })
+        .collect();
+    ade_chart(
+        "ADE (m) by the robot's speed at t0",
+        &groups,
+        &names,
+        &out.join("ade_by_speed.png"),
+    )?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# HumAIN demo report\n");
+    let _ = writeln!(
+        md,
+        "Scale: `{}` configuration; {} train, {} test and {} OOD samples of the synthetic world at {}x{} px, one sample every {} frames of an episode; \
+         teacher {} epochs, students {} epochs, batch {}, peak learning rate {}. \
+         Data {:.0} s, training {:.0} s, total {:.0} s on this machine.\n",
+        scale.config, scale.train_samples, scale.test_samples, scale.ood_samples, config.image_size, config.image_size,
+        scale.window_stride, scale.teacher_epochs, scale.student_epochs, scale.batch_size, scale.lr, t_data, t_train, total
+    );
+    let _ = writeln!(
+        md,
+        "Reproduce: `humain demo{} --out {}`.\n",
+        if a.quick { " --quick" } else { "" },
+        out.display()
+    );
+    let _ = writeln!(
+        md,
+        "## Test split ({} samples)\n\n{}",
+        test.samples,
+        markdown_table(&test)
+    );
+    let _ = writeln!(
+        md,
+        "## OOD split ({} samples)\n\n{}",
+        ood.samples,
+        markdown_table(&ood)
+    );
+    let _ = writeln!(md, "![ADE per method](ade.png)\n");
+    let _ = writeln!(
+        md,
+        "## Error by the robot's speed at t0\n\n\
+         Speed at t0 is the last observed step times the data rate (what constant velocity \
+         extrapolates). The teacher and constant velocity know it from the odometry (and so \
+         does `student-odometry`); the student has to see it in the frames.\n\n\
+         Test:\n\n{}\nOOD:\n\n{}\n![ADE by speed](ade_by_speed.png)\n\n## Training curves\n",
+        speed_table(&test_bins, &names),
+        speed_table(&ood_bins, &names)
+    );
+    for n in TRAINED {
+        let _ = writeln!(md, "![{n} loss]({n}.loss.png)\n");
+    }
+    let _ = writeln!(md, "The constant-velocity baseline extrapolates the robot's last observed step. \
+        `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0). \
+        `student-odometry` is not the paper's: the distilled student given the robot's odometry (its T observed poses) beside the frames and the goal, \
+        to show what seeing the robot's own speed is worth (docs/models.md).");
+    std::fs::write(out.join("report.md"), md).map_err(|e| format!("cannot write report: {e}"))?;
+    eprintln!(
+        "demo: report in {} ({:.0} s)",
+        out.join("report.md").display(),
+        total
+    );
+    if a.json {
+        println!("{}", serde_json::json!({ "test": test, "ood": ood }));
+    }
+    Ok(())
+}

@@ -1,0 +1,168 @@
+//! `humain eval`: ADE, FDE, AOE (mean and std) and the secondary measures per model, with
+//! the constant-velocity baseline beside them.
+
+use crate::eval::metrics::{ade, fde};
+use crate::eval::run::{predict, EvalReport, Method, Predictions};
+use crate::model::bundle::load_model;
+use clap::Args;
+use humain_data::Dataset;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Dataset directory.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// One or more model checkpoints; each is named by its file stem.
+    #[arg(long, num_args = 1.., required = true)]
+    pub model: Vec<PathBuf>,
+    /// Print JSON: {"split", "samples", "methods": {name: {"ade": {"mean", "std"}, ...}}}.
+    #[arg(long)]
+    pub json: bool,
+    /// Leave out the constant-velocity baseline.
+    #[arg(long)]
+    pub no_baseline: bool,
+    #[arg(long, default_value_t = 32)]
+    pub batch_size: usize,
+    /// Also write every sample's scores and waypoints to this CSV file (one row per method
+    /// and sample: method, sample, ade, fde, then the predicted and the true waypoints), for
+    /// error analysis.
+    #[arg(long)]
+    pub per_sample: Option<PathBuf>,
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("model")
+        .to_string()
+}
+
+/// Scores named models (and the baseline) on one dataset.
+pub fn evaluate(
+    data: &Path,
+    models: &[(String, PathBuf)],
+    baseline: bool,
+    batch_size: usize,
+) -> Result<EvalReport, String> {
+    Ok(evaluate_with_predictions(data, models, baseline, batch_size)?.0)
+}
+
+/// [`evaluate`], also returning every method's per-sample predictions.
+pub fn evaluate_with_predictions(
+    data: &Path,
+    models: &[(String, PathBuf)],
+    baseline: bool,
+    batch_size: usize,
+) -> Result<(EvalReport, BTreeMap<String, Predictions>), String> {
+    let ds = Dataset::open(data).map_err(|e| e.to_string())?;
+    let rate = ds.manifest().rate_hz as f64;
+    let mut methods = BTreeMap::new();
+    let mut predictions = BTreeMap::new();
+    for (name, path) in models {
+        let m = load_model(path)?;
+        let p = predict(&Method::Model(&m), &ds, batch_size)?;
+        methods.insert(name.clone(), p.summary(rate));
+        predictions.insert(name.clone(), p);
+    }
+    if baseline {
+        let p = predict(&Method::ConstantVelocity, &ds, batch_size)?;
+        methods.insert("constant-velocity".to_string(), p.summary(rate));
+        predictions.insert("constant-velocity".to_string(), p);
+    }
+    let report = EvalReport {
+        split: ds.manifest().split.clone(),
+        samples: ds.len(),
+        methods,
+    };
+    Ok((report, predictions))
+}
+
+/// The per-sample CSV of `humain eval --per-sample`: a header, then one row per method and
+/// sample with its ADE, FDE and the P predicted and P true waypoints (x, y in metres).
+pub fn per_sample_csv(predictions: &BTreeMap<String, Predictions>) -> String {
+    let p = predictions
+        .values()
+        .find_map(|m| m.truth.first().map(|t| t.len()))
+        .unwrap_or(0);
+    let mut s = String::from("method,sample,ade,fde");
+    for which in ["pred", "true"] {
+        for k in 0..p {
+            s.push_str(&format!(",{which}_x{k},{which}_y{k}"));
+        }
+    }
+    s.push('\n');
+    for (name, m) in predictions {
+        for (i, (pred, truth)) in m.pred.iter().zip(&m.truth).enumerate() {
+            s.push_str(&format!(
+                "{name},{i},{:.5},{:.5}",
+                ade(pred, truth),
+                fde(pred, truth)
+            ));
+            for w in pred.iter().chain(truth) {
+                s.push_str(&format!(",{:.4},{:.4}", w[0], w[1]));
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+pub fn run(a: EvalArgs) -> Result<(), String> {
+    let models: Vec<(String, PathBuf)> = a.model.iter().map(|p| (stem(p), p.clone())).collect();
+    let (r, predictions) =
+        evaluate_with_predictions(&a.data, &models, !a.no_baseline, a.batch_size)?;
+    if let Some(path) = &a.per_sample {
+        std::fs::write(path, per_sample_csv(&predictions))
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", r.table());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_per_sample_csv_has_a_row_per_method_and_sample_with_its_scores_and_waypoints() {
+        // Two samples of two waypoints; the prediction misses the truth by (0, 1) at every
+        // step of sample 0 and by (3, 4) at the last step of sample 1.
+        let p = Predictions {
+            pred: vec![vec![[1.0, 1.0], [2.0, 1.0]], vec![[0.0, 0.0], [4.0, 4.0]]],
+            truth: vec![vec![[1.0, 0.0], [2.0, 0.0]], vec![[0.0, 0.0], [1.0, 0.0]]],
+            humans: vec![vec![], vec![]],
+        };
+        let mut m = BTreeMap::new();
+        m.insert("a".to_string(), p);
+        let csv = per_sample_csv(&m);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines[0],
+            "method,sample,ade,fde,pred_x0,pred_y0,pred_x1,pred_y1,true_x0,true_y0,true_x1,true_y1"
+        );
+        assert_eq!(lines.len(), 3);
+        let row1: Vec<f64> = lines[2]
+            .split(',')
+            .skip(2)
+            .map(|x| x.parse().unwrap())
+            .collect();
+        assert!(lines[2].starts_with("a,1,"));
+        // ADE of sample 1: (0 + 5) / 2; FDE 5; then its waypoints.
+        assert_eq!(row1, vec![2.5, 5.0, 0.0, 0.0, 4.0, 4.0, 0.0, 0.0, 1.0, 0.0]);
+        let row0: Vec<f64> = lines[1]
+            .split(',')
+            .skip(2)
+            .map(|x| x.parse().unwrap())
+            .collect();
+        assert_eq!(&row0[..2], &[1.0, 1.0]);
+    }
+}

@@ -1,0 +1,86 @@
+//! The `humain` command line: one file per subcommand; `main.rs` only dispatches.
+
+pub mod data;
+pub mod demo;
+pub mod eval;
+pub mod gen;
+pub mod import;
+pub mod infer;
+pub mod train;
+
+#[cfg(feature = "bench")]
+pub mod bench;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "humain",
+    version,
+    about = "HumAIN: human-aware implicit social robot navigation on a pure-Rust CPU engine"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+    /// Precision of f32 matrix products and convolutions: `f32` (exact, the default) or
+    /// `bf16` (inputs rounded to bfloat16, sums in f32, on CPUs with AMX tiles; like
+    /// PyTorch's `set_float32_matmul_precision("medium")`). Also `HUMAIN_MATMUL_PRECISION`.
+    #[arg(long, global = true, value_name = "f32|bf16")]
+    pub matmul_precision: Option<String>,
+}
+
+/// Applies `--matmul-precision`: bf16 on a CPU without AMX is an error, not a silent f32.
+fn apply_precision(p: Option<&str>) -> Result<(), String> {
+    use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
+    let Some(p) = p else { return Ok(()) };
+    let p = MatmulPrecision::parse(p).map_err(|e| format!("--matmul-precision: {e}"))?;
+    if p == MatmulPrecision::Bf16 && !bf16_matmul_supported() {
+        return Err("--matmul-precision bf16 needs a CPU with AMX-BF16 tiles (and a Linux kernel that grants them); this one has none. Use f32.".into());
+    }
+    set_matmul_precision(p);
+    Ok(())
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// The whole pipeline on embedded defaults: data, teacher, student, evaluation, report.
+    Demo(demo::DemoArgs),
+    /// Train the teacher or the student.
+    #[command(subcommand)]
+    Train(train::TrainCommand),
+    /// Evaluate models (ADE, FDE, AOE and more) on a dataset.
+    Eval(eval::EvalArgs),
+    /// Plan with a trained student from six frames and a goal.
+    Infer(infer::InferArgs),
+    /// Generate a dataset split from the synthetic social-navigation world.
+    Gen(gen::GenArgs),
+    /// Convert real recordings (ViNT layout, SCAND bags) into datasets.
+    #[command(subcommand)]
+    Import(import::ImportCommand),
+    /// Validate and inspect datasets.
+    #[command(subcommand)]
+    Data(data::DataCommand),
+    /// Benchmarks that print machine-readable JSON (against faer for GEMM; the
+    /// `bench` cargo feature, on by default).
+    #[cfg(feature = "bench")]
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+/// Runs a parsed command; errors are reported by `main` with a non-zero exit.
+pub fn run(cli: Cli) -> Result<(), String> {
+    // A malformed HUMAIN_* switch is refused before any work (`humain_kernels::config`).
+    humain_kernels::config::check()?;
+    apply_precision(cli.matmul_precision.as_deref())?;
+    match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Train(t) => train::run(t),
+        Command::Eval(a) => eval::run(a),
+        Command::Infer(a) => infer::run(a),
+        Command::Gen(a) => gen::run(a),
+        Command::Data(d) => data::run(d),
+        Command::Import(c) => import::run(c),
+        #[cfg(feature = "bench")]
+        Command::Bench(b) => bench::run(b),
+    }
+}

@@ -1,0 +1,14 @@
+//! HumAIN: human-aware implicit social robot navigation, built on the humain-rs engine.
+//!
+//! Data flows one way: the world (`humain-world`) writes a dataset in the contract of
+//! `humain-schema`; `humain-data` reads it into batches; here, `model` maps batches to
+//! plans; `train` and `eval` drive models over batches; `plan` streams a model on a robot;
+//! `report` draws; `cli` wires them.
+
+pub mod alloc_tuning;
+pub mod cli;
+pub mod eval;
+pub mod model;
+pub mod plan;
+pub mod report;
+pub mod train;

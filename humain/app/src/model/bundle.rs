@@ -1,0 +1,147 @@
+//! Self-contained checkpoints: a teacher file carries its frozen backbone (under
+//! `backbone.`) and its configuration; a student file carries its configuration. Either
+//! rebuilds its model from the file alone.
+
+use super::backbone::Backbone;
+use super::batch::ModelBatch;
+use super::config::{ModelConfig, Variant};
+use super::student::Student;
+use super::teacher::{Teacher, TeacherInput, TeacherOutput};
+use humain_autograd::Var;
+use humain_nn::{Checkpoint, Init, LoadOptions, Module, ModuleExt, Visitor};
+use humain_tensor::{DType, Tensor};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The teacher with the backbone that feeds it.
+pub struct TeacherModel {
+    pub teacher: Teacher,
+    pub backbone: Backbone,
+}
+
+impl Module for TeacherModel {
+    fn visit(&self, v: &mut Visitor<'_>) {
+        self.teacher.visit(v);
+        v.child("backbone", &self.backbone);
+    }
+}
+
+/// Backbone tokens of a batch's frames: [B, T, N, Dv].
+pub fn visual_tokens(
+    backbone: &Backbone,
+    b: &ModelBatch,
+    c: &ModelConfig,
+) -> Result<Tensor, String> {
+    let tok = backbone.tokens(&b.frames()).map_err(|e| e.to_string())?;
+    let s = tok.shape().to_vec();
+    tok.reshape(&[b.size, c.t_obs, s[1], s[2]])
+        .map_err(|e| e.to_string())
+}
+
+/// The teacher's inputs for a batch, given its visual tokens.
+pub fn teacher_input(b: &ModelBatch, vis: Tensor) -> TeacherInput {
+    TeacherInput {
+        vis: Var::constant(vis),
+        robot: Var::constant(b.robot.clone()),
+        goal: Var::constant(b.goal.clone()),
+        keypoints: Var::constant(b.keypoints.clone()),
+        pos: Var::constant(b.pos.clone()),
+        facing: Var::constant(b.facing.clone()),
+        present: b.present.clone(),
+    }
+}
+
+/// Runs the teacher (with the backbone) on a batch.
+pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput, String> {
+    let vis = visual_tokens(&m.backbone, b, &m.teacher.config)?;
+    m.teacher
+        .forward(&teacher_input(b, vis))
+        .map_err(|e| e.to_string())
+}
+
+/// A model read from a checkpoint. (One value per loaded model: the teacher's size is no
+/// reason to box it.)
+#[allow(clippy::large_enum_variant)]
+pub enum LoadedModel {
+    Teacher(TeacherModel),
+    Student(Student),
+}
+
+impl LoadedModel {
+    pub fn config(&self) -> &ModelConfig {
+        match self {
+            LoadedModel::Teacher(t) => &t.teacher.config,
+            LoadedModel::Student(s) => &s.config,
+        }
+    }
+}
+
+pub fn teacher_metadata(c: &ModelConfig, variant: Variant) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("model".into(), "teacher".into());
+    m.insert(
+        "variant".into(),
+        serde_json::to_value(variant)
+            .unwrap()
+            .as_str()
+            .unwrap_or("full")
+            .to_string(),
+    );
+    m.insert(
+        "config".into(),
+        serde_json::to_string(c).expect("config serialises"),
+    );
+    m
+}
+
+pub fn student_metadata(c: &ModelConfig, lambda: f64) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("model".into(), "student".into());
+    m.insert("lambda".into(), lambda.to_string());
+    m.insert(
+        "config".into(),
+        serde_json::to_string(c).expect("config serialises"),
+    );
+    m
+}
+
+/// Reads a checkpoint and rebuilds its model from the metadata, loading every tensor
+/// strictly (any missing, unexpected or mis-shaped tensor is reported).
+pub fn load_model(path: &Path) -> Result<LoadedModel, String> {
+    let ck =
+        Checkpoint::load(path).map_err(|e| format!("cannot read model {}: {e}", path.display()))?;
+    let meta = |k: &str| {
+        ck.metadata.get(k).cloned().ok_or_else(|| {
+            format!(
+                "{} is not a humain model checkpoint (no '{k}' in its metadata)",
+                path.display()
+            )
+        })
+    };
+    let config: ModelConfig = serde_json::from_str(&meta("config")?)
+        .map_err(|e| format!("{}: bad config metadata: {e}", path.display()))?;
+    let mut init = Init::new(0, DType::F32);
+    let err = |e: humain_tensor::Error| format!("{}: {e}", path.display());
+    let model = match meta("model")?.as_str() {
+        "teacher" => {
+            let variant = Variant::parse(&meta("variant")?)?;
+            let m = TeacherModel {
+                teacher: Teacher::new(&config, variant, &mut init).map_err(err)?,
+                backbone: Backbone::new_default(&config, DType::F32).map_err(err)?,
+            };
+            ck.load_into(&m, LoadOptions::default()).map_err(err)?;
+            LoadedModel::Teacher(m)
+        }
+        "student" => {
+            let s = Student::new(&config, &mut init).map_err(err)?;
+            ck.load_into(&s, LoadOptions::default()).map_err(err)?;
+            LoadedModel::Student(s)
+        }
+        other => return Err(format!("{}: unknown model kind '{other}'", path.display())),
+    };
+    match &model {
+        LoadedModel::Teacher(t) => t.eval(),
+        LoadedModel::Student(s) => s.eval(),
+    }
+    Ok(model)
+}

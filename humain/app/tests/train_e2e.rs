@@ -1,0 +1,387 @@
+//! Training end to end on tiny generated datasets: fit() writes the best and last
+//! checkpoints, the CSV log and its PNG; the `hum` teacher and the student train; an
+//! interrupted run resumed with --resume ends with the same parameters as one that was
+//! never interrupted.
+// Test configurations read best as edits of the default, and inputs as literal slices.
+#![allow(clippy::field_reassign_with_default, clippy::cloned_ref_to_slice_refs)]
+
+use humain::model::batch::ModelBatch;
+use humain::model::bundle::{load_model, LoadedModel};
+use humain::model::{ModelConfig, Variant};
+use humain::plan::Planner;
+use humain::train::distill::StudentTask;
+use humain::train::fit::{fit, sibling, Task, TrainOptions};
+use humain::train::teacher::TeacherTask;
+use humain_autograd::{no_grad, Var};
+use humain_data::Dataset;
+use humain_nn::ModuleExt;
+use humain_world::{self as world, GenConfig, Split};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// A fresh scratch directory under Cargo's per-target tmp dir (`target/tmp`), not the
+/// system's /tmp, named by the process and the test (two runs at once do not share one).
+/// Each test removes its own when it passes ([`done`]); the first call also removes what
+/// runs of more than an hour ago left (the shared dataset, a failed test's files).
+fn tmp(name: &str) -> PathBuf {
+    let root = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    static SWEPT: OnceLock<()> = OnceLock::new();
+    SWEPT.get_or_init(|| {
+        let old = |e: &std::fs::DirEntry| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let age = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok());
+            name.starts_with("train-e2e-") && age.is_some_and(|a| a.as_secs() > 3600)
+        };
+        for e in std::fs::read_dir(root)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(old)
+        {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    });
+    let d = root.join(format!("train-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Removes a passing test's scratch directory.
+fn done(dir: &Path) {
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Ten samples of short episodes at the tiny configuration's 64x64, generated once.
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tmp("data");
+        let mut c = GenConfig::default();
+        c.episode_seconds = 14.0;
+        c.goal_distance_m = 6.0;
+        c.crowd.max_people = 10;
+        let size = ModelConfig::tiny().image_size;
+        c.camera.width = size;
+        c.camera.height = size;
+        world::generate(&c, Split::Train, 10, 5, &dir, &mut |_| {}).expect("generate");
+        dir
+    })
+}
+
+fn opts(out: &Path, epochs: usize) -> TrainOptions {
+    TrainOptions {
+        epochs,
+        batch_size: 4,
+        lr: 1e-3,
+        val_fraction: 0.2,
+        out: out.to_path_buf(),
+        verbose: false,
+        ..Default::default()
+    }
+}
+
+fn teacher(variant: Variant) -> TeacherTask {
+    let mut t = TeacherTask::new(&ModelConfig::tiny(), variant, 3).unwrap();
+    t.verbose = false;
+    t
+}
+
+/// name -> values of every parameter and buffer.
+fn params(m: &dyn humain_nn::Module) -> Vec<(String, Vec<f64>)> {
+    m.state_dict()
+        .iter()
+        .map(|(n, t)| (n.clone(), t.to_vec_f64()))
+        .collect()
+}
+
+#[test]
+fn fit_writes_best_and_last_checkpoints_the_log_and_its_plot() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("fit");
+    let out = dir.join("teacher.safetensors");
+    let mut task = teacher(Variant::Full);
+    let r = fit(&mut task, &ds, &opts(&out, 3)).unwrap();
+    assert_eq!(r.epochs.len(), 3);
+    assert!(r
+        .epochs
+        .iter()
+        .all(|e| e.train_loss.is_finite() && e.val_loss.is_finite()));
+    let best = r
+        .epochs
+        .iter()
+        .map(|e| e.val_loss)
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(r.best_val, best);
+    for f in [
+        out.clone(),
+        sibling(&out, "last.safetensors"),
+        sibling(&out, "log.csv"),
+        sibling(&out, "loss.png"),
+    ] {
+        assert!(f.exists(), "{} missing", f.display());
+    }
+    let csv = std::fs::read_to_string(sibling(&out, "log.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "epoch,step,train_loss,val_loss,lr,seconds");
+    assert_eq!(lines.len(), 4, "{csv}");
+    let png = std::fs::read(sibling(&out, "loss.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // The best file rebuilds a teacher from itself; its recorded validation loss is the best.
+    let ck = humain_nn::Checkpoint::load(&out).unwrap();
+    assert_eq!(ck.metadata["val_loss"].parse::<f64>().unwrap(), best);
+    assert!(matches!(load_model(&out).unwrap(), LoadedModel::Teacher(_)));
+    // The last checkpoint carries the optimiser state for --resume.
+    assert!(
+        humain_nn::Checkpoint::load(&sibling(&out, "last.safetensors"))
+            .unwrap()
+            .has_optimizer()
+    );
+    done(&dir);
+}
+
+#[test]
+fn the_hum_teacher_and_a_distilled_student_train_end_to_end() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("hum");
+    let out = dir.join("hum.safetensors");
+    let mut task = teacher(Variant::Hum);
+    let r = fit(&mut task, &ds, &opts(&out, 3)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    assert!(
+        r.epochs.last().unwrap().train_loss < r.epochs[0].train_loss,
+        "the hum teacher's loss did not fall: {:?}",
+        r.epochs.iter().map(|e| e.train_loss).collect::<Vec<_>>()
+    );
+    let LoadedModel::Teacher(t) = load_model(&out).unwrap() else {
+        panic!("not a teacher")
+    };
+    assert_eq!(t.teacher.variant, Variant::Hum);
+    assert!(t.teacher.human_head.is_some());
+    // Distil the hum teacher into a student.
+    let sout = dir.join("student.safetensors");
+    let mut st = StudentTask::new(&ModelConfig::tiny(), Some(t), 1.0, 4).unwrap();
+    st.verbose = false;
+    let r = fit(&mut st, &ds, &opts(&sout, 2)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    assert!(matches!(
+        load_model(&sout).unwrap(),
+        LoadedModel::Student(_)
+    ));
+    done(&dir);
+}
+
+#[test]
+fn an_odometry_student_trains_reloads_and_plans_from_poses_in_any_frame() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("odometry");
+    let out = dir.join("odometry.safetensors");
+    let mut c = ModelConfig::tiny();
+    c.student.odometry = true;
+    let mut st = StudentTask::new(&c, None, 0.0, 4).unwrap();
+    st.verbose = false;
+    assert_eq!(st.name(), "student-odometry-nodistill");
+    let r = fit(&mut st, &ds, &opts(&out, 2)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    let LoadedModel::Student(s) = load_model(&out).unwrap() else {
+        panic!("not a student")
+    };
+    assert!(s.takes_odometry());
+    s.eval();
+
+    // One sample: the reloaded student on the dataset's own robot history ...
+    let b = ds.batches_in_order(vec![0], 1, 1).next().unwrap().unwrap();
+    let mb = ModelBatch::from_batch(&b, &c).unwrap();
+    let expected = no_grad(|| {
+        s.forward(
+            &Var::constant(mb.images.clone()),
+            &Var::constant(mb.goal.clone()),
+            Some(&Var::constant(mb.robot.clone())),
+        )
+    })
+    .unwrap()
+    .traj
+    .value()
+    .to_vec_f32();
+    // ... and the deployed planner on the same poses given in another fixed frame.
+    let mut planner = Planner::from_checkpoint(&out).unwrap();
+    let (t, hw) = (c.t_obs, c.image_size);
+    for k in 0..t {
+        let frame = mb.images.narrow(1, k, 1).unwrap().reshape(&[3, hw, hw]);
+        planner.push_frame(&frame.unwrap()).unwrap();
+    }
+    let h = mb.robot.to_vec_f32();
+    let (turn, shift) = (-2.1f32, [40.0f32, 7.5]);
+    let (ct, sn) = (turn.cos(), turn.sin());
+    let poses: Vec<[f32; 3]> = h
+        .chunks(4)
+        .map(|r| {
+            let yaw = r[3].atan2(r[2]);
+            [
+                ct * r[0] - sn * r[1] + shift[0],
+                sn * r[0] + ct * r[1] + shift[1],
+                yaw + turn,
+            ]
+        })
+        .collect();
+    let g = mb.goal.to_vec_f32();
+    let planned = planner.plan_with_odometry([g[0], g[1]], &poses).unwrap();
+    for (a, e) in planned.iter().flatten().zip(&expected) {
+        assert!((a - e).abs() < 1e-3, "planner {a} vs the batch forward {e}");
+    }
+    done(&dir);
+}
+
+#[test]
+fn resuming_an_interrupted_run_equals_the_uninterrupted_run() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("resume");
+    let epochs = 4;
+    // Straight through.
+    let straight = dir.join("straight.safetensors");
+    let mut a = teacher(Variant::Full);
+    fit(&mut a, &ds, &opts(&straight, epochs)).unwrap();
+    // Interrupted after half the epochs (same schedule), then resumed by a fresh process's
+    // worth of state: a new task from the same seed, --resume.
+    let split = dir.join("split.safetensors");
+    let mut b = teacher(Variant::Full);
+    let mut first = opts(&split, epochs);
+    first.stop_after = Some(epochs / 2);
+    let r = fit(&mut b, &ds, &first).unwrap();
+    assert_eq!(r.epochs.len(), epochs / 2);
+    drop(b);
+    let mut c = teacher(Variant::Full);
+    let mut second = opts(&split, epochs);
+    second.resume = true;
+    let r = fit(&mut c, &ds, &second).unwrap();
+    assert_eq!(
+        r.epochs.len(),
+        epochs,
+        "the resumed log keeps the first epochs"
+    );
+    let (pa, pc) = (params(&a.model), params(&c.model));
+    assert_eq!(pa.len(), pc.len());
+    let mut worst = 0.0f64;
+    for ((na, va), (nc, vc)) in pa.iter().zip(&pc) {
+        assert_eq!(na, nc);
+        for (x, y) in va.iter().zip(vc) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(worst <= 1e-6, "parameters differ by up to {worst}");
+    // And a resumed run that changed its data order or schedule would not be this close:
+    // the parameters did move.
+    let init = params(&teacher(Variant::Full).model);
+    let moved = init
+        .iter()
+        .zip(&pa)
+        .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+        .fold(0.0f64, f64::max);
+    assert!(
+        moved > 1e-3,
+        "training did not move the parameters ({moved})"
+    );
+    done(&dir);
+}
+
+#[test]
+fn backbone_weights_load_with_hugging_face_names_and_a_prefix() {
+    use humain::model::backbone::Backbone;
+    use humain_nn::StateDict;
+    use humain_tensor::{DType, Rng};
+    let c = ModelConfig::tiny();
+    let dir = tmp("backbone");
+    // Other weights than the default: perturb the default's and save them as a
+    // Hugging Face Dinov2 task model would, `dinov2.`-prefixed, with a mask token.
+    let src = Backbone::new_default(&c, DType::F32).unwrap();
+    let mut rng = Rng::new(9);
+    let mut entries = Vec::new();
+    for (n, t) in src.vit.state_dict().iter() {
+        let noise = rng.uniform_tensor(t.shape(), -0.1, 0.1, DType::F32);
+        entries.push((format!("dinov2.{n}"), t.add(&noise).unwrap()));
+    }
+    entries.push((
+        "dinov2.embeddings.mask_token".into(),
+        humain_tensor::Tensor::zeros(&[1, c.backbone.width], DType::F32),
+    ));
+    let file = dir.join("dinov2.safetensors");
+    StateDict::from_entries(entries.clone())
+        .save(&file, &Default::default())
+        .unwrap();
+    let loaded = Backbone::from_safetensors(&c, &file, DType::F32).unwrap();
+    for (n, t) in loaded.vit.state_dict().iter() {
+        let want = &entries
+            .iter()
+            .find(|e| e.0 == format!("dinov2.{n}"))
+            .unwrap()
+            .1;
+        assert_eq!(t.to_vec_f32(), want.to_vec_f32(), "{n}");
+    }
+    assert_ne!(loaded.weights_hash(), src.weights_hash());
+    // Without a prefix too; a missing tensor is named.
+    let bare: Vec<(String, humain_tensor::Tensor)> = entries
+        .iter()
+        .map(|(n, t)| (n.trim_start_matches("dinov2.").to_string(), t.clone()))
+        .filter(|(n, _)| n != "layernorm.weight")
+        .collect();
+    let file2 = dir.join("bare.safetensors");
+    StateDict::from_entries(bare)
+        .save(&file2, &Default::default())
+        .unwrap();
+    let e = Backbone::from_safetensors(&c, &file2, DType::F32)
+        .err()
+        .expect("a missing tensor must fail");
+    assert!(e.to_string().contains("layernorm.weight"), "{e}");
+    done(&dir);
+}
+
+#[test]
+fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
+    use humain::model::backbone::Backbone;
+    use humain::train::fit::Task;
+    use humain::train::teacher::token_cache_path;
+    use humain_tensor::DType;
+    let dir = tmp("cache-data");
+    let mut g = GenConfig::default();
+    g.episode_seconds = 14.0;
+    g.goal_distance_m = 6.0;
+    g.crowd.max_people = 6;
+    let c = ModelConfig::tiny();
+    g.camera.width = c.image_size;
+    g.camera.height = c.image_size;
+    world::generate(&g, Split::Train, 4, 8, &dir, &mut |_| {}).unwrap();
+    let ds = Dataset::open(&dir).unwrap();
+    let all: Vec<usize> = (0..ds.len()).collect();
+    let run = |backbone: Backbone| {
+        let mut t = TeacherTask::with_backbone(&c, Variant::Full, 1, backbone).unwrap();
+        t.verbose = false;
+        t.disk_cache = true;
+        t.prepare(&ds, &all, 2).unwrap();
+        let rows: Vec<Vec<f32>> = t.vis.sorted().iter().map(|(_, x)| x.to_vec_f32()).collect();
+        (t.from_disk, rows, token_cache_path(&ds, &t.model.backbone))
+    };
+    let (hit0, rows0, path0) = run(Backbone::new_default(&c, DType::F32).unwrap());
+    assert_eq!(hit0, 0, "a fresh dataset has no cache");
+    assert!(path0.exists());
+    let (hit1, rows1, path1) = run(Backbone::new_default(&c, DType::F32).unwrap());
+    assert_eq!(
+        hit1,
+        all.len(),
+        "the same backbone reads every sample from disk"
+    );
+    assert_eq!(path1, path0);
+    assert_eq!(rows1, rows0, "the cached tokens are the computed ones");
+    // A changed backbone: one weight nudged.
+    let other = Backbone::new_default(&c, DType::F32).unwrap();
+    let w = &other.vit.layernorm.bias;
+    w.set_value(w.value().add_scalar(0.5).unwrap()).unwrap();
+    let (hit2, rows2, path2) = run(other);
+    assert_eq!(hit2, 0, "another backbone must miss the cache");
+    assert_ne!(path2, path0);
+    assert_ne!(rows2, rows0);
+    done(&dir);
+}

@@ -1,0 +1,608 @@
+//! Opening a dataset directory: every file it touches is validated, and any problem is a
+//! [`DataError`] naming the file and what is wrong (never a panic).
+//!
+//! Shape letters: T observed frames, P future steps, M humans per frame, J keypoints,
+//! H x W image size; F episode frames and K people in an episode.
+
+use humain_schema::format::{self, tensors, EpisodeArrays, Index, Manifest};
+use safetensors::tensor::Dtype;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// ImageNet per-channel mean and standard deviation (RGB), used to normalise images.
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// A problem with a dataset: the file and what is wrong with it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DataError {
+    pub path: PathBuf,
+    pub what: String,
+}
+
+impl fmt::Display for DataError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.what)
+    }
+}
+
+impl std::error::Error for DataError {}
+
+/// Poses (x, y, yaw) in a fixed frame, oldest first -> the robot history layout: rows
+/// (x, y, cos yaw, sin yaw) in the robot frame of the last pose (x forward, y left),
+/// flattened. The dataset's samples and the deployed planner's odometry both go through it.
+pub fn robot_history_in_last_frame(poses: &[[f32; 3]]) -> Vec<f32> {
+    let Some(&[x0, y0, yaw0]) = poses.last() else {
+        return Vec::new();
+    };
+    let (s0, c0) = yaw0.sin_cos();
+    poses
+        .iter()
+        .flat_map(|&[x, y, yaw]| {
+            let (dx, dy) = (x - x0, y - y0);
+            let a = yaw - yaw0;
+            [c0 * dx + s0 * dy, -s0 * dx + c0 * dy, a.cos(), a.sin()]
+        })
+        .collect()
+}
+
+fn err<T>(path: &Path, what: impl Into<String>) -> Result<T, DataError> {
+    Err(DataError {
+        path: path.to_path_buf(),
+        what: what.into(),
+    })
+}
+
+/// One sample, in the t0 robot frame (x forward, y left, metres).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    /// Position in the index, episode, last observed frame, goal frame.
+    pub index: usize,
+    pub episode: usize,
+    pub t0: usize,
+    pub goal_frame: usize,
+    /// T x 3 x H x W, normalised with ImageNet mean / std.
+    pub images: Vec<f32>,
+    /// T x 4: (x, y, cos yaw, sin yaw) of each observed robot pose.
+    pub robot_history: Vec<f32>,
+    /// T x M x J x 3: keypoints minus the pelvis, rotated into the t0 robot axes (z up).
+    pub human_keypoints: Vec<f32>,
+    /// T x M x 2: pelvis ground position.
+    pub human_pos: Vec<f32>,
+    /// T x M x 2: facing (cos, sin).
+    pub human_facing: Vec<f32>,
+    /// T x M: 1 where the slot holds a present human.
+    pub human_mask: Vec<u8>,
+    /// T x M: 1 where that human is visible in the frame's image.
+    pub human_visible: Vec<u8>,
+    /// M: stable track id of the human in each slot (-1 for empty slots).
+    pub track_ids: Vec<i32>,
+    /// M x P x 2 future pelvis positions, and M x P mask.
+    pub human_future: Vec<f32>,
+    pub human_future_mask: Vec<u8>,
+    /// 2: the goal (robot position at goal_frame).
+    pub goal: [f32; 2],
+    /// P x 2: future robot waypoints (the target).
+    pub future: Vec<f32>,
+}
+
+pub(crate) struct Inner {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+    pub index: Vec<[usize; 3]>,
+    pub episodes: Vec<EpisodeArrays>,
+}
+
+/// An opened, validated dataset. Cheap to clone (shared).
+#[derive(Clone)]
+pub struct Dataset {
+    pub(crate) inner: Arc<Inner>,
+}
+
+impl Dataset {
+    /// Opens and validates a dataset directory: the manifest, the index and every episode
+    /// file (shapes against the manifest, finite values), and that every image a sample
+    /// needs exists. Images are decoded (and their sizes checked) when samples are read.
+    pub fn open(dir: impl AsRef<Path>) -> Result<Dataset, DataError> {
+        let dir = dir.as_ref().to_path_buf();
+        let manifest = read_manifest(&dir)?;
+        let index = read_index(&dir, &manifest)?;
+        let episodes: Vec<EpisodeArrays> = {
+            use rayon::prelude::*;
+            manifest
+                .episodes
+                .par_iter()
+                .map(|e| read_episode(&dir, &manifest, e))
+                .collect::<Result<_, _>>()?
+        };
+        let ds = Inner {
+            dir,
+            manifest,
+            index,
+            episodes,
+        };
+        ds.check_index_against_episodes()?;
+        Ok(Dataset {
+            inner: Arc::new(ds),
+        })
+    }
+
+    pub fn manifest(&self) -> &Manifest {
+        &self.inner.manifest
+    }
+    pub fn dir(&self) -> &Path {
+        &self.inner.dir
+    }
+    pub fn len(&self) -> usize {
+        self.inner.index.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.inner.index.is_empty()
+    }
+    /// The index row [episode, t0, goal_frame] of sample i.
+    pub fn row(&self, i: usize) -> Option<[usize; 3]> {
+        self.inner.index.get(i).copied()
+    }
+    pub fn episode(&self, e: usize) -> Option<&EpisodeArrays> {
+        self.inner.episodes.get(e)
+    }
+
+    /// Reads sample i (decodes its T images).
+    pub fn sample(&self, i: usize) -> Result<Sample, DataError> {
+        self.inner.sample(i, true)
+    }
+
+    /// Reads sample i without decoding images (`images` is empty).
+    pub fn sample_labels(&self, i: usize) -> Result<Sample, DataError> {
+        self.inner.sample(i, false)
+    }
+
+    /// The RGB8 pixels (H x W x 3) of frame f of episode e.
+    pub fn frame_rgb(&self, e: usize, f: usize) -> Result<Vec<u8>, DataError> {
+        self.inner.frame_rgb(e, f)
+    }
+
+    /// Path of the PNG of frame f of episode e.
+    pub fn frame_path(&self, e: usize, f: usize) -> PathBuf {
+        self.inner.frame_path(e, f)
+    }
+}
+
+fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
+    let path = dir.join(format::MANIFEST_FILE);
+    if !dir.is_dir() {
+        return err(dir, "no such dataset directory");
+    }
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return err(&path, "missing: not a humain dataset directory")
+        }
+        Err(e) => return err(&path, format!("cannot read: {e}")),
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError {
+        path: path.clone(),
+        what: format!("not valid JSON (truncated?): {e}"),
+    })?;
+    match v.get("format").and_then(|f| f.as_str()) {
+        Some(format::FORMAT_NAME) => {}
+        Some(other) => {
+            return err(
+                &path,
+                format!(
+                    "format is \"{other}\", expected \"{}\"",
+                    format::FORMAT_NAME
+                ),
+            )
+        }
+        None => {
+            return err(
+                &path,
+                format!("no \"format\" field (expected \"{}\")", format::FORMAT_NAME),
+            )
+        }
+    }
+    match v.get("version").and_then(|f| f.as_u64()) {
+        Some(x) if x == format::FORMAT_VERSION as u64 => {}
+        Some(x) => {
+            return err(
+                &path,
+                format!(
+                    "format version {x} is not supported (this build reads version {})",
+                    format::FORMAT_VERSION
+                ),
+            )
+        }
+        None => return err(&path, "no integer \"version\" field"),
+    }
+    let m: Manifest = serde_json::from_value(v).map_err(|e| DataError {
+        path: path.clone(),
+        what: format!("bad manifest: {e}"),
+    })?;
+    if m.t_obs == 0 || m.t_pred == 0 || m.max_humans == 0 {
+        return err(&path, "t_obs, t_pred and max_humans must be at least 1");
+    }
+    if m.image.width == 0 || m.image.height == 0 || m.image.channels != 3 {
+        return err(
+            &path,
+            format!("image must be RGB with a positive size, got {:?}", m.image),
+        );
+    }
+    if m.keypoints.is_empty() {
+        return err(&path, "no keypoint names");
+    }
+    let parts: usize = m.body_parts.iter().map(|b| b.count).sum();
+    if !m.body_parts.is_empty() && parts != m.keypoints.len() {
+        return err(
+            &path,
+            format!(
+                "body parts cover {parts} keypoints, but {} are named",
+                m.keypoints.len()
+            ),
+        );
+    }
+    if m.counts.episodes != m.episodes.len() {
+        return err(
+            &path,
+            format!(
+                "counts.episodes = {} but {} episodes are listed",
+                m.counts.episodes,
+                m.episodes.len()
+            ),
+        );
+    }
+    Ok(m)
+}
+
+fn read_index(dir: &Path, m: &Manifest) -> Result<Vec<[usize; 3]>, DataError> {
+    let path = dir.join(&m.index);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return err(&path, "missing (the manifest's sample index)")
+        }
+        Err(e) => return err(&path, format!("cannot read: {e}")),
+    };
+    let idx: Index = serde_json::from_str(&text).map_err(|e| DataError {
+        path: path.clone(),
+        what: format!("not a valid sample index (truncated?): {e}"),
+    })?;
+    if idx.columns != ["episode", "t0", "goal_frame"] {
+        return err(
+            &path,
+            format!(
+                "columns are {:?}, expected [\"episode\", \"t0\", \"goal_frame\"]",
+                idx.columns
+            ),
+        );
+    }
+    if idx.samples.len() != m.counts.samples {
+        return err(
+            &path,
+            format!(
+                "{} samples, but the manifest counts {}",
+                idx.samples.len(),
+                m.counts.samples
+            ),
+        );
+    }
+    for (i, &[e, t0, g]) in idx.samples.iter().enumerate() {
+        let Some(ep) = m.episodes.get(e) else {
+            return err(
+                &path,
+                format!(
+                    "sample {i}: episode {e} does not exist ({} episodes)",
+                    m.episodes.len()
+                ),
+            );
+        };
+        let f = ep.frames;
+        if t0 + 1 < m.t_obs {
+            return err(&path, format!("sample {i}: t0 = {t0} leaves no room for {} observed frames (t0 >= {}) in episode {e}", m.t_obs, m.t_obs - 1));
+        }
+        if t0 + m.t_pred >= f {
+            return err(
+                &path,
+                format!(
+                    "sample {i}: t0 = {t0} + {} future frames is outside episode {e} ({f} frames)",
+                    m.t_pred
+                ),
+            );
+        }
+        if g >= f || g < t0 {
+            return err(
+                &path,
+                format!("sample {i}: goal_frame = {g} is outside [t0 = {t0}, {f}) of episode {e}"),
+            );
+        }
+    }
+    Ok(idx.samples)
+}
+
+fn read_episode(
+    dir: &Path,
+    m: &Manifest,
+    entry: &format::EpisodeEntry,
+) -> Result<EpisodeArrays, DataError> {
+    use safetensors::SafeTensors;
+    let path = dir.join(&entry.file);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return err(&path, "missing (listed in manifest.json)")
+        }
+        Err(e) => return err(&path, format!("cannot read: {e}")),
+    };
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| DataError {
+        path: path.clone(),
+        what: format!("truncated or corrupt safetensors file: {e}"),
+    })?;
+    let (f, k, j) = (entry.frames, entry.humans, m.keypoints.len());
+    let get = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>, DataError> {
+        let t = st.tensor(name).map_err(|_| DataError {
+            path: path.clone(),
+            what: format!("no tensor \"{name}\""),
+        })?;
+        if t.dtype() != dtype {
+            return err(
+                &path,
+                format!(
+                    "tensor \"{name}\" has dtype {:?}, expected {dtype:?}",
+                    t.dtype()
+                ),
+            );
+        }
+        if t.shape() != shape {
+            return err(
+                &path,
+                format!("tensor \"{name}\" has shape {:?}, but the manifest implies {shape:?} (frames {f}, humans {k}, keypoints {j})", t.shape()),
+            );
+        }
+        Ok(t.data().to_vec())
+    };
+    let floats = |name: &str, shape: &[usize]| -> Result<Vec<f32>, DataError> {
+        let b = get(name, Dtype::F32, shape)?;
+        let v: Vec<f32> = b
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        if let Some(bad) = v.iter().position(|x| !x.is_finite()) {
+            let per_frame = v.len() / f.max(1);
+            return err(
+                &path,
+                format!(
+                    "tensor \"{name}\" holds {} at element {bad} (frame {})",
+                    v[bad],
+                    bad / per_frame.max(1)
+                ),
+            );
+        }
+        Ok(v)
+    };
+    let ints = |name: &str, shape: &[usize]| -> Result<Vec<i32>, DataError> {
+        let b = get(name, Dtype::I32, shape)?;
+        Ok(b.chunks_exact(4)
+            .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
+    };
+    Ok(EpisodeArrays {
+        frames: f,
+        humans: k,
+        robot_pose: floats(tensors::ROBOT_POSE, &[f, 3])?,
+        robot_speed: floats(tensors::ROBOT_SPEED, &[f])?,
+        human_keypoints: floats(tensors::HUMAN_KEYPOINTS, &[f, k, j, 3])?,
+        human_pos: floats(tensors::HUMAN_POS, &[f, k, 2])?,
+        human_facing: floats(tensors::HUMAN_FACING, &[f, k])?,
+        human_present: get(tensors::HUMAN_PRESENT, Dtype::U8, &[f, k])?,
+        human_visible: get(tensors::HUMAN_VISIBLE, Dtype::U8, &[f, k])?,
+        human_track_id: ints(tensors::HUMAN_TRACK_ID, &[k])?,
+        image_present: get(tensors::IMAGE_PRESENT, Dtype::U8, &[f])?,
+    })
+}
+
+impl Inner {
+    fn frame_path(&self, e: usize, f: usize) -> PathBuf {
+        self.dir
+            .join(format::frame_file(&self.manifest.episodes[e].images, f))
+    }
+
+    /// Every frame a sample needs must be marked stored and exist as a non-empty file.
+    fn check_index_against_episodes(&self) -> Result<(), DataError> {
+        let m = &self.manifest;
+        let mut checked = std::collections::HashSet::new();
+        for (i, &[e, t0, g]) in self.index.iter().enumerate() {
+            let ep = &self.episodes[e];
+            for f in (t0 + 1 - m.t_obs..=t0).chain(std::iter::once(g)) {
+                if !checked.insert((e, f)) {
+                    continue;
+                }
+                let p = self.frame_path(e, f);
+                if ep.image_present[f] != 1 {
+                    return err(
+                        &self.dir.join(&m.episodes[e].file),
+                        format!("image_present[{f}] = 0, but sample {i} needs frame {f}"),
+                    );
+                }
+                match std::fs::metadata(&p) {
+                    Ok(md) if md.len() > 0 => {}
+                    Ok(_) => return err(&p, format!("empty image (needed by sample {i})")),
+                    Err(_) => return err(&p, format!("missing image (needed by sample {i})")),
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub(crate) fn frame_rgb(&self, e: usize, f: usize) -> Result<Vec<u8>, DataError> {
+        let p = self.frame_path(e, f);
+        let bytes = std::fs::read(&p).map_err(|er| DataError {
+            path: p.clone(),
+            what: format!("cannot read image: {er}"),
+        })?;
+        let img =
+            image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|er| {
+                DataError {
+                    path: p.clone(),
+                    what: format!("cannot decode PNG (truncated?): {er}"),
+                }
+            })?;
+        let (w, h) = (self.manifest.image.width, self.manifest.image.height);
+        if img.width() as usize != w || img.height() as usize != h {
+            return err(
+                &p,
+                format!(
+                    "image is {}x{}, the manifest says {w}x{h}",
+                    img.width(),
+                    img.height()
+                ),
+            );
+        }
+        Ok(img.to_rgb8().into_raw())
+    }
+
+    pub(crate) fn sample(&self, i: usize, decode: bool) -> Result<Sample, DataError> {
+        let m = &self.manifest;
+        let Some(&[e, t0, g]) = self.index.get(i) else {
+            return err(
+                &self.dir.join(&m.index),
+                format!("sample {i} does not exist ({} samples)", self.index.len()),
+            );
+        };
+        let ep = &self.episodes[e];
+        let (t_n, p_n, m_n, j_n, k_n) = (
+            m.t_obs,
+            m.t_pred,
+            m.max_humans,
+            m.keypoints.len(),
+            ep.humans,
+        );
+        let pose = |f: usize| {
+            let r = &ep.robot_pose[f * 3..f * 3 + 3];
+            (r[0], r[1], r[2])
+        };
+        let (x0, y0, yaw0) = pose(t0);
+        let (s0, c0) = yaw0.sin_cos();
+        // World -> t0 robot frame.
+        let to_robot = |x: f32, y: f32| {
+            let (dx, dy) = (x - x0, y - y0);
+            (c0 * dx + s0 * dy, -s0 * dx + c0 * dy)
+        };
+        let rot = |x: f32, y: f32| (c0 * x + s0 * y, -s0 * x + c0 * y);
+        let first = t0 + 1 - t_n;
+        let observed: Vec<[f32; 3]> = (first..=t0)
+            .map(|f| {
+                let (x, y, yaw) = pose(f);
+                [x, y, yaw]
+            })
+            .collect();
+        let robot_history = robot_history_in_last_frame(&observed);
+        let mut future = Vec::with_capacity(p_n * 2);
+        for f in t0 + 1..=t0 + p_n {
+            let (x, y, _) = pose(f);
+            let (rx, ry) = to_robot(x, y);
+            future.extend_from_slice(&[rx, ry]);
+        }
+        let (gx, gy, _) = pose(g);
+        let (gx, gy) = to_robot(gx, gy);
+        // The M nearest present humans at t0 (ties by person index), one slot each for all frames.
+        let hpos = |f: usize, k: usize| {
+            let o = (f * k_n + k) * 2;
+            (ep.human_pos[o], ep.human_pos[o + 1])
+        };
+        let mut cands: Vec<(f32, usize)> = (0..k_n)
+            .filter(|&k| ep.human_present[t0 * k_n + k] == 1)
+            .map(|k| {
+                let (x, y) = hpos(t0, k);
+                (((x - x0).powi(2) + (y - y0).powi(2)).sqrt(), k)
+            })
+            .collect();
+        cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        cands.truncate(m_n);
+        let mut human_keypoints = vec![0.0f32; t_n * m_n * j_n * 3];
+        let mut human_pos = vec![0.0f32; t_n * m_n * 2];
+        let mut human_facing = vec![0.0f32; t_n * m_n * 2];
+        let mut human_mask = vec![0u8; t_n * m_n];
+        let mut human_visible = vec![0u8; t_n * m_n];
+        let mut track_ids = vec![-1i32; m_n];
+        let mut human_future = vec![0.0f32; m_n * p_n * 2];
+        let mut human_future_mask = vec![0u8; m_n * p_n];
+        let pelvis = m.keypoints.iter().position(|n| n == "pelvis").unwrap_or(0);
+        for (slot, &(_, k)) in cands.iter().enumerate() {
+            track_ids[slot] = ep.human_track_id[k];
+            for (ti, f) in (first..=t0).enumerate() {
+                let fk = f * k_n + k;
+                if ep.human_present[fk] != 1 {
+                    continue;
+                }
+                let sm = ti * m_n + slot;
+                human_mask[sm] = 1;
+                human_visible[sm] = ep.human_visible[fk];
+                let (x, y) = hpos(f, k);
+                let (px, py) = to_robot(x, y);
+                human_pos[sm * 2] = px;
+                human_pos[sm * 2 + 1] = py;
+                let a = ep.human_facing[fk] - yaw0;
+                human_facing[sm * 2] = a.cos();
+                human_facing[sm * 2 + 1] = a.sin();
+                let kb = fk * j_n * 3;
+                let pv = &ep.human_keypoints[kb + pelvis * 3..kb + pelvis * 3 + 3];
+                let (pvx, pvy, pvz) = (pv[0], pv[1], pv[2]);
+                for jj in 0..j_n {
+                    let q = &ep.human_keypoints[kb + jj * 3..kb + jj * 3 + 3];
+                    let (rx, ry) = rot(q[0] - pvx, q[1] - pvy);
+                    let o = (sm * j_n + jj) * 3;
+                    human_keypoints[o] = rx;
+                    human_keypoints[o + 1] = ry;
+                    human_keypoints[o + 2] = q[2] - pvz;
+                }
+            }
+            for (pi, f) in (t0 + 1..=t0 + p_n).enumerate() {
+                if ep.human_present[f * k_n + k] != 1 {
+                    continue;
+                }
+                let (x, y) = hpos(f, k);
+                let (px, py) = to_robot(x, y);
+                let o = slot * p_n + pi;
+                human_future[o * 2] = px;
+                human_future[o * 2 + 1] = py;
+                human_future_mask[o] = 1;
+            }
+        }
+        let mut images = Vec::new();
+        if decode {
+            let (w, h) = (m.image.width, m.image.height);
+            images.reserve(t_n * 3 * h * w);
+            for f in first..=t0 {
+                let rgb = self.frame_rgb(e, f)?;
+                for ch in 0..3 {
+                    let (mu, sd) = (IMAGENET_MEAN[ch], IMAGENET_STD[ch]);
+                    images.extend(
+                        rgb.iter()
+                            .skip(ch)
+                            .step_by(3)
+                            .map(|&v| (v as f32 / 255.0 - mu) / sd),
+                    );
+                }
+            }
+        }
+        Ok(Sample {
+            index: i,
+            episode: e,
+            t0,
+            goal_frame: g,
+            images,
+            robot_history,
+            human_keypoints,
+            human_pos,
+            human_facing,
+            human_mask,
+            human_visible,
+            track_ids,
+            human_future,
+            human_future_mask,
+            goal: [gx, gy],
+            future,
+        })
+    }
+}

@@ -1,0 +1,520 @@
+//! Generator parameters. Every number the world uses is here, with its default; a user's
+//! `--config FILE` is a JSON object of any subset of these fields (missing fields keep the
+//! defaults of the split's preset).
+
+use serde::{Deserialize, Serialize};
+
+/// Which dataset split to generate. `train` and `test` share one distribution and draw
+/// disjoint episode seeds; `ood` uses the shifted preset [`GenConfig::ood`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    Train,
+    Test,
+    Ood,
+}
+
+impl Split {
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Test => "test",
+            Split::Ood => "ood",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Split> {
+        match s {
+            "train" => Some(Split::Train),
+            "test" => Some(Split::Test),
+            "ood" => Some(Split::Ood),
+            _ => None,
+        }
+    }
+    /// Tag mixed into every episode seed so that splits never share an episode.
+    pub fn tag(self) -> u64 {
+        match self {
+            Split::Train => 1,
+            Split::Test => 2,
+            Split::Ood => 3,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LayoutKind {
+    Plaza,
+    Corridor,
+    Intersection,
+    Doorway,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GenConfig {
+    /// Simulation step, seconds (social force, gait, planner).
+    pub sim_dt: f32,
+    /// Data rate, Hz (frames and labels are sampled at this rate).
+    pub rate_hz: f32,
+    pub t_obs: usize,
+    pub t_pred: usize,
+    /// Max humans per frame in a sample (M); the loader keeps the M nearest at t0.
+    pub max_humans: usize,
+    /// Episode length, seconds (an episode also ends when the robot finishes its route).
+    pub episode_seconds: f32,
+    /// Frames between the t0 of consecutive candidate windows in an episode.
+    pub window_stride: usize,
+    /// The goal is this far ahead along the robot's future path (path length, metres).
+    pub goal_distance_m: f32,
+    pub filter: FilterConfig,
+    pub layouts: Vec<LayoutKind>,
+    pub layout: LayoutConfig,
+    pub crowd: CrowdConfig,
+    pub gait: GaitConfig,
+    pub robot: RobotConfig,
+    pub camera: CameraConfig,
+    pub look: LookConfig,
+}
+
+/// The paper's sample filter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FilterConfig {
+    /// Keep a window only if some human is within this distance of the robot at t0.
+    pub human_range_m: f32,
+    /// Keep a window only if the robot's heading changes by more than this (radians) over
+    /// the window (largest |yaw(t) - yaw(t0 - T_obs + 1)| over the T_obs + T_pred frames).
+    pub min_heading_change_rad: f32,
+    /// Keep a window only if the robot travels the full goal distance before the episode
+    /// ends (otherwise the goal would be the episode's end, closer than 15 m).
+    pub require_full_goal: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LayoutConfig {
+    /// Plaza side lengths, metres (uniform in the range).
+    pub plaza_size_m: [f32; 2],
+    /// Corridor width, metres.
+    pub corridor_width_m: [f32; 2],
+    /// Corridor leg length, metres.
+    pub corridor_length_m: [f32; 2],
+    /// Intersection arm width, metres.
+    pub intersection_width_m: [f32; 2],
+    /// Doorway room side, metres, and door width.
+    pub room_size_m: [f32; 2],
+    pub door_width_m: [f32; 2],
+    /// Number of boxes (planters, kiosks) in open areas.
+    pub boxes: [usize; 2],
+    pub wall_height_m: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CrowdConfig {
+    /// Pedestrians per 100 m^2 of floor.
+    pub density_per_100m2: f32,
+    /// Bounds on pedestrians per episode.
+    pub min_people: usize,
+    pub max_people: usize,
+    /// Probability that a walker belongs to a group of 2-3 walking together.
+    pub group_prob: f32,
+    /// Probability of a stop at each route waypoint, and stop duration range (s).
+    pub stop_prob: f32,
+    pub stop_seconds: [f32; 2],
+    /// Share of people who start the episode standing (talking in groups), then walk off.
+    pub standing_share: f32,
+    /// Desired walking speed: mean and standard deviation, m/s.
+    pub speed_mean: f32,
+    pub speed_std: f32,
+    /// Social force: relaxation time (s), person repulsion strength (m/s^2) and range (m),
+    /// wall repulsion strength and range, and the anisotropy weight for people behind.
+    pub tau: f32,
+    pub person_a: f32,
+    pub person_b: f32,
+    pub wall_a: f32,
+    pub wall_b: f32,
+    pub anisotropy: f32,
+}
+
+/// Body language that reveals intent before motion. All leads zero = the control world.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GaitConfig {
+    /// The head turns toward the heading the path will have this many seconds later.
+    pub head_lead_s: f32,
+    /// Fraction of that future turn the head shows (1 = all of it).
+    pub head_gain: f32,
+    /// The torso leads the path by this many seconds.
+    pub torso_lead_s: f32,
+    pub torso_gain: f32,
+    /// Before starting to walk the body leans forward this long ahead (s), by this angle (rad).
+    pub start_lead_s: f32,
+    pub start_lean_rad: f32,
+    /// Before stopping the steps shorten, starting this long ahead (s), by up to this share.
+    pub stop_lead_s: f32,
+    pub stop_shortening: f32,
+    /// Random glances of the head unrelated to intent (rad, amplitude of a slow sway with a
+    /// period of 4-9 s per person).
+    pub glance_rad: f32,
+    /// People differ: each person's lead times are scaled by a factor uniform in
+    /// [1 - spread, 1 + spread].
+    pub lead_spread: f32,
+}
+
+impl GaitConfig {
+    /// The control setting: every lead and amplitude zero, so pose carries no information
+    /// about the future beyond what position and velocity already show.
+    pub fn control() -> GaitConfig {
+        GaitConfig {
+            head_lead_s: 0.0,
+            head_gain: 0.0,
+            torso_lead_s: 0.0,
+            torso_gain: 0.0,
+            start_lead_s: 0.0,
+            start_lean_rad: 0.0,
+            stop_lead_s: 0.0,
+            stop_shortening: 0.0,
+            glance_rad: GaitConfig::default().glance_rad,
+            lead_spread: GaitConfig::default().lead_spread,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RobotConfig {
+    pub max_speed: f32,
+    pub max_turn_rate: f32,
+    pub max_accel: f32,
+    pub max_turn_accel: f32,
+    /// Planner horizon (s) and candidate counts over speed and turn rate.
+    pub horizon_s: f32,
+    pub speed_samples: usize,
+    pub turn_samples: usize,
+    /// Personal space (Gaussian sigma, m) in front of, behind and beside a person; the
+    /// front grows with the person's speed by `front_per_speed` m per m/s.
+    pub space_front: f32,
+    pub space_back: f32,
+    pub space_side: f32,
+    pub front_per_speed: f32,
+    /// Cost weights.
+    pub w_progress: f32,
+    pub w_track: f32,
+    pub w_social: f32,
+    pub w_smooth: f32,
+    pub w_wall: f32,
+    /// Operator noise on the turn rate (rad/s) and speed (m/s), Ornstein-Uhlenbeck, 1 s.
+    pub noise_turn: f32,
+    pub noise_speed: f32,
+    /// Robot body radius (m).
+    pub radius: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CameraConfig {
+    /// Height of the optical centre above the ground (m).
+    pub height_m: f32,
+    /// Pitch (rad, negative looks down).
+    pub pitch_rad: f32,
+    /// Horizontal field of view (degrees).
+    pub hfov_deg: f32,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// Colours and textures of the rendered world.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LookConfig {
+    /// Ground tile colours (two alternating RGB colours) and tile size (m).
+    pub ground_a: [u8; 3],
+    pub ground_b: [u8; 3],
+    pub tile_m: f32,
+    pub wall: [u8; 3],
+    pub box_color: [u8; 3],
+    pub sky_top: [u8; 3],
+    pub sky_horizon: [u8; 3],
+    /// Clothing palette name: "base" or "ood".
+    pub palette: String,
+    /// Render people with 2x2 supersampling (smoother edges; the static scene is shaded
+    /// once per pixel either way).
+    pub supersample: bool,
+    /// Per-episode variation: every colour is scaled per channel by a factor in
+    /// [1 - jitter, 1 + jitter] and the tile size by one in the same range.
+    pub jitter: f32,
+}
+
+impl Default for GenConfig {
+    fn default() -> Self {
+        GenConfig {
+            sim_dt: 0.05,
+            rate_hz: 4.0,
+            t_obs: 6,
+            t_pred: 12,
+            max_humans: 10,
+            episode_seconds: 60.0,
+            window_stride: 3,
+            goal_distance_m: 15.0,
+            filter: FilterConfig::default(),
+            layouts: vec![
+                LayoutKind::Plaza,
+                LayoutKind::Corridor,
+                LayoutKind::Intersection,
+                LayoutKind::Doorway,
+            ],
+            layout: LayoutConfig::default(),
+            crowd: CrowdConfig::default(),
+            gait: GaitConfig::default(),
+            robot: RobotConfig::default(),
+            camera: CameraConfig::default(),
+            look: LookConfig::default(),
+        }
+    }
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            human_range_m: 15.0,
+            min_heading_change_rad: 0.10,
+            require_full_goal: true,
+        }
+    }
+}
+
+impl Default for LayoutConfig {
+    fn default() -> Self {
+        LayoutConfig {
+            plaza_size_m: [22.0, 32.0],
+            corridor_width_m: [3.5, 5.5],
+            corridor_length_m: [22.0, 32.0],
+            intersection_width_m: [4.0, 7.0],
+            room_size_m: [11.0, 15.0],
+            door_width_m: [1.6, 2.6],
+            boxes: [2, 6],
+            wall_height_m: 2.6,
+        }
+    }
+}
+
+impl Default for CrowdConfig {
+    fn default() -> Self {
+        CrowdConfig {
+            density_per_100m2: 3.0,
+            min_people: 6,
+            max_people: 40,
+            group_prob: 0.3,
+            stop_prob: 0.2,
+            stop_seconds: [1.5, 5.0],
+            standing_share: 0.15,
+            speed_mean: 1.3,
+            speed_std: 0.2,
+            tau: 0.5,
+            person_a: 2.1,
+            person_b: 0.3,
+            wall_a: 10.0,
+            wall_b: 0.2,
+            anisotropy: 0.4,
+        }
+    }
+}
+
+impl Default for GaitConfig {
+    fn default() -> Self {
+        GaitConfig {
+            head_lead_s: 1.0,
+            head_gain: 1.0,
+            torso_lead_s: 0.5,
+            torso_gain: 0.8,
+            start_lead_s: 0.6,
+            start_lean_rad: 0.22,
+            stop_lead_s: 1.0,
+            stop_shortening: 0.6,
+            glance_rad: 0.2,
+            lead_spread: 0.4,
+        }
+    }
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        RobotConfig {
+            max_speed: 1.5,
+            max_turn_rate: 1.2,
+            max_accel: 1.0,
+            max_turn_accel: 3.0,
+            horizon_s: 3.0,
+            speed_samples: 7,
+            turn_samples: 11,
+            space_front: 1.0,
+            space_back: 0.6,
+            space_side: 0.55,
+            front_per_speed: 0.6,
+            w_progress: 1.0,
+            w_track: 0.6,
+            w_social: 4.0,
+            w_smooth: 0.4,
+            w_wall: 8.0,
+            noise_turn: 0.06,
+            noise_speed: 0.04,
+            radius: 0.3,
+        }
+    }
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            height_m: 0.6,
+            pitch_rad: -0.05,
+            hfov_deg: 90.0,
+            width: 96,
+            height: 96,
+        }
+    }
+}
+
+impl Default for LookConfig {
+    fn default() -> Self {
+        LookConfig {
+            ground_a: [150, 146, 138],
+            ground_b: [118, 114, 108],
+            tile_m: 1.0,
+            wall: [196, 186, 170],
+            box_color: [96, 122, 88],
+            sky_top: [110, 160, 220],
+            sky_horizon: [200, 220, 235],
+            palette: "base".into(),
+            supersample: true,
+            jitter: 0.12,
+        }
+    }
+}
+
+impl LookConfig {
+    /// This look with per-episode colour and texture variation drawn from `rng`.
+    pub fn jittered(&self, rng: &mut humain_schema::rng::Rng) -> LookConfig {
+        let j = self.jitter.clamp(0.0, 0.9);
+        let mut c = self.clone();
+        for col in [
+            &mut c.ground_a,
+            &mut c.ground_b,
+            &mut c.wall,
+            &mut c.box_color,
+            &mut c.sky_top,
+            &mut c.sky_horizon,
+        ] {
+            for ch in col.iter_mut() {
+                *ch = (*ch as f32 * rng.range(1.0 - j, 1.0 + j))
+                    .round()
+                    .clamp(0.0, 255.0) as u8;
+            }
+        }
+        c.tile_m *= rng.range(1.0 - j, 1.0 + j);
+        c
+    }
+}
+
+impl GenConfig {
+    /// The preset of a split: `train` and `test` use the default, `ood` the shifted one.
+    pub fn for_split(split: Split) -> GenConfig {
+        match split {
+            Split::Ood => GenConfig::ood(),
+            _ => GenConfig::default(),
+        }
+    }
+
+    /// The shifted distribution (like the paper's Scout Mini set): a lower camera with a
+    /// narrower field of view, other colours and textures, denser crowds, layouts in other
+    /// proportions.
+    pub fn ood() -> GenConfig {
+        let mut c = GenConfig::default();
+        c.camera.height_m = 0.35;
+        c.camera.hfov_deg = 70.0;
+        c.camera.pitch_rad = 0.0;
+        c.crowd.density_per_100m2 = 6.0;
+        c.crowd.max_people = 60;
+        c.layout.plaza_size_m = [34.0, 44.0];
+        c.layout.corridor_width_m = [2.6, 3.4];
+        c.layout.corridor_length_m = [30.0, 40.0];
+        c.layout.intersection_width_m = [3.0, 4.0];
+        c.layout.room_size_m = [8.0, 10.0];
+        c.layout.door_width_m = [1.2, 1.6];
+        c.look = LookConfig {
+            ground_a: [92, 104, 84],
+            ground_b: [70, 80, 66],
+            tile_m: 0.6,
+            wall: [150, 160, 180],
+            box_color: [160, 96, 70],
+            sky_top: [150, 150, 160],
+            sky_horizon: [210, 205, 200],
+            palette: "ood".into(),
+            supersample: true,
+            jitter: 0.12,
+        };
+        c
+    }
+
+    /// Simulation steps per data frame.
+    pub fn steps_per_frame(&self) -> usize {
+        ((1.0 / self.rate_hz) / self.sim_dt).round().max(1.0) as usize
+    }
+
+    /// Checks the parameters; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |v: f32, n: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("config: `{n}` must be a positive number, got {v}"))
+            }
+        };
+        pos(self.sim_dt, "sim_dt")?;
+        pos(self.rate_hz, "rate_hz")?;
+        if self.sim_dt > 0.05 + 1e-6 {
+            return Err(format!(
+                "config: `sim_dt` must be 0.05 s or finer, got {}",
+                self.sim_dt
+            ));
+        }
+        if self.t_obs < 1 || self.t_pred < 1 || self.max_humans < 1 {
+            return Err("config: `t_obs`, `t_pred` and `max_humans` must be at least 1".into());
+        }
+        if self.window_stride < 1 {
+            return Err("config: `window_stride` must be at least 1".into());
+        }
+        if self.layouts.is_empty() {
+            return Err("config: `layouts` must name at least one layout".into());
+        }
+        pos(self.camera.hfov_deg, "camera.hfov_deg")?;
+        if self.camera.hfov_deg >= 170.0 {
+            return Err("config: `camera.hfov_deg` must be below 170".into());
+        }
+        if self.camera.width < 8 || self.camera.height < 8 {
+            return Err("config: camera image must be at least 8x8".into());
+        }
+        pos(self.camera.height_m, "camera.height_m")?;
+        pos(self.robot.max_speed, "robot.max_speed")?;
+        pos(self.crowd.tau, "crowd.tau")?;
+        let frames = (self.episode_seconds * self.rate_hz) as usize;
+        if frames < self.t_obs + self.t_pred + 1 {
+            return Err(format!(
+                "config: `episode_seconds` too short for t_obs + t_pred = {} frames",
+                self.t_obs + self.t_pred
+            ));
+        }
+        for (n, v) in [
+            ("gait.head_lead_s", self.gait.head_lead_s),
+            ("gait.torso_lead_s", self.gait.torso_lead_s),
+            ("gait.start_lead_s", self.gait.start_lead_s),
+            ("gait.stop_lead_s", self.gait.stop_lead_s),
+        ] {
+            if !(v.is_finite() && (0.0..=5.0).contains(&v)) {
+                return Err(format!("config: `{n}` must be in [0, 5] s, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}

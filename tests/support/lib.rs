@@ -1,1 +1,0 @@
-//! Helpers shared by the workspace integration tests in `tests/`.
