@@ -7,8 +7,11 @@
 
 pub mod alloc_tuning;
 pub mod cli;
+pub mod error;
 pub mod eval;
 pub mod model;
 pub mod plan;
 pub mod report;
 pub mod train;
+
+pub use error::{Error, Result};

@@ -7,6 +7,7 @@
 
 use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::Student;
+use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
 use humain_data::dataset::{robot_history_in_last_frame, IMAGENET_MEAN, IMAGENET_STD};
 use humain_tensor::Tensor;
@@ -15,13 +16,13 @@ use std::path::Path;
 
 /// RGB bytes (H x W x 3, row-major) -> [3, H, W] floats, ImageNet-normalised, as the
 /// dataset loader does.
-pub fn normalise_rgb(rgb: &[u8], w: usize, h: usize) -> Result<Tensor, String> {
+pub fn normalise_rgb(rgb: &[u8], w: usize, h: usize) -> Result<Tensor> {
     if rgb.len() != w * h * 3 {
-        return Err(format!(
+        return Err(Error::invalid(format!(
             "an RGB frame of {w}x{h} needs {} bytes, got {}",
             w * h * 3,
             rgb.len()
-        ));
+        )));
     }
     let mut out = Vec::with_capacity(3 * w * h);
     for ch in 0..3 {
@@ -33,7 +34,7 @@ pub fn normalise_rgb(rgb: &[u8], w: usize, h: usize) -> Result<Tensor, String> {
                 .map(|&v| (v as f32 / 255.0 - mu) / sd),
         );
     }
-    Tensor::from_vec(out, &[3, h, w]).map_err(|e| e.to_string())
+    Tensor::from_vec(out, &[3, h, w]).map_err(Error::from)
 }
 
 pub struct Planner {
@@ -51,13 +52,13 @@ impl Planner {
         }
     }
     /// Loads a student checkpoint (a teacher needs privileged inputs and cannot deploy).
-    pub fn from_checkpoint(path: &Path) -> Result<Planner, String> {
+    pub fn from_checkpoint(path: &Path) -> Result<Planner> {
         match load_model(path)? {
             LoadedModel::Student(s) => Ok(Planner::new(s)),
-            LoadedModel::Teacher(_) => Err(format!(
+            LoadedModel::Teacher(_) => Err(Error::mismatch(format!(
                 "{} is a teacher: deploy a student (the teacher needs skeletons)",
                 path.display()
-            )),
+            ))),
         }
     }
     pub fn image_size(&self) -> usize {
@@ -71,33 +72,32 @@ impl Planner {
         self.ring.len() == self.frames_needed()
     }
     /// Adds a normalised frame [3, H, W]; the oldest drops out after T.
-    pub fn push_frame(&mut self, frame: &Tensor) -> Result<(), String> {
+    pub fn push_frame(&mut self, frame: &Tensor) -> Result<()> {
         let s = self.image_size();
         if frame.shape() != [3, s, s] {
-            return Err(format!(
+            return Err(Error::mismatch(format!(
                 "a frame must be [3, {s}, {s}], got {:?}",
                 frame.shape()
-            ));
+            )));
         }
-        let x = frame.reshape(&[1, 3, s, s]).map_err(|e| e.to_string())?;
+        let x = frame.reshape(&[1, 3, s, s])?;
         // On a pool of several threads, its ops without a wake-up each (`humain_nn::WorkScope`).
         let _scope = humain_nn::WorkScope::begin();
-        let tok = no_grad(|| self.student.frame_tokens(&Var::constant(x)))
-            .map_err(|e| e.to_string())?
-            .value();
+        let tok = no_grad(|| self.student.frame_tokens(&Var::constant(x)))?.value();
         let d = self.student.config.student.dim;
-        self.ring
-            .push_back(tok.reshape(&[d]).map_err(|e| e.to_string())?);
+        self.ring.push_back(tok.reshape(&[d])?);
         while self.ring.len() > self.frames_needed() {
             self.ring.pop_front();
         }
         Ok(())
     }
     /// Adds a frame as RGB bytes of the configured size.
-    pub fn push_rgb(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<(), String> {
+    pub fn push_rgb(&mut self, rgb: &[u8], w: usize, h: usize) -> Result<()> {
         let s = self.image_size();
         if (w, h) != (s, s) {
-            return Err(format!("this planner takes {s}x{s} frames, got {w}x{h}"));
+            return Err(Error::mismatch(format!(
+                "this planner takes {s}x{s} frames, got {w}x{h}"
+            )));
         }
         self.push_frame(&normalise_rgb(rgb, w, h)?)
     }
@@ -108,9 +108,9 @@ impl Planner {
     }
     /// The P waypoints (x forward, y left, metres, in the current robot frame) towards
     /// `goal` (same frame).
-    pub fn plan(&self, goal: [f32; 2]) -> Result<Vec<[f32; 2]>, String> {
+    pub fn plan(&self, goal: [f32; 2]) -> Result<Vec<[f32; 2]>> {
         if self.takes_odometry() {
-            return Err("this student also plans from the robot's odometry: use plan_with_odometry (humain infer --odometry)".into());
+            return Err(Error::mismatch("this student also plans from the robot's odometry: use plan_with_odometry (humain infer --odometry)"));
         }
         self.plan_inner(goal, None)
     }
@@ -118,48 +118,41 @@ impl Planner {
     /// robot's T observed poses (x, y in metres, yaw in radians; at the frames' times,
     /// oldest first) in any fixed frame, such as the odometry's own. They are re-expressed
     /// in the robot frame of the last, as the dataset's robot history is.
-    pub fn plan_with_odometry(
-        &self,
-        goal: [f32; 2],
-        poses: &[[f32; 3]],
-    ) -> Result<Vec<[f32; 2]>, String> {
+    pub fn plan_with_odometry(&self, goal: [f32; 2], poses: &[[f32; 3]]) -> Result<Vec<[f32; 2]>> {
         if !self.takes_odometry() {
-            return Err("this student plans from frames and the goal alone: use plan".into());
+            return Err(Error::mismatch(
+                "this student plans from frames and the goal alone: use plan",
+            ));
         }
         let t = self.frames_needed();
         if poses.len() != t {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "the odometry needs the {t} poses of the observed frames, got {}",
                 poses.len()
-            ));
+            )));
         }
         if !poses.iter().flatten().all(|v| v.is_finite()) {
-            return Err(format!("the odometry {poses:?} is not finite"));
+            return Err(Error::invalid(format!(
+                "the odometry {poses:?} is not finite"
+            )));
         }
-        let r = Tensor::from_vec(robot_history_in_last_frame(poses), &[1, t, 4])
-            .map_err(|e| e.to_string())?;
+        let r = Tensor::from_vec(robot_history_in_last_frame(poses), &[1, t, 4])?;
         self.plan_inner(goal, Some(r))
     }
-    fn plan_inner(
-        &self,
-        goal: [f32; 2],
-        odometry: Option<Tensor>,
-    ) -> Result<Vec<[f32; 2]>, String> {
+    fn plan_inner(&self, goal: [f32; 2], odometry: Option<Tensor>) -> Result<Vec<[f32; 2]>> {
         if !self.ready() {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "the planner has {} of the {} frames it needs",
                 self.ring.len(),
                 self.frames_needed()
-            ));
+            )));
         }
         if !goal.iter().all(|v| v.is_finite()) {
-            return Err(format!("the goal {goal:?} is not finite"));
+            return Err(Error::invalid(format!("the goal {goal:?} is not finite")));
         }
         let toks: Vec<&Tensor> = self.ring.iter().collect();
-        let tokens = Tensor::stack(&toks, 0)
-            .and_then(|t| t.unsqueeze(0))
-            .map_err(|e| e.to_string())?;
-        let g = Tensor::from_vec(goal.to_vec(), &[1, 2]).map_err(|e| e.to_string())?;
+        let tokens = Tensor::stack(&toks, 0).and_then(|t| t.unsqueeze(0))?;
+        let g = Tensor::from_vec(goal.to_vec(), &[1, 2])?;
         let _scope = humain_nn::WorkScope::begin();
         let out = no_grad(|| {
             let odometry = odometry.map(Var::constant);
@@ -168,8 +161,7 @@ impl Planner {
                 &Var::constant(g),
                 odometry.as_ref(),
             )
-        })
-        .map_err(|e| e.to_string())?;
+        })?;
         let v = out.traj.value().to_vec_f32();
         Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
     }
@@ -236,7 +228,11 @@ mod tests {
             p.push_frame(f).unwrap();
         }
         assert!(p.takes_odometry());
-        assert!(p.plan([3.0, -1.0]).unwrap_err().contains("odometry"));
+        assert!(p
+            .plan([3.0, -1.0])
+            .unwrap_err()
+            .to_string()
+            .contains("odometry"));
         // Driving forward at 1 m/s while turning left a little.
         let poses: Vec<[f32; 3]> = (0..c.t_obs)
             .map(|k| {

@@ -168,7 +168,7 @@ fn vint_student_only_import_loads_evaluates_and_refuses_a_human_teacher() {
     for v in [Variant::Full, Variant::Hum] {
         let mut t = TeacherTask::new(&ModelConfig::tiny(), v, 0).unwrap();
         t.verbose = false;
-        let e = t.prepare(&ds, &[0, 1], 2).unwrap_err();
+        let e = t.prepare(&ds, &[0, 1], 2).unwrap_err().to_string();
         assert!(
             e.contains("no human labels") && e.contains("student-only"),
             "{e}"
@@ -178,7 +178,7 @@ fn vint_student_only_import_loads_evaluates_and_refuses_a_human_teacher() {
     t.verbose = false;
     t.prepare(&ds, &[0, 1], 2).unwrap();
     // An existing dataset is not overwritten.
-    let e = vint::import(&src, &out, &opts).unwrap_err();
+    let e = vint::import(&src, &out, &opts).unwrap_err().to_string();
     assert!(e.contains("already holds a dataset"), "{e}");
     cleanup(&root);
 }
@@ -229,7 +229,9 @@ fn vint_with_a_human_sidecar_and_a_source_rate() {
         r#"{"frames": [{"frame": 0, "humans": [{"id": 1, "position": [0, 0], "facing": 0, "keypoints": [[0, 0, 0]]}]}]}"#,
     )
     .unwrap();
-    let e = vint::import(&src, &root.join("ds2"), &opts).unwrap_err();
+    let e = vint::import(&src, &root.join("ds2"), &opts)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("t0.json") && e.contains("keypoints"), "{e}");
     cleanup(&root);
 }
@@ -241,7 +243,9 @@ fn vint_refuses_bad_input_naming_the_file() {
     write_traj(&src, "a", 30, false);
     // A missing image.
     std::fs::remove_file(src.join("a/17.jpg")).unwrap();
-    let e = vint::import(&src, &root.join("o1"), &Default::default()).unwrap_err();
+    let e = vint::import(&src, &root.join("o1"), &Default::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("a") && e.contains("missing image 17.jpg"), "{e}");
     // A pickle that would run code (GLOBAL os.system + REDUCE): refused, never run.
     write_traj(&src, "a", 30, false);
@@ -250,26 +254,36 @@ fn vint_refuses_bad_input_naming_the_file() {
         b"cos\nsystem\n(S'echo hi'\ntR.",
     )
     .unwrap();
-    let e = vint::import(&src, &root.join("o2"), &Default::default()).unwrap_err();
+    let e = vint::import(&src, &root.join("o2"), &Default::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("traj_data.pkl"), "{e}");
     // An unknown opcode.
     std::fs::write(src.join("a/traj_data.pkl"), [0x80, 2, 0xff, b'.']).unwrap();
-    let e = vint::import(&src, &root.join("o3"), &Default::default()).unwrap_err();
+    let e = vint::import(&src, &root.join("o3"), &Default::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("traj_data.pkl") && e.contains("opcode"), "{e}");
     // Position and yaw of different lengths.
     let (p, y) = arc(30);
     std::fs::write(src.join("a/traj_data.pkl"), pickle_traj(&p, &y[..20])).unwrap();
-    let e = vint::import(&src, &root.join("o4"), &Default::default()).unwrap_err();
+    let e = vint::import(&src, &root.join("o4"), &Default::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("traj_data.pkl") && e.contains("yaw"), "{e}");
     // An image that is not an image.
     std::fs::write(src.join("a/traj_data.pkl"), pickle_traj(&p, &y)).unwrap();
     std::fs::write(src.join("a/0.jpg"), b"not a jpeg").unwrap();
-    let e = vint::import(&src, &root.join("o5"), &Default::default()).unwrap_err();
+    let e = vint::import(&src, &root.join("o5"), &Default::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("0.jpg") && e.contains("decode"), "{e}");
     // No trajectories at all.
     let empty = root.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let e = vint::import(&empty, &root.join("o6"), &Default::default()).unwrap_err();
+    let e = vint::import(&empty, &root.join("o6"), &Default::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("no trajectory"), "{e}");
     cleanup(&root);
 }
@@ -392,7 +406,9 @@ fn scand_bags_import_split_at_reversing_and_evaluate() {
     let bytes = std::fs::read(&a).unwrap();
     let c = root.join("cut.bag");
     std::fs::write(&c, &bytes[..bytes.len() / 2]).unwrap();
-    let e = scand::import(&[c.clone()], &root.join("o2"), &opts).unwrap_err();
+    let e = scand::import(&[c.clone()], &root.join("o2"), &opts)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cut.bag"), "{e}");
     // A bag without the topics says which it has.
     let mut w = BagWriter::new();
@@ -406,7 +422,9 @@ fn scand_bags_import_split_at_reversing_and_evaluate() {
         .unwrap();
     let d = root.join("other.bag");
     std::fs::write(&d, w.finish()).unwrap();
-    let e = scand::import(&[d], &root.join("o3"), &opts).unwrap_err();
+    let e = scand::import(&[d], &root.join("o3"), &opts)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("other.bag") && e.contains("no image topic") && e.contains("/other"),
         "{e}"
@@ -489,7 +507,8 @@ fn tracks_replay_renders_others_and_evaluates() {
             ..opts.clone()
         },
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("eth.txt") && e.contains("9"), "{e}");
     let gap: String = eth_file()
         .lines()
@@ -498,7 +517,9 @@ fn tracks_replay_renders_others_and_evaluates() {
         .collect();
     let g = root.join("gap.txt");
     std::fs::write(&g, gap).unwrap();
-    let e = replay::import(&g, &root.join("o2"), &opts).unwrap_err();
+    let e = replay::import(&g, &root.join("o2"), &opts)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("gap.txt") && e.contains("gap"), "{e}");
     cleanup(&root);
 }

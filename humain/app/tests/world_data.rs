@@ -326,7 +326,9 @@ fn filters_keep_exactly_what_they_should() {
         }
     }
     let dir = tmp("strict");
-    let e = world::generate(&strict, Split::Train, 3, 0, &dir, &mut |_| {}).unwrap_err();
+    let e = world::generate(&strict, Split::Train, 3, 0, &dir, &mut |_| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("filter"), "{e}");
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -586,6 +588,7 @@ fn a_config_file_overrides_the_preset_and_ood_differs() {
     std::fs::write(&p, r#"{"camera": {"width": "wide"}}"#).unwrap();
     assert!(humain::cli::gen::load_config(&p, &ood)
         .unwrap_err()
+        .to_string()
         .contains("c.json"));
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -6,7 +6,6 @@
 
 use humain_schema::format::{self, tensors, EpisodeArrays, Index, Manifest};
 use safetensors::tensor::Dtype;
-use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -14,20 +13,10 @@ use std::sync::Arc;
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
-/// A problem with a dataset: the file and what is wrong with it.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DataError {
-    pub path: PathBuf,
-    pub what: String,
-}
-
-impl fmt::Display for DataError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.path.display(), self.what)
-    }
-}
-
-impl std::error::Error for DataError {}
+/// A problem with a dataset: the file and what is wrong with it (the dataset side's
+/// error, `humain_schema::Error`: `Io` when a file cannot be read, `Format` when it is not
+/// what the manifest says).
+pub type DataError = humain_schema::Error;
 
 /// Poses (x, y, yaw) in a fixed frame, oldest first -> the robot history layout: rows
 /// (x, y, cos yaw, sin yaw) in the robot frame of the last pose (x forward, y left),
@@ -48,10 +37,7 @@ pub fn robot_history_in_last_frame(poses: &[[f32; 3]]) -> Vec<f32> {
 }
 
 fn err<T>(path: &Path, what: impl Into<String>) -> Result<T, DataError> {
-    Err(DataError {
-        path: path.to_path_buf(),
-        what: what.into(),
-    })
+    Err(DataError::format(path, what))
 }
 
 /// One sample, in the t0 robot frame (x forward, y left, metres).
@@ -179,11 +165,10 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return err(&path, "missing: not a humain dataset directory")
         }
-        Err(e) => return err(&path, format!("cannot read: {e}")),
+        Err(e) => return Err(DataError::io(&path, e)),
     };
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError {
-        path: path.clone(),
-        what: format!("not valid JSON (truncated?): {e}"),
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        DataError::format(path.clone(), format!("not valid JSON (truncated?): {e}"))
     })?;
     match v.get("format").and_then(|f| f.as_str()) {
         Some(format::FORMAT_NAME) => {}
@@ -216,10 +201,8 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
         }
         None => return err(&path, "no integer \"version\" field"),
     }
-    let m: Manifest = serde_json::from_value(v).map_err(|e| DataError {
-        path: path.clone(),
-        what: format!("bad manifest: {e}"),
-    })?;
+    let m: Manifest = serde_json::from_value(v)
+        .map_err(|e| DataError::format(path.clone(), format!("bad manifest: {e}")))?;
     if m.t_obs == 0 || m.t_pred == 0 || m.max_humans == 0 {
         return err(&path, "t_obs, t_pred and max_humans must be at least 1");
     }
@@ -262,11 +245,13 @@ fn read_index(dir: &Path, m: &Manifest) -> Result<Vec<[usize; 3]>, DataError> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return err(&path, "missing (the manifest's sample index)")
         }
-        Err(e) => return err(&path, format!("cannot read: {e}")),
+        Err(e) => return Err(DataError::io(&path, e)),
     };
-    let idx: Index = serde_json::from_str(&text).map_err(|e| DataError {
-        path: path.clone(),
-        what: format!("not a valid sample index (truncated?): {e}"),
+    let idx: Index = serde_json::from_str(&text).map_err(|e| {
+        DataError::format(
+            path.clone(),
+            format!("not a valid sample index (truncated?): {e}"),
+        )
     })?;
     if idx.columns != ["episode", "t0", "goal_frame"] {
         return err(
@@ -332,18 +317,19 @@ fn read_episode(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return err(&path, "missing (listed in manifest.json)")
         }
-        Err(e) => return err(&path, format!("cannot read: {e}")),
+        Err(e) => return Err(DataError::io(&path, e)),
     };
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| DataError {
-        path: path.clone(),
-        what: format!("truncated or corrupt safetensors file: {e}"),
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
+        DataError::format(
+            path.clone(),
+            format!("truncated or corrupt safetensors file: {e}"),
+        )
     })?;
     let (f, k, j) = (entry.frames, entry.humans, m.keypoints.len());
     let get = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>, DataError> {
-        let t = st.tensor(name).map_err(|_| DataError {
-            path: path.clone(),
-            what: format!("no tensor \"{name}\""),
-        })?;
+        let t = st
+            .tensor(name)
+            .map_err(|_| DataError::format(path.clone(), format!("no tensor \"{name}\"")))?;
         if t.dtype() != dtype {
             return err(
                 &path,
@@ -436,17 +422,9 @@ impl Inner {
 
     pub(crate) fn frame_rgb(&self, e: usize, f: usize) -> Result<Vec<u8>, DataError> {
         let p = self.frame_path(e, f);
-        let bytes = std::fs::read(&p).map_err(|er| DataError {
-            path: p.clone(),
-            what: format!("cannot read image: {er}"),
-        })?;
-        let img =
-            image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|er| {
-                DataError {
-                    path: p.clone(),
-                    what: format!("cannot decode PNG (truncated?): {er}"),
-                }
-            })?;
+        let bytes = std::fs::read(&p).map_err(|er| DataError::io(&p, er))?;
+        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+            .map_err(|er| DataError::format(&p, format!("cannot decode PNG (truncated?): {er}")))?;
         let (w, h) = (self.manifest.image.width, self.manifest.image.height);
         if img.width() as usize != w || img.height() as usize != h {
             return err(

@@ -179,7 +179,7 @@ fn i32_bytes(v: &[i32]) -> Vec<u8> {
 
 impl EpisodeArrays {
     /// Serialises to safetensors bytes (deterministic).
-    pub fn to_safetensors(&self, j: usize) -> Result<Vec<u8>, String> {
+    pub fn to_safetensors(&self, j: usize) -> crate::Result<Vec<u8>> {
         use safetensors::tensor::{Dtype, TensorView};
         let (f, k) = (self.frames, self.humans);
         let bufs: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = vec![
@@ -243,11 +243,12 @@ impl EpisodeArrays {
             .map(|(n, d, s, b)| {
                 TensorView::new(*d, s.clone(), b)
                     .map(|v| (n.to_string(), v))
-                    .map_err(|e| format!("tensor {n}: {e}"))
+                    .map_err(|e| crate::Error::invalid(format!("episode arrays: tensor {n}: {e}")))
             })
             .collect::<Result<_, _>>()?;
         let mut meta = std::collections::HashMap::new();
         meta.insert("format".to_string(), EPISODE_FORMAT.to_string());
-        safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
+        safetensors::serialize(views, Some(meta))
+            .map_err(|e| crate::Error::invalid(format!("episode arrays: {e}")))
     }
 }

@@ -462,8 +462,12 @@ impl GenConfig {
         ((1.0 / self.rate_hz) / self.sim_dt).round().max(1.0) as usize
     }
 
-    /// Checks the parameters; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the parameters: an `Invalid` error whose message names the field.
+    pub fn validate(&self) -> humain_schema::Result<()> {
+        self.check().map_err(humain_schema::Error::Invalid)
+    }
+
+    fn check(&self) -> Result<(), String> {
         let pos = |v: f32, n: &str| {
             if v.is_finite() && v > 0.0 {
                 Ok(())

@@ -19,6 +19,7 @@ use episode::Episode;
 use humain_schema::format::{self, EpisodeArrays, EpisodeEntry, Index, Manifest};
 use humain_schema::io::{write_json, write_png};
 use humain_schema::skeleton;
+use humain_schema::{Error, Result};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
@@ -63,19 +64,19 @@ pub fn generate(
     seed: u64,
     out: &Path,
     progress: &mut dyn FnMut(&Progress),
-) -> Result<Summary, String> {
+) -> Result<Summary> {
     cfg.validate()?;
     if samples == 0 {
-        return Err("--samples must be at least 1".into());
+        return Err(Error::invalid("--samples must be at least 1"));
     }
     if out.join(format::MANIFEST_FILE).exists() {
-        return Err(format!(
+        return Err(Error::invalid(format!(
             "{} already holds a dataset (manifest.json); remove it or choose another --out",
             out.display()
-        ));
+        )));
     }
     std::fs::create_dir_all(out.join("episodes"))
-        .map_err(|e| format!("cannot create {}: {e}", out.join("episodes").display()))?;
+        .map_err(|e| Error::io(out.join("episodes"), e))?;
     let start = Instant::now();
     let threads = rayon::current_num_threads().max(1);
     let mut next_seed_index = 0usize;
@@ -88,10 +89,10 @@ pub fn generate(
     let mut per_episode_estimate = 15.0f64;
     while have < samples {
         if next_seed_index >= max_attempts {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "only {have} of {samples} samples after {next_seed_index} episodes: the filter \
                  (filter.min_heading_change_rad, filter.human_range_m) keeps too few windows"
-            ));
+            )));
         }
         // Simulate a chunk of episodes in parallel, sized from the samples still needed.
         let need = ((samples - have) as f64 / per_episode_estimate).ceil() as usize;
@@ -118,7 +119,7 @@ pub fn generate(
             per_episode_estimate = (have as f64 / total_eps as f64).max(1.0);
         }
         let base = entries.len();
-        let written: Vec<Result<(EpisodeEntry, usize, usize), String>> = kept
+        let written: Vec<Result<(EpisodeEntry, usize, usize)>> = kept
             .par_iter()
             .enumerate()
             .map(|(j, k)| write_episode(cfg, out, base + j, k))
@@ -242,7 +243,7 @@ fn write_episode(
     out: &Path,
     e: usize,
     k: &Kept,
-) -> Result<(EpisodeEntry, usize, usize), String> {
+) -> Result<(EpisodeEntry, usize, usize)> {
     let ep = &k.ep;
     let mut need = vec![false; ep.frames];
     for &(t0, g) in &k.samples {
@@ -253,7 +254,7 @@ fn write_episode(
     }
     let images_dir = format::episode_images(e);
     std::fs::create_dir_all(out.join(&images_dir))
-        .map_err(|er| format!("cannot create {}: {er}", out.join(&images_dir).display()))?;
+        .map_err(|er| Error::io(out.join(&images_dir), er))?;
     let k_n = ep.humans();
     let mut visible = vec![0u8; ep.frames * k_n];
     let mut images = 0;
@@ -288,8 +289,7 @@ fn write_episode(
     };
     let bytes = arrays.to_safetensors(skeleton::J)?;
     let file = format::episode_file(e);
-    std::fs::write(out.join(&file), bytes)
-        .map_err(|er| format!("cannot write {}: {er}", out.join(&file).display()))?;
+    std::fs::write(out.join(&file), bytes).map_err(|er| Error::io(out.join(&file), er))?;
     let layout = serde_json::to_value(ep.layout.kind)
         .ok()
         .and_then(|v| v.as_str().map(|s| s.to_string()))

@@ -1,6 +1,7 @@
 //! `humain data check` and `humain data show`.
 
 use crate::report::sample_sheet as show;
+use crate::{Error, Result};
 use clap::{Args, Subcommand};
 use humain_data::Dataset;
 use humain_schema::geom::wrap;
@@ -77,9 +78,9 @@ pub struct Stats {
     pub seconds: f64,
 }
 
-pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
+pub fn check(dir: &std::path::Path) -> Result<Stats> {
     let start = Instant::now();
-    let ds = Dataset::open(dir).map_err(|e| e.to_string())?;
+    let ds = Dataset::open(dir)?;
     let m = ds.manifest().clone();
     // Decode every stored frame any sample needs (in parallel) to catch bad PNGs.
     let mut frames: Vec<(usize, usize)> = Vec::new();
@@ -92,8 +93,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
     frames.dedup();
     frames
         .par_iter()
-        .try_for_each(|&(e, f)| ds.frame_rgb(e, f).map(|_| ()))
-        .map_err(|e| e.to_string())?;
+        .try_for_each(|&(e, f)| ds.frame_rgb(e, f).map(|_| ()))?;
     // Read every sample on this thread (timed), gathering statistics.
     let t = Instant::now();
     let (mut near, mut turns, mut speed, mut vis, mut goal_d) =
@@ -102,7 +102,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats, String> {
     let mut stationary = 0usize;
     let mut lead_pairs: Vec<(f64, f64, f64)> = Vec::new();
     for i in 0..ds.len() {
-        let s = ds.sample(i).map_err(|e| e.to_string())?;
+        let s = ds.sample(i)?;
         let ep = ds.episode(s.episode).unwrap();
         let k_n = ep.humans;
         let r0 = &ep.robot_pose[s.t0 * 3..s.t0 * 3 + 3];
@@ -271,15 +271,12 @@ fn partial_correlation(p: &[(f64, f64, f64)]) -> f64 {
     }
 }
 
-pub fn run(c: DataCommand) -> Result<(), String> {
+pub fn run(c: DataCommand) -> Result<()> {
     match c {
         DataCommand::Check(a) => {
             let s = check(&a.dir)?;
             if a.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?
-                );
+                println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
                 println!(
                     "{}: ok (format version {}, split {})",
@@ -321,16 +318,16 @@ pub fn run(c: DataCommand) -> Result<(), String> {
             Ok(())
         }
         DataCommand::Show(a) => {
-            let ds = Dataset::open(&a.dir).map_err(|e| e.to_string())?;
+            let ds = Dataset::open(&a.dir)?;
             if a.sample >= ds.len() {
-                return Err(format!(
+                return Err(Error::invalid(format!(
                     "--sample {} is out of range: {} has {} samples",
                     a.sample,
                     a.dir.display(),
                     ds.len()
-                ));
+                )));
             }
-            let cv = show::sample_sheet(&ds, a.sample).map_err(|e| e.to_string())?;
+            let cv = show::sample_sheet(&ds, a.sample)?;
             cv.save_png(&a.out)?;
             let [e, t0, g] = ds.row(a.sample).unwrap();
             println!(

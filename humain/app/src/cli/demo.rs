@@ -10,6 +10,7 @@ use crate::eval::by_speed::{ade_by_speed, speeds_at_t0, SpeedBin, SPEED_EDGES};
 use crate::eval::run::EvalReport;
 use crate::eval::run::Predictions;
 use crate::report::canvas::{Canvas, BLACK, PALETTE, WHITE};
+use crate::{Error, Result};
 use clap::Args;
 use humain_data::Dataset;
 use humain_world::{self as world, GenConfig, Split};
@@ -105,7 +106,7 @@ fn gen_split(
     image: usize,
     window_stride: usize,
     verbose: bool,
-) -> Result<(), String> {
+) -> Result<()> {
     if dir.join("manifest.json").exists() {
         if verbose {
             eprintln!("demo: reusing {}", dir.display());
@@ -134,7 +135,7 @@ fn ade_chart(
     groups: &[(String, BTreeMap<String, f64>)],
     names: &[String],
     path: &Path,
-) -> Result<(), String> {
+) -> Result<()> {
     let w = (160 + 45 * (groups.len() * names.len()) as u32).max(640);
     let h = 360u32;
     let mut c = Canvas::new(w, h, WHITE);
@@ -201,11 +202,8 @@ fn speed_table(bins: &[SpeedBin], names: &[String]) -> String {
 }
 
 /// The data rate of a dataset (Hz).
-fn config_rate_hz(dir: &Path) -> Result<f64, String> {
-    Ok(Dataset::open(dir)
-        .map_err(|e| e.to_string())?
-        .manifest()
-        .rate_hz as f64)
+fn config_rate_hz(dir: &Path) -> Result<f64> {
+    Ok(Dataset::open(dir)?.manifest().rate_hz as f64)
 }
 
 fn markdown_table(r: &EvalReport) -> String {
@@ -220,7 +218,7 @@ fn markdown_table(r: &EvalReport) -> String {
     s
 }
 
-pub fn run(a: DemoArgs) -> Result<(), String> {
+pub fn run(a: DemoArgs) -> Result<()> {
     let scale = if a.quick {
         DemoScale::quick()
     } else {
@@ -230,7 +228,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     let start = Instant::now();
     let config = crate::model::ModelConfig::resolve(scale.config)?;
     let out = &a.out;
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let data = |s: &str| out.join("data").join(s);
     gen_split(
         &data("train"),
@@ -322,10 +320,10 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         &out.join("ade.png"),
     )?;
     let rate = config_rate_hz(&data("test"))?;
-    let by_speed = |p: &BTreeMap<String, Predictions>| -> Result<Vec<SpeedBin>, String> {
+    let by_speed = |p: &BTreeMap<String, Predictions>| -> Result<Vec<SpeedBin>> {
         let cv = p
             .get("constant-velocity")
-            .ok_or("demo: the constant-velocity baseline is missing")?;
+            .ok_or_else(|| Error::invalid("demo: the constant-velocity baseline is missing"))?;
         ade_by_speed(p, &speeds_at_t0(cv, rate), &SPEED_EDGES)
     };
     let (test_bins, ood_bins) = (by_speed(&test_pred)?, by_speed(&ood_pred)?);
@@ -388,7 +386,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0). \
         `student-odometry` is not the paper's: the distilled student given the robot's odometry (its T observed poses) beside the frames and the goal, \
         to show what seeing the robot's own speed is worth (docs/models.md).");
-    std::fs::write(out.join("report.md"), md).map_err(|e| format!("cannot write report: {e}"))?;
+    std::fs::write(out.join("report.md"), md).map_err(|e| Error::io(out.join("report.md"), e))?;
     eprintln!(
         "demo: report in {} ({:.0} s)",
         out.join("report.md").display(),

@@ -4,6 +4,7 @@
 use crate::eval::metrics::{ade, fde};
 use crate::eval::run::{predict, EvalReport, Method, Predictions};
 use crate::model::bundle::load_model;
+use crate::{Error, Result};
 use clap::Args;
 use humain_data::Dataset;
 use std::collections::BTreeMap;
@@ -45,7 +46,7 @@ pub fn evaluate(
     models: &[(String, PathBuf)],
     baseline: bool,
     batch_size: usize,
-) -> Result<EvalReport, String> {
+) -> Result<EvalReport> {
     Ok(evaluate_with_predictions(data, models, baseline, batch_size)?.0)
 }
 
@@ -55,8 +56,8 @@ pub fn evaluate_with_predictions(
     models: &[(String, PathBuf)],
     baseline: bool,
     batch_size: usize,
-) -> Result<(EvalReport, BTreeMap<String, Predictions>), String> {
-    let ds = Dataset::open(data).map_err(|e| e.to_string())?;
+) -> Result<(EvalReport, BTreeMap<String, Predictions>)> {
+    let ds = Dataset::open(data)?;
     let rate = ds.manifest().rate_hz as f64;
     let mut methods = BTreeMap::new();
     let mut predictions = BTreeMap::new();
@@ -109,19 +110,15 @@ pub fn per_sample_csv(predictions: &BTreeMap<String, Predictions>) -> String {
     s
 }
 
-pub fn run(a: EvalArgs) -> Result<(), String> {
+pub fn run(a: EvalArgs) -> Result<()> {
     let models: Vec<(String, PathBuf)> = a.model.iter().map(|p| (stem(p), p.clone())).collect();
     let (r, predictions) =
         evaluate_with_predictions(&a.data, &models, !a.no_baseline, a.batch_size)?;
     if let Some(path) = &a.per_sample {
-        std::fs::write(path, per_sample_csv(&predictions))
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        std::fs::write(path, per_sample_csv(&predictions)).map_err(|e| Error::io(path, e))?;
     }
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         print!("{}", r.table());
     }

@@ -1,6 +1,7 @@
 //! `humain gen`: generate a dataset split from the synthetic world.
 
 use crate::report::progress::Progress;
+use crate::{Error, Result};
 use clap::Args;
 use humain_world::{self as world, GenConfig, Split};
 use std::path::PathBuf;
@@ -32,14 +33,13 @@ pub struct GenArgs {
 }
 
 /// Loads a config file as overrides on top of `base` (fields not given keep base values).
-pub fn load_config(path: &std::path::Path, base: &GenConfig) -> Result<GenConfig, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+pub fn load_config(path: &std::path::Path, base: &GenConfig) -> Result<GenConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let over: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not valid JSON: {e}", path.display()))?;
-    let mut v = serde_json::to_value(base).map_err(|e| e.to_string())?;
+        .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
+    let mut v = serde_json::to_value(base)?;
     merge(&mut v, over);
-    serde_json::from_value(v).map_err(|e| format!("{}: bad generator config: {e}", path.display()))
+    serde_json::from_value(v).map_err(|e| Error::format(path, format!("bad generator config: {e}")))
 }
 
 fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
@@ -58,9 +58,13 @@ fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
     }
 }
 
-pub fn run(a: GenArgs) -> Result<(), String> {
-    let split = Split::parse(&a.split)
-        .ok_or_else(|| format!("--split must be train, test or ood, got `{}`", a.split))?;
+pub fn run(a: GenArgs) -> Result<()> {
+    let split = Split::parse(&a.split).ok_or_else(|| {
+        Error::invalid(format!(
+            "--split must be train, test or ood, got `{}`",
+            a.split
+        ))
+    })?;
     let mut cfg = GenConfig::for_split(split);
     if let Some(p) = &a.config {
         cfg = load_config(p, &cfg)?;
@@ -74,10 +78,7 @@ pub fn run(a: GenArgs) -> Result<(), String> {
     let s = world::generate(&cfg, split, a.samples, a.seed, &a.out, &mut progress)?;
     bar.finish();
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
         println!(
             "wrote {}: split {}, seed {}, {} samples from {} episodes, {} frames ({} images stored), \

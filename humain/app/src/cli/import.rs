@@ -1,6 +1,7 @@
 //! `humain import vint|scand|tracks`: real recordings to datasets (docs/data-import.md).
 
 use crate::report::progress::Progress;
+use crate::{Error, Result};
 use clap::{Args, Subcommand};
 use humain_data::import::tracks::TrackFormat;
 use humain_data::import::writer::{ImportSummary, WriterOptions};
@@ -95,12 +96,9 @@ pub struct TracksArgs {
     pub output: Output,
 }
 
-fn report(kind: &str, s: &ImportSummary, json: bool) -> Result<(), String> {
+fn report(kind: &str, s: &ImportSummary, json: bool) -> Result<()> {
     if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(s).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(s)?);
     } else {
         println!(
             "wrote {}: {kind} import, {} samples from {} episodes ({} sources skipped as too \
@@ -122,7 +120,7 @@ fn report(kind: &str, s: &ImportSummary, json: bool) -> Result<(), String> {
     Ok(())
 }
 
-pub fn run(c: ImportCommand) -> Result<(), String> {
+pub fn run(c: ImportCommand) -> Result<()> {
     match c {
         ImportCommand::Vint(a) => {
             let opts = vint::VintOptions {
@@ -152,15 +150,20 @@ pub fn run(c: ImportCommand) -> Result<(), String> {
             let format = match a.format.as_str() {
                 "eth-ucy" | "ethucy" | "eth" => TrackFormat::EthUcy,
                 "trajnet" | "trajnet++" => TrackFormat::TrajNet,
-                f => return Err(format!("--format must be eth-ucy or trajnet, got `{f}`")),
+                f => {
+                    return Err(Error::invalid(format!(
+                        "--format must be eth-ucy or trajnet, got `{f}`"
+                    )))
+                }
             };
-            let ego =
-                match a.ego.as_str() {
-                    "all" => replay::Ego::All,
-                    id => replay::Ego::Id(id.parse().map_err(|_| {
-                        format!("--ego must be a pedestrian id or `all`, got `{id}`")
-                    })?),
-                };
+            let ego = match a.ego.as_str() {
+                "all" => replay::Ego::All,
+                id => replay::Ego::Id(id.parse().map_err(|_| {
+                    Error::invalid(format!(
+                        "--ego must be a pedestrian id or `all`, got `{id}`"
+                    ))
+                })?),
+            };
             let mut tracks = humain_data::import::tracks::TrackOptions::default();
             tracks.time_base =
                 humain_data::import::tracks::TimeBase::InferStep { sample_hz: a.rate };

@@ -1,6 +1,7 @@
 //! `humain infer`: the student's 12 waypoints from six frames and a goal.
 
 use crate::plan::Planner;
+use crate::{Error, Result};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -24,38 +25,38 @@ pub struct InferArgs {
     pub json: bool,
 }
 
-pub fn run(a: InferArgs) -> Result<(), String> {
+pub fn run(a: InferArgs) -> Result<()> {
     let mut planner = Planner::from_checkpoint(&a.model)?;
     let poses = match (&a.odometry, planner.takes_odometry()) {
         (Some(text), true) => Some(parse_poses(text)?),
         (None, false) => None,
         (None, true) => {
-            return Err(format!(
+            return Err(Error::mismatch(format!(
                 "{} also plans from the robot's odometry: give --odometry with the {} poses",
                 a.model.display(),
                 planner.frames_needed()
-            ))
+            )))
         }
         (Some(_), false) => {
-            return Err(format!(
+            return Err(Error::mismatch(format!(
                 "{} plans from the frames and the goal alone; it takes no --odometry",
                 a.model.display()
-            ))
+            )))
         }
     };
     let goal = numbers::<2>(&a.goal)
-        .ok_or_else(|| format!("--goal must be X,Y in metres, got '{}'", a.goal))?;
+        .ok_or_else(|| Error::invalid(format!("--goal must be X,Y in metres, got '{}'", a.goal)))?;
     if a.frames.len() != planner.frames_needed() {
-        return Err(format!(
+        return Err(Error::invalid(format!(
             "--frames needs {} files, got {}",
             planner.frames_needed(),
             a.frames.len()
-        ));
+        )));
     }
     let s = planner.image_size() as u32;
     for f in &a.frames {
         let img = image::open(f)
-            .map_err(|e| format!("cannot read frame {}: {e}", f.display()))?
+            .map_err(|e| Error::format(f, format!("cannot read the frame: {e}")))?
             .to_rgb8();
         let img = if img.dimensions() == (s, s) {
             img
@@ -67,7 +68,7 @@ pub fn run(a: InferArgs) -> Result<(), String> {
     let plan = match &poses {
         Some(p) => planner
             .plan_with_odometry(goal, p)
-            .map_err(|e| format!("--odometry: {e}"))?,
+            .map_err(|e| Error::invalid(format!("--odometry: {e}")))?,
         None => planner.plan(goal)?,
     };
     if a.json {
@@ -96,10 +97,11 @@ fn numbers<const N: usize>(text: &str) -> Option<[f32; N]> {
 }
 
 /// "x,y,yaw;x,y,yaw;..." -> poses.
-fn parse_poses(text: &str) -> Result<Vec<[f32; 3]>, String> {
+fn parse_poses(text: &str) -> Result<Vec<[f32; 3]>> {
     text.split(';')
         .map(|pose| {
-            numbers::<3>(pose).ok_or_else(|| format!("--odometry: '{pose}' is not X,Y,YAW"))
+            numbers::<3>(pose)
+                .ok_or_else(|| Error::invalid(format!("--odometry: '{pose}' is not X,Y,YAW")))
         })
         .collect()
 }
@@ -114,7 +116,13 @@ mod tests {
             parse_poses("-1,0.5,0.1; 0,0,0").unwrap(),
             vec![[-1.0, 0.5, 0.1], [0.0, 0.0, 0.0]]
         );
-        assert!(parse_poses("1,2").unwrap_err().contains("'1,2'"));
-        assert!(parse_poses("1,2,x;0,0,0").unwrap_err().contains("'1,2,x'"));
+        assert!(parse_poses("1,2")
+            .unwrap_err()
+            .to_string()
+            .contains("'1,2'"));
+        assert!(parse_poses("1,2,x;0,0,0")
+            .unwrap_err()
+            .to_string()
+            .contains("'1,2,x'"));
     }
 }

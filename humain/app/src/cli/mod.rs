@@ -11,6 +11,7 @@ pub mod train;
 #[cfg(feature = "bench")]
 pub mod bench;
 
+use crate::{Error, Result};
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -30,12 +31,13 @@ pub struct Cli {
 }
 
 /// Applies `--matmul-precision`: bf16 on a CPU without AMX is an error, not a silent f32.
-fn apply_precision(p: Option<&str>) -> Result<(), String> {
+fn apply_precision(p: Option<&str>) -> Result<()> {
     use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
     let Some(p) = p else { return Ok(()) };
-    let p = MatmulPrecision::parse(p).map_err(|e| format!("--matmul-precision: {e}"))?;
+    let p = MatmulPrecision::parse(p)
+        .map_err(|e| Error::invalid(format!("--matmul-precision: {e}")))?;
     if p == MatmulPrecision::Bf16 && !bf16_matmul_supported() {
-        return Err("--matmul-precision bf16 needs a CPU with AMX-BF16 tiles (and a Linux kernel that grants them); this one has none. Use f32.".into());
+        return Err(Error::invalid("--matmul-precision bf16 needs a CPU with AMX-BF16 tiles (and a Linux kernel that grants them); this one has none. Use f32."));
     }
     set_matmul_precision(p);
     Ok(())
@@ -68,9 +70,9 @@ pub enum Command {
 }
 
 /// Runs a parsed command; errors are reported by `main` with a non-zero exit.
-pub fn run(cli: Cli) -> Result<(), String> {
+pub fn run(cli: Cli) -> Result<()> {
     // A malformed HUMAIN_* switch is refused before any work (`humain_kernels::config`).
-    humain_kernels::config::check()?;
+    humain_kernels::config::check().map_err(Error::Invalid)?;
     apply_precision(cli.matmul_precision.as_deref())?;
     match cli.command {
         Command::Demo(a) => demo::run(a),

@@ -6,6 +6,7 @@ use crate::model::{ModelConfig, Variant};
 use crate::train::distill::StudentTask;
 use crate::train::fit::{fit, Task, TrainOptions, TrainReport};
 use crate::train::teacher::TeacherTask;
+use crate::{Error, Result};
 use clap::{Args, Subcommand};
 use humain_data::Dataset;
 use std::path::PathBuf;
@@ -111,24 +112,21 @@ fn summary(name: &str, r: &TrainReport) {
     }
 }
 
-pub fn with_threads<R: Send>(
-    threads: Option<usize>,
-    f: impl FnOnce() -> R + Send,
-) -> Result<R, String> {
+pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
     match threads {
         None => Ok(f()),
         Some(n) => {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(n.max(1))
                 .build()
-                .map_err(|e| e.to_string())?;
+                .map_err(|e| Error::invalid(format!("cannot start {n} threads: {e}")))?;
             Ok(pool.install(f))
         }
     }
 }
 
-pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport, String> {
-    let ds = Dataset::open(&a.common.data).map_err(|e| e.to_string())?;
+pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport> {
+    let ds = Dataset::open(&a.common.data)?;
     let config = ModelConfig::resolve(&a.config)?;
     let variant = Variant::parse(&a.variant)?;
     let mut task = match &a.backbone {
@@ -138,8 +136,7 @@ pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport, String> {
                 &config,
                 p,
                 humain_tensor::DType::F32,
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
             TeacherTask::with_backbone(&config, variant, a.common.seed, b)?
         }
     };
@@ -149,13 +146,16 @@ pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport, String> {
     Ok(r)
 }
 
-pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
-    let ds = Dataset::open(&a.common.data).map_err(|e| e.to_string())?;
+pub fn train_student(a: &StudentArgs) -> Result<TrainReport> {
+    let ds = Dataset::open(&a.common.data)?;
     let teacher = match &a.teacher {
         Some(p) => match load_model(p)? {
             LoadedModel::Teacher(t) => Some(t),
             LoadedModel::Student(_) => {
-                return Err(format!("--teacher {} is a student checkpoint", p.display()))
+                return Err(Error::invalid(format!(
+                    "--teacher {} is a student checkpoint",
+                    p.display()
+                )))
             }
         },
         None => None,
@@ -165,12 +165,18 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
         (Some(t), Some(c)) => {
             let c = ModelConfig::resolve(c)?;
             if c.teacher.dim != t.teacher.config.teacher.dim {
-                return Err("--config's latent width differs from the teacher's".into());
+                return Err(Error::mismatch(
+                    "--config's latent width differs from the teacher's",
+                ));
             }
             c
         }
         (None, Some(c)) => ModelConfig::resolve(c)?,
-        (None, None) => return Err("give --teacher FILE (or --config with --lambda 0)".into()),
+        (None, None) => {
+            return Err(Error::invalid(
+                "give --teacher FILE (or --config with --lambda 0)",
+            ))
+        }
     };
     config.student.odometry |= a.odometry;
     let mut task = StudentTask::new(&config, teacher, a.lambda, a.common.seed)?;
@@ -180,7 +186,7 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport, String> {
     Ok(r)
 }
 
-pub fn run(cmd: TrainCommand) -> Result<(), String> {
+pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Teacher(a) => {
             with_threads(a.common.threads, || train_teacher(&a))?.map(|_| ())

@@ -5,6 +5,7 @@
 
 use super::metrics::ade;
 use super::run::Predictions;
+use crate::{Error, Result};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -51,14 +52,14 @@ pub fn ade_by_speed(
     methods: &BTreeMap<String, Predictions>,
     speeds: &[f64],
     edges: &[f64],
-) -> Result<Vec<SpeedBin>, String> {
+) -> Result<Vec<SpeedBin>> {
     for (name, p) in methods {
         if p.pred.len() != speeds.len() {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "ADE by speed: {name} has {} samples, the speeds {}",
                 p.pred.len(),
                 speeds.len()
-            ));
+            )));
         }
     }
     let mut bounds = vec![0.0];
@@ -148,6 +149,7 @@ mod tests {
         assert!(one[1].ade.is_empty());
         assert!(ade_by_speed(&m, &speeds[..2], &SPEED_EDGES)
             .unwrap_err()
+            .to_string()
             .contains("3 samples"));
     }
 }

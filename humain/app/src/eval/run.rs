@@ -6,6 +6,7 @@ use super::metrics::{summarise, MetricSummary, Scored};
 use crate::model::batch::ModelBatch;
 use crate::model::bundle::run_teacher;
 use crate::model::bundle::LoadedModel;
+use crate::Result;
 use humain_autograd::{no_grad, Var};
 use humain_data::Dataset;
 use serde::Serialize;
@@ -69,7 +70,7 @@ pub enum Method<'a> {
 }
 
 /// Runs one method over every sample of `ds`.
-pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predictions, String> {
+pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predictions> {
     let mut out = Predictions::default();
     let cfg = match method {
         Method::Model(m) => m.config().clone(),
@@ -88,7 +89,7 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
         crate::model::batch::check_dataset(ds, &cfg)?;
     }
     for b in ds.batches_in_order((0..ds.len()).collect(), batch_size, 2) {
-        let b = b.map_err(|e| e.to_string())?;
+        let b = b?;
         let mb = ModelBatch::from_batch(&b, &cfg)?;
         let pred: Vec<f64> = match method {
             Method::Model(LoadedModel::Teacher(t)) => {
@@ -100,8 +101,7 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
                     &Var::constant(mb.goal.clone()),
                     Some(&Var::constant(mb.robot.clone())),
                 )
-            })
-            .map_err(|e| e.to_string())?
+            })?
             .traj
             .value()
             .to_vec_f64(),

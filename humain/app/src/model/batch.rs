@@ -4,6 +4,7 @@
 //! B batch, T frames, M humans, J keypoints, P future steps, H, W image size.
 
 use crate::model::ModelConfig;
+use crate::{Error, Result};
 use humain_data::loader::Batch;
 use humain_data::Dataset;
 use humain_tensor::{DType, Tensor};
@@ -34,17 +35,17 @@ pub struct ModelBatch {
     pub human_future_mask: Tensor,
 }
 
-fn t(v: &[f32], shape: &[usize], what: &str) -> Result<Tensor, String> {
-    Tensor::from_vec(v.to_vec(), shape).map_err(|e| format!("batch {what}: {e}"))
+fn t(v: &[f32], shape: &[usize], what: &str) -> Result<Tensor> {
+    Tensor::from_vec(v.to_vec(), shape).map_err(|e| Error::invalid(format!("batch {what}: {e}")))
 }
 
-fn mask(v: &[u8], shape: &[usize], what: &str) -> Result<Tensor, String> {
+fn mask(v: &[u8], shape: &[usize], what: &str) -> Result<Tensor> {
     let f: Vec<f32> = v.iter().map(|&b| (b != 0) as u8 as f32).collect();
     t(&f, shape, what)
 }
 
 /// Checks a dataset fits a model configuration: frames, horizon, humans, image size.
-pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<(), String> {
+pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<()> {
     let m = ds.manifest();
     let mut bad = Vec::new();
     if m.t_obs != c.t_obs {
@@ -71,17 +72,17 @@ pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<(), String> {
     if bad.is_empty() {
         Ok(())
     } else {
-        Err(format!(
+        Err(Error::mismatch(format!(
             "dataset {} does not fit the '{}' configuration: {}",
             ds.dir().display(),
             c.name,
             bad.join(", ")
-        ))
+        )))
     }
 }
 
 impl ModelBatch {
-    pub fn from_batch(b: &Batch, c: &ModelConfig) -> Result<ModelBatch, String> {
+    pub fn from_batch(b: &Batch, c: &ModelConfig) -> Result<ModelBatch> {
         let (n, tt, m, p, hw) = (b.size, c.t_obs, c.max_humans, c.t_pred, c.image_size);
         Ok(ModelBatch {
             size: n,

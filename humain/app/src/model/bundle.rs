@@ -7,6 +7,7 @@ use super::batch::ModelBatch;
 use super::config::{ModelConfig, Variant};
 use super::student::Student;
 use super::teacher::{Teacher, TeacherInput, TeacherOutput};
+use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_nn::{Checkpoint, Init, LoadOptions, Module, ModuleExt, Visitor};
 use humain_tensor::{DType, Tensor};
@@ -27,15 +28,11 @@ impl Module for TeacherModel {
 }
 
 /// Backbone tokens of a batch's frames: [B, T, N, Dv].
-pub fn visual_tokens(
-    backbone: &Backbone,
-    b: &ModelBatch,
-    c: &ModelConfig,
-) -> Result<Tensor, String> {
-    let tok = backbone.tokens(&b.frames()).map_err(|e| e.to_string())?;
+pub fn visual_tokens(backbone: &Backbone, b: &ModelBatch, c: &ModelConfig) -> Result<Tensor> {
+    let tok = backbone.tokens(&b.frames())?;
     let s = tok.shape().to_vec();
     tok.reshape(&[b.size, c.t_obs, s[1], s[2]])
-        .map_err(|e| e.to_string())
+        .map_err(Error::from)
 }
 
 /// The teacher's inputs for a batch, given its visual tokens.
@@ -52,11 +49,11 @@ pub fn teacher_input(b: &ModelBatch, vis: Tensor) -> TeacherInput {
 }
 
 /// Runs the teacher (with the backbone) on a batch.
-pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput, String> {
+pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput> {
     let vis = visual_tokens(&m.backbone, b, &m.teacher.config)?;
     m.teacher
         .forward(&teacher_input(b, vis))
-        .map_err(|e| e.to_string())
+        .map_err(Error::from)
 }
 
 /// A model read from a checkpoint. (One value per loaded model: the teacher's size is no
@@ -107,21 +104,21 @@ pub fn student_metadata(c: &ModelConfig, lambda: f64) -> BTreeMap<String, String
 
 /// Reads a checkpoint and rebuilds its model from the metadata, loading every tensor
 /// strictly (any missing, unexpected or mis-shaped tensor is reported).
-pub fn load_model(path: &Path) -> Result<LoadedModel, String> {
-    let ck =
-        Checkpoint::load(path).map_err(|e| format!("cannot read model {}: {e}", path.display()))?;
+pub fn load_model(path: &Path) -> Result<LoadedModel> {
+    let ck = Checkpoint::load(path)
+        .map_err(|e| Error::checkpoint(path, format!("cannot read the model: {e}")))?;
     let meta = |k: &str| {
         ck.metadata.get(k).cloned().ok_or_else(|| {
-            format!(
-                "{} is not a humain model checkpoint (no '{k}' in its metadata)",
-                path.display()
+            Error::checkpoint(
+                path,
+                format!("not a humain model checkpoint (no '{k}' in its metadata)"),
             )
         })
     };
     let config: ModelConfig = serde_json::from_str(&meta("config")?)
-        .map_err(|e| format!("{}: bad config metadata: {e}", path.display()))?;
+        .map_err(|e| Error::checkpoint(path, format!("bad config metadata: {e}")))?;
     let mut init = Init::new(0, DType::F32);
-    let err = |e: humain_tensor::Error| format!("{}: {e}", path.display());
+    let err = |e: humain_tensor::Error| Error::checkpoint(path, e.to_string());
     let model = match meta("model")?.as_str() {
         "teacher" => {
             let variant = Variant::parse(&meta("variant")?)?;
@@ -137,7 +134,12 @@ pub fn load_model(path: &Path) -> Result<LoadedModel, String> {
             ck.load_into(&s, LoadOptions::default()).map_err(err)?;
             LoadedModel::Student(s)
         }
-        other => return Err(format!("{}: unknown model kind '{other}'", path.display())),
+        other => {
+            return Err(Error::checkpoint(
+                path,
+                format!("unknown model kind '{other}'"),
+            ))
+        }
     };
     match &model {
         LoadedModel::Teacher(t) => t.eval(),

@@ -2,6 +2,7 @@
 //! own JSON file. Every size in the models comes from here; checkpoints store this as JSON
 //! in their metadata so a model can be rebuilt from the file alone.
 
+use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -22,14 +23,14 @@ pub enum Variant {
 }
 
 impl Variant {
-    pub fn parse(s: &str) -> Result<Variant, String> {
+    pub fn parse(s: &str) -> Result<Variant> {
         match s {
             "full" => Ok(Variant::Full),
             "vision" => Ok(Variant::Vision),
             "hum" => Ok(Variant::Hum),
-            _ => Err(format!(
+            _ => Err(Error::invalid(format!(
                 "unknown teacher variant '{s}' (expected full, vision or hum)"
-            )),
+            ))),
         }
     }
     pub fn uses_humans(self) -> bool {
@@ -206,23 +207,25 @@ impl ModelConfig {
         }
     }
     /// `tiny`, `base`, or a path to a JSON file of this struct.
-    pub fn resolve(name_or_path: &str) -> Result<ModelConfig, String> {
+    pub fn resolve(name_or_path: &str) -> Result<ModelConfig> {
         match name_or_path {
             "tiny" => Ok(Self::tiny()),
             "base" => Ok(Self::base()),
             p => {
                 let text = std::fs::read_to_string(Path::new(p)).map_err(|e| {
-                    format!("config '{p}' is neither 'tiny', 'base' nor a readable file: {e}")
+                    Error::invalid(format!(
+                        "config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
+                    ))
                 })?;
-                let c: ModelConfig =
-                    serde_json::from_str(&text).map_err(|e| format!("config file {p}: {e}"))?;
+                let c: ModelConfig = serde_json::from_str(&text)
+                    .map_err(|e| Error::invalid(format!("config file {p}: {e}")))?;
                 c.validate()?;
                 Ok(c)
             }
         }
     }
     /// Checks the sizes fit together, with a message saying which do not.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<()> {
         let mut bad = Vec::new();
         if self.t_obs == 0 || self.t_pred == 0 {
             bad.push("t_obs and t_pred must be positive".to_string());
@@ -260,7 +263,7 @@ impl ModelConfig {
         if bad.is_empty() {
             Ok(())
         } else {
-            Err(bad.join("; "))
+            Err(Error::Invalid(bad.join("; ")))
         }
     }
     /// N: visual tokens per frame (patches + class + registers).
@@ -300,13 +303,16 @@ mod tests {
         assert_eq!(ModelConfig::resolve(p.to_str().unwrap()).unwrap(), c);
         c.teacher.heads = 5;
         std::fs::write(&p, serde_json::to_string(&c).unwrap()).unwrap();
-        let e = ModelConfig::resolve(p.to_str().unwrap()).unwrap_err();
+        let e = ModelConfig::resolve(p.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("teacher width 32 is not divisible by its 5 heads"),
             "{e}"
         );
         assert!(ModelConfig::resolve("/no/such/file.json")
             .unwrap_err()
+            .to_string()
             .contains("neither"));
         // A file from before `student.odometry` existed: the paper's student.
         let mut v = serde_json::to_value(ModelConfig::tiny()).unwrap();

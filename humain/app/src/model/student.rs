@@ -59,7 +59,9 @@ impl Student {
     }
 
     pub fn new(config: &ModelConfig, init: &mut Init) -> Result<Student> {
-        config.validate().map_err(|e| Error::other("student", e))?;
+        config
+            .validate()
+            .map_err(|e| Error::other("student", e.to_string()))?;
         let s = &config.student;
         let cnn_cfg = Self::cnn_config(config);
         let tn = |shape: &[usize], init: &mut Init| {

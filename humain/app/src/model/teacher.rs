@@ -109,7 +109,9 @@ pub struct Teacher {
 
 impl Teacher {
     pub fn new(config: &ModelConfig, variant: Variant, init: &mut Init) -> Result<Teacher> {
-        config.validate().map_err(|e| Error::other("teacher", e))?;
+        config
+            .validate()
+            .map_err(|e| Error::other("teacher", e.to_string()))?;
         let c = &config.teacher;
         let (d, t, p) = (c.dim, config.t_obs, config.t_pred);
         let block = BlockConfig::new(d, c.heads).dropout(c.dropout);

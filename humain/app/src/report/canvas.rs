@@ -1,6 +1,7 @@
 //! A small RGB canvas for figures: lines, filled circles and rectangles, and text from an
 //! 8x8 bitmap font. Clipped everywhere, so callers may draw partly outside.
 
+use crate::{Error, Result};
 use font8x8::legacy::BASIC_LEGACY;
 use image::{Rgb, RgbImage};
 use std::path::Path;
@@ -132,9 +133,10 @@ impl Canvas {
             }
         }
     }
-    pub fn save_png(&self, path: &Path) -> Result<(), String> {
-        self.img
-            .save(path)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))
+    pub fn save_png(&self, path: &Path) -> Result<()> {
+        self.img.save(path).map_err(|e| match e {
+            image::ImageError::IoError(io) => Error::io(path, io),
+            e => Error::format(path, format!("cannot encode the PNG: {e}")),
+        })
     }
 }

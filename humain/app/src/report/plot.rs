@@ -1,6 +1,7 @@
 //! Line charts (loss curves, metric comparisons) rendered to PNG with the canvas.
 
 use super::canvas::{Canvas, Color, BLACK, GREY, LIGHT_GREY, PALETTE, WHITE};
+use crate::Result;
 use std::path::Path;
 
 pub struct Series {
@@ -169,7 +170,7 @@ impl LineChart {
         c
     }
 
-    pub fn save_png(&self, path: &Path, w: u32, h: u32) -> Result<(), String> {
+    pub fn save_png(&self, path: &Path, w: u32, h: u32) -> Result<()> {
         self.render(w, h).save_png(path)
     }
 }

@@ -4,12 +4,15 @@
 //! speed, is untouched. Labels, the goal and the teacher's latent are unchanged: neither the
 //! camera's intrinsics nor its colours change the plan.
 
+use crate::{Error, Result};
 use humain_tensor::{Rng, Tensor};
 
-fn check_frames(images: &Tensor, what: &str) -> Result<(usize, usize, usize, usize), String> {
+fn check_frames(images: &Tensor, what: &str) -> Result<(usize, usize, usize, usize)> {
     let s = images.shape();
     if s.len() != 5 || s[2] != 3 {
-        return Err(format!("{what} wants [B, T, 3, H, W], got {s:?}"));
+        return Err(Error::invalid(format!(
+            "{what} wants [B, T, 3, H, W], got {s:?}"
+        )));
     }
     Ok((s[0], s[1], s[3], s[4]))
 }
@@ -22,7 +25,7 @@ fn check_frames(images: &Tensor, what: &str) -> Result<(usize, usize, usize, usi
 /// motion, where the people are), which is what transfers to the OOD split's other
 /// colours and textures. Labels, the goal and the teacher's latent are unchanged (colour
 /// does not change the plan).
-pub fn photometric_jitter(images: &Tensor, seed: u64) -> Result<Tensor, String> {
+pub fn photometric_jitter(images: &Tensor, seed: u64) -> Result<Tensor> {
     let (b, t, h, w) = check_frames(images, "photometric jitter")?;
     let hw = h * w;
     let mut v = images.to_vec_f32();
@@ -39,7 +42,7 @@ pub fn photometric_jitter(images: &Tensor, seed: u64) -> Result<Tensor, String> 
             }
         }
     }
-    Tensor::from_vec(v, images.shape()).map_err(|e| e.to_string())
+    Tensor::from_vec(v, images.shape()).map_err(Error::from)
 }
 
 /// The largest zoom `camera_jitter` draws: 1.5 covers a field of view from the training
@@ -58,7 +61,7 @@ pub const MAX_SHIFT_X: f32 = 0.05;
 /// mounting (the OOD split's camera has a narrower field of view and sits lower), and a
 /// small CNN trained on one camera reads scale and horizon height as if they were fixed.
 /// Randomising them is the usual domain randomisation of cross-robot navigation datasets.
-pub fn camera_jitter(images: &Tensor, seed: u64) -> Result<Tensor, String> {
+pub fn camera_jitter(images: &Tensor, seed: u64) -> Result<Tensor> {
     let (b, t, h, w) = check_frames(images, "camera jitter")?;
     let src = images.to_vec_f32();
     let mut out = src.clone();
@@ -85,7 +88,7 @@ pub fn camera_jitter(images: &Tensor, seed: u64) -> Result<Tensor, String> {
             sx * w as f32,
         );
     }
-    Tensor::from_vec(out, images.shape()).map_err(|e| e.to_string())
+    Tensor::from_vec(out, images.shape()).map_err(Error::from)
 }
 
 /// Resamples every H x W plane of `src` into `dst`: output pixel (y, x) reads the source at
@@ -182,9 +185,11 @@ mod tests {
         let x = Tensor::from_vec(vec![0.0f32; 12], &[1, 1, 2, 2, 3]).unwrap();
         assert!(camera_jitter(&x, 0)
             .unwrap_err()
+            .to_string()
             .contains("[B, T, 3, H, W]"));
         assert!(photometric_jitter(&x, 0)
             .unwrap_err()
+            .to_string()
             .contains("[B, T, 3, H, W]"));
     }
 }

@@ -3,7 +3,8 @@
 //! not re-run the teacher). Computed once, under no_grad, kept in memory.
 
 use crate::model::batch::ModelBatch;
-use humain_tensor::{Error, Result, Tensor};
+use crate::{Error, Result};
+use humain_tensor::Tensor;
 use std::collections::HashMap;
 
 /// Sample index -> one tensor per sample (e.g. [T, N, Dv] tokens or a [D] latent).
@@ -51,17 +52,17 @@ impl SampleCache {
             .map(|i| {
                 self.map
                     .get(i)
-                    .ok_or_else(|| Error::other("cache", format!("sample {i} was never cached")))
+                    .ok_or_else(|| Error::invalid(format!("cache: sample {i} was never cached")))
             })
             .collect::<Result<_>>()?;
-        Tensor::stack(&rows, 0)
+        Ok(Tensor::stack(&rows, 0)?)
     }
 }
 
 /// The on-disk form of a cache of same-shaped f32 rows: `HMTOKEN1`, the row shape, the row
 /// count, then per row its sample index (u64) and values (f32), all little-endian. Written
 /// atomically (temporary file, then rename).
-pub fn save_rows(path: &std::path::Path, cache: &SampleCache) -> std::result::Result<(), String> {
+pub fn save_rows(path: &std::path::Path, cache: &SampleCache) -> Result<()> {
     let rows = cache.sorted();
     let Some((_, first)) = rows.first() else {
         return Ok(());
@@ -76,7 +77,7 @@ pub fn save_rows(path: &std::path::Path, cache: &SampleCache) -> std::result::Re
     out.extend_from_slice(&(rows.len() as u64).to_le_bytes());
     for (idx, t) in &rows {
         if t.shape() != shape.as_slice() {
-            return Err("token cache rows differ in shape".into());
+            return Err(Error::invalid("token cache rows differ in shape"));
         }
         out.extend_from_slice(&(*idx as u64).to_le_bytes());
         for v in t.to_vec_f32() {
@@ -84,11 +85,11 @@ pub fn save_rows(path: &std::path::Path, cache: &SampleCache) -> std::result::Re
         }
     }
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, &out).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::write(&tmp, &out).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
 /// Reads a file written by `save_rows`; None if it is absent, truncated or not one.

@@ -10,6 +10,7 @@ use crate::model::bundle::run_teacher;
 use crate::model::bundle::{student_metadata, TeacherModel};
 use crate::model::loss::distillation;
 use crate::model::{ModelConfig, Student};
+use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
 use humain_data::loader::Batch;
 use humain_data::Dataset;
@@ -40,10 +41,10 @@ pub struct StudentTask {
 /// has latents of mean square about 10, and lambda = 1 then let L_feat drown the plan's
 /// loss: distilled student ADE test/OOD 0.599/0.619 m against 0.550/0.596 undistilled in
 /// the same quick demo), and a dimension with a large range no longer outweighs the rest.
-pub fn latent_standardiser(latents: &SampleCache) -> Result<(Tensor, Tensor), String> {
+pub fn latent_standardiser(latents: &SampleCache) -> Result<(Tensor, Tensor)> {
     let rows = latents.sorted();
     let Some((_, first)) = rows.first() else {
-        return Err("no teacher latents to standardise".into());
+        return Err(Error::invalid("no teacher latents to standardise"));
     };
     let d = first.numel();
     let n = rows.len() as f64;
@@ -64,7 +65,7 @@ pub fn latent_standardiser(latents: &SampleCache) -> Result<(Tensor, Tensor), St
     let floor = 1e-3 * std.iter().cloned().fold(0.0, f64::max).max(1e-12);
     let inv: Vec<f32> = std.iter().map(|s| (1.0 / s.max(floor)) as f32).collect();
     let mean: Vec<f32> = mean.iter().map(|m| *m as f32).collect();
-    let t = |v: Vec<f32>| Tensor::from_vec(v, &[1, d]).map_err(|e| e.to_string());
+    let t = |v: Vec<f32>| Tensor::from_vec(v, &[1, d]).map_err(Error::from);
     Ok((t(mean)?, t(inv)?))
 }
 
@@ -74,14 +75,16 @@ impl StudentTask {
         teacher: Option<TeacherModel>,
         lambda: f64,
         seed: u64,
-    ) -> Result<StudentTask, String> {
+    ) -> Result<StudentTask> {
         if lambda < 0.0 || !lambda.is_finite() {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "--lambda must be a finite value >= 0, got {lambda}"
-            ));
+            )));
         }
         if lambda > 0.0 && teacher.is_none() {
-            return Err("distillation (lambda > 0) needs a teacher (--teacher FILE)".into());
+            return Err(Error::invalid(
+                "distillation (lambda > 0) needs a teacher (--teacher FILE)",
+            ));
         }
         if let Some(t) = &teacher {
             let tc = &t.teacher.config;
@@ -90,11 +93,10 @@ impl StudentTask {
                 || tc.t_pred != config.t_pred
                 || tc.image_size != config.image_size
             {
-                return Err(format!("the teacher's configuration '{}' does not match the student's '{}' (latent width, frames or image size)", tc.name, config.name));
+                return Err(Error::mismatch(format!("the teacher's configuration '{}' does not match the student's '{}' (latent width, frames or image size)", tc.name, config.name)));
             }
         }
-        let student =
-            Student::new(config, &mut humain_nn::Init::f32(seed)).map_err(|e| e.to_string())?;
+        let student = Student::new(config, &mut humain_nn::Init::f32(seed))?;
         Ok(StudentTask {
             student,
             teacher,
@@ -121,12 +123,7 @@ impl Task for StudentTask {
     fn module(&self) -> &dyn Module {
         &self.student
     }
-    fn prepare(
-        &mut self,
-        ds: &Dataset,
-        indices: &[usize],
-        batch_size: usize,
-    ) -> Result<(), String> {
+    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<()> {
         check_dataset(ds, &self.student.config)?;
         let Some(t) = &self.teacher else {
             return Ok(());
@@ -136,11 +133,9 @@ impl Task for StudentTask {
         }
         let start = Instant::now();
         for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
-            let b = self.convert(&b.map_err(|e| e.to_string())?)?;
+            let b = self.convert(&b?)?;
             let out = no_grad(|| run_teacher(t, &b))?;
-            self.latents
-                .insert_batch(&b, &out.latent.value())
-                .map_err(|e| e.to_string())?;
+            self.latents.insert_batch(&b, &out.latent.value())?;
         }
         self.latent_norm = Some(latent_standardiser(&self.latents)?);
         if self.verbose {
@@ -152,29 +147,23 @@ impl Task for StudentTask {
         }
         Ok(())
     }
-    fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts), String> {
-        let out = self
-            .student
-            .forward(
-                &Var::constant(b.images.clone()),
-                &Var::constant(b.goal.clone()),
-                Some(&Var::constant(b.robot.clone())),
-            )
-            .map_err(|e| e.to_string())?;
+    fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts)> {
+        let out = self.student.forward(
+            &Var::constant(b.images.clone()),
+            &Var::constant(b.goal.clone()),
+            Some(&Var::constant(b.robot.clone())),
+        )?;
         let latent = if self.lambda == 0.0 {
             out.projected.value().zeros_like()
         } else if self.latents.contains(b) {
-            self.latents.gather(b).map_err(|e| e.to_string())?
+            self.latents.gather(b)?
         } else {
             let t = self.teacher.as_ref().expect("checked in new");
             no_grad(|| run_teacher(t, b))?.latent.value()
         };
         let latent = match &self.latent_norm {
             // Set by `prepare` only when distilling (lambda > 0).
-            Some((mean, inv_std)) => latent
-                .sub(mean)
-                .and_then(|z| z.mul(inv_std))
-                .map_err(|e| e.to_string())?,
+            Some((mean, inv_std)) => latent.sub(mean).and_then(|z| z.mul(inv_std))?,
             None => latent,
         };
         let (total, traj, feat) = distillation(
@@ -183,8 +172,7 @@ impl Task for StudentTask {
             &out.projected,
             &latent,
             self.lambda,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let parts = vec![
             ("traj", traj.value().item().unwrap_or(f64::NAN)),
             ("feat", feat.value().item().unwrap_or(f64::NAN)),
@@ -194,10 +182,10 @@ impl Task for StudentTask {
     fn metadata(&self) -> BTreeMap<String, String> {
         student_metadata(&self.student.config, self.lambda)
     }
-    fn convert(&self, b: &Batch) -> Result<ModelBatch, String> {
+    fn convert(&self, b: &Batch) -> Result<ModelBatch> {
         ModelBatch::from_batch(b, &self.student.config)
     }
-    fn augment(&self, mut b: ModelBatch, step: u64) -> Result<ModelBatch, String> {
+    fn augment(&self, mut b: ModelBatch, step: u64) -> Result<ModelBatch> {
         if self.augment {
             let seed = self.seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xA116;
             b.images = camera_jitter(&b.images, seed ^ 0xCA3E)?;

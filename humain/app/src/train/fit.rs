@@ -12,6 +12,7 @@
 use crate::model::batch::ModelBatch;
 use crate::report::plot::{LineChart, Series};
 use crate::report::progress::Progress;
+use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_data::Dataset;
 use humain_nn::{
@@ -32,17 +33,16 @@ pub trait Task {
     fn name(&self) -> String;
     fn module(&self) -> &dyn Module;
     /// One-time work over the samples the loop will use (frozen caches).
-    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize)
-        -> Result<(), String>;
+    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<()>;
     /// The loss of a batch, and named parts of it for the log.
-    fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts), String>;
+    fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts)>;
     /// Written into every checkpoint's metadata (the config, the variant, ...).
     fn metadata(&self) -> BTreeMap<String, String>;
     /// Converts a loader batch (the task knows its configuration).
-    fn convert(&self, b: &humain_data::loader::Batch) -> Result<ModelBatch, String>;
+    fn convert(&self, b: &humain_data::loader::Batch) -> Result<ModelBatch>;
     /// Training-time augmentation of a batch at optimiser step `step` (deterministic for a
     /// seed); validation and evaluation never see it. Default: none.
-    fn augment(&self, b: ModelBatch, _step: u64) -> Result<ModelBatch, String> {
+    fn augment(&self, b: ModelBatch, _step: u64) -> Result<ModelBatch> {
         Ok(b)
     }
 }
@@ -127,7 +127,7 @@ pub fn evaluate_loss(
     ds: &Dataset,
     indices: &[usize],
     batch_size: usize,
-) -> Result<f64, String> {
+) -> Result<f64> {
     if indices.is_empty() {
         return Ok(f64::NAN);
     }
@@ -136,12 +136,11 @@ pub fn evaluate_loss(
     let mut sum = 0.0;
     let mut n = 0usize;
     for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
-        let b = task.convert(&b.map_err(|e| e.to_string())?)?;
+        let b = task.convert(&b?)?;
         let l = humain_autograd::no_grad(|| task.loss(&b))?
             .0
             .value()
-            .item()
-            .map_err(|e| e.to_string())?;
+            .item()?;
         sum += l * b.size as f64;
         n += b.size;
     }
@@ -149,7 +148,7 @@ pub fn evaluate_loss(
     Ok(sum / n.max(1) as f64)
 }
 
-fn write_log(path: &Path, rows: &[EpochLog]) -> Result<(), String> {
+fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
     let mut s = String::from("epoch,step,train_loss,val_loss,lr,seconds\n");
     for r in rows {
         s.push_str(&format!(
@@ -157,10 +156,10 @@ fn write_log(path: &Path, rows: &[EpochLog]) -> Result<(), String> {
             r.epoch, r.step, r.train_loss, r.val_loss, r.lr, r.seconds
         ));
     }
-    std::fs::write(path, s).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    std::fs::write(path, s).map_err(|e| Error::io(path, e))
 }
 
-fn plot_log(path: &Path, title: &str, rows: &[EpochLog]) -> Result<(), String> {
+fn plot_log(path: &Path, title: &str, rows: &[EpochLog]) -> Result<()> {
     let chart = LineChart {
         title: title.to_string(),
         x_label: "epoch".into(),
@@ -205,11 +204,7 @@ fn read_log(path: &Path) -> Vec<EpochLog> {
 }
 
 /// Trains `task` on `ds`. Returns the per-epoch log and where the best model is.
-pub fn fit(
-    task: &mut (dyn Task + Send),
-    ds: &Dataset,
-    opts: &TrainOptions,
-) -> Result<TrainReport, String> {
+pub fn fit(task: &mut (dyn Task + Send), ds: &Dataset, opts: &TrainOptions) -> Result<TrainReport> {
     if rayon::current_thread_index().is_some() {
         return fit_here(task, ds, opts);
     }
@@ -222,7 +217,7 @@ pub fn fit(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(rayon::current_num_threads())
         .build()
-        .map_err(|e| format!("cannot start the training threads: {e}"))?;
+        .map_err(|e| Error::invalid(format!("cannot start the training threads: {e}")))?;
     pool.install(|| fit_here(task, ds, opts))
 }
 
@@ -230,20 +225,19 @@ fn fit_here(
     task: &mut (dyn Task + Send),
     ds: &Dataset,
     opts: &TrainOptions,
-) -> Result<TrainReport, String> {
+) -> Result<TrainReport> {
     if opts.epochs == 0 || opts.batch_size == 0 {
-        return Err("epochs and batch size must be at least 1".into());
+        return Err(Error::invalid("epochs and batch size must be at least 1"));
     }
     if let Some(dir) = opts.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let (train_idx, val_idx) = split_indices(ds.len(), opts.val_fraction, opts.seed);
     if train_idx.is_empty() {
-        return Err(format!(
+        return Err(Error::invalid(format!(
             "dataset {} has no samples to train on",
             ds.dir().display()
-        ));
+        )));
     }
     let name = task.name();
     let mut all: Vec<usize> = train_idx.clone();
@@ -281,19 +275,23 @@ fn fit_here(
     let mut best_val = f64::INFINITY;
     if opts.resume {
         let ck = Checkpoint::load(&last_path)
-            .map_err(|e| format!("--resume: cannot read {}: {e}", last_path.display()))?;
+            .map_err(|e| Error::checkpoint(&last_path, format!("--resume: cannot read it: {e}")))?;
         ck.load_into(task.module(), LoadOptions::default())
-            .map_err(|e| format!("--resume: {}: {e}", last_path.display()))?;
+            .map_err(|e| Error::checkpoint(&last_path, format!("--resume: {e}")))?;
         ck.restore_optimizer(&mut opt)
-            .map_err(|e| format!("--resume: {}: {e}", last_path.display()))?;
+            .map_err(|e| Error::checkpoint(&last_path, format!("--resume: {e}")))?;
         let get = |k: &str| {
-            ck.metadata
-                .get(k)
-                .cloned()
-                .ok_or_else(|| format!("--resume: {} lacks '{k}'", last_path.display()))
+            ck.metadata.get(k).cloned().ok_or_else(|| {
+                Error::checkpoint(&last_path, format!("--resume: no '{k}' in its metadata"))
+            })
         };
-        start_epoch = get("epoch")?.parse::<usize>().map_err(|e| e.to_string())?;
-        step = get("step")?.parse::<u64>().map_err(|e| e.to_string())?;
+        let bad = |k: &str, e: std::num::ParseIntError| {
+            Error::checkpoint(&last_path, format!("--resume: '{k}' is not a count: {e}"))
+        };
+        start_epoch = get("epoch")?
+            .parse::<usize>()
+            .map_err(|e| bad("epoch", e))?;
+        step = get("step")?.parse::<u64>().map_err(|e| bad("step", e))?;
         best_val = get("best_val")?.parse::<f64>().unwrap_or(f64::INFINITY);
         logs = read_log(&log_path)
             .into_iter()
@@ -319,26 +317,25 @@ fn fit_here(
         humain_tensor::Rng::new(opts.seed.wrapping_add(epoch as u64 * 0x9E37)).shuffle(&mut order);
         let (mut sum, mut count) = (0.0, 0usize);
         for (i, b) in ds.batches_in_order(order, opts.batch_size, 2).enumerate() {
-            let b = task.convert(&b.map_err(|e| e.to_string())?)?;
+            let b = task.convert(&b?)?;
             // The step's thousand-odd parallel ops, without a wake-up each (`humain_nn::WorkScope`).
             let _scope = humain_nn::WorkScope::begin();
             let b = task.augment(b, step)?;
             opt.set_lr(schedule.lr_at(step));
             let (loss, _parts) = task.loss(&b)?;
-            let l = loss.value().item().map_err(|e| e.to_string())?;
-            let mut grads = loss.backward().map_err(|e| e.to_string())?;
-            let norm = clip_grad_norm(&mut grads, &param_vars, opts.clip_norm)
-                .map_err(|e| e.to_string())?;
+            let l = loss.value().item()?;
+            let mut grads = loss.backward()?;
+            let norm = clip_grad_norm(&mut grads, &param_vars, opts.clip_norm)?;
             if !l.is_finite() || !norm.is_finite() {
-                return Err(format!(
+                return Err(Error::Diverged(format!(
                     "{name}: the loss became {} at epoch {epoch}, step {step} (gradient norm {norm}); stopped. \
                      The last good checkpoint is {} (best: {}). Try a lower --lr.",
                     l,
                     last_path.display(),
                     opts.out.display()
-                ));
+                )));
             }
-            opt.step(&grads).map_err(|e| e.to_string())?;
+            opt.step(&grads)?;
             step += 1;
             sum += l * b.size as f64;
             count += b.size;
@@ -387,7 +384,7 @@ fn fit_here(
                     ..Default::default()
                 },
             )
-            .map_err(|e| format!("cannot save {}: {e}", opts.out.display()))?;
+            .map_err(|e| Error::checkpoint(&opts.out, format!("cannot save: {e}")))?;
         }
         save_checkpoint(
             &last_path,
@@ -398,7 +395,7 @@ fn fit_here(
                 ..Default::default()
             },
         )
-        .map_err(|e| format!("cannot save {}: {e}", last_path.display()))?;
+        .map_err(|e| Error::checkpoint(&last_path, format!("cannot save: {e}")))?;
         write_log(&log_path, &logs)?;
         plot_log(&png_path, &format!("{name} loss"), &logs)?;
         bar.message(&format!(

@@ -10,6 +10,7 @@ use crate::model::bundle::{teacher_input, visual_tokens};
 use crate::model::bundle::{teacher_metadata, TeacherModel};
 use crate::model::loss::{masked_mse, mse};
 use crate::model::{ModelConfig, Teacher, Variant};
+use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_data::loader::Batch;
 use humain_data::Dataset;
@@ -43,9 +44,8 @@ pub fn token_cache_path(ds: &Dataset, backbone: &Backbone) -> std::path::PathBuf
 }
 
 impl TeacherTask {
-    pub fn new(config: &ModelConfig, variant: Variant, seed: u64) -> Result<TeacherTask, String> {
-        let backbone =
-            Backbone::new_default(config, humain_tensor::DType::F32).map_err(|e| e.to_string())?;
+    pub fn new(config: &ModelConfig, variant: Variant, seed: u64) -> Result<TeacherTask> {
+        let backbone = Backbone::new_default(config, humain_tensor::DType::F32)?;
         Self::with_backbone(config, variant, seed, backbone)
     }
 
@@ -55,9 +55,9 @@ impl TeacherTask {
         variant: Variant,
         seed: u64,
         backbone: Backbone,
-    ) -> Result<TeacherTask, String> {
+    ) -> Result<TeacherTask> {
         let mut init = humain_nn::Init::f32(seed);
-        let teacher = Teacher::new(config, variant, &mut init).map_err(|e| e.to_string())?;
+        let teacher = Teacher::new(config, variant, &mut init)?;
         Ok(TeacherTask {
             model: TeacherModel { teacher, backbone },
             vis: SampleCache::default(),
@@ -70,21 +70,23 @@ impl TeacherTask {
 
 /// A teacher that sees humans (`full`, `hum`) needs human labels: refuses a student-only
 /// dataset (an import without a human sidecar) with a message saying so.
-pub fn check_human_labels(ds: &Dataset, variant: Variant) -> Result<(), String> {
+pub fn check_human_labels(ds: &Dataset, variant: Variant) -> Result<()> {
     if ds.manifest().human_labels || !variant.uses_humans() {
         return Ok(());
     }
-    Err(format!(
-        "{}: this dataset has no human labels (manifest: \"human_labels\": false; e.g. \
+    Err(Error::format(
+        ds.dir(),
+        format!(
+            "this dataset has no human labels (manifest: \"human_labels\": false; e.g. \
          `humain import vint` without --humans, or `humain import scand`): it is \
          student-only. The teacher variant `{}` needs humans; train the `vision` teacher \
          (--variant vision), a student without distillation (--lambda 0), or import with a \
          human sidecar (docs/data-import.md)",
-        ds.dir().display(),
-        serde_json::to_value(variant)
-            .ok()
-            .and_then(|v| v.as_str().map(String::from))
-            .unwrap_or_default()
+            serde_json::to_value(variant)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default()
+        ),
     ))
 }
 
@@ -95,12 +97,7 @@ impl Task for TeacherTask {
     fn module(&self) -> &dyn Module {
         &self.model
     }
-    fn prepare(
-        &mut self,
-        ds: &Dataset,
-        indices: &[usize],
-        batch_size: usize,
-    ) -> Result<(), String> {
+    fn prepare(&mut self, ds: &Dataset, indices: &[usize], batch_size: usize) -> Result<()> {
         let c = self.model.teacher.config.clone();
         check_dataset(ds, &c)?;
         check_human_labels(ds, self.model.teacher.variant)?;
@@ -124,9 +121,9 @@ impl Task for TeacherTask {
         let from_disk = indices.len() - missing.len();
         self.from_disk = from_disk;
         for b in ds.batches_in_order(missing.clone(), batch_size, 2) {
-            let b = self.convert(&b.map_err(|e| e.to_string())?)?;
+            let b = self.convert(&b?)?;
             let v = visual_tokens(&self.model.backbone, &b, &c)?;
-            self.vis.insert_batch(&b, &v).map_err(|e| e.to_string())?;
+            self.vis.insert_batch(&b, &v)?;
         }
         if let Some(p) = disk.as_deref().filter(|_| !missing.is_empty()) {
             // A read-only dataset only loses the speed-up.
@@ -144,34 +141,26 @@ impl Task for TeacherTask {
         }
         Ok(())
     }
-    fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts), String> {
+    fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts)> {
         let vis = if self.vis.contains(b) {
-            self.vis.gather(b).map_err(|e| e.to_string())?
+            self.vis.gather(b)?
         } else {
             visual_tokens(&self.model.backbone, b, &self.model.teacher.config)?
         };
-        let out = self
-            .model
-            .teacher
-            .forward(&teacher_input(b, vis))
-            .map_err(|e| e.to_string())?;
-        let traj = mse(&out.traj, &Var::constant(b.future.clone())).map_err(|e| e.to_string())?;
+        let out = self.model.teacher.forward(&teacher_input(b, vis))?;
+        let traj = mse(&out.traj, &Var::constant(b.future.clone()))?;
         match &out.human_future {
             Some(h) => {
                 let hum = masked_mse(
                     h,
                     &Var::constant(b.human_future.clone()),
                     &b.human_future_mask,
-                )
-                .map_err(|e| e.to_string())?;
+                )?;
                 let (lt, lh) = (
                     traj.value().item().unwrap_or(f64::NAN),
                     hum.value().item().unwrap_or(f64::NAN),
                 );
-                Ok((
-                    traj.add(&hum).map_err(|e| e.to_string())?,
-                    vec![("traj", lt), ("hum", lh)],
-                ))
+                Ok((traj.add(&hum)?, vec![("traj", lt), ("hum", lh)]))
             }
             None => {
                 let lt = traj.value().item().unwrap_or(f64::NAN);
@@ -182,7 +171,7 @@ impl Task for TeacherTask {
     fn metadata(&self) -> BTreeMap<String, String> {
         teacher_metadata(&self.model.teacher.config, self.model.teacher.variant)
     }
-    fn convert(&self, b: &Batch) -> Result<ModelBatch, String> {
+    fn convert(&self, b: &Batch) -> Result<ModelBatch> {
         ModelBatch::from_batch(b, &self.model.teacher.config)
     }
 }

@@ -15,6 +15,7 @@ use super::writer::{
 };
 use humain_schema::geom::{v2, wrap, V2};
 use humain_schema::skeleton::{self, kp};
+use humain_schema::{Error, Result};
 use humain_world::camera::Camera;
 use humain_world::gait;
 use humain_world::layout::{Layout, Rect};
@@ -89,7 +90,7 @@ fn headings(pos: &[V2], start: f32) -> Vec<f32> {
 }
 
 /// Imports a track file into `out`.
-pub fn import(file: &Path, out: &Path, opts: &TracksOptions) -> Result<ImportSummary, String> {
+pub fn import(file: &Path, out: &Path, opts: &TracksOptions) -> Result<ImportSummary> {
     import_with_progress(file, out, opts, &mut |_| {})
 }
 
@@ -99,7 +100,7 @@ pub fn import_with_progress(
     out: &Path,
     opts: &TracksOptions,
     on_progress: writer::OnProgress,
-) -> Result<ImportSummary, String> {
+) -> Result<ImportSummary> {
     let set = tracks::read_path(file, opts.format, &opts.tracks)?;
     let hz = writer::RATE_HZ;
     let grids: Vec<Grid> = set
@@ -120,7 +121,7 @@ pub fn import_with_progress(
         Ego::Id(id) => {
             let v: Vec<usize> = (0..grids.len()).filter(|&i| grids[i].ped == id).collect();
             if v.is_empty() {
-                return Err(format!("{}: no pedestrian with id {id}", file.display()));
+                return Err(Error::format(file, format!("no pedestrian with id {id}")));
             }
             v
         }
@@ -263,7 +264,7 @@ pub fn import_with_progress(
         {
             let (poses, present) = (&poses, &present);
             let (ep_pose, crowd_people) = (&ep.pose, &crowd.people);
-            let mut image = |f: usize| -> Result<Vec<u8>, String> {
+            let mut image = |f: usize| -> Result<Vec<u8>> {
                 let r = ep_pose[f];
                 let cam = Camera::new(&cfg.camera, r[0], r[1], r[2]);
                 let figures: Vec<Figure> = (0..k_n)
@@ -297,10 +298,10 @@ pub fn import_with_progress(
             }
             let mut ep = ep;
             ep.humans.visible = visible.clone();
-            let mut stored = |f: usize| -> Result<Vec<u8>, String> {
-                frames
-                    .remove(&f)
-                    .ok_or_else(|| format!("frame {f} was not rendered (an importer bug)"))
+            let mut stored = |f: usize| -> Result<Vec<u8>> {
+                frames.remove(&f).ok_or_else(|| {
+                    Error::invalid(format!("frame {f} was not rendered (an importer bug)"))
+                })
             };
             w.add_episode(&ep, &mut stored)?;
         }

@@ -95,6 +95,14 @@ impl fmt::Display for BagError {
 
 impl std::error::Error for BagError {}
 
+/// A bag error on the dataset side's scale: `Format` naming the file (and the byte).
+impl From<BagError> for humain_schema::Error {
+    fn from(e: BagError) -> Self {
+        let at = format!("rosbag: at byte {}: {}", e.offset, e.message);
+        humain_schema::Error::format(e.path.as_deref().unwrap_or("<bag>"), at)
+    }
+}
+
 fn err<T>(offset: u64, msg: impl Into<String>) -> Result<T, BagError> {
     Err(BagError {
         path: None,

@@ -10,6 +10,7 @@ use super::rosbag::{Bag, CompressedImage, Odometry};
 use super::writer::{
     self, DatasetWriter, HumanArrays, ImportEpisode, ImportProgress, ImportSummary, WriterOptions,
 };
+use humain_schema::{Error, Result};
 use std::path::{Path, PathBuf};
 
 /// Image topics, in order of preference (Jackal, then Spot).
@@ -55,8 +56,8 @@ fn pick<'a>(bag: &Bag, topics: &[&'a str]) -> Option<&'a str> {
 }
 
 /// Reads the 4 Hz frames of a bag.
-pub fn read_frames(path: &Path) -> Result<BagFrames, String> {
-    let bag = Bag::open(path).map_err(|e| e.to_string())?;
+pub fn read_frames(path: &Path) -> Result<BagFrames> {
+    let bag = Bag::open(path)?;
     let name = path.display();
     let topics = || {
         let mut t: Vec<&str> = bag.connections().iter().map(|c| c.topic.as_str()).collect();
@@ -65,22 +66,22 @@ pub fn read_frames(path: &Path) -> Result<BagFrames, String> {
         t.join(", ")
     };
     let img_t = pick(&bag, &IMAGE_TOPICS).ok_or_else(|| {
-        format!(
+        Error::invalid(format!(
             "{name}: no image topic (looked for {}); the bag has: {}",
             IMAGE_TOPICS.join(", "),
             topics()
-        )
+        ))
     })?;
     let odom_t = pick(&bag, &ODOM_TOPICS).ok_or_else(|| {
-        format!(
+        Error::invalid(format!(
             "{name}: no odometry topic (looked for {}); the bag has: {}",
             ODOM_TOPICS.join(", "),
             topics()
-        )
+        ))
     })?;
     let img_conns: Vec<u32> = bag.connections_on(img_t).iter().map(|c| c.id).collect();
     let Some((first, _)) = bag.time_range() else {
-        return Err(format!("{name}: the bag holds no message"));
+        return Err(Error::invalid(format!("{name}: the bag holds no message")));
     };
     let start = first.as_secs_f64() + SKIP_S;
     let mut images: Vec<Vec<u8>> = Vec::new();
@@ -106,13 +107,13 @@ pub fn read_frames(path: &Path) -> Result<BagFrames, String> {
         }
     };
     for m in bag.messages_on(&topics_wanted) {
-        let m = m.map_err(|e| e.to_string())?;
+        let m = m?;
         let t = m.time.as_secs_f64();
         // Frames strictly before this message see only what came before it.
         emit(t - 1e-9, &mut next, latest_img, latest_odom, &mut frames);
         if img_conns.contains(&m.conn) {
             let ci = CompressedImage::decode(&m.data)
-                .map_err(|e| format!("{name}: {img_t} message at {t:.3} s: {e}"))?;
+                .map_err(|e| Error::invalid(format!("{name}: {img_t} message at {t:.3} s: {e}")))?;
             if latest_img.is_some_and(|i| images.len() == i + 1) && t < start - 1.0 {
                 // Before the skipped period ends only the latest image matters.
                 images.pop();
@@ -120,13 +121,14 @@ pub fn read_frames(path: &Path) -> Result<BagFrames, String> {
             images.push(ci.data);
             latest_img = Some(images.len() - 1);
         } else {
-            let o = Odometry::decode(&m.data)
-                .map_err(|e| format!("{name}: {odom_t} message at {t:.3} s: {e}"))?;
+            let o = Odometry::decode(&m.data).map_err(|e| {
+                Error::invalid(format!("{name}: {odom_t} message at {t:.3} s: {e}"))
+            })?;
             let p = [o.position[0], o.position[1], o.yaw()];
             if p.iter().any(|x| !x.is_finite()) {
-                return Err(format!(
+                return Err(Error::invalid(format!(
                     "{name}: {odom_t} message at {t:.3} s: non-finite pose"
-                ));
+                )));
             }
             latest_odom = Some(p);
         }
@@ -172,7 +174,7 @@ pub fn segments(frames: &[BagFrame]) -> Vec<std::ops::Range<usize>> {
 }
 
 /// Imports bags into `out`.
-pub fn import(bags: &[PathBuf], out: &Path, opts: &ScandOptions) -> Result<ImportSummary, String> {
+pub fn import(bags: &[PathBuf], out: &Path, opts: &ScandOptions) -> Result<ImportSummary> {
     import_with_progress(bags, out, opts, &mut |_| {})
 }
 
@@ -182,13 +184,13 @@ pub fn import_with_progress(
     out: &Path,
     opts: &ScandOptions,
     on_progress: writer::OnProgress,
-) -> Result<ImportSummary, String> {
+) -> Result<ImportSummary> {
     if bags.is_empty() {
-        return Err("no bag given".into());
+        return Err(Error::invalid("no bag given"));
     }
     for b in bags {
         if !b.is_file() {
-            return Err(format!("{}: no such bag file", b.display()));
+            return Err(Error::format(b, "no such bag file"));
         }
     }
     let mut wopts = opts.writer.clone();
@@ -216,7 +218,7 @@ pub fn import_with_progress(
                 humans: HumanArrays::absent(fr.len(), Vec::new()),
             };
             let images = &bf.images;
-            let mut image = |f: usize| -> Result<Vec<u8>, String> {
+            let mut image = |f: usize| -> Result<Vec<u8>> {
                 writer::decode_image(
                     &images[fr[f].image],
                     size,

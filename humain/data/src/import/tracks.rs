@@ -277,9 +277,10 @@ pub fn read_path(
     path: &std::path::Path,
     format: TrackFormat,
     opts: &TrackOptions,
-) -> Result<TrackSet, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    parse(&text, format, opts).map_err(|e| format!("{}: {e}", path.display()))
+) -> humain_schema::Result<TrackSet> {
+    use humain_schema::Error;
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse(&text, format, opts).map_err(|e| Error::format(path, e.to_string()))
 }
 
 fn gcd(a: i64, b: i64) -> i64 {

@@ -14,6 +14,7 @@ use super::writer::{
 };
 use humain_schema::geom::{v2, V2};
 use humain_schema::skeleton;
+use humain_schema::{Error, Result};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -50,101 +51,104 @@ pub struct Trajectory {
 
 /// The trajectories of DIR: those listed in `traj_names.txt` if present, otherwise every
 /// subdirectory holding a `traj_data.pkl`, sorted by name.
-pub fn trajectory_names(dir: &Path) -> Result<Vec<String>, String> {
+pub fn trajectory_names(dir: &Path) -> Result<Vec<String>> {
     if !dir.is_dir() {
-        return Err(format!("{}: no such directory", dir.display()));
+        return Err(Error::format(dir, "no such directory"));
     }
     let list = dir.join("traj_names.txt");
     if list.exists() {
-        let text = std::fs::read_to_string(&list)
-            .map_err(|e| format!("{}: cannot read: {e}", list.display()))?;
+        let text = std::fs::read_to_string(&list).map_err(|e| Error::io(&list, e))?;
         let names: Vec<String> = text
             .lines()
             .map(|l| l.trim().to_string())
             .filter(|l| !l.is_empty() && !l.starts_with('#'))
             .collect();
         if names.is_empty() {
-            return Err(format!("{}: lists no trajectory", list.display()));
+            return Err(Error::format(&list, "lists no trajectory"));
         }
         for n in &names {
             if n.contains("..") || Path::new(n).is_absolute() {
-                return Err(format!("{}: bad trajectory name `{n}`", list.display()));
+                return Err(Error::format(&list, format!("bad trajectory name `{n}`")));
             }
         }
         return Ok(names);
     }
     let mut names = Vec::new();
-    let rd = std::fs::read_dir(dir).map_err(|e| format!("{}: cannot list: {e}", dir.display()))?;
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
     for ent in rd {
-        let ent = ent.map_err(|e| format!("{}: cannot list: {e}", dir.display()))?;
+        let ent = ent.map_err(|e| Error::io(dir, e))?;
         if ent.path().join("traj_data.pkl").is_file() {
             names.push(ent.file_name().to_string_lossy().into_owned());
         }
     }
     names.sort();
     if names.is_empty() {
-        return Err(format!(
-            "{}: no trajectory folder (a subdirectory with traj_data.pkl) and no traj_names.txt",
-            dir.display()
+        return Err(Error::format(
+            dir,
+            "no trajectory folder (a subdirectory with traj_data.pkl) and no traj_names.txt",
         ));
     }
     Ok(names)
 }
 
-fn series(v: &PyValue, key: &str, path: &Path) -> Result<(Vec<usize>, Vec<f64>), String> {
+fn series(v: &PyValue, key: &str, path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
     let x = v
         .get(key)
-        .ok_or_else(|| format!("{}: the pickled dict has no `{key}` entry", path.display()))?;
+        .ok_or_else(|| Error::format(path, format!("the pickled dict has no `{key}` entry")))?;
     x.to_f64_array().ok_or_else(|| {
-        format!(
-            "{}: `{key}` is a {}, not a numeric array or list",
-            path.display(),
-            x.type_name()
+        Error::format(
+            path,
+            format!(
+                "`{key}` is a {}, not a numeric array or list",
+                x.type_name()
+            ),
         )
     })
 }
 
 /// Reads one trajectory folder (pickle and the list of its images; images are decoded
 /// later, when needed).
-pub fn read_trajectory(dir: &Path, name: &str) -> Result<Trajectory, String> {
+pub fn read_trajectory(dir: &Path, name: &str) -> Result<Trajectory> {
     let tdir = dir.join(name);
     if !tdir.is_dir() {
-        return Err(format!("{}: trajectory folder missing", tdir.display()));
+        return Err(Error::format(&tdir, "trajectory folder missing"));
     }
     let pkl = tdir.join("traj_data.pkl");
     if !pkl.is_file() {
-        return Err(format!("{}: missing", pkl.display()));
+        return Err(Error::format(&pkl, "missing"));
     }
     let v = pickle::from_path(&pkl)?;
     if !matches!(v, PyValue::Dict(_)) {
-        return Err(format!(
-            "{}: expected a pickled dict with `position` and `yaw`, got a {}",
-            pkl.display(),
-            v.type_name()
+        return Err(Error::format(
+            &pkl,
+            format!(
+                "expected a pickled dict with `position` and `yaw`, got a {}",
+                v.type_name()
+            ),
         ));
     }
     let (ps, pv) = series(&v, "position", &pkl)?;
     let (ys, yv) = series(&v, "yaw", &pkl)?;
     if ps.len() != 2 || !(ps[1] == 2 || ps[1] == 3) {
-        return Err(format!(
-            "{}: `position` has shape {ps:?}, expected T x 2 or T x 3",
-            pkl.display()
+        return Err(Error::format(
+            &pkl,
+            format!("`position` has shape {ps:?}, expected T x 2 or T x 3"),
         ));
     }
     let t = ps[0];
     let yaw_ok = (ys.len() == 1 && ys[0] == t) || (ys.len() == 2 && ys[0] == t && ys[1] == 1);
     if !yaw_ok {
-        return Err(format!(
-            "{}: `yaw` has shape {ys:?}, expected {t} entries (one per position)",
-            pkl.display()
+        return Err(Error::format(
+            &pkl,
+            format!("`yaw` has shape {ys:?}, expected {t} entries (one per position)"),
         ));
     }
     let c = ps[1];
     let pose: Vec<[f64; 3]> = (0..t).map(|i| [pv[i * c], pv[i * c + 1], yv[i]]).collect();
     if let Some(i) = pose.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
-        return Err(format!(
-            "{}: entry {i} has a non-finite position or yaw",
-            pkl.display()
+        return Err(Error::format(
+            &pkl,
+            format!("entry {i} has a non-finite position or yaw"),
         ));
     }
     // Images: 0.jpg .. or rgb/0.jpg .. (also .png / .jpeg).
@@ -164,10 +168,12 @@ pub fn read_trajectory(dir: &Path, name: &str) -> Result<Trajectory, String> {
         match find(i) {
             Some(p) => images.push(p),
             None => {
-                return Err(format!(
-                "{}: missing image {i}.jpg (nor rgb/{i}.jpg) for entry {i} of {t} in traj_data.pkl",
-                tdir.display()
-            ))
+                return Err(Error::format(
+                    &tdir,
+                    format!(
+                    "missing image {i}.jpg (nor rgb/{i}.jpg) for entry {i} of {t} in traj_data.pkl"
+                ),
+                ))
             }
         }
     }
@@ -264,26 +270,26 @@ pub fn standing_keypoints(pos: V2, facing: f32) -> [[f32; 3]; skeleton::J] {
 }
 
 /// Reads a sidecar and lays it out on the 4 Hz frames (`src` = source entry of each frame).
-pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanArrays, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanArrays> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let sc: Sidecar = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not a human sidecar: {e}", path.display()))?;
+        .map_err(|e| Error::format(path, format!("not a human sidecar: {e}")))?;
     let mut by_entry: BTreeMap<usize, &SidecarFrame> = BTreeMap::new();
     let mut ids: Vec<i64> = Vec::new();
     for fr in &sc.frames {
         if fr.frame >= entries {
-            return Err(format!(
-                "{}: frame {} is past the trajectory's {entries} entries",
-                path.display(),
-                fr.frame
+            return Err(Error::format(
+                path,
+                format!(
+                    "frame {} is past the trajectory's {entries} entries",
+                    fr.frame
+                ),
             ));
         }
         if by_entry.insert(fr.frame, fr).is_some() {
-            return Err(format!(
-                "{}: frame {} listed twice",
-                path.display(),
-                fr.frame
+            return Err(Error::format(
+                path,
+                format!("frame {} listed twice", fr.frame),
             ));
         }
         for h in &fr.humans {
@@ -297,7 +303,7 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
         .iter()
         .map(|&i| {
             i32::try_from(i)
-                .map_err(|_| format!("{}: human id {i} does not fit i32", path.display()))
+                .map_err(|_| Error::format(path, format!("human id {i} does not fit i32")))
         })
         .collect::<Result<_, _>>()?;
     let mut arr = HumanArrays::absent(src.len(), track_id);
@@ -307,30 +313,22 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
             let k = ids.binary_search(&h.id).unwrap_or(0);
             let finite = h.position.iter().all(|x| x.is_finite()) && h.facing.is_finite();
             if !finite {
-                return Err(format!(
-                    "{}: frame {e}, human {}: non-finite position or facing",
-                    path.display(),
-                    h.id
+                return Err(Error::format(
+                    path,
+                    format!("frame {e}, human {}: non-finite position or facing", h.id),
                 ));
             }
             let kp = match &h.keypoints {
                 Some(k) => {
                     if k.len() != skeleton::J {
-                        return Err(format!(
-                            "{}: frame {e}, human {}: {} keypoints, expected {} (docs/data-import.md)",
-                            path.display(),
-                            h.id,
-                            k.len(),
-                            skeleton::J
-                        ));
+                        return Err(Error::format(path, format!("frame {e}, human {}: {} keypoints, expected {} (docs/data-import.md)", h.id, k.len(), skeleton::J)));
                     }
                     let mut out = [[0.0f32; 3]; skeleton::J];
                     for (j, p) in k.iter().enumerate() {
                         if p.iter().any(|x| !x.is_finite()) {
-                            return Err(format!(
-                                "{}: frame {e}, human {}: non-finite keypoint {j}",
-                                path.display(),
-                                h.id
+                            return Err(Error::format(
+                                path,
+                                format!("frame {e}, human {}: non-finite keypoint {j}", h.id),
                             ));
                         }
                         out[j] = [p[0] as f32, p[1] as f32, p[2] as f32];
@@ -354,7 +352,7 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
 }
 
 /// Imports DIR into `out`.
-pub fn import(dir: &Path, out: &Path, opts: &VintOptions) -> Result<ImportSummary, String> {
+pub fn import(dir: &Path, out: &Path, opts: &VintOptions) -> Result<ImportSummary> {
     import_with_progress(dir, out, opts, &mut |_| {})
 }
 
@@ -364,14 +362,17 @@ pub fn import_with_progress(
     out: &Path,
     opts: &VintOptions,
     on_progress: writer::OnProgress,
-) -> Result<ImportSummary, String> {
+) -> Result<ImportSummary> {
     if !(opts.rate_hz > 0.0 && opts.rate_hz.is_finite()) {
-        return Err(format!("--rate must be positive, got {}", opts.rate_hz));
+        return Err(Error::invalid(format!(
+            "--rate must be positive, got {}",
+            opts.rate_hz
+        )));
     }
     let names = trajectory_names(dir)?;
     if let Some(h) = &opts.humans {
         if !h.is_dir() {
-            return Err(format!("{}: no such sidecar directory", h.display()));
+            return Err(Error::format(h, "no such sidecar directory"));
         }
     }
     let mut wopts = opts.writer.clone();
@@ -406,10 +407,9 @@ pub fn import_with_progress(
             humans,
         };
         let images = &tr.images;
-        let mut image = |f: usize| -> Result<Vec<u8>, String> {
+        let mut image = |f: usize| -> Result<Vec<u8>> {
             let p = &images[src[f]];
-            let bytes =
-                std::fs::read(p).map_err(|e| format!("{}: cannot read: {e}", p.display()))?;
+            let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
             writer::decode_image(&bytes, size, &p.display().to_string())
         };
         w.add_episode(&ep, &mut image)?;

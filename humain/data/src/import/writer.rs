@@ -5,6 +5,7 @@
 use humain_schema::format::{self, CameraInfo, EpisodeArrays, EpisodeEntry, Index};
 use humain_schema::io::{write_json, write_png};
 use humain_schema::{labels, skeleton};
+use humain_schema::{Error, Result};
 use humain_world::{self as world, GenConfig, Split};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -134,30 +135,26 @@ pub struct DatasetWriter {
     start: Instant,
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> String {
-    format!("{}: {e}", path.display())
-}
-
 impl DatasetWriter {
     /// Creates `out` (it must not already hold a dataset).
-    pub fn create(out: &Path, opts: WriterOptions) -> Result<DatasetWriter, String> {
+    pub fn create(out: &Path, opts: WriterOptions) -> Result<DatasetWriter> {
         if opts.image_size < 8 {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "--image-size must be at least 8, got {}",
                 opts.image_size
-            ));
+            )));
         }
         if opts.stride == 0 {
-            return Err("--stride must be at least 1".into());
+            return Err(Error::invalid("--stride must be at least 1"));
         }
         if out.join(format::MANIFEST_FILE).exists() {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "{} already holds a dataset (manifest.json); remove it or choose another --out",
                 out.display()
-            ));
+            )));
         }
         std::fs::create_dir_all(out.join("episodes"))
-            .map_err(|e| io_err(&out.join("episodes"), format!("cannot create: {e}")))?;
+            .map_err(|e| Error::io(out.join("episodes"), e))?;
         let mut cfg = GenConfig::for_split(Split::Train);
         cfg.rate_hz = RATE_HZ as f32;
         cfg.camera.width = opts.image_size;
@@ -232,8 +229,8 @@ impl DatasetWriter {
     pub fn add_episode(
         &mut self,
         ep: &ImportEpisode,
-        image: &mut dyn FnMut(usize) -> Result<Vec<u8>, String>,
-    ) -> Result<usize, String> {
+        image: &mut dyn FnMut(usize) -> Result<Vec<u8>>,
+    ) -> Result<usize> {
         let f_n = ep.pose.len();
         let k_n = ep.humans.humans;
         let h = &ep.humans;
@@ -244,10 +241,10 @@ impl DatasetWriter {
             && h.visible.len() == f_n * k_n
             && h.track_id.len() == k_n;
         if !sizes_ok {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "{}: human arrays do not match {f_n} frames x {k_n} people (an importer bug)",
                 ep.name
-            ));
+            )));
         }
         if ep.pose.iter().flatten().any(|v| !v.is_finite())
             || h.keypoints
@@ -256,10 +253,10 @@ impl DatasetWriter {
                 .chain(&h.facing)
                 .any(|v| !v.is_finite())
         {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "{}: a pose or human position is not finite",
                 ep.name
-            ));
+            )));
         }
         let wins = self.windows(ep);
         if wins.is_empty() {
@@ -277,7 +274,7 @@ impl DatasetWriter {
         }
         let images_dir = format::episode_images(e);
         let dir = self.out.join(&images_dir);
-        std::fs::create_dir_all(&dir).map_err(|er| io_err(&dir, format!("cannot create: {er}")))?;
+        std::fs::create_dir_all(&dir).map_err(|er| Error::io(&dir, er))?;
         let s = self.opts.image_size;
         for (f, &n) in need.iter().enumerate() {
             if !n {
@@ -285,11 +282,11 @@ impl DatasetWriter {
             }
             let rgb = image(f)?;
             if rgb.len() != s * s * 3 {
-                return Err(format!(
+                return Err(Error::invalid(format!(
                     "{}: frame {f} image has {} bytes, expected {s}x{s}x3 (an importer bug)",
                     ep.name,
                     rgb.len()
-                ));
+                )));
             }
             write_png(
                 &self.out.join(format::frame_file(&images_dir, f)),
@@ -328,7 +325,7 @@ impl DatasetWriter {
         let bytes = arrays.to_safetensors(skeleton::J)?;
         let file = format::episode_file(e);
         let path = self.out.join(&file);
-        std::fs::write(&path, bytes).map_err(|er| io_err(&path, format!("cannot write: {er}")))?;
+        std::fs::write(&path, bytes).map_err(|er| Error::io(&path, er))?;
         for &(t0, g) in &wins {
             self.index.push([e, t0, g]);
         }
@@ -344,16 +341,16 @@ impl DatasetWriter {
     }
 
     /// Writes the index and the manifest.
-    pub fn finish(self) -> Result<ImportSummary, String> {
+    pub fn finish(self) -> Result<ImportSummary> {
         if self.index.is_empty() {
-            return Err(format!(
+            return Err(Error::invalid(format!(
                 "no samples: every source was shorter than {} frames at 4 Hz ({} observed + {} \
                  future + 1); nothing written to {}",
                 self.cfg.t_obs + self.cfg.t_pred + 1,
                 self.cfg.t_obs,
                 self.cfg.t_pred,
                 self.out.display()
-            ));
+            )));
         }
         let samples = self.index.len();
         let episodes = self.entries.len();
@@ -428,12 +425,12 @@ pub fn crop_resize(img: &image::RgbImage, size: usize) -> Vec<u8> {
 }
 
 /// Decodes an encoded image (JPEG or PNG) and crops/resizes it; `what` names the source.
-pub fn decode_image(bytes: &[u8], size: usize, what: &str) -> Result<Vec<u8>, String> {
+pub fn decode_image(bytes: &[u8], size: usize, what: &str) -> Result<Vec<u8>> {
     let img = image::load_from_memory(bytes)
-        .map_err(|e| format!("{what}: cannot decode image: {e}"))?
+        .map_err(|e| Error::invalid(format!("{what}: cannot decode image: {e}")))?
         .to_rgb8();
     if img.width() == 0 || img.height() == 0 {
-        return Err(format!("{what}: empty image"));
+        return Err(Error::invalid(format!("{what}: empty image")));
     }
     Ok(crop_resize(&img, size))
 }

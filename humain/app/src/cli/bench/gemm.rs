@@ -4,6 +4,7 @@
 //! Shape letters: C is M x N, A is M x K, B is K x N (all row-major here).
 //! Reproduce: `cargo run --release -p humain -- bench gemm --json`.
 
+use crate::{Error, Result};
 use clap::Args;
 use humain_kernels::gemm::{gemm_f32, MatMut, MatRef};
 use serde::Serialize;
@@ -28,15 +29,17 @@ pub struct GemmArgs {
     pub shape: Option<String>,
 }
 
-fn parse_shape(s: &str) -> Result<(usize, usize, usize), String> {
+fn parse_shape(s: &str) -> Result<(usize, usize, usize)> {
     let v: Vec<usize> = s
         .split('x')
         .map(|x| x.trim().parse::<usize>())
         .collect::<Result<_, _>>()
-        .map_err(|e| format!("--shape {s}: {e}"))?;
+        .map_err(|e| Error::invalid(format!("--shape {s}: {e}")))?;
     match v[..] {
         [m, n, k] if m > 0 && n > 0 && k > 0 => Ok((m, n, k)),
-        _ => Err(format!("--shape {s}: want MxNxK, e.g. 64x64x64")),
+        _ => Err(Error::invalid(format!(
+            "--shape {s}: want MxNxK, e.g. 64x64x64"
+        ))),
     }
 }
 
@@ -113,7 +116,7 @@ fn measure(
     threads: usize,
     samples: usize,
     print_samples: bool,
-) -> Result<Row, String> {
+) -> Result<Row> {
     let a = fill(m * k, 1);
     let b = fill(k * n, 2);
     let mut c_ours = vec![0f32; m * n];
@@ -199,16 +202,16 @@ fn measure(
         (c_ours[i * n + j] as f64 - want).abs() <= tol
     });
     if !probe_ok {
-        return Err(format!(
+        return Err(Error::invalid(format!(
             "gemm {m}x{n}x{k} on {threads} threads: ours differs from an f64 reference"
-        ));
+        )));
     }
     let finite = c_ours.iter().all(|x| x.is_finite());
     // faer is plain f32: against bf16 products the difference is the rounding itself.
     if !finite || max_abs_diff > tol {
-        return Err(format!(
+        return Err(Error::invalid(format!(
             "gemm {m}x{n}x{k} on {threads} threads: ours and faer differ by {max_abs_diff} (tol {tol})"
-        ));
+        )));
     }
     if print_samples {
         // On a shared machine samples are multimodal (a full core, half, a third...): this
@@ -245,9 +248,9 @@ fn measure(
     })
 }
 
-pub fn run(args: GemmArgs) -> Result<(), String> {
+pub fn run(args: GemmArgs) -> Result<()> {
     let thread_counts = match args.threads {
-        Some(0) => return Err("--threads must be at least 1".into()),
+        Some(0) => return Err(Error::invalid("--threads must be at least 1")),
         Some(t) => vec![t],
         None => vec![1, 2],
     };
@@ -261,7 +264,7 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(t)
             .build()
-            .map_err(|e| format!("thread pool: {e}"))?;
+            .map_err(|e| Error::invalid(format!("thread pool: {e}")))?;
         for &(m, n, k) in &shapes {
             let row =
                 pool.install(|| measure(m, n, k, t, args.samples.max(1), args.print_samples))?;
@@ -275,10 +278,7 @@ pub fn run(args: GemmArgs) -> Result<(), String> {
         }
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!(
             "{:>5} {:>5} {:>5} {:>7} {:>12} {:>12} {:>7} {:>7} {:>10}",

@@ -8,6 +8,7 @@
 //!
 //! Reproduce: `cargo run --release -p humain -- bench layers --json`.
 
+use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_nn::{BlockConfig, Init, ModuleExt, ResNet, TransformerBlock};
 use humain_tensor::{DType, Rng};
@@ -53,11 +54,7 @@ fn median(v: &[f64]) -> f64 {
 }
 
 /// Times `forward` (returning a scalar loss) and its backward.
-fn time_case(
-    warmup: usize,
-    runs: usize,
-    forward: impl Fn() -> Result<Var, String>,
-) -> Result<Timing, String> {
+fn time_case(warmup: usize, runs: usize, forward: impl Fn() -> Result<Var>) -> Result<Timing> {
     let mut t = Timing {
         forward: Vec::new(),
         backward: Vec::new(),
@@ -66,10 +63,10 @@ fn time_case(
         let t0 = Instant::now();
         let loss = forward()?;
         let t1 = Instant::now();
-        let grads = loss.backward().map_err(|e| e.to_string())?;
+        let grads = loss.backward()?;
         let t2 = Instant::now();
         if grads.is_empty() {
-            return Err("backward produced no gradients".into());
+            return Err(Error::invalid("backward produced no gradients"));
         }
         if i >= warmup {
             t.forward.push((t1 - t0).as_secs_f64() * 1e3);
@@ -97,16 +94,17 @@ fn report(name: &str, shape: serde_json::Value, params: usize, t: &Timing) -> se
     })
 }
 
-pub fn run(a: &LayersArgs) -> Result<(), String> {
+pub fn run(a: &LayersArgs) -> Result<()> {
     if a.runs == 0 || a.batch == 0 {
-        return Err("--runs and --batch must be positive".into());
+        return Err(Error::invalid("--runs and --batch must be positive"));
     }
-    let e = |x: humain_tensor::Error| x.to_string();
     let mut results = Vec::new();
     let want = |n: &str| a.only.as_deref().is_none_or(|o| o == n);
     if let Some(o) = &a.only {
         if o != "attention" && o != "resnet" {
-            return Err(format!("--only takes attention or resnet, not {o}"));
+            return Err(Error::invalid(format!(
+                "--only takes attention or resnet, not {o}"
+            )));
         }
     }
 
@@ -114,13 +112,12 @@ pub fn run(a: &LayersArgs) -> Result<(), String> {
         let (agents, t, d, heads) = (11, 6, 128, 4);
         let b = a.batch * agents;
         let cfg = BlockConfig::new(d, heads).dropout(0.1);
-        let block = TransformerBlock::new(&cfg, &mut Init::f32(1)).map_err(e)?;
+        let block = TransformerBlock::new(&cfg, &mut Init::f32(1))?;
         let x = Var::constant(Rng::new(2).normal_tensor(&[b, t, d], 0.0, 1.0, DType::F32));
         let timing = time_case(a.warmup, a.runs, || {
-            block
+            Ok(block
                 .forward(&x, None)
-                .and_then(|y| y.square()?.mean_all())
-                .map_err(e)
+                .and_then(|y| y.square()?.mean_all())?)
         })?;
         let shape = json!({
             "input": [b, t, d],
@@ -139,12 +136,10 @@ pub fn run(a: &LayersArgs) -> Result<(), String> {
         let (frames, hw) = (6, 96);
         let b = a.batch * frames;
         let cnn = crate::model::Student::cnn_config(&crate::model::ModelConfig::base());
-        let net = ResNet::new(&cnn, &mut Init::f32(1)).map_err(e)?;
+        let net = ResNet::new(&cnn, &mut Init::f32(1))?;
         let x = Var::constant(Rng::new(3).normal_tensor(&[b, 3, hw, hw], 0.0, 1.0, DType::F32));
         let timing = time_case(a.warmup, a.runs, || {
-            net.forward(&x)
-                .and_then(|y| y.square()?.mean_all())
-                .map_err(e)
+            Ok(net.forward(&x).and_then(|y| y.square()?.mean_all())?)
         })?;
         let shape = json!({
             "input": [b, 3, hw, hw],
@@ -170,10 +165,7 @@ pub fn run(a: &LayersArgs) -> Result<(), String> {
         "results": results,
     });
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
             "bench layers (f32, {} threads, median of {} after {} warm-up)",

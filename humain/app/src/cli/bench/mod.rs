@@ -6,6 +6,7 @@ pub mod gemm;
 pub mod layers;
 pub mod model;
 
+use crate::Result;
 use clap::Subcommand;
 
 #[derive(Subcommand, Debug)]
@@ -20,7 +21,7 @@ pub enum BenchCommand {
     Infer(model::ModelBenchArgs),
 }
 
-pub fn run(b: BenchCommand) -> Result<(), String> {
+pub fn run(b: BenchCommand) -> Result<()> {
     match b {
         BenchCommand::Gemm(args) => gemm::run(args),
         BenchCommand::Layers(a) => layers::run(&a),

@@ -22,6 +22,7 @@
 use crate::model::loss::{distillation, mse};
 use crate::model::{ModelConfig, Student, Teacher, TeacherInput, Variant};
 use crate::plan::Planner;
+use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
 use humain_nn::{AdamW, AdamWConfig, Init, ModuleExt, Optimizer};
 use humain_tensor::{DType, Rng, Tensor};
@@ -75,11 +76,7 @@ fn median(v: &[f64]) -> f64 {
 }
 
 /// Milliseconds of each of `runs` calls after `warmup` untimed ones.
-fn time_ms(
-    warmup: usize,
-    runs: usize,
-    mut f: impl FnMut() -> Result<(), String>,
-) -> Result<Vec<f64>, String> {
+fn time_ms(warmup: usize, runs: usize, mut f: impl FnMut() -> Result<()>) -> Result<Vec<f64>> {
     let mut out = Vec::with_capacity(runs);
     for i in 0..warmup + runs {
         let t0 = Instant::now();
@@ -89,10 +86,6 @@ fn time_ms(
         }
     }
     Ok(out)
-}
-
-fn err(e: humain_tensor::Error) -> String {
-    e.to_string()
 }
 
 /// Random teacher inputs of the configuration's shapes, about 60% of the humans present.
@@ -130,22 +123,19 @@ fn adamw(m: &dyn humain_nn::Module) -> AdamW {
     )
 }
 
-fn pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+fn pool(threads: usize) -> Result<rayon::ThreadPool> {
     if threads == 0 {
-        return Err("--threads must be at least 1".into());
+        return Err(Error::invalid("--threads must be at least 1"));
     }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|e| e.to_string())
+        .map_err(|e| Error::invalid(format!("cannot start {threads} threads: {e}")))
 }
 
-fn print(out: &Value, json_out: bool, title: &str, keys: &[&str]) -> Result<(), String> {
+fn print(out: &Value, json_out: bool, title: &str, keys: &[&str]) -> Result<()> {
     if json_out {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(out).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(out)?);
     } else {
         println!(
             "{title} ({} config, batch {}, {} threads, median of {} after {} warm-up)",
@@ -158,7 +148,7 @@ fn print(out: &Value, json_out: bool, title: &str, keys: &[&str]) -> Result<(), 
     Ok(())
 }
 
-pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
+pub fn run_train_step(a: &ModelBenchArgs) -> Result<()> {
     let c = ModelConfig::resolve(&a.config)?;
     let (b, threads, runs) = (
         a.batch.unwrap_or(32),
@@ -166,12 +156,12 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
         a.runs.unwrap_or(5),
     );
     if b == 0 || runs == 0 {
-        return Err("--batch and --runs must be positive".into());
+        return Err(Error::invalid("--batch and --runs must be positive"));
     }
     if a.only.as_deref() == Some("stream") {
-        return Err(
-            "--only stream is a case of `bench infer`; train-step has teacher and student".into(),
-        );
+        return Err(Error::invalid(
+            "--only stream is a case of `bench infer`; train-step has teacher and student",
+        ));
     }
     let mut rng = Rng::new(7);
     let x = teacher_input(&c, b, &mut rng);
@@ -183,34 +173,28 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
 
     let plan = |model: &str| a.plan(model, runs);
     let (teacher_ms, student_ms, tp, sp) = pool(threads)?.install(|| {
-        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
+        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1))?;
         teacher.train();
         let mut opt = adamw(&teacher);
         let (w, r) = plan("teacher");
         let teacher_ms = time_ms(w, r, || {
             let _scope = humain_nn::WorkScope::begin();
-            let out = teacher.forward(&x).map_err(err)?;
-            let grads = mse(&out.traj, &target)
-                .map_err(err)?
-                .backward()
-                .map_err(err)?;
-            opt.step(&grads).map_err(err)
+            let out = teacher.forward(&x)?;
+            let grads = mse(&out.traj, &target)?.backward()?;
+            Ok(opt.step(&grads)?)
         })?;
 
-        let student = Student::new(&c, &mut Init::f32(2)).map_err(err)?;
+        let student = Student::new(&c, &mut Init::f32(2))?;
         student.train();
         let mut opt = adamw(&student);
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
             let _scope = humain_nn::WorkScope::begin();
-            let out = student
-                .forward(&images, &goal, Some(&x.robot))
-                .map_err(err)?;
-            let (loss, _, _) =
-                distillation(&out.traj, &target, &out.projected, &latent, 1.0).map_err(err)?;
-            opt.step(&loss.backward().map_err(err)?).map_err(err)
+            let out = student.forward(&images, &goal, Some(&x.robot))?;
+            let (loss, _, _) = distillation(&out.traj, &target, &out.projected, &latent, 1.0)?;
+            Ok(opt.step(&loss.backward()?)?)
         })?;
-        Ok::<_, String>((
+        Ok::<_, Error>((
             teacher_ms,
             student_ms,
             teacher.num_parameters(),
@@ -257,7 +241,7 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<(), String> {
     )
 }
 
-pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
+pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
     let c = ModelConfig::resolve(&a.config)?;
     let (b, threads, runs) = (
         a.batch.unwrap_or(1),
@@ -265,7 +249,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
         a.runs.unwrap_or(21),
     );
     if b == 0 || runs == 0 {
-        return Err("--batch and --runs must be positive".into());
+        return Err(Error::invalid("--batch and --runs must be positive"));
     }
     let plan = |case: &str| a.plan(case, runs);
     let mut rng = Rng::new(7);
@@ -277,24 +261,24 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
         .collect();
 
     let (student_ms, teacher_ms, stream_ms) = pool(threads)?.install(|| {
-        let student = Student::new(&c, &mut Init::f32(2)).map_err(err)?;
+        let student = Student::new(&c, &mut Init::f32(2))?;
         student.eval();
         let (w, r) = plan("student");
         let student_ms = time_ms(w, r, || {
-            no_grad(|| student.forward(&images, &x.goal, Some(&x.robot))).map_err(err)?;
+            no_grad(|| student.forward(&images, &x.goal, Some(&x.robot)))?;
             Ok(())
         })?;
 
-        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1)).map_err(err)?;
+        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1))?;
         teacher.eval();
         let (w, r) = plan("teacher");
         let teacher_ms = time_ms(w, r, || {
-            no_grad(|| teacher.forward(&x)).map_err(err)?;
+            no_grad(|| teacher.forward(&x))?;
             Ok(())
         })?;
 
         // The stream: fill the ring buffer, then time one new frame + one plan each.
-        let mut planner = Planner::new(Student::new(&c, &mut Init::f32(2)).map_err(err)?);
+        let mut planner = Planner::new(Student::new(&c, &mut Init::f32(2))?);
         for f in &frames[..t] {
             planner.push_frame(f)?;
         }
@@ -309,7 +293,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<(), String> {
                 planner.plan([3.0, -1.0]).map(|_| ())
             }
         })?;
-        Ok::<_, String>((student_ms, teacher_ms, stream_ms))
+        Ok::<_, Error>((student_ms, teacher_ms, stream_ms))
     })?;
 
     let out = json!({

@@ -1,0 +1,73 @@
+//! A caller can tell what went wrong from the error's kind, not only from its text.
+
+use humain::model::bundle::load_model;
+use humain::model::{ModelConfig, Student};
+use humain::plan::Planner;
+use humain::Error;
+use humain_schema::Error as DataError;
+use std::path::Path;
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let d =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("error-kinds-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+#[test]
+fn a_missing_or_foreign_checkpoint_is_a_checkpoint_error_naming_the_file() {
+    let e = load_model(Path::new("/no/such/model.safetensors"))
+        .err()
+        .unwrap();
+    assert!(
+        matches!(&e, Error::Checkpoint { path, .. } if path.ends_with("model.safetensors")),
+        "{e:?}"
+    );
+    let p = scratch("not-a-model.safetensors");
+    std::fs::write(&p, b"{\"hello\": 1}").unwrap();
+    let e = load_model(&p).err().unwrap();
+    assert!(matches!(e, Error::Checkpoint { .. }), "{e:?}");
+    assert!(e.to_string().starts_with(&p.display().to_string()), "{e}");
+}
+
+#[test]
+fn the_planner_tells_a_bad_call_from_a_model_that_does_not_fit() {
+    let c = ModelConfig::tiny();
+    let mut p = Planner::new(Student::new(&c, &mut humain_nn::Init::f32(0)).unwrap());
+    // Too early: the ring is empty (a bad call).
+    assert!(matches!(p.plan([3.0, 0.0]), Err(Error::Invalid(_))));
+    // A frame of another size than the model's (a mismatch).
+    let s = c.image_size + 1;
+    let e = p.push_rgb(&vec![0u8; s * s * 3], s, s).unwrap_err();
+    assert!(matches!(e, Error::Mismatch(_)), "{e:?}");
+}
+
+#[test]
+fn the_dataset_side_tells_a_missing_file_from_a_malformed_one_from_a_bad_value() {
+    // Writing into a directory that does not exist: Io, not found.
+    let e = humain_schema::io::write_json(Path::new("/no/such/dir/index.json"), &1).unwrap_err();
+    assert!(e.is_not_found(), "{e:?}");
+    // A directory that is not a dataset: Format, naming it.
+    let dir = scratch("not-a-dataset");
+    std::fs::create_dir_all(&dir).unwrap();
+    let e = humain_data::Dataset::open(&dir).err().unwrap();
+    assert!(
+        matches!(&e, DataError::Format { path, .. } if path.ends_with("manifest.json")),
+        "{e:?}"
+    );
+    // A bad value: Invalid, before any work.
+    let cfg = humain_world::GenConfig::default();
+    let e = humain_world::generate(
+        &cfg,
+        humain_world::Split::Train,
+        0,
+        1,
+        &scratch("gen"),
+        &mut |_| {},
+    )
+    .unwrap_err();
+    assert!(matches!(e, DataError::Invalid(_)), "{e:?}");
+    // Through the application's error, the kind is kept.
+    let app: Error = e.into();
+    assert!(matches!(app, Error::Data(DataError::Invalid(_))));
+}
