@@ -20,6 +20,8 @@ fn unaries() -> Vec<(Unary, f64, f64)> {
         (Unary::GeluTanh, -3.0, 3.0),
         (Unary::GeluErf, -3.0, 3.0),
         (Unary::Silu, -3.0, 3.0),
+        (Unary::Softplus, -4.0, 4.0),
+        (Unary::Mish, -4.0, 4.0),
         (Unary::Abs, 0.1, 2.0),
         (Unary::Square, -2.0, 2.0),
         (Unary::Recip, 0.3, 3.0),

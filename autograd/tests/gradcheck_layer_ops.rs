@@ -55,6 +55,19 @@ proptest! {
         assert_grads(move |v| v[0].conv2d(&v[1], if bias { Some(&v[2]) } else { None }, &p), &[x, wt, bs]);
     }
 
+    /// groups = C = O: the direct depthwise kernels, with per-axis strides and padding.
+    #[test]
+    fn depthwise_conv2d(
+        b in 1usize..3, c in 2usize..5, h in 2usize..7, w in 2usize..7, kh in 1usize..4, kw in 1usize..4,
+        sh in 1usize..3, sw in 1usize..3, ph in 0usize..2, pw in 0usize..2, seed in any::<u64>(),
+    ) {
+        prop_assume!(kh <= h + 2 * ph && kw <= w + 2 * pw);
+        let p = Conv2dParams { stride: (sh, sw), padding: (ph, pw), dilation: (1, 1), groups: c };
+        let x = values(&[b, c, h, w], seed, -1.0, 1.0);
+        let wt = values(&[c, 1, kh, kw], seed ^ 1, -1.0, 1.0);
+        assert_grads(move |v| v[0].conv2d(&v[1], None, &p), &[x, wt]);
+    }
+
     #[test]
     fn pooling(b in 1usize..3, c in 1usize..3, h in 2usize..7, w in 2usize..7, k in 1usize..4, stride in 1usize..3, pad in 0usize..2, seed in any::<u64>()) {
         prop_assume!(k <= h + 2 * pad && k <= w + 2 * pad && 2 * pad <= k);

@@ -4,7 +4,10 @@
 //!   train/eval, freezing, counting, `load_state_dict`; [`Init`] (dtype + seeded RNG).
 //! - Layers, one file each: [`linear`], [`embedding`], [`layer_norm`], [`dropout`],
 //!   [`activation`], [`mlp`], [`attention`], [`transformer`], [`conv`], [`batch_norm`],
-//!   [`pool`], [`resnet`], [`vit`]; PyTorch initialisation in [`init`].
+//!   [`pool`], [`resnet`], [`vit`]; for the navigation baselines [`group_norm`],
+//!   [`squeeze_excite`], [`inverted_residual`] (MobileNetV2 / MBConv), [`conv1d`] (and
+//!   nearest upsampling), [`timestep`] (sinusoidal embedding); PyTorch initialisation in
+//!   [`init`].
 //! - [`optim`]: AdamW, SGD, gradient clipping, LR schedules; [`work_scope`]: a burst of
 //!   work (a training step, a planned frame) that keeps the thread pool awake.
 //! - [`checkpoint`] over [`safetensors`] (hand-written reader/writer, [`json`]).
@@ -46,9 +49,12 @@ pub mod attention;
 pub mod batch_norm;
 pub mod checkpoint;
 pub mod conv;
+pub mod conv1d;
 pub mod dropout;
 pub mod embedding;
+pub mod group_norm;
 pub mod init;
+pub mod inverted_residual;
 pub mod json;
 pub mod layer_norm;
 pub mod linear;
@@ -58,6 +64,8 @@ pub mod optim;
 pub mod pool;
 pub mod resnet;
 pub mod safetensors;
+pub mod squeeze_excite;
+pub mod timestep;
 pub mod transformer;
 pub mod vit;
 pub mod work_scope;
@@ -67,8 +75,11 @@ pub use attention::{masked_softmax, MultiHeadAttention};
 pub use batch_norm::BatchNorm2d;
 pub use checkpoint::{save_checkpoint, Checkpoint, SaveOptions, StateDict};
 pub use conv::Conv2d;
+pub use conv1d::{upsample_nearest1d, Conv1d};
 pub use dropout::Dropout;
 pub use embedding::{Embedding, Parameter};
+pub use group_norm::GroupNorm;
+pub use inverted_residual::{InvertedResidual, InvertedResidualConfig};
 pub use layer_norm::LayerNorm;
 pub use linear::Linear;
 pub use mlp::Mlp;
@@ -76,6 +87,8 @@ pub use module::{Entry, Init, LoadOptions, LoadReport, Mode, Module, ModuleExt, 
 pub use optim::{clip_grad_norm, AdamW, AdamWConfig, LrSchedule, Optimizer, Sgd, SgdConfig};
 pub use pool::{AvgPool2d, GlobalAvgPool2d, MaxPool2d};
 pub use resnet::{BasicBlock, ResNet, ResNetConfig};
+pub use squeeze_excite::SqueezeExcite;
+pub use timestep::sinusoidal_embedding;
 pub use transformer::{BlockConfig, TransformerBlock};
 pub use vit::{Vit, VitConfig};
 pub use work_scope::WorkScope;

@@ -55,6 +55,15 @@ fn unary_backward(u: Unary, x: Option<&Tensor>, y: Option<&Tensor>, g: &Tensor) 
             let d = s.add(&x().mul(&s)?.mul(&s.neg()?.add_scalar(1.0)?)?)?;
             g.mul(&d)
         }
+        // d softplus = sigmoid
+        Unary::Softplus => g.mul(&x().sigmoid()?),
+        // d [x tanh(sp(x))] = tanh(sp) + x (1 - tanh(sp)^2) sigmoid(x), as sp' = sigmoid.
+        Unary::Mish => {
+            let x = x();
+            let t = x.unary(Unary::Softplus)?.tanh()?;
+            let dt = t.square()?.neg()?.add_scalar(1.0)?;
+            g.mul(&t.add(&x.mul(&dt)?.mul(&x.sigmoid()?)?)?)
+        }
         Unary::Abs => g.mul(&x().unary(Unary::Sign)?),
         // Piecewise constant: zero almost everywhere.
         Unary::Step | Unary::Sign => Ok(g.zeros_like()),
@@ -114,6 +123,12 @@ impl Var {
     }
     pub fn silu(&self) -> Result<Var> {
         self.unary(Unary::Silu)
+    }
+    pub fn softplus(&self) -> Result<Var> {
+        self.unary(Unary::Softplus)
+    }
+    pub fn mish(&self) -> Result<Var> {
+        self.unary(Unary::Mish)
     }
     /// GELU; `tanh_approx` picks the tanh form over the exact erf form.
     pub fn gelu(&self, tanh_approx: bool) -> Result<Var> {

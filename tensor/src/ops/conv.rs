@@ -1,5 +1,6 @@
-//! 2-D convolution by im2col + GEMM, with a 1x1 fast path, and the two backward products
-//! (input and weight gradients) that autograd uses.
+//! 2-D convolution by im2col + GEMM, with a 1x1 fast path and a direct depthwise path
+//! (`conv/depthwise.rs`), and the two backward products (input and weight gradients)
+//! that autograd uses.
 //!
 //! x: [B, C, H, W], w: [O, C/G, KH, KW] -> y: [B, O, OH, OW]; G groups.
 
@@ -12,6 +13,7 @@ use humain_kernels::par::{collect_block_ranges, for_each_block_range, zeroed};
 use humain_kernels::{MatMut, MatRef, Real};
 use std::ops::Range;
 
+mod depthwise;
 mod epilogue;
 mod implicit;
 mod packed;
@@ -260,6 +262,9 @@ impl Tensor {
     pub fn conv2d(&self, w: &Tensor, p: &Conv2dParams) -> Result<Tensor> {
         let dt = check_same_dtype("conv2d", self, w)?;
         let s = ConvShape::new(self.shape(), w.shape(), p)?;
+        if depthwise::applies(&s) {
+            return with_real!(dt, "conv2d", T => depthwise::forward::<T>(self, w, &s));
+        }
         if dt == crate::DType::F32 && implicit::applies(&s) {
             return implicit::conv2d(self, w, &s, None);
         }
@@ -279,6 +284,9 @@ impl Tensor {
         }
         let s = ConvShape::new(self.shape(), w.shape(), p)?;
         epi.check(&[s.b, s.o, s.oh, s.ow])?;
+        if depthwise::applies(&s) {
+            return epi.apply_to(&depthwise::forward::<f32>(self, w, &s)?);
+        }
         if implicit::applies(&s) {
             return implicit::conv2d(self, w, &s, Some(epi));
         }
@@ -296,6 +304,20 @@ pub fn conv2d_input_grad(
     p: &Conv2dParams,
 ) -> Result<Tensor> {
     let s = ConvShape::new(x_shape, w.shape(), p)?;
+    if depthwise::applies(&s) {
+        return with_real!(w.dtype(), "conv2d backward", T => depthwise::input_grad::<T>(dy, w, x_shape, &s));
+    }
+    conv2d_input_grad_gemm(dy, w, x_shape, &s)
+}
+
+/// `conv2d_input_grad` by GEMM and col2im (every convolution but the depthwise ones).
+fn conv2d_input_grad_gemm(
+    dy: &Tensor,
+    w: &Tensor,
+    x_shape: &[usize],
+    s: &ConvShape,
+) -> Result<Tensor> {
+    let s = *s;
     with_real!(w.dtype(), "conv2d backward", T => {
         let (dyv, wv) = (dy.values::<T>("conv2d backward")?, w.values::<T>("conv2d backward")?);
         let (og, kd, ohw, hw) = (s.og(), s.kdim(), s.oh * s.ow, s.geom.h * s.geom.w);
@@ -351,6 +373,21 @@ pub fn conv2d_weight_grad(
     p: &Conv2dParams,
 ) -> Result<Tensor> {
     let s = ConvShape::new(x.shape(), w_shape, p)?;
+    if depthwise::applies(&s) {
+        return with_real!(x.dtype(), "conv2d backward", T => depthwise::weight_grad::<T>(dy, x, w_shape, &s));
+    }
+    conv2d_weight_grad_gemm(dy, x, w_shape, &s)
+}
+
+/// `conv2d_weight_grad` by GEMM over the unfolded columns (every convolution but the
+/// depthwise ones).
+fn conv2d_weight_grad_gemm(
+    dy: &Tensor,
+    x: &Tensor,
+    w_shape: &[usize],
+    s: &ConvShape,
+) -> Result<Tensor> {
+    let s = *s;
     with_real!(x.dtype(), "conv2d backward", T => {
         let (dyv, xv) = (dy.values::<T>("conv2d backward")?, x.values::<T>("conv2d backward")?);
         let (og, kd, ohw) = (s.og(), s.kdim(), s.oh * s.ow);

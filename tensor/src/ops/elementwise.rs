@@ -22,6 +22,10 @@ pub enum Unary {
     GeluTanh,
     GeluErf,
     Silu,
+    /// ln(1 + e^x), computed without overflow.
+    Softplus,
+    /// x tanh(softplus(x)) (Misra 2019): NoMaD's U-Net activation.
+    Mish,
     Abs,
     /// -1, 0 or 1.
     Sign,
@@ -34,6 +38,12 @@ pub enum Unary {
     /// x^p for a constant p.
     Powf(f64),
     Clamp(f64, f64),
+}
+
+/// ln(1 + e^x) without overflow: max(x, 0) + ln(1 + e^-|x|).
+#[inline(always)]
+pub fn softplus<T: Real>(x: T) -> T {
+    x.max(T::zero()) + (T::one() + (-x.abs()).exp()).ln()
 }
 
 #[inline(always)]
@@ -62,6 +72,8 @@ fn unary_scalar<T: Real>(u: Unary, x: T) -> T {
         }
         Unary::GeluTanh | Unary::GeluErf => unreachable!("vector kernels handle GELU"),
         Unary::Silu => x / (T::one() + (-x).exp()),
+        Unary::Softplus => softplus(x),
+        Unary::Mish => x * softplus(x).tanh(),
         Unary::Abs => x.abs(),
         Unary::Sign => {
             if x > T::zero() {
@@ -102,6 +114,7 @@ fn unary_t<T: Elem>(u: Unary, t: &Tensor) -> Result<Tensor> {
         Unary::Abs => map(&x, |v| v.abs()),
         Unary::Sigmoid => map(&x, |v| one / (one + (-v).exp())),
         Unary::Silu => map(&x, |v| v / (one + (-v).exp())),
+        Unary::Mish => map(&x, |v| v * softplus(v).tanh()),
         Unary::AddScalar(a) => {
             let a = c(a);
             map(&x, |v| v + a)
