@@ -10,7 +10,8 @@
 //!   [`init`].
 //! - [`optim`]: AdamW, SGD, gradient clipping, LR schedules; [`work_scope`]: a burst of
 //!   work (a training step, a planned frame) that keeps the thread pool awake.
-//! - [`checkpoint`] over [`safetensors`] (hand-written reader/writer, [`json`]).
+//! - [`checkpoint`] over [`safetensors`] (tensors to and from the byte-level reader and
+//!   writer of `humain-safetensors`).
 //!
 //! Shape letters: B batch, T tokens, D width, h heads, C channels, H, W image size.
 //!
@@ -55,7 +56,6 @@ pub mod embedding;
 pub mod group_norm;
 pub mod init;
 pub mod inverted_residual;
-pub mod json;
 pub mod layer_norm;
 pub mod linear;
 pub mod mlp;

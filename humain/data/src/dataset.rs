@@ -4,8 +4,8 @@
 //! Shape letters: T observed frames, P future steps, M humans per frame, J keypoints,
 //! H x W image size; F episode frames and K people in an episode.
 
+use humain_safetensors::Dtype;
 use humain_schema::format::{self, tensors, EpisodeArrays, Index, Manifest};
-use safetensors::tensor::Dtype;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -310,7 +310,6 @@ fn read_episode(
     m: &Manifest,
     entry: &format::EpisodeEntry,
 ) -> Result<EpisodeArrays, DataError> {
-    use safetensors::SafeTensors;
     let path = dir.join(&entry.file);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
@@ -319,7 +318,7 @@ fn read_episode(
         }
         Err(e) => return Err(DataError::io(&path, e)),
     };
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
+    let st = humain_safetensors::parse(&bytes).map_err(|e| {
         DataError::format(
             path.clone(),
             format!("truncated or corrupt safetensors file: {e}"),
@@ -328,24 +327,25 @@ fn read_episode(
     let (f, k, j) = (entry.frames, entry.humans, m.keypoints.len());
     let get = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>, DataError> {
         let t = st
-            .tensor(name)
-            .map_err(|_| DataError::format(path.clone(), format!("no tensor \"{name}\"")))?;
-        if t.dtype() != dtype {
+            .tensors
+            .get(name)
+            .ok_or_else(|| DataError::format(path.clone(), format!("no tensor \"{name}\"")))?;
+        if t.dtype != dtype {
             return err(
                 &path,
                 format!(
                     "tensor \"{name}\" has dtype {:?}, expected {dtype:?}",
-                    t.dtype()
+                    t.dtype
                 ),
             );
         }
-        if t.shape() != shape {
+        if t.shape != shape {
             return err(
                 &path,
-                format!("tensor \"{name}\" has shape {:?}, but the manifest implies {shape:?} (frames {f}, humans {k}, keypoints {j})", t.shape()),
+                format!("tensor \"{name}\" has shape {:?}, but the manifest implies {shape:?} (frames {f}, humans {k}, keypoints {j})", t.shape),
             );
         }
-        Ok(t.data().to_vec())
+        Ok(t.data.to_vec())
     };
     let floats = |name: &str, shape: &[usize]| -> Result<Vec<f32>, DataError> {
         let b = get(name, Dtype::F32, shape)?;

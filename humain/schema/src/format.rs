@@ -180,7 +180,7 @@ fn i32_bytes(v: &[i32]) -> Vec<u8> {
 impl EpisodeArrays {
     /// Serialises to safetensors bytes (deterministic).
     pub fn to_safetensors(&self, j: usize) -> crate::Result<Vec<u8>> {
-        use safetensors::tensor::{Dtype, TensorView};
+        use humain_safetensors::{Dtype, Entry};
         let (f, k) = (self.frames, self.humans);
         let bufs: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = vec![
             (
@@ -238,17 +238,18 @@ impl EpisodeArrays {
                 self.image_present.clone(),
             ),
         ];
-        let views: Vec<(String, TensorView)> = bufs
+        let entries: Vec<Entry> = bufs
             .iter()
-            .map(|(n, d, s, b)| {
-                TensorView::new(*d, s.clone(), b)
-                    .map(|v| (n.to_string(), v))
-                    .map_err(|e| crate::Error::invalid(format!("episode arrays: tensor {n}: {e}")))
+            .map(|(name, dtype, shape, data)| Entry {
+                name,
+                dtype: *dtype,
+                shape,
+                data,
             })
-            .collect::<Result<_, _>>()?;
-        let mut meta = std::collections::HashMap::new();
+            .collect();
+        let mut meta = std::collections::BTreeMap::new();
         meta.insert("format".to_string(), EPISODE_FORMAT.to_string());
-        safetensors::serialize(views, Some(meta))
+        humain_safetensors::serialize(&entries, &meta)
             .map_err(|e| crate::Error::invalid(format!("episode arrays: {e}")))
     }
 }

@@ -1,0 +1,444 @@
+//! The safetensors format at the byte level, the one reader and writer of the project:
+//! model checkpoints (`humain-nn`, as tensors) and dataset episodes (`humain-schema`,
+//! `humain-data`) both go through it.
+//!
+//!   [u64 little-endian: header length n][n bytes: JSON header][raw little-endian data]
+//!
+//! The header maps each tensor name to {"dtype", "shape", "data_offsets": [begin, end]}
+//! (offsets relative to the start of the data) and may hold "__metadata__", a string map.
+//! We write the header padded with spaces to a multiple of 8 bytes, tensors in name order,
+//! so the same tensors give the same bytes.
+//!
+//! The reader trusts nothing: the header length is bounded by the file and by
+//! [`MAX_HEADER`], every offset and shape product is checked (with overflow checks)
+//! against the data, the tensors must tile the data exactly (no overlap, no gap, no
+//! trailing bytes), and each problem is a clear error naming the tensor. It never panics
+//! or reads out of bounds (proptest-fuzzed here and in nn/tests/safetensors_fuzz.rs).
+
+pub mod json;
+
+use json::Json;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+/// Upper bound of a header we accept (the reference implementation's limit).
+pub const MAX_HEADER: u64 = 100_000_000;
+
+/// The element types of the format that this project reads or writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Dtype {
+    F64,
+    F32,
+    F16,
+    BF16,
+    I64,
+    I32,
+    U8,
+}
+
+impl Dtype {
+    pub fn name(self) -> &'static str {
+        match self {
+            Dtype::F64 => "F64",
+            Dtype::F32 => "F32",
+            Dtype::F16 => "F16",
+            Dtype::BF16 => "BF16",
+            Dtype::I64 => "I64",
+            Dtype::I32 => "I32",
+            Dtype::U8 => "U8",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Dtype> {
+        [
+            Dtype::F64,
+            Dtype::F32,
+            Dtype::F16,
+            Dtype::BF16,
+            Dtype::I64,
+            Dtype::I32,
+            Dtype::U8,
+        ]
+        .into_iter()
+        .find(|d| d.name() == s)
+    }
+    pub fn size(self) -> usize {
+        match self {
+            Dtype::F64 | Dtype::I64 => 8,
+            Dtype::F32 | Dtype::I32 => 4,
+            Dtype::F16 | Dtype::BF16 => 2,
+            Dtype::U8 => 1,
+        }
+    }
+}
+
+/// One tensor of a parsed file: its type, its shape and its bytes (little-endian, in the
+/// file's buffer).
+#[derive(Clone, Debug, PartialEq)]
+pub struct View<'a> {
+    pub dtype: Dtype,
+    pub shape: Vec<usize>,
+    pub data: &'a [u8],
+}
+
+/// A parsed file: tensors by name (sorted) and the metadata string map.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct File<'a> {
+    pub tensors: BTreeMap<String, View<'a>>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// One tensor to write.
+pub struct Entry<'a> {
+    pub name: &'a str,
+    pub dtype: Dtype,
+    pub shape: &'a [usize],
+    pub data: &'a [u8],
+}
+
+/// The file's bytes for these tensors (written in name order) and metadata.
+pub fn serialize(
+    entries: &[Entry],
+    metadata: &BTreeMap<String, String>,
+) -> Result<Vec<u8>, String> {
+    let mut order: Vec<&Entry> = entries.iter().collect();
+    order.sort_by(|a, b| a.name.cmp(b.name));
+    let mut header = Vec::new();
+    if !metadata.is_empty() {
+        header.push(format!("\"__metadata__\":{}", json::string_map(metadata)));
+    }
+    let mut off = 0usize;
+    for (i, e) in order.iter().enumerate() {
+        if e.name == "__metadata__" {
+            return Err("a tensor cannot be named __metadata__".into());
+        }
+        if i > 0 && order[i - 1].name == e.name {
+            return Err(format!("two tensors are named {}", e.name));
+        }
+        let want = e
+            .shape
+            .iter()
+            .try_fold(e.dtype.size(), |a, &d| a.checked_mul(d))
+            .ok_or_else(|| format!("{}: byte size overflows", e.name))?;
+        if want != e.data.len() {
+            return Err(format!(
+                "{}: shape {:?} of {} needs {want} bytes, got {}",
+                e.name,
+                e.shape,
+                e.dtype.name(),
+                e.data.len()
+            ));
+        }
+        let shape: Vec<String> = e.shape.iter().map(|d| d.to_string()).collect();
+        header.push(format!(
+            "{}:{{\"dtype\":\"{}\",\"shape\":[{}],\"data_offsets\":[{off},{}]}}",
+            json::quote(e.name),
+            e.dtype.name(),
+            shape.join(","),
+            off + want
+        ));
+        off += want;
+    }
+    let mut h = format!("{{{}}}", header.join(",")).into_bytes();
+    while h.len() % 8 != 0 {
+        h.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + h.len() + off);
+    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h);
+    for e in order {
+        out.extend_from_slice(e.data);
+    }
+    Ok(out)
+}
+
+/// Parses a whole file's bytes; the views borrow them.
+pub fn parse(bytes: &[u8]) -> Result<File<'_>, String> {
+    let Some(len_bytes) = bytes.get(..8) else {
+        return Err(format!(
+            "file too short for the 8-byte header length ({} bytes)",
+            bytes.len()
+        ));
+    };
+    let n = u64::from_le_bytes(len_bytes.try_into().expect("8 bytes"));
+    if n > MAX_HEADER {
+        return Err(format!(
+            "header length {n} exceeds the {MAX_HEADER}-byte limit"
+        ));
+    }
+    let rest = (bytes.len() - 8) as u64;
+    if n > rest {
+        return Err(format!(
+            "truncated: the header claims {n} bytes, the file has {rest} after the length"
+        ));
+    }
+    let n = n as usize;
+    let header = &bytes[8..8 + n];
+    let data = &bytes[8 + n..];
+    let root = json::parse(header).map_err(|e| format!("header is not valid JSON: {e}"))?;
+    let Json::Object(entries) = root else {
+        return Err("header is not a JSON object".into());
+    };
+    let mut out = File::default();
+    let mut spans: Vec<(u64, u64, String)> = Vec::new();
+    let mut problems = Vec::new();
+    for (name, v) in &entries {
+        if name == "__metadata__" {
+            let Json::Object(kv) = v else {
+                return Err("__metadata__ is not an object".into());
+            };
+            for (k, s) in kv {
+                let Some(s) = s.as_str() else {
+                    return Err(format!("__metadata__.{k} is not a string"));
+                };
+                out.metadata.insert(k.clone(), s.to_string());
+            }
+            continue;
+        }
+        match read_view(name, v, data) {
+            Ok((view, b, e)) => {
+                spans.push((b, e, name.clone()));
+                out.tensors.insert(name.clone(), view);
+            }
+            Err(e) => problems.push(e),
+        }
+    }
+    if !problems.is_empty() {
+        return Err(problems.join("; "));
+    }
+    // The tensors must tile the data: sorted by start, each starts where the last ended.
+    spans.sort();
+    let mut end = 0u64;
+    for (b, e, name) in &spans {
+        if *b != end {
+            return Err(format!(
+                "{name}: data starts at {b}, expected {end} ({})",
+                if *b < end {
+                    "overlaps the previous tensor"
+                } else {
+                    "leaves a gap"
+                }
+            ));
+        }
+        end = *e;
+    }
+    if end != data.len() as u64 {
+        return Err(format!(
+            "{} bytes of data after the last tensor (expected {end})",
+            data.len() as u64 - end.min(data.len() as u64)
+        ));
+    }
+    Ok(out)
+}
+
+/// One header entry -> (view, begin, end).
+fn read_view<'a>(name: &str, v: &Json, data: &'a [u8]) -> Result<(View<'a>, u64, u64), String> {
+    let e = |why: &str| format!("{name}: {why}");
+    let dtype = v
+        .get("dtype")
+        .and_then(|d| d.as_str())
+        .ok_or_else(|| e("no dtype string"))?;
+    let dt = Dtype::from_name(dtype).ok_or_else(|| e(&format!("unsupported dtype {dtype}")))?;
+    let Some(Json::Array(dims)) = v.get("shape") else {
+        return Err(e("no shape array"));
+    };
+    let mut shape = Vec::with_capacity(dims.len());
+    let mut numel: u64 = 1;
+    for d in dims {
+        let d = d
+            .as_u64()
+            .ok_or_else(|| e("shape entries must be non-negative integers"))?;
+        numel = numel
+            .checked_mul(d)
+            .ok_or_else(|| e("shape product overflows"))?;
+        shape.push(usize::try_from(d).map_err(|_| e("dimension too large"))?);
+    }
+    let Some(Json::Array(offs)) = v.get("data_offsets") else {
+        return Err(e("no data_offsets array"));
+    };
+    let [b, end] = offs.as_slice() else {
+        return Err(e("data_offsets must be [begin, end]"));
+    };
+    let (b, end) = (
+        b.as_u64()
+            .ok_or_else(|| e("offsets must be non-negative integers"))?,
+        end.as_u64()
+            .ok_or_else(|| e("offsets must be non-negative integers"))?,
+    );
+    if b > end {
+        return Err(e(&format!("data_offsets [{b}, {end}] are reversed")));
+    }
+    let want = numel
+        .checked_mul(dt.size() as u64)
+        .ok_or_else(|| e("byte size overflows"))?;
+    if end - b != want {
+        return Err(e(&format!(
+            "shape {shape:?} of {dtype} needs {want} bytes, data_offsets [{b}, {end}] hold {}",
+            end - b
+        )));
+    }
+    if end > data.len() as u64 {
+        return Err(e(&format!(
+            "data_offsets end {end} is past the data ({} bytes): truncated file?",
+            data.len()
+        )));
+    }
+    let view = View {
+        dtype: dt,
+        shape,
+        data: &data[b as usize..end as usize],
+    };
+    Ok((view, b, end))
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync,
+/// rename over the target, then fsync of the directory (best effort). A crash leaves
+/// either the old file or the new one, never a torn one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    let io = |what: &str, e: std::io::Error| format!("{what} {}: {e}", path.display());
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let fname = path
+        .file_name()
+        .ok_or_else(|| format!("{} is not a file path", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp.{}",
+        fname.to_string_lossy(),
+        std::process::id()
+    ));
+    let res = (|| {
+        let mut f =
+            std::fs::File::create(&tmp).map_err(|e| io("cannot create a temporary file for", e))?;
+        f.write_all(bytes).map_err(|e| io("cannot write", e))?;
+        f.sync_all().map_err(|e| io("cannot fsync", e))?;
+        drop(f);
+        std::fs::rename(&tmp, path).map_err(|e| io("cannot rename the temporary file to", e))
+    })();
+    if res.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+        return res;
+    }
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn sample() -> Vec<u8> {
+        let a: Vec<u8> = (0..24).collect();
+        let b = [7u8, 8, 9];
+        let c: Vec<u8> = (0..2i32).flat_map(|v| v.to_le_bytes()).collect();
+        let mut m = BTreeMap::new();
+        m.insert("format".to_string(), "test".to_string());
+        serialize(
+            &[
+                Entry {
+                    name: "b",
+                    dtype: Dtype::U8,
+                    shape: &[3],
+                    data: &b,
+                },
+                Entry {
+                    name: "a",
+                    dtype: Dtype::F32,
+                    shape: &[2, 3],
+                    data: &a,
+                },
+                Entry {
+                    name: "c",
+                    dtype: Dtype::I32,
+                    shape: &[2],
+                    data: &c,
+                },
+            ],
+            &m,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn what_is_written_reads_back_in_name_order_with_its_metadata() {
+        let bytes = sample();
+        let f = parse(&bytes).unwrap();
+        assert_eq!(f.tensors.keys().collect::<Vec<_>>(), ["a", "b", "c"]);
+        assert_eq!(f.tensors["a"].dtype, Dtype::F32);
+        assert_eq!(f.tensors["a"].shape, [2, 3]);
+        assert_eq!(f.tensors["a"].data, (0..24).collect::<Vec<u8>>().as_slice());
+        assert_eq!(f.tensors["b"].data, [7, 8, 9]);
+        assert_eq!(f.metadata["format"], "test");
+        // The header is padded to 8 bytes; the same input gives the same bytes.
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+        assert_eq!(n % 8, 0);
+        assert_eq!(bytes, sample());
+    }
+
+    #[test]
+    fn inconsistent_input_is_refused_with_the_tensor_named() {
+        let e = serialize(
+            &[Entry {
+                name: "x",
+                dtype: Dtype::F32,
+                shape: &[2],
+                data: &[0; 7],
+            }],
+            &BTreeMap::new(),
+        )
+        .unwrap_err();
+        assert!(
+            e.contains("x: shape [2] of F32 needs 8 bytes, got 7"),
+            "{e}"
+        );
+        let twice = [
+            Entry {
+                name: "x",
+                dtype: Dtype::U8,
+                shape: &[1],
+                data: &[0],
+            },
+            Entry {
+                name: "x",
+                dtype: Dtype::U8,
+                shape: &[1],
+                data: &[1],
+            },
+        ];
+        assert!(serialize(&twice, &BTreeMap::new())
+            .unwrap_err()
+            .contains("two tensors"));
+        let bytes = sample();
+        assert!(parse(&bytes[..bytes.len() - 1])
+            .unwrap_err()
+            .contains("past the data"));
+        let mut extra = bytes.clone();
+        extra.push(0);
+        assert!(parse(&extra).unwrap_err().contains("after the last tensor"));
+        assert!(parse(&[1, 2, 3]).unwrap_err().contains("too short"));
+        let mut huge = bytes;
+        huge[..8].copy_from_slice(&(MAX_HEADER + 1).to_le_bytes());
+        assert!(parse(&huge).unwrap_err().contains("exceeds"));
+    }
+
+    proptest! {
+        #[test]
+        fn corrupted_files_never_panic(edits in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8)) {
+            let mut b = sample();
+            for (at, v) in edits {
+                let n = b.len();
+                b[at % n] = v;
+            }
+            if let Ok(f) = parse(&b) {
+                for v in f.tensors.values() {
+                    let numel: usize = v.shape.iter().product();
+                    prop_assert_eq!(v.data.len(), numel * v.dtype.size());
+                }
+            }
+        }
+    }
+}
