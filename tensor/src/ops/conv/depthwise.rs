@@ -139,6 +139,14 @@ fn pad_plane<T: Copy>(s: &ConvShape, wd: &Wide, x: &[T], pad: &mut [T]) {
     }
 }
 
+/// Lays out an output-shaped plane dy [OH, OW] on rows of `pw` in `wide` [OH, PW] (whose
+/// columns past OW stay zero), the layout the stride-1 backward products read.
+fn widen<T: Copy>(s: &ConvShape, pw: usize, dy: &[T], wide: &mut [T]) {
+    for (wr, dr) in wide.chunks_exact_mut(pw).zip(dy.chunks_exact(s.ow)) {
+        wr[..s.ow].copy_from_slice(dr);
+    }
+}
+
 /// y = depthwise conv2d(x, w).
 pub(super) fn forward<T: Elem>(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
     let (xv, wv) = (x.values::<T>("conv2d")?, w.values::<T>("conv2d")?);
@@ -230,10 +238,7 @@ pub(super) fn input_grad<T: Elem>(
             for (i, dxp) in run.chunks_exact_mut(hw.max(1)).enumerate() {
                 let plane = first + i;
                 let c = plane % s.c;
-                let dyp = &dyv[plane * ohw..][..ohw];
-                for (wr, dr) in dwide.chunks_exact_mut(wd.pw).zip(dyp.chunks_exact(s.ow)) {
-                    wr[..s.ow].copy_from_slice(dr);
-                }
+                widen(s, wd.pw, &dyv[plane * ohw..][..ohw], &mut dwide);
                 dpad.fill(T::zero());
                 for (&wk, &off) in wv[c * kk..][..kk].iter().zip(&wd.offsets) {
                     for (d, &v) in dpad[off..off + n].iter_mut().zip(&dwide) {
@@ -306,10 +311,7 @@ pub(super) fn weight_grad<T: Elem>(
                 for b in 0..s.b {
                     let plane = b * s.c + c;
                     pad_plane(s, &wd, &xv[plane * hw..][..hw], &mut pad);
-                    let dyp = &dyv[plane * ohw..][..ohw];
-                    for (wr, dr) in dwide.chunks_exact_mut(wd.pw).zip(dyp.chunks_exact(s.ow)) {
-                        wr[..s.ow].copy_from_slice(dr);
-                    }
+                    widen(s, wd.pw, &dyv[plane * ohw..][..ohw], &mut dwide);
                     for (d, &off) in dwc.iter_mut().zip(&wd.offsets) {
                         let mut acc = T::zero();
                         for (&a, &v) in dwide.iter().zip(&pad[off..off + n]) {
