@@ -26,6 +26,10 @@ pub enum Error {
     /// Training stopped because the loss or the gradient became non-finite.
     #[error("{0}")]
     Diverged(String),
+    /// A model produced a non-finite plan (corrupt or diverged weights): never returned
+    /// as a plan, so a robot controller never receives it.
+    #[error("{0}")]
+    NonFinite(String),
     /// A value could not be written or read as JSON (a report, a configuration).
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),

@@ -163,6 +163,13 @@ impl Planner {
             )
         })?;
         let v = out.traj.value().to_vec_f32();
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFinite(format!(
+                "the student planned a non-finite waypoint (step {}: {}); its weights may be corrupt",
+                i / 2,
+                v[i]
+            )));
+        }
         Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
     }
 }

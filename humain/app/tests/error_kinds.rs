@@ -4,6 +4,7 @@ use humain::model::bundle::load_model;
 use humain::model::{ModelConfig, Student};
 use humain::plan::Planner;
 use humain::Error;
+use humain_nn::ModuleExt;
 use humain_schema::Error as DataError;
 use std::path::Path;
 
@@ -40,6 +41,33 @@ fn the_planner_tells_a_bad_call_from_a_model_that_does_not_fit() {
     let s = c.image_size + 1;
     let e = p.push_rgb(&vec![0u8; s * s * 3], s, s).unwrap_err();
     assert!(matches!(e, Error::Mismatch(_)), "{e:?}");
+}
+
+#[test]
+fn a_planner_with_corrupt_weights_refuses_to_return_its_plan() {
+    let c = ModelConfig::tiny();
+    let student = Student::new(&c, &mut humain_nn::Init::f32(0)).unwrap();
+    // One NaN in the head's last bias: every plan is NaN there.
+    let (_, b) = student
+        .named_parameters()
+        .into_iter()
+        .filter(|(n, _)| n.starts_with("head."))
+        .last()
+        .unwrap();
+    let mut v = b.value().to_vec_f64();
+    v[0] = f64::NAN;
+    b.set_value(
+        humain_tensor::Tensor::from_f64s(&v, b.shape(), humain_tensor::DType::F32).unwrap(),
+    )
+    .unwrap();
+    let mut p = Planner::new(student);
+    let s = c.image_size;
+    for _ in 0..p.frames_needed() {
+        p.push_rgb(&vec![128u8; s * s * 3], s, s).unwrap();
+    }
+    let e = p.plan([3.0, 0.0]).unwrap_err();
+    assert!(matches!(e, Error::NonFinite(_)), "{e:?}");
+    assert!(e.to_string().contains("non-finite"), "{e}");
 }
 
 #[test]

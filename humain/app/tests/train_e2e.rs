@@ -100,6 +100,21 @@ fn params(m: &dyn humain_nn::Module) -> Vec<(String, Vec<f64>)> {
 }
 
 #[test]
+fn a_non_finite_or_absurd_learning_rate_is_refused_before_training() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("bad-lr");
+    let out = dir.join("teacher.safetensors");
+    for lr in [f64::NAN, f64::INFINITY, 0.0, -1e-3, 1e30] {
+        let mut o = opts(&out, 1);
+        o.lr = lr;
+        let e = fit(&mut teacher(Variant::Full), &ds, &o).err().unwrap();
+        assert!(matches!(e, humain::Error::Invalid(_)), "{lr}: {e:?}");
+        assert!(e.to_string().contains("--lr"), "{e}");
+        assert!(!out.exists(), "{lr}: nothing may be written");
+    }
+}
+
+#[test]
 fn fit_writes_best_and_last_checkpoints_the_log_and_its_plot() {
     let ds = Dataset::open(dataset()).unwrap();
     let dir = tmp("fit");

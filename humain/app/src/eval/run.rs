@@ -6,7 +6,7 @@ use super::metrics::{summarise, MetricSummary, Scored};
 use crate::model::batch::ModelBatch;
 use crate::model::bundle::run_teacher;
 use crate::model::bundle::LoadedModel;
-use crate::Result;
+use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
 use humain_data::Dataset;
 use serde::Serialize;
@@ -123,6 +123,13 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
                     .collect()
             }
         };
+        if let Some(i) = pred.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFinite(format!(
+                "the model predicted {} for sample {} (its weights may be corrupt): not scored",
+                pred[i],
+                mb.indices[i / (2 * cfg.t_pred).max(1)]
+            )));
+        }
         out.push_batch(&mb, &pred);
     }
     Ok(out)

@@ -229,6 +229,13 @@ fn fit_here(
     if opts.epochs == 0 || opts.batch_size == 0 {
         return Err(Error::invalid("epochs and batch size must be at least 1"));
     }
+    // A NaN, infinite or absurd rate would only write a NaN "last good" checkpoint.
+    if !(opts.lr.is_finite() && opts.lr > 0.0 && opts.lr <= 1.0) {
+        return Err(Error::invalid(format!(
+            "--lr must be a number in (0, 1], got {}",
+            opts.lr
+        )));
+    }
     if let Some(dir) = opts.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
