@@ -19,6 +19,7 @@
 //! application to report (the CLI refuses to start); a kernel, which cannot fail, uses the
 //! default instead.
 
+use crate::precision::MatmulPrecision;
 use std::sync::OnceLock;
 
 /// A forced kernel path.
@@ -41,8 +42,7 @@ pub enum BMode {
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvConfig {
     pub isa: Option<IsaRequest>,
-    /// The requested precision's name (`f32` / `bf16`), checked by `precision.rs`.
-    pub matmul_precision: Option<String>,
+    pub matmul_precision: Option<MatmulPrecision>,
     pub keep_awake: bool,
     pub gemm_fuse_a: bool,
     pub gemm_b: BMode,
@@ -96,11 +96,9 @@ impl EnvConfig {
             };
         }
         if let Some(v) = get("HUMAIN_MATMUL_PRECISION") {
-            match v.as_str() {
-                "f32" | "bf16" => c.matmul_precision = Some(v),
-                _ => errors.push(format!(
-                    "HUMAIN_MATMUL_PRECISION must be f32 or bf16, got '{v}'"
-                )),
+            match MatmulPrecision::parse(&v) {
+                Ok(p) => c.matmul_precision = Some(p),
+                Err(e) => errors.push(format!("HUMAIN_MATMUL_PRECISION: {e}")),
             }
         }
         if let Some(v) = get("HUMAIN_KEEP_AWAKE") {
@@ -186,7 +184,7 @@ mod tests {
             ("HUMAIN_KEEP_AWAKE", "0"),
         ]);
         assert_eq!(c.isa, Some(IsaRequest::Avx2));
-        assert_eq!(c.matmul_precision.as_deref(), Some("bf16"));
+        assert_eq!(c.matmul_precision, Some(MatmulPrecision::Bf16));
         assert!(!c.keep_awake);
         assert!(c.errors.is_empty(), "{:?}", c.errors);
     }

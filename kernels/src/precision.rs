@@ -59,10 +59,9 @@ pub fn matmul_precision() -> MatmulPrecision {
         2 => MatmulPrecision::Bf16,
         _ => {
             // A malformed value is reported by `config::check` (the CLI refuses it).
-            let p = match &crate::config::env().matmul_precision {
-                Some(v) => MatmulPrecision::parse(v).unwrap_or(MatmulPrecision::F32),
-                None => MatmulPrecision::F32,
-            };
+            let p = crate::config::env()
+                .matmul_precision
+                .unwrap_or(MatmulPrecision::F32);
             // Another thread may have set it meanwhile: keep theirs.
             let _ = PRECISION.compare_exchange(0, code(p), Ordering::Relaxed, Ordering::Relaxed);
             matmul_precision()

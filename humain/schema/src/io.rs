@@ -4,6 +4,20 @@ use crate::{Error, Result};
 use serde::Serialize;
 use std::path::Path;
 
+/// Makes `out` ready for a new dataset: refuses one that already holds a dataset (its
+/// manifest), then creates it and its `episodes/` directory. The generator and the
+/// importers both start here.
+pub fn create_dataset_dir(out: &Path) -> Result<()> {
+    if out.join(crate::format::MANIFEST_FILE).exists() {
+        return Err(Error::invalid(format!(
+            "{} already holds a dataset (manifest.json); remove it or choose another --out",
+            out.display()
+        )));
+    }
+    let episodes = out.join("episodes");
+    std::fs::create_dir_all(&episodes).map_err(|e| Error::io(&episodes, e))
+}
+
 /// Writes `v` as pretty JSON with a trailing newline.
 pub fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
     let s = serde_json::to_string_pretty(v)

@@ -17,7 +17,7 @@ pub use config::{GaitConfig, GenConfig, LayoutKind, Split};
 
 use episode::Episode;
 use humain_schema::format::{self, EpisodeArrays, EpisodeEntry, Index, Manifest};
-use humain_schema::io::{write_json, write_png};
+use humain_schema::io::{create_dataset_dir, write_json, write_png};
 use humain_schema::skeleton;
 use humain_schema::{Error, Result};
 use rayon::prelude::*;
@@ -69,14 +69,7 @@ pub fn generate(
     if samples == 0 {
         return Err(Error::invalid("--samples must be at least 1"));
     }
-    if out.join(format::MANIFEST_FILE).exists() {
-        return Err(Error::invalid(format!(
-            "{} already holds a dataset (manifest.json); remove it or choose another --out",
-            out.display()
-        )));
-    }
-    std::fs::create_dir_all(out.join("episodes"))
-        .map_err(|e| Error::io(out.join("episodes"), e))?;
+    create_dataset_dir(out)?;
     let start = Instant::now();
     let threads = rayon::current_num_threads().max(1);
     let mut next_seed_index = 0usize;

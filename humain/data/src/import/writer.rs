@@ -3,7 +3,7 @@
 //! synthetic world's `humain gen`, so every source gets the same labels by the same rules).
 
 use humain_schema::format::{self, CameraInfo, EpisodeArrays, EpisodeEntry, Index};
-use humain_schema::io::{write_json, write_png};
+use humain_schema::io::{create_dataset_dir, write_json, write_png};
 use humain_schema::{labels, skeleton};
 use humain_schema::{Error, Result};
 use humain_world::{self as world, GenConfig, Split};
@@ -147,14 +147,7 @@ impl DatasetWriter {
         if opts.stride == 0 {
             return Err(Error::invalid("--stride must be at least 1"));
         }
-        if out.join(format::MANIFEST_FILE).exists() {
-            return Err(Error::invalid(format!(
-                "{} already holds a dataset (manifest.json); remove it or choose another --out",
-                out.display()
-            )));
-        }
-        std::fs::create_dir_all(out.join("episodes"))
-            .map_err(|e| Error::io(out.join("episodes"), e))?;
+        create_dataset_dir(out)?;
         let mut cfg = GenConfig::for_split(Split::Train);
         cfg.rate_hz = RATE_HZ as f32;
         cfg.camera.width = opts.image_size;
