@@ -5,7 +5,8 @@
 //! - Layers, one file each: [`linear`], [`embedding`], [`layer_norm`], [`dropout`],
 //!   [`activation`], [`mlp`], [`attention`], [`transformer`], [`conv`], [`batch_norm`],
 //!   [`pool`], [`resnet`], [`vit`]; for the navigation baselines [`group_norm`],
-//!   [`squeeze_excite`], [`inverted_residual`] (MobileNetV2 / MBConv), [`conv1d`] (and
+//!   [`squeeze_excite`], [`inverted_residual`] (MobileNetV2 / MBConv) and the
+//!   [`mobile_net`] encoder built of them, [`conv1d`] (and
 //!   nearest upsampling), [`timestep`] (sinusoidal embedding); PyTorch initialisation in
 //!   [`init`].
 //! - [`optim`]: AdamW, SGD, gradient clipping, LR schedules; [`work_scope`]: a burst of
@@ -59,6 +60,7 @@ pub mod inverted_residual;
 pub mod layer_norm;
 pub mod linear;
 pub mod mlp;
+pub mod mobile_net;
 pub mod module;
 pub mod optim;
 pub mod pool;
@@ -83,6 +85,7 @@ pub use inverted_residual::{InvertedResidual, InvertedResidualConfig};
 pub use layer_norm::LayerNorm;
 pub use linear::Linear;
 pub use mlp::Mlp;
+pub use mobile_net::{MobileNet, MobileNetConfig};
 pub use module::{Entry, Init, LoadOptions, LoadReport, Mode, Module, ModuleExt, Visitor};
 pub use optim::{clip_grad_norm, AdamW, AdamWConfig, LrSchedule, Optimizer, Sgd, SgdConfig};
 pub use pool::{AvgPool2d, GlobalAvgPool2d, MaxPool2d};

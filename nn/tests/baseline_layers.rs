@@ -235,3 +235,58 @@ fn mish_and_relu6_are_named_activations() {
         assert!((got - mish(v)).abs() < 1e-12, "{got} vs {}", mish(v));
     }
 }
+
+#[test]
+fn mobile_nets_of_both_families_encode_images_and_train() {
+    for (act, blocks) in [
+        (
+            Activation::Relu6,
+            vec![
+                InvertedResidualConfig::mobilenet_v2(4, 4, 1, 1),
+                InvertedResidualConfig::mobilenet_v2(4, 6, 2, 2),
+            ],
+        ),
+        (
+            Activation::Silu,
+            vec![
+                InvertedResidualConfig::mbconv(4, 4, 3, 1, 1),
+                InvertedResidualConfig::mbconv(4, 6, 5, 2, 2),
+            ],
+        ),
+    ] {
+        let cfg = MobileNetConfig {
+            in_channels: 6,
+            stem_channels: 4,
+            activation: act,
+            blocks,
+            head_channels: 8,
+            out_dim: Some(5),
+        };
+        let m = MobileNet::new(&cfg, &mut Init::f64(2)).unwrap();
+        let x = input(&[2, 6, 8, 8], 4, F64);
+        let y = no_grad(|| m.forward(&Var::constant(x.clone()))).unwrap();
+        assert_eq!(y.shape(), [2, 5]);
+        gradcheck_module(&m, &[x], |v| m.forward(&v[0]), tol());
+        let m = MobileNet::new(&cfg, &mut Init::f32(2)).unwrap();
+        one_step_moves_every_parameter(&m, || {
+            weighted_sum(&m.forward(&Var::constant(input(&[2, 6, 8, 8], 5, F32)))?, 3)
+        });
+        let n = names(&m);
+        for want in [
+            "stem.conv.weight",
+            "blocks.1.depthwise.conv.weight",
+            "head.bn.weight",
+            "fc.bias",
+        ] {
+            assert!(n.contains(&want.to_string()), "{want} not in {n:?}");
+        }
+        // A block that does not take the previous width is named.
+        let mut bad = cfg.clone();
+        bad.blocks[1].in_channels = 3;
+        let e = MobileNet::new(&bad, &mut Init::f32(2))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("block 1 takes 3 channels"), "{e}");
+    }
+}

@@ -175,6 +175,10 @@ impl Tensor {
         out
     }
     pub fn to_vec_f32(&self) -> Vec<f32> {
+        // A contiguous f32 tensor is one copy (the augmentation reads whole image batches).
+        if let Some(v) = self.contiguous_slice::<f32>() {
+            return v.to_vec();
+        }
         self.to_vec_f64().into_iter().map(|v| v as f32).collect()
     }
     /// The value of a one-element tensor.

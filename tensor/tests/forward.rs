@@ -385,6 +385,40 @@ fn relu_backward_checks_shapes() {
     assert!(relu_backward(&y, &g).is_err());
 }
 
+/// SiLU, the sigmoid and SiLU's fused gradient against their definitions in f64, over a
+/// range that saturates exp(-x) both ways (the vector exp's overflow gives 0 and x, not NaN)
+/// and a length past one piece of the pool's split.
+#[test]
+fn silu_sigmoid_and_the_silu_gradient_match_their_definitions() {
+    use humain_tensor::ops::elementwise::silu_backward;
+    let n = 70_001;
+    let xs: Vec<f64> = (0..n)
+        .map(|i| -120.0 + 240.0 * i as f64 / (n - 1) as f64)
+        .collect();
+    let gs: Vec<f64> = (0..n).map(|i| 1.0 + (i % 7) as f64 * 0.25).collect();
+    for dt in [DType::F32, DType::F64] {
+        let x = Tensor::from_f64s(&xs, &[n], dt).unwrap();
+        let g = Tensor::from_f64s(&gs, &[n], dt).unwrap();
+        let s = x.sigmoid().unwrap().to_vec_f64();
+        let y = x.unary(humain_tensor::Unary::Silu).unwrap().to_vec_f64();
+        let d = silu_backward(&x, &g).unwrap().to_vec_f64();
+        let tol = if dt == DType::F32 { 2e-6 } else { 1e-12 };
+        for i in 0..n {
+            let (v, g) = (xs[i], gs[i]);
+            let sig = 1.0 / (1.0 + (-v).exp());
+            let want = [sig, v * sig, g * sig * (1.0 + v * (1.0 - sig))];
+            for (got, want) in [s[i], y[i], d[i]].into_iter().zip(want) {
+                assert!(
+                    got.is_finite() && (got - want).abs() <= tol * (1.0 + want.abs()),
+                    "{dt:?} x = {v}: {got} vs {want}"
+                );
+            }
+        }
+    }
+    let (x, g) = (rand(&[2, 3], 1, DType::F32), rand(&[3, 2], 2, DType::F32));
+    assert!(silu_backward(&x, &g).is_err());
+}
+
 /// The conv gradients on batches that split into several uneven runs of images (the f64
 /// path against the f32 one, which both use the per-run split), with and without groups.
 /// 3x3 kernels take the column-major weight-gradient path (OG <= KD), 1x1 ones with

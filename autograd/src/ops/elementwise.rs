@@ -3,7 +3,7 @@
 //! that rule lives.
 
 use crate::Var;
-use humain_tensor::ops::elementwise::relu_backward;
+use humain_tensor::ops::elementwise::{relu_backward, silu_backward};
 use humain_tensor::ops::rowwise::backward as rowwise_bw;
 use humain_tensor::{Binary, Result, Tensor, Unary};
 
@@ -50,11 +50,7 @@ fn unary_backward(u: Unary, x: Option<&Tensor>, y: Option<&Tensor>, g: &Tensor) 
         Unary::GeluTanh => rowwise_bw::gelu(x(), &g.contiguous(), true),
         Unary::GeluErf => rowwise_bw::gelu(x(), &g.contiguous(), false),
         // d [x s(x)] = s + x s (1 - s)
-        Unary::Silu => {
-            let s = x().sigmoid()?;
-            let d = s.add(&x().mul(&s)?.mul(&s.neg()?.add_scalar(1.0)?)?)?;
-            g.mul(&d)
-        }
+        Unary::Silu => silu_backward(x(), g),
         // d softplus = sigmoid
         Unary::Softplus => g.mul(&x().sigmoid()?),
         // d [x tanh(sp(x))] = tanh(sp) + x (1 - tanh(sp)^2) sigmoid(x), as sp' = sigmoid.

@@ -1,10 +1,15 @@
-//! The deployable planner: a trained student that plans from a stream of camera frames.
+//! The deployable planner: a trained student (or an image-goal baseline) that plans from a
+//! stream of camera frames.
 //!
-//! Frames arrive one at a time. Each new frame costs one CNN pass: its frame token goes
-//! into a ring buffer of the last T tokens, and `plan(goal)` runs only the small
+//! Frames arrive one at a time. For a student each new frame costs one CNN pass: its frame
+//! token goes into a ring buffer of the last T tokens, and `plan(goal)` runs only the small
 //! transformer and head over the buffer (`plan_with_odometry(goal, poses)` for a student
-//! trained with the robot's odometry too). D_s token width, T frames, P waypoints.
+//! trained with the robot's odometry too). A baseline (GNM, ViNT, NoMaD) keeps the last T
+//! frames themselves (GNM stacks them with the goal image, ViNT's goal token reads the
+//! current frame with it), and `plan_to_image(goal_image)` runs the whole model.
+//! D_s token width, T frames, P waypoints.
 
+use crate::model::baselines::Baseline;
 use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::Student;
 use crate::{Error, Result};
@@ -37,9 +42,18 @@ pub fn normalise_rgb(rgb: &[u8], w: usize, h: usize) -> Result<Tensor> {
     Tensor::from_vec(out, &[3, h, w]).map_err(Error::from)
 }
 
+/// What plans: a student, or a baseline with the seed of its sampling (NoMaD). (One per
+/// planner: the student's size is no reason to box it.)
+#[allow(clippy::large_enum_variant)]
+enum Model {
+    Student(Student),
+    Baseline(Baseline, u64),
+}
+
 pub struct Planner {
-    student: Student,
-    /// The last T frame tokens, oldest first, each [D_s].
+    model: Model,
+    /// The last T entries, oldest first: frame tokens [D_s] for a student, normalised
+    /// frames [3, H, W] for a baseline.
     ring: VecDeque<Tensor>,
 }
 
@@ -47,25 +61,50 @@ impl Planner {
     pub fn new(student: Student) -> Planner {
         student_eval(&student);
         Planner {
-            student,
+            model: Model::Student(student),
             ring: VecDeque::new(),
         }
     }
-    /// Loads a student checkpoint (a teacher needs privileged inputs and cannot deploy).
+    /// A planner on a baseline; NoMaD's samples are drawn from `seed`, the same plan for
+    /// the same frames.
+    pub fn with_baseline(baseline: Baseline, seed: u64) -> Planner {
+        use humain_nn::ModuleExt;
+        baseline.eval();
+        Planner {
+            model: Model::Baseline(baseline, seed),
+            ring: VecDeque::new(),
+        }
+    }
+    /// Loads a student or baseline checkpoint (a teacher needs privileged inputs and
+    /// cannot deploy).
     pub fn from_checkpoint(path: &Path) -> Result<Planner> {
         match load_model(path)? {
             LoadedModel::Student(s) => Ok(Planner::new(s)),
+            LoadedModel::Baseline(b) => {
+                Ok(Planner::with_baseline(b, crate::eval::run::SAMPLING_SEED))
+            }
             LoadedModel::Teacher(_) => Err(Error::mismatch(format!(
                 "{} is a teacher: deploy a student (the teacher needs skeletons)",
                 path.display()
             ))),
         }
     }
+    fn shapes(&self) -> &crate::model::ModelConfig {
+        match &self.model {
+            Model::Student(s) => &s.config,
+            Model::Baseline(b, _) => &b.config().shapes,
+        }
+    }
     pub fn image_size(&self) -> usize {
-        self.student.config.image_size
+        self.shapes().image_size
     }
     pub fn frames_needed(&self) -> usize {
-        self.student.config.t_obs
+        self.shapes().t_obs
+    }
+    /// Whether this planner is told its goal by an image (`plan_to_image`: GNM, ViNT,
+    /// NoMaD) rather than coordinates (`plan`: the student).
+    pub fn takes_goal_image(&self) -> bool {
+        matches!(self.model, Model::Baseline(..))
     }
     /// True once T frames have been pushed.
     pub fn ready(&self) -> bool {
@@ -80,12 +119,18 @@ impl Planner {
                 frame.shape()
             )));
         }
-        let x = frame.reshape(&[1, 3, s, s])?;
-        // On a pool of several threads, its ops without a wake-up each (`humain_nn::WorkScope`).
-        let _scope = humain_nn::WorkScope::begin();
-        let tok = no_grad(|| self.student.frame_tokens(&Var::constant(x)))?.value();
-        let d = self.student.config.student.dim;
-        self.ring.push_back(tok.reshape(&[d])?);
+        let entry = match &self.model {
+            Model::Student(student) => {
+                let x = frame.reshape(&[1, 3, s, s])?;
+                // On a pool of several threads, its ops without a wake-up each
+                // (`humain_nn::WorkScope`).
+                let _scope = humain_nn::WorkScope::begin();
+                let tok = no_grad(|| student.frame_tokens(&Var::constant(x)))?.value();
+                tok.reshape(&[student.config.student.dim])?
+            }
+            Model::Baseline(..) => frame.contiguous(),
+        };
+        self.ring.push_back(entry);
         while self.ring.len() > self.frames_needed() {
             self.ring.pop_front();
         }
@@ -104,7 +149,53 @@ impl Planner {
     /// Whether this planner's student also needs the robot's odometry
     /// (`plan_with_odometry`); the paper's student does not.
     pub fn takes_odometry(&self) -> bool {
-        self.student.takes_odometry()
+        match &self.model {
+            Model::Student(s) => s.takes_odometry(),
+            Model::Baseline(..) => false,
+        }
+    }
+    /// For a baseline: the P waypoints towards the place seen in `goal_image` (a
+    /// normalised frame [3, H, W] of the same camera, taken at the goal).
+    pub fn plan_to_image(&self, goal_image: &Tensor) -> Result<Vec<[f32; 2]>> {
+        let Model::Baseline(b, seed) = &self.model else {
+            return Err(Error::mismatch(
+                "this student is told its goal by coordinates: use plan (humain infer --goal X,Y)",
+            ));
+        };
+        self.check_ready()?;
+        let s = self.image_size();
+        if goal_image.shape() != [3, s, s] {
+            return Err(Error::mismatch(format!(
+                "the goal image must be [3, {s}, {s}], got {:?}",
+                goal_image.shape()
+            )));
+        }
+        let frames: Vec<&Tensor> = self.ring.iter().collect();
+        let images = Tensor::stack(&frames, 0).and_then(|t| t.unsqueeze(0))?;
+        let goal = goal_image.unsqueeze(0)?;
+        let _scope = humain_nn::WorkScope::begin();
+        let plan = b.plan(&Var::constant(images), &Var::constant(goal), *seed)?;
+        finite_waypoints(plan.traj.to_vec_f32(), b.config().kind.name())
+    }
+    /// `plan_to_image` from RGB bytes of the configured size.
+    pub fn plan_to_image_rgb(&self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<[f32; 2]>> {
+        let s = self.image_size();
+        if (w, h) != (s, s) {
+            return Err(Error::mismatch(format!(
+                "this planner takes {s}x{s} goal images, got {w}x{h}"
+            )));
+        }
+        self.plan_to_image(&normalise_rgb(rgb, w, h)?)
+    }
+    fn check_ready(&self) -> Result<()> {
+        if !self.ready() {
+            return Err(Error::invalid(format!(
+                "the planner has {} of the {} frames it needs",
+                self.ring.len(),
+                self.frames_needed()
+            )));
+        }
+        Ok(())
     }
     /// The P waypoints (x forward, y left, metres, in the current robot frame) towards
     /// `goal` (same frame).
@@ -140,13 +231,12 @@ impl Planner {
         self.plan_inner(goal, Some(r))
     }
     fn plan_inner(&self, goal: [f32; 2], odometry: Option<Tensor>) -> Result<Vec<[f32; 2]>> {
-        if !self.ready() {
-            return Err(Error::invalid(format!(
-                "the planner has {} of the {} frames it needs",
-                self.ring.len(),
-                self.frames_needed()
-            )));
-        }
+        let Model::Student(student) = &self.model else {
+            return Err(Error::mismatch(
+                "this baseline is told its goal by an image: use plan_to_image (humain infer --goal-image FILE)",
+            ));
+        };
+        self.check_ready()?;
         if !goal.iter().all(|v| v.is_finite()) {
             return Err(Error::invalid(format!("the goal {goal:?} is not finite")));
         }
@@ -156,22 +246,22 @@ impl Planner {
         let _scope = humain_nn::WorkScope::begin();
         let out = no_grad(|| {
             let odometry = odometry.map(Var::constant);
-            self.student.plan_from_tokens(
-                &Var::constant(tokens),
-                &Var::constant(g),
-                odometry.as_ref(),
-            )
+            student.plan_from_tokens(&Var::constant(tokens), &Var::constant(g), odometry.as_ref())
         })?;
-        let v = out.traj.value().to_vec_f32();
-        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            return Err(Error::NonFinite(format!(
-                "the student planned a non-finite waypoint (step {}: {}); its weights may be corrupt",
-                i / 2,
-                v[i]
-            )));
-        }
-        Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
+        finite_waypoints(out.traj.value().to_vec_f32(), "student")
     }
+}
+
+/// [x0, y0, x1, ...] as waypoints, or an error if any is not finite.
+fn finite_waypoints(v: Vec<f32>, who: &str) -> Result<Vec<[f32; 2]>> {
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(Error::NonFinite(format!(
+            "the {who} planned a non-finite waypoint (step {}: {}); its weights may be corrupt",
+            i / 2,
+            v[i]
+        )));
+    }
+    Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
 }
 
 fn student_eval(s: &Student) {
@@ -204,14 +294,14 @@ mod tests {
         let last: Vec<&Tensor> = frames[2..].iter().collect();
         let images = Tensor::stack(&last, 0).unwrap().unsqueeze(0).unwrap();
         let goal = Tensor::from_vec(vec![3.0f32, -1.0], &[1, 2]).unwrap();
-        let batch = no_grad(|| {
-            p.student
-                .forward(&Var::constant(images), &Var::constant(goal), None)
-        })
-        .unwrap()
-        .traj
-        .value()
-        .to_vec_f32();
+        let Model::Student(student) = &p.model else {
+            unreachable!()
+        };
+        let batch = no_grad(|| student.forward(&Var::constant(images), &Var::constant(goal), None))
+            .unwrap()
+            .traj
+            .value()
+            .to_vec_f32();
         assert_eq!(streamed.len(), c.t_pred);
         for (a, b) in streamed.iter().flat_map(|w| w.iter()).zip(&batch) {
             assert!((a - b).abs() < 1e-4, "streamed {a} vs batch {b}");
@@ -256,8 +346,11 @@ mod tests {
         let refs: Vec<&Tensor> = frames.iter().collect();
         let images = Tensor::stack(&refs, 0).unwrap().unsqueeze(0).unwrap();
         let goal = Tensor::from_vec(vec![3.0f32, -1.0], &[1, 2]).unwrap();
+        let Model::Student(student) = &p.model else {
+            unreachable!()
+        };
         let batch = no_grad(|| {
-            p.student.forward(
+            student.forward(
                 &Var::constant(images),
                 &Var::constant(goal),
                 Some(&Var::constant(odometry)),
@@ -297,5 +390,57 @@ mod tests {
         let mut bad = poses.clone();
         bad[0][1] = f32::NAN;
         assert!(p.plan_with_odometry([3.0, -1.0], &bad).is_err());
+    }
+
+    #[test]
+    fn a_baseline_plans_to_a_goal_image_as_its_batch_plan_does() {
+        use crate::model::baselines::{BaselineConfig, BaselineKind};
+        for kind in BaselineKind::ALL {
+            let c = BaselineConfig::tiny(kind);
+            let b = Baseline::new(&c, &mut humain_nn::Init::f32(2)).unwrap();
+            let mut p = Planner::with_baseline(b, 11);
+            assert!(p.takes_goal_image() && !p.takes_odometry());
+            let s = c.shapes.image_size;
+            let mut rng = Rng::new(5);
+            let frames: Vec<Tensor> = (0..c.shapes.t_obs + 2)
+                .map(|_| rng.uniform_tensor(&[3, s, s], -2.0, 2.0, DType::F32))
+                .collect();
+            let goal = rng.uniform_tensor(&[3, s, s], -2.0, 2.0, DType::F32);
+            assert!(p.plan_to_image(&goal).is_err(), "not ready before T frames");
+            for f in &frames {
+                p.push_frame(f).unwrap();
+            }
+            let streamed = p.plan_to_image(&goal).unwrap();
+            assert!(p
+                .plan([1.0, 0.0])
+                .unwrap_err()
+                .to_string()
+                .contains("plan_to_image"));
+            let last: Vec<&Tensor> = frames[2..].iter().collect();
+            let images = Tensor::stack(&last, 0).unwrap().unsqueeze(0).unwrap();
+            let Model::Baseline(b, seed) = &p.model else {
+                unreachable!()
+            };
+            let batch = b
+                .plan(
+                    &Var::constant(images),
+                    &Var::constant(goal.unsqueeze(0).unwrap()),
+                    *seed,
+                )
+                .unwrap()
+                .traj
+                .to_vec_f32();
+            assert_eq!(streamed.len(), c.shapes.t_pred);
+            for (x, y) in streamed.iter().flatten().zip(&batch) {
+                assert!((x - y).abs() < 1e-5, "{kind:?}: streamed {x} vs batch {y}");
+            }
+            assert!(p.plan_to_image_rgb(&[0u8; 12], 2, 2).is_err());
+        }
+        // A student refuses a goal image.
+        let student = Student::new(&ModelConfig::tiny(), &mut humain_nn::Init::f32(1)).unwrap();
+        let p = Planner::new(student);
+        assert!(p
+            .plan_to_image(&Tensor::zeros(&[3, 64, 64], DType::F32))
+            .is_err());
     }
 }

@@ -71,6 +71,12 @@ pub struct Sample {
     pub goal: [f32; 2],
     /// P x 2: future robot waypoints (the target).
     pub future: Vec<f32>,
+    /// P x 2: the robot's heading (cos yaw, sin yaw) at each future waypoint, in the t0
+    /// frame (the navigation baselines predict it beside the waypoints).
+    pub future_heading: Vec<f32>,
+    /// 3 x H x W, normalised as `images`: the frame at `goal_frame`, the goal image of the
+    /// image-goal baselines (empty when images are not decoded).
+    pub goal_image: Vec<f32>,
 }
 
 pub(crate) struct Inner {
@@ -152,6 +158,19 @@ impl Dataset {
     /// Path of the PNG of frame f of episode e.
     pub fn frame_path(&self, e: usize, f: usize) -> PathBuf {
         self.inner.frame_path(e, f)
+    }
+}
+
+/// RGB8 pixels (H x W x 3) appended to `out` as 3 x H x W, ImageNet-normalised.
+fn normalise_into(rgb: &[u8], out: &mut Vec<f32>) {
+    for ch in 0..3 {
+        let (mu, sd) = (IMAGENET_MEAN[ch], IMAGENET_STD[ch]);
+        out.extend(
+            rgb.iter()
+                .skip(ch)
+                .step_by(3)
+                .map(|&v| (v as f32 / 255.0 - mu) / sd),
+        );
     }
 }
 
@@ -476,10 +495,13 @@ impl Inner {
             .collect();
         let robot_history = robot_history_in_last_frame(&observed);
         let mut future = Vec::with_capacity(p_n * 2);
+        let mut future_heading = Vec::with_capacity(p_n * 2);
         for f in t0 + 1..=t0 + p_n {
-            let (x, y, _) = pose(f);
+            let (x, y, yaw) = pose(f);
             let (rx, ry) = to_robot(x, y);
             future.extend_from_slice(&[rx, ry]);
+            let (s, c) = (yaw - yaw0).sin_cos();
+            future_heading.extend_from_slice(&[c, s]);
         }
         let (gx, gy, _) = pose(g);
         let (gx, gy) = to_robot(gx, gy);
@@ -548,21 +570,15 @@ impl Inner {
             }
         }
         let mut images = Vec::new();
+        let mut goal_image = Vec::new();
         if decode {
             let (w, h) = (m.image.width, m.image.height);
             images.reserve(t_n * 3 * h * w);
             for f in first..=t0 {
-                let rgb = self.frame_rgb(e, f)?;
-                for ch in 0..3 {
-                    let (mu, sd) = (IMAGENET_MEAN[ch], IMAGENET_STD[ch]);
-                    images.extend(
-                        rgb.iter()
-                            .skip(ch)
-                            .step_by(3)
-                            .map(|&v| (v as f32 / 255.0 - mu) / sd),
-                    );
-                }
+                normalise_into(&self.frame_rgb(e, f)?, &mut images);
             }
+            goal_image.reserve(3 * h * w);
+            normalise_into(&self.frame_rgb(e, g)?, &mut goal_image);
         }
         Ok(Sample {
             index: i,
@@ -581,6 +597,8 @@ impl Inner {
             human_future_mask,
             goal: [gx, gy],
             future,
+            future_heading,
+            goal_image,
         })
     }
 }

@@ -42,6 +42,12 @@ pub struct Batch {
     pub goal_frame: Vec<usize>,
     /// B x P x 2
     pub future: Vec<f32>,
+    /// B x P x 2: (cos, sin) of the robot's future headings.
+    pub future_heading: Vec<f32>,
+    /// B x 3 x H x W: the frame at each sample's goal (the image-goal baselines' goal).
+    pub goal_images: Vec<f32>,
+    /// B: the last observed episode frame (`goal_frame - t0` is the temporal distance).
+    pub t0: Vec<usize>,
 }
 
 impl Batch {
@@ -69,6 +75,9 @@ impl Batch {
             goal: cat(samples, |s| &s.goal),
             goal_frame: samples.iter().map(|s| s.goal_frame).collect(),
             future: cat(samples, |s| &s.future),
+            future_heading: cat(samples, |s| &s.future_heading),
+            goal_images: cat(samples, |s| &s.goal_image),
+            t0: samples.iter().map(|s| s.t0).collect(),
         }
     }
 }

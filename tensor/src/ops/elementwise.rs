@@ -112,8 +112,10 @@ fn unary_t<T: Elem>(u: Unary, t: &Tensor) -> Result<Tensor> {
         Unary::Sqrt => map(&x, |v| v.sqrt()),
         Unary::Recip => map(&x, |v| one / v),
         Unary::Abs => map(&x, |v| v.abs()),
-        Unary::Sigmoid => map(&x, |v| one / (one + (-v).exp())),
-        Unary::Silu => map(&x, |v| v / (one + (-v).exp())),
+        // Through the vector exp: the scalar `exp` of a per-element loop was a tenth of a
+        // ViNT training step (its MBConv blocks are SiLU throughout).
+        Unary::Sigmoid => map(&exp_of_neg(&x), |e| one / (one + e)),
+        Unary::Silu => zip_map(&x, &exp_of_neg(&x), |v, e| v / (one + e)),
         Unary::Mish => map(&x, |v| v * softplus(v).tanh()),
         Unary::AddScalar(a) => {
             let a = c(a);
@@ -182,6 +184,38 @@ pub fn relu_backward(y: &Tensor, g: &Tensor) -> Result<Tensor> {
         let (yv, gv) = (y.values::<T>("relu backward")?, g.values::<T>("relu backward")?);
         let z = T::zero();
         Tensor::from_vec(zip_map(&yv, &gv, |p, q| if p > z { q } else { z }), y.shape())
+    })
+}
+
+/// exp(-x) elementwise, with the vector exp.
+fn exp_of_neg<T: Elem>(x: &[T]) -> Vec<T> {
+    vector_map(&map(x, |v| -v), T::vexp)
+}
+
+/// The gradient of y = silu(x) = x s(x), s the sigmoid, given x: g s (1 + x (1 - s)), in one
+/// pass after one vector exp (the composed form took seven passes and a scalar exp).
+pub fn silu_backward(x: &Tensor, g: &Tensor) -> Result<Tensor> {
+    let dt = check_same_dtype("silu backward", x, g)?;
+    if x.shape() != g.shape() {
+        return Err(Error::shape(
+            "silu backward",
+            &[x.shape(), g.shape()],
+            "the input and its gradient must have one shape",
+        ));
+    }
+    with_real!(dt, "silu backward", T => {
+        let (xv, gv) = (x.values::<T>("silu backward")?, g.values::<T>("silu backward")?);
+        let e = exp_of_neg(&xv);
+        let one = T::one();
+        let out = collect_pieces(xv.len(), MIN_PIECE, |start, out| {
+            let n = out.len();
+            let (xs, es, gs) = (&xv[start..start + n], &e[start..start + n], &gv[start..start + n]);
+            for (((o, &v), &e), &g) in out.iter_mut().zip(xs).zip(es).zip(gs) {
+                let s = one / (one + e);
+                o.write(g * s * (one + v * (one - s)));
+            }
+        });
+        Tensor::from_vec(out, x.shape())
     })
 }
 

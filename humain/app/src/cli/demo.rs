@@ -1,11 +1,14 @@
 //! `humain demo`: the whole system on embedded defaults. Generates train, test and OOD
 //! data, trains the teacher, distills the student, trains the same student without
 //! distillation and (not in the paper) a distilled student that also gets the robot's
-//! odometry, evaluates all of them and constant velocity on test and OOD, prints the
-//! table and writes a Markdown report with figures.
+//! odometry, trains the paper's image-goal baselines GNM, ViNT and NoMaD, evaluates all of
+//! them, constant velocity and straight ahead on test and OOD, prints the table and writes
+//! a Markdown report with figures.
 
-use super::eval::evaluate_with_predictions;
-use super::train::{train_student, train_teacher, Common, StudentArgs, TeacherArgs};
+use super::eval::{evaluate_with_predictions, Untrained};
+use super::train::{
+    train_baseline, train_student, train_teacher, BaselineArgs, Common, StudentArgs, TeacherArgs,
+};
 use crate::eval::by_speed::{ade_by_speed, speeds_at_t0, SpeedBin, SPEED_EDGES};
 use crate::eval::run::EvalReport;
 use crate::eval::run::Predictions;
@@ -41,6 +44,9 @@ pub struct DemoScale {
     pub ood_samples: usize,
     pub teacher_epochs: usize,
     pub student_epochs: usize,
+    /// GNM, ViNT and NoMaD: (kind, epochs, peak learning rate) each, chosen on a
+    /// validation set of the training world (docs/baselines.md).
+    pub baselines: Vec<(&'static str, usize, f64)>,
     pub batch_size: usize,
     pub lr: f64,
     /// Frames between the t0 of consecutive samples of an episode (the generator's
@@ -66,6 +72,7 @@ impl DemoScale {
             // the release build).
             teacher_epochs: 30,
             student_epochs: 10,
+            baselines: vec![("gnm", 30, 1e-3), ("vint", 10, 3e-3), ("nomad", 20, 3e-3)],
             batch_size: 32,
             lr: 1e-3,
             window_stride: 8,
@@ -83,6 +90,8 @@ impl DemoScale {
             ood_samples: 400,
             teacher_epochs: 20,
             student_epochs: 8,
+            // Not yet tuned at this scale: the students' budget.
+            baselines: vec![("gnm", 8, 3e-4), ("vint", 8, 3e-4), ("nomad", 8, 3e-4)],
             batch_size: 32,
             lr: 3e-4,
             window_stride: 8,
@@ -91,11 +100,14 @@ impl DemoScale {
 }
 
 /// The demo's trained models, in training order (each `<name>.safetensors` in --out).
-const TRAINED: [&str; 4] = [
+const TRAINED: [&str; 7] = [
     "teacher",
     "student",
     "student-nodistill",
     "student-odometry",
+    "gnm",
+    "vint",
+    "nomad",
 ];
 
 fn gen_split(
@@ -294,15 +306,29 @@ pub fn run(a: DemoArgs) -> Result<()> {
     // Not the paper's: the distilled student given the odometry too, for what a student
     // that sees the robot's speed gains (docs/models.md).
     student("student-odometry", 1.0, true)?;
+    // The paper's image-goal baselines, at the scale's configuration.
+    for &(kind, epochs, lr) in &scale.baselines {
+        train_baseline(&BaselineArgs {
+            common: Common {
+                lr,
+                ..common(kind, epochs)
+            },
+            kind: kind.into(),
+            config: scale.config.into(),
+            no_augment: false,
+        })?;
+    }
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
     let models: Vec<(String, PathBuf)> = TRAINED
         .iter()
         .map(|n| (n.to_string(), out.join(format!("{n}.safetensors"))))
         .collect();
+    let untrained = Untrained::with_train(Some(&data("train")))?;
     let (test, test_pred) =
-        evaluate_with_predictions(&data("test"), &models, true, scale.batch_size)?;
-    let (ood, ood_pred) = evaluate_with_predictions(&data("ood"), &models, true, scale.batch_size)?;
+        evaluate_with_predictions(&data("test"), &models, untrained, scale.batch_size)?;
+    let (ood, ood_pred) =
+        evaluate_with_predictions(&data("ood"), &models, untrained, scale.batch_size)?;
     let total = start.elapsed().as_secs_f64();
 
     eprint!("\n{}\n{}", test.table(), ood.table());
@@ -345,10 +371,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let _ = writeln!(
         md,
         "Scale: `{}` configuration; {} train, {} test and {} OOD samples of the synthetic world at {}x{} px, one sample every {} frames of an episode; \
-         teacher {} epochs, students {} epochs, batch {}, peak learning rate {}. \
+         teacher {} epochs, students {} epochs, baselines (epochs, learning rate) {}; batch {}, peak learning rate {}. \
          Data {:.0} s, training {:.0} s, total {:.0} s on this machine.\n",
         scale.config, scale.train_samples, scale.test_samples, scale.ood_samples, config.image_size, config.image_size,
-        scale.window_stride, scale.teacher_epochs, scale.student_epochs, scale.batch_size, scale.lr, t_data, t_train, total
+        scale.window_stride, scale.teacher_epochs, scale.student_epochs,
+        scale.baselines.iter().map(|(k, e, lr)| format!("{k} ({e}, {lr})")).collect::<Vec<_>>().join(", "),
+        scale.batch_size, scale.lr, t_data, t_train, total
     );
     let _ = writeln!(
         md,
@@ -385,7 +413,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let _ = writeln!(md, "The constant-velocity baseline extrapolates the robot's last observed step. \
         `student` is distilled from the teacher (lambda = 1); `student-nodistill` is the same student trained on trajectories alone (lambda = 0). \
         `student-odometry` is not the paper's: the distilled student given the robot's odometry (its T observed poses) beside the frames and the goal, \
-        to show what seeing the robot's own speed is worth (docs/models.md).");
+        to show what seeing the robot's own speed is worth (docs/models.md). \
+        `gnm`, `vint` and `nomad` are the paper's vision-only baselines, told their goal by the image taken at it instead of its coordinates \
+        (docs/baselines.md); `nomad` is scored on the mean of its 8 sampled paths, `nomad (best of 8)` on the sample closest to the truth (an oracle choice). \
+        `straight-ahead` drives along the current heading at the training set's mean speed: the floor every learned planner must beat.");
     std::fs::write(out.join("report.md"), md).map_err(|e| Error::io(out.join("report.md"), e))?;
     eprintln!(
         "demo: report in {} ({:.0} s)",

@@ -1,8 +1,10 @@
 //! `humain eval`: ADE, FDE, AOE (mean and std) and the secondary measures per model, with
-//! the constant-velocity baseline beside them.
+//! the constant-velocity baseline beside them (and straight ahead at the training set's
+//! mean speed, given `--train-data`). A NoMaD checkpoint also gets a `(best of N)` row.
 
+use crate::eval::baselines::mean_future_speed;
 use crate::eval::metrics::{ade, fde};
-use crate::eval::run::{predict, EvalReport, Method, Predictions};
+use crate::eval::run::{predict, predict_with_best_of, EvalReport, Method, Predictions};
 use crate::model::bundle::load_model;
 use crate::{Error, Result};
 use clap::Args;
@@ -21,9 +23,12 @@ pub struct EvalArgs {
     /// Print JSON: {"split", "samples", "methods": {name: {"ade": {"mean", "std"}, ...}}}.
     #[arg(long)]
     pub json: bool,
-    /// Leave out the constant-velocity baseline.
+    /// Leave out the constant-velocity (and straight-ahead) baselines.
     #[arg(long)]
     pub no_baseline: bool,
+    /// The training set: adds the "straight-ahead" baseline at its mean speed.
+    #[arg(long)]
+    pub train_data: Option<PathBuf>,
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
     /// Also write every sample's scores and waypoints to this CSV file (one row per method
@@ -40,21 +45,43 @@ fn stem(p: &Path) -> String {
         .to_string()
 }
 
-/// Scores named models (and the baseline) on one dataset.
+/// The baselines that need no training, beside the models.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Untrained {
+    pub constant_velocity: bool,
+    /// Straight ahead at this speed (m/s), the training set's mean.
+    pub straight_ahead_mps: Option<f64>,
+}
+
+impl Untrained {
+    /// Constant velocity, and straight ahead at the mean speed of `train` if given.
+    pub fn with_train(train: Option<&Path>) -> Result<Untrained> {
+        let straight_ahead_mps = match train {
+            Some(t) => Some(mean_future_speed(&Dataset::open(t)?)?),
+            None => None,
+        };
+        Ok(Untrained {
+            constant_velocity: true,
+            straight_ahead_mps,
+        })
+    }
+}
+
+/// Scores named models (and the untrained baselines) on one dataset.
 pub fn evaluate(
     data: &Path,
     models: &[(String, PathBuf)],
-    baseline: bool,
+    untrained: Untrained,
     batch_size: usize,
 ) -> Result<EvalReport> {
-    Ok(evaluate_with_predictions(data, models, baseline, batch_size)?.0)
+    Ok(evaluate_with_predictions(data, models, untrained, batch_size)?.0)
 }
 
 /// [`evaluate`], also returning every method's per-sample predictions.
 pub fn evaluate_with_predictions(
     data: &Path,
     models: &[(String, PathBuf)],
-    baseline: bool,
+    untrained: Untrained,
     batch_size: usize,
 ) -> Result<(EvalReport, BTreeMap<String, Predictions>)> {
     let ds = Dataset::open(data)?;
@@ -63,14 +90,24 @@ pub fn evaluate_with_predictions(
     let mut predictions = BTreeMap::new();
     for (name, path) in models {
         let m = load_model(path)?;
-        let p = predict(&Method::Model(&m), &ds, batch_size)?;
+        let (p, best) = predict_with_best_of(&Method::Model(&m), &ds, batch_size)?;
         methods.insert(name.clone(), p.summary(rate));
         predictions.insert(name.clone(), p);
+        if let Some((n, b)) = best {
+            let name = format!("{name} (best of {n})");
+            methods.insert(name.clone(), b.summary(rate));
+            predictions.insert(name, b);
+        }
     }
-    if baseline {
+    if untrained.constant_velocity {
         let p = predict(&Method::ConstantVelocity, &ds, batch_size)?;
         methods.insert("constant-velocity".to_string(), p.summary(rate));
         predictions.insert("constant-velocity".to_string(), p);
+    }
+    if let Some(v) = untrained.straight_ahead_mps {
+        let p = predict(&Method::StraightAhead(v), &ds, batch_size)?;
+        methods.insert("straight-ahead".to_string(), p.summary(rate));
+        predictions.insert("straight-ahead".to_string(), p);
     }
     let report = EvalReport {
         split: ds.manifest().split.clone(),
@@ -112,8 +149,12 @@ pub fn per_sample_csv(predictions: &BTreeMap<String, Predictions>) -> String {
 
 pub fn run(a: EvalArgs) -> Result<()> {
     let models: Vec<(String, PathBuf)> = a.model.iter().map(|p| (stem(p), p.clone())).collect();
-    let (r, predictions) =
-        evaluate_with_predictions(&a.data, &models, !a.no_baseline, a.batch_size)?;
+    let untrained = if a.no_baseline {
+        Untrained::default()
+    } else {
+        Untrained::with_train(a.train_data.as_deref())?
+    };
+    let (r, predictions) = evaluate_with_predictions(&a.data, &models, untrained, a.batch_size)?;
     if let Some(path) = &a.per_sample {
         std::fs::write(path, per_sample_csv(&predictions)).map_err(|e| Error::io(path, e))?;
     }

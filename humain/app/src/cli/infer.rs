@@ -1,4 +1,5 @@
-//! `humain infer`: the student's 12 waypoints from six frames and a goal.
+//! `humain infer`: a student's 12 waypoints from six frames and a goal (X,Y), or a
+//! baseline's (GNM, ViNT, NoMaD) from six frames and a goal image.
 
 use crate::plan::Planner;
 use crate::{Error, Result};
@@ -7,15 +8,19 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct InferArgs {
-    /// A student checkpoint.
+    /// A student or baseline checkpoint.
     #[arg(long)]
     pub model: PathBuf,
     /// The observed frames, oldest first, comma-separated PNG (or JPEG) files.
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub frames: Vec<PathBuf>,
-    /// The goal X,Y in metres in the robot frame (x forward, y left).
+    /// The goal X,Y in metres in the robot frame (x forward, y left): for a student.
     #[arg(long, allow_hyphen_values = true)]
-    pub goal: String,
+    pub goal: Option<String>,
+    /// The goal as an image taken at the goal by the same camera (PNG or JPEG): for a
+    /// baseline (GNM, ViNT, NoMaD).
+    #[arg(long)]
+    pub goal_image: Option<PathBuf>,
     /// For a student trained with `--odometry` only: the robot's pose at each frame,
     /// oldest first, as X,Y,YAW (metres, radians) in one fixed frame (the odometry's, or
     /// the last frame's robot frame), separated by ';' (e.g. "-1.2,0,0;-1,0,0;...;0,0,0").
@@ -44,8 +49,25 @@ pub fn run(a: InferArgs) -> Result<()> {
             )))
         }
     };
-    let goal = numbers::<2>(&a.goal)
-        .ok_or_else(|| Error::invalid(format!("--goal must be X,Y in metres, got '{}'", a.goal)))?;
+    let goal =
+        match (&a.goal, &a.goal_image, planner.takes_goal_image()) {
+            (Some(g), None, false) => Goal::Point(numbers::<2>(g).ok_or_else(|| {
+                Error::invalid(format!("--goal must be X,Y in metres, got '{g}'"))
+            })?),
+            (None, Some(p), true) => Goal::Image(p.clone()),
+            (_, _, true) => {
+                return Err(Error::invalid(format!(
+            "{} is a baseline told its goal by an image: give --goal-image FILE (and no --goal)",
+            a.model.display()
+        )))
+            }
+            (_, _, false) => {
+                return Err(Error::invalid(format!(
+            "{} is a student told its goal by coordinates: give --goal X,Y (and no --goal-image)",
+            a.model.display()
+        )))
+            }
+        };
     if a.frames.len() != planner.frames_needed() {
         return Err(Error::invalid(format!(
             "--frames needs {} files, got {}",
@@ -55,21 +77,18 @@ pub fn run(a: InferArgs) -> Result<()> {
     }
     let s = planner.image_size() as u32;
     for f in &a.frames {
-        let img = image::open(f)
-            .map_err(|e| Error::format(f, format!("cannot read the frame: {e}")))?
-            .to_rgb8();
-        let img = if img.dimensions() == (s, s) {
-            img
-        } else {
-            image::imageops::resize(&img, s, s, image::imageops::FilterType::Triangle)
-        };
-        planner.push_rgb(img.as_raw(), s as usize, s as usize)?;
+        planner.push_rgb(read_frame(f, s, "frame")?.as_raw(), s as usize, s as usize)?;
     }
-    let plan = match &poses {
-        Some(p) => planner
-            .plan_with_odometry(goal, p)
+    let plan = match (&goal, &poses) {
+        (Goal::Image(p), _) => planner.plan_to_image_rgb(
+            read_frame(p, s, "goal image")?.as_raw(),
+            s as usize,
+            s as usize,
+        )?,
+        (Goal::Point(g), Some(p)) => planner
+            .plan_with_odometry(*g, p)
             .map_err(|e| Error::invalid(format!("--odometry: {e}")))?,
-        None => planner.plan(goal)?,
+        (Goal::Point(g), None) => planner.plan(*g)?,
     };
     if a.json {
         println!("{}", serde_json::json!({ "waypoints": plan }));
@@ -84,6 +103,23 @@ pub fn run(a: InferArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+enum Goal {
+    Point([f32; 2]),
+    Image(PathBuf),
+}
+
+/// An image file as RGB8 of s x s (resized if it is not).
+fn read_frame(f: &std::path::Path, s: u32, what: &str) -> Result<image::RgbImage> {
+    let img = image::open(f)
+        .map_err(|e| Error::format(f, format!("cannot read the {what}: {e}")))?
+        .to_rgb8();
+    Ok(if img.dimensions() == (s, s) {
+        img
+    } else {
+        image::imageops::resize(&img, s, s, image::imageops::FilterType::Triangle)
+    })
 }
 
 /// "a,b,..." -> exactly N numbers, or None.

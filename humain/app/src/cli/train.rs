@@ -1,8 +1,10 @@
-//! `humain train teacher|student`: fits a model on a dataset, with checkpoints, resume,
-//! validation, a loss log and its plot (see `train::fit`).
+//! `humain train teacher|student|baseline`: fits a model on a dataset, with checkpoints,
+//! resume, validation, a loss log and its plot (see `train::fit`).
 
+use crate::model::baselines::{BaselineConfig, BaselineKind};
 use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::{ModelConfig, Variant};
+use crate::train::baseline::BaselineTask;
 use crate::train::distill::StudentTask;
 use crate::train::fit::{fit, Task, TrainOptions, TrainReport};
 use crate::train::teacher::TeacherTask;
@@ -18,6 +20,23 @@ pub enum TrainCommand {
     /// Distill a trained teacher into the vision-only student (--lambda 0: no distillation;
     /// --odometry: a student that gets the robot's odometry too).
     Student(StudentArgs),
+    /// Train one of the paper's image-goal baselines: GNM, ViNT or NoMaD.
+    Baseline(BaselineArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BaselineArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// gnm, vint or nomad.
+    #[arg(long)]
+    pub kind: String,
+    /// tiny, base, or a JSON file of the baseline's configuration (docs/baselines.md).
+    #[arg(long, default_value = "base")]
+    pub config: String,
+    /// Train without the augmentation of the frames and the goal image.
+    #[arg(long)]
+    pub no_augment: bool,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -151,10 +170,11 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport> {
     let teacher = match &a.teacher {
         Some(p) => match load_model(p)? {
             LoadedModel::Teacher(t) => Some(t),
-            LoadedModel::Student(_) => {
+            other => {
                 return Err(Error::invalid(format!(
-                    "--teacher {} is a student checkpoint",
-                    p.display()
+                    "--teacher {} is a {} checkpoint, not a teacher",
+                    p.display(),
+                    other.kind()
                 )))
             }
         },
@@ -186,6 +206,17 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport> {
     Ok(r)
 }
 
+pub fn train_baseline(a: &BaselineArgs) -> Result<TrainReport> {
+    let kind = BaselineKind::parse(&a.kind)?;
+    let config = BaselineConfig::resolve(kind, &a.config)?;
+    let ds = Dataset::open(&a.common.data)?;
+    let mut task = BaselineTask::new(&config, a.common.seed)?;
+    task.augment = !a.no_augment;
+    let r = fit(&mut task, &ds, &a.common.options())?;
+    summary(kind.name(), &r);
+    Ok(r)
+}
+
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Teacher(a) => {
@@ -193,6 +224,9 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
         }
         TrainCommand::Student(a) => {
             with_threads(a.common.threads, || train_student(&a))?.map(|_| ())
+        }
+        TrainCommand::Baseline(a) => {
+            with_threads(a.common.threads, || train_baseline(&a))?.map(|_| ())
         }
     }
 }

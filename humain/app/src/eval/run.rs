@@ -1,7 +1,8 @@
-//! Running models over a dataset and scoring them: the teacher, the student, and the
-//! constant-velocity baseline, with every metric of `metrics.md`.
+//! Running models over a dataset and scoring them: the teacher, the student, the
+//! navigation baselines (GNM, ViNT, NoMaD), constant velocity and straight ahead, with
+//! every metric of `metrics.md`.
 
-use super::baselines::constant_velocity;
+use super::baselines::{constant_velocity, straight_ahead};
 use super::metrics::{summarise, MetricSummary, Scored};
 use crate::model::batch::ModelBatch;
 use crate::model::bundle::run_teacher;
@@ -63,18 +64,36 @@ impl Predictions {
     }
 }
 
-/// What a method is: a trained model or the constant-velocity baseline.
+/// What a method is: a trained model or a baseline that needs no training.
 pub enum Method<'a> {
     Model(&'a LoadedModel),
     ConstantVelocity,
+    /// Straight ahead at this speed (m/s): the training set's mean (`mean_future_speed`).
+    StraightAhead(f64),
 }
+
+/// The seed of NoMaD's sampling noise in evaluation (each batch's is this and its first
+/// sample's index), so a table repeats exactly.
+pub const SAMPLING_SEED: u64 = 0x5A4D_9137;
 
 /// Runs one method over every sample of `ds`.
 pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predictions> {
+    Ok(predict_with_best_of(method, ds, batch_size)?.0)
+}
+
+/// [`predict`], and for a model that samples several plans (NoMaD) also the per-sample best
+/// of them by ADE against the truth: the oracle best-of-N, with N.
+pub fn predict_with_best_of(
+    method: &Method,
+    ds: &Dataset,
+    batch_size: usize,
+) -> Result<(Predictions, Option<(usize, Predictions)>)> {
     let mut out = Predictions::default();
+    let mut best = Predictions::default();
+    let mut best_n = None;
     let cfg = match method {
         Method::Model(m) => m.config().clone(),
-        Method::ConstantVelocity => {
+        Method::ConstantVelocity | Method::StraightAhead(_) => {
             // Only the shapes matter to the baseline: take them from the dataset.
             let mf = ds.manifest();
             let mut c = crate::model::ModelConfig::tiny();
@@ -105,6 +124,26 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
             .traj
             .value()
             .to_vec_f64(),
+            Method::Model(LoadedModel::Baseline(m)) => {
+                let plan = m.plan(
+                    &Var::constant(mb.images.clone()),
+                    &Var::constant(mb.goal_image.clone()),
+                    SAMPLING_SEED ^ mb.indices[0] as u64,
+                )?;
+                if let Some(samples) = &plan.samples {
+                    let n = samples.shape()[0];
+                    best_n = Some(n);
+                    best.push_batch(&mb, &best_by_ade(samples, &mb.future)?);
+                }
+                plan.traj.to_vec_f64()
+            }
+            Method::StraightAhead(speed) => {
+                let rate = ds.manifest().rate_hz as f64;
+                let path = straight_ahead(*speed, rate, cfg.t_pred);
+                (0..mb.size)
+                    .flat_map(|_| path.iter().flat_map(|p| p.iter().copied()))
+                    .collect()
+            }
             Method::ConstantVelocity => {
                 let h = mb.robot.to_vec_f64();
                 let t = cfg.t_obs;
@@ -131,6 +170,29 @@ pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predi
             )));
         }
         out.push_batch(&mb, &pred);
+    }
+    Ok((out, best_n.map(|n| (n, best))))
+}
+
+/// Per input, the sample closest to the truth by ADE: samples [S, B, P, 2], truth
+/// [B, P, 2] -> [B P 2] values.
+fn best_by_ade(samples: &humain_tensor::Tensor, truth: &humain_tensor::Tensor) -> Result<Vec<f64>> {
+    let s = samples.shape().to_vec();
+    let (n, b, p) = (s[0], s[1], s[2]);
+    let (v, t) = (samples.to_vec_f64(), truth.to_vec_f64());
+    let mut out = Vec::with_capacity(b * p * 2);
+    for i in 0..b {
+        let truth = &t[i * p * 2..(i + 1) * p * 2];
+        let ade = |k: usize| -> f64 {
+            let w = &v[(k * b + i) * p * 2..(k * b + i + 1) * p * 2];
+            (0..p)
+                .map(|j| (w[2 * j] - truth[2 * j]).hypot(w[2 * j + 1] - truth[2 * j + 1]))
+                .sum::<f64>()
+        };
+        let k = (0..n)
+            .min_by(|&a, &c| ade(a).total_cmp(&ade(c)))
+            .unwrap_or(0);
+        out.extend_from_slice(&v[(k * b + i) * p * 2..(k * b + i + 1) * p * 2]);
     }
     Ok(out)
 }

@@ -33,6 +33,12 @@ pub struct ModelBatch {
     /// [B, M, P, 2] and its mask [B, M, P].
     pub human_future: Tensor,
     pub human_future_mask: Tensor,
+    /// [B, P, 2]: (cos, sin) of the robot's heading at each future waypoint.
+    pub future_heading: Tensor,
+    /// [B, 3, H, W]: the frame at the goal, ImageNet-normalised (the image-goal baselines).
+    pub goal_image: Tensor,
+    /// B: frames from t0 to the goal frame (the baselines' temporal distance).
+    pub goal_steps: Vec<usize>,
 }
 
 fn t(v: &[f32], shape: &[usize], what: &str) -> Result<Tensor> {
@@ -97,6 +103,14 @@ impl ModelBatch {
             future: t(&b.future, &[n, p, 2], "future")?,
             human_future: t(&b.human_future, &[n, m, p, 2], "human future")?,
             human_future_mask: mask(&b.human_future_mask, &[n, m, p], "human future mask")?,
+            future_heading: t(&b.future_heading, &[n, p, 2], "future heading")?,
+            goal_image: t(&b.goal_images, &[n, 3, hw, hw], "goal image")?,
+            goal_steps: b
+                .goal_frame
+                .iter()
+                .zip(&b.t0)
+                .map(|(g, t0)| g.saturating_sub(*t0))
+                .collect(),
         })
     }
 

@@ -1,8 +1,10 @@
 //! Self-contained checkpoints: a teacher file carries its frozen backbone (under
-//! `backbone.`) and its configuration; a student file carries its configuration. Either
-//! rebuilds its model from the file alone.
+//! `backbone.`) and its configuration; a student file carries its configuration; a
+//! baseline file (GNM, ViNT, NoMaD) its kind and configuration. Each rebuilds its model
+//! from the file alone.
 
 use super::backbone::Backbone;
+use super::baselines::{Baseline, BaselineConfig};
 use super::batch::ModelBatch;
 use super::config::{ModelConfig, Variant};
 use super::student::Student;
@@ -62,13 +64,24 @@ pub fn run_teacher(m: &TeacherModel, b: &ModelBatch) -> Result<TeacherOutput> {
 pub enum LoadedModel {
     Teacher(TeacherModel),
     Student(Student),
+    Baseline(Baseline),
 }
 
 impl LoadedModel {
+    /// The configuration whose shapes (frames, horizon, humans, image size) the model takes.
     pub fn config(&self) -> &ModelConfig {
         match self {
             LoadedModel::Teacher(t) => &t.teacher.config,
             LoadedModel::Student(s) => &s.config,
+            LoadedModel::Baseline(b) => &b.config().shapes,
+        }
+    }
+    /// "teacher", "student", or the baseline's kind.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            LoadedModel::Teacher(_) => "teacher",
+            LoadedModel::Student(_) => "student",
+            LoadedModel::Baseline(b) => b.config().kind.name(),
         }
     }
 }
@@ -98,6 +111,21 @@ pub fn student_metadata(c: &ModelConfig, lambda: f64) -> BTreeMap<String, String
     m.insert(
         "config".into(),
         serde_json::to_string(c).expect("config serialises"),
+    );
+    m
+}
+
+pub fn baseline_metadata(c: &BaselineConfig) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("model".into(), "baseline".into());
+    m.insert("kind".into(), c.kind.name().into());
+    m.insert(
+        "baseline".into(),
+        serde_json::to_string(c).expect("config serialises"),
+    );
+    m.insert(
+        "config".into(),
+        serde_json::to_string(&c.shapes).expect("config serialises"),
     );
     m
 }
@@ -134,6 +162,15 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             ck.load_into(&s, LoadOptions::default()).map_err(err)?;
             LoadedModel::Student(s)
         }
+        "baseline" => {
+            let c: BaselineConfig = serde_json::from_str(&meta("baseline")?)
+                .map_err(|e| Error::checkpoint(path, format!("bad baseline metadata: {e}")))?;
+            c.validate()
+                .map_err(|e| Error::checkpoint(path, e.to_string()))?;
+            let b = Baseline::new(&c, &mut init).map_err(err)?;
+            ck.load_into(&b, LoadOptions::default()).map_err(err)?;
+            LoadedModel::Baseline(b)
+        }
         other => {
             return Err(Error::checkpoint(
                 path,
@@ -144,6 +181,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
     match &model {
         LoadedModel::Teacher(t) => t.eval(),
         LoadedModel::Student(s) => s.eval(),
+        LoadedModel::Baseline(b) => b.eval(),
     }
     Ok(model)
 }

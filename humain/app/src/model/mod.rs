@@ -2,6 +2,7 @@
 //! encoder, the Oracle Teacher and the Sensorimotor Student, and their losses.
 
 pub mod backbone;
+pub mod baselines;
 pub mod batch;
 pub mod bundle;
 pub mod config;

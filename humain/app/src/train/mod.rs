@@ -1,7 +1,8 @@
-//! Training: augmentation, frozen caches, the shared loop, the teacher's task and the
-//! student's distillation task.
+//! Training: augmentation, frozen caches, the shared loop, the teacher's task, the
+//! student's distillation task and the navigation baselines' task.
 
 pub mod augment;
+pub mod baseline;
 pub mod cache;
 pub mod distill;
 pub mod fit;

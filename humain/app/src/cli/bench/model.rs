@@ -14,11 +14,14 @@
 //!   statistics), no gradient clipping (the peer has none).
 //! - infer (default B = 1, 1 thread): eval mode, no graph. Student on six frames; teacher
 //!   from cached visual tokens; a streamed frame is one `Planner::push_frame` (one CNN
-//!   pass) plus one `Planner::plan`.
+//!   pass) plus one `Planner::plan`. GNM, ViNT and NoMaD (the configuration's size of
+//!   each, `model::baselines::config`) on six frames and a goal image; NoMaD's figure is
+//!   its whole plan: the encoder and K = 10 denoising steps over its 8 samples.
 //!
 //! Reproduce: `cargo run --release -p humain -- bench train-step --json` and
 //! `cargo run --release -p humain -- bench infer --json`.
 
+use crate::model::baselines::{Baseline, BaselineConfig, BaselineKind};
 use crate::model::loss::{distillation, mse};
 use crate::model::{ModelConfig, Student, Teacher, TeacherInput, Variant};
 use crate::plan::Planner;
@@ -50,8 +53,8 @@ pub struct ModelBenchArgs {
     #[arg(long, default_value = "base")]
     pub config: String,
     /// Time just one case, for a profiler: `teacher` or `student` (train-step and infer),
-    /// or `stream` (infer).
-    #[arg(long, value_parser = ["teacher", "student", "stream"])]
+    /// or `stream`, `gnm`, `vint`, `nomad` (infer).
+    #[arg(long, value_parser = ["teacher", "student", "stream", "gnm", "vint", "nomad"])]
     pub only: Option<String>,
 }
 
@@ -158,10 +161,10 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<()> {
     if b == 0 || runs == 0 {
         return Err(Error::invalid("--batch and --runs must be positive"));
     }
-    if a.only.as_deref() == Some("stream") {
-        return Err(Error::invalid(
-            "--only stream is a case of `bench infer`; train-step has teacher and student",
-        ));
+    if let Some(o @ ("stream" | "gnm" | "vint" | "nomad")) = a.only.as_deref() {
+        return Err(Error::invalid(format!(
+            "--only {o} is a case of `bench infer`; train-step has teacher and student"
+        )));
     }
     let mut rng = Rng::new(7);
     let x = teacher_input(&c, b, &mut rng);
@@ -260,7 +263,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
         .map(|_| rng.normal_tensor(&[3, hw, hw], 0.0, 1.0, DType::F32))
         .collect();
 
-    let (student_ms, teacher_ms, stream_ms) = pool(threads)?.install(|| {
+    let (student_ms, teacher_ms, stream_ms, baseline_ms) = pool(threads)?.install(|| {
         let student = Student::new(&c, &mut Init::f32(2))?;
         student.eval();
         let (w, r) = plan("student");
@@ -293,10 +296,29 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
                 planner.plan([3.0, -1.0]).map(|_| ())
             }
         })?;
-        Ok::<_, Error>((student_ms, teacher_ms, stream_ms))
+        // The image-goal baselines at the configuration's size and shapes.
+        let mut baseline_ms = Vec::new();
+        let goal_image = Var::constant(rng.normal_tensor(&[b, 3, hw, hw], 0.0, 1.0, DType::F32));
+        for kind in BaselineKind::ALL {
+            let mut bc = if c.name == "tiny" {
+                BaselineConfig::tiny(kind)
+            } else {
+                BaselineConfig::base(kind)
+            };
+            bc.shapes = c.clone();
+            let m = Baseline::new(&bc, &mut Init::f32(3))?;
+            m.eval();
+            let (w, r) = plan(kind.name());
+            baseline_ms.push((
+                kind.name(),
+                m.num_parameters(),
+                time_ms(w, r, || Ok(m.plan(&images, &goal_image, 5).map(|_| ())?))?,
+            ));
+        }
+        Ok::<_, Error>((student_ms, teacher_ms, stream_ms, baseline_ms))
     })?;
 
-    let out = json!({
+    let mut out = json!({
         "bench": "infer",
         "config": c.name,
         "dtype": "f32",
@@ -319,18 +341,23 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
             "student": { "images": [b, t, 3, hw, hw], "goal": [b, 2] },
             "teacher_vis": [b, t, c.visual_tokens(), c.backbone.width],
             "stream_frame": [3, hw, hw],
+            "baselines": { "images": [b, t, 3, hw, hw], "goal_image": [b, 3, hw, hw] },
         },
+        "nomad_note": "the whole plan: the encoder, then 10 denoising steps of the U-Net over 8 samples, and their mean",
     });
-    print(
-        &out,
-        a.json,
-        "bench infer",
-        &[
-            "student_infer_b1_ms",
-            "teacher_infer_b1_ms",
-            "student_stream_frame_ms",
-        ],
-    )
+    let mut keys = vec![
+        "student_infer_b1_ms".to_string(),
+        "teacher_infer_b1_ms".to_string(),
+        "student_stream_frame_ms".to_string(),
+    ];
+    for (name, params, ms) in &baseline_ms {
+        out[format!("{name}_infer_b1_ms")] = json!(median(ms));
+        out[format!("{name}_runs_ms")] = json!(ms);
+        out[format!("{name}_params")] = json!(params);
+        keys.push(format!("{name}_infer_b1_ms"));
+    }
+    let keys: Vec<&str> = keys.iter().map(|k| k.as_str()).collect();
+    print(&out, a.json, "bench infer", &keys)
 }
 
 #[cfg(test)]
