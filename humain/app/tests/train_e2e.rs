@@ -400,3 +400,139 @@ fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
     assert_ne!(rows2, rows0);
     done(&dir);
 }
+
+#[test]
+fn the_dataset_gives_each_sample_its_goal_image_and_future_headings() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let s = ds.sample(3).unwrap();
+    let (t, p, hw) = (
+        ds.manifest().t_obs,
+        ds.manifest().t_pred,
+        ds.manifest().image.width,
+    );
+    assert_eq!(s.goal_image.len(), 3 * hw * hw);
+    // The goal image is the goal frame's PNG, normalised as the observed frames are: the
+    // same pixels as the last observed frame would be if the goal were t0.
+    let rgb = ds.frame_rgb(s.episode, s.goal_frame).unwrap();
+    let mean = humain_data::dataset::IMAGENET_MEAN;
+    let sd = humain_data::dataset::IMAGENET_STD;
+    for (i, v) in [0usize, 7, 3 * hw * hw - 1]
+        .iter()
+        .map(|&i| (i, s.goal_image[i]))
+    {
+        let (ch, px) = (i / (hw * hw), i % (hw * hw));
+        let want = (rgb[px * 3 + ch] as f32 / 255.0 - mean[ch]) / sd[ch];
+        assert!((v - want).abs() < 1e-6, "goal image [{i}] {v} vs {want}");
+    }
+    assert_eq!(s.images.len(), t * 3 * hw * hw);
+    // Headings are unit vectors, and the robot heads the way its path goes.
+    assert_eq!(s.future_heading.len(), 2 * p);
+    for h in s.future_heading.chunks(2) {
+        assert!((h[0].hypot(h[1]) - 1.0).abs() < 1e-5);
+    }
+    let (dx, dy) = (
+        s.future[2 * p - 2] - s.future[0],
+        s.future[2 * p - 1] - s.future[1],
+    );
+    let last = &s.future_heading[2 * p - 2..];
+    assert!(
+        dx * last[0] + dy * last[1] > 0.0,
+        "heading {last:?} against the path ({dx}, {dy})"
+    );
+    let labels = ds.sample_labels(3).unwrap();
+    assert!(labels.goal_image.is_empty() && labels.images.is_empty());
+    assert_eq!(labels.future_heading, s.future_heading);
+}
+
+#[test]
+fn baselines_train_resume_reload_evaluate_and_plan_to_a_goal_image() {
+    use humain::cli::eval::{evaluate, Untrained};
+    use humain::model::baselines::{BaselineConfig, BaselineKind};
+    use humain::train::baseline::BaselineTask;
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("baselines");
+    let mut models = Vec::new();
+    for kind in BaselineKind::ALL {
+        let c = BaselineConfig::tiny(kind);
+        let out = dir.join(format!("{}.safetensors", kind.name()));
+        // NoMaD interrupted and resumed lands where a straight run does (its random draws
+        // follow the step, not the process).
+        let mut task = BaselineTask::new(&c, 6).unwrap();
+        let r = fit(&mut task, &ds, &opts(&out, 2)).unwrap();
+        assert!(
+            r.epochs.iter().all(|e| e.train_loss.is_finite()),
+            "{kind:?}"
+        );
+        assert_eq!(task.name(), kind.name());
+        if kind == BaselineKind::Nomad {
+            let split = dir.join("nomad-split.safetensors");
+            let mut first = opts(&split, 2);
+            first.stop_after = Some(1);
+            fit(&mut BaselineTask::new(&c, 6).unwrap(), &ds, &first).unwrap();
+            let mut second = opts(&split, 2);
+            second.resume = true;
+            let mut resumed = BaselineTask::new(&c, 6).unwrap();
+            fit(&mut resumed, &ds, &second).unwrap();
+            let (a, b) = (params(&task.model), params(&resumed.model));
+            let worst = a
+                .iter()
+                .zip(&b)
+                .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+                .fold(0.0f64, f64::max);
+            assert!(worst <= 1e-6, "resumed NoMaD differs by up to {worst}");
+        }
+        // The checkpoint rebuilds the model, which plans as the trained one does.
+        let LoadedModel::Baseline(m) = load_model(&out).unwrap() else {
+            panic!("{kind:?}: not a baseline")
+        };
+        assert_eq!(m.config(), &c);
+        let b = ds.batches_in_order(vec![1], 1, 1).next().unwrap().unwrap();
+        let mb = ModelBatch::from_batch(&b, &c.shapes).unwrap();
+        let (images, goal) = (
+            Var::constant(mb.images.clone()),
+            Var::constant(mb.goal_image.clone()),
+        );
+        let want = m.plan(&images, &goal, 3).unwrap().traj.to_vec_f32();
+        let mut planner = Planner::with_baseline(m, 3);
+        let hw = c.shapes.image_size;
+        for k in 0..c.shapes.t_obs {
+            let f = mb
+                .images
+                .narrow(1, k, 1)
+                .unwrap()
+                .reshape(&[3, hw, hw])
+                .unwrap();
+            planner.push_frame(&f).unwrap();
+        }
+        let got = planner
+            .plan_to_image(&mb.goal_image.reshape(&[3, hw, hw]).unwrap())
+            .unwrap();
+        for (a, e) in got.iter().flatten().zip(&want) {
+            assert!((a - e).abs() < 1e-4, "{kind:?}: planner {a} vs batch {e}");
+        }
+        models.push((kind.name().to_string(), out));
+    }
+    // One table with every baseline, NoMaD's best of 8 and straight ahead.
+    let r = evaluate(
+        dataset(),
+        &models,
+        Untrained::with_train(Some(dataset())).unwrap(),
+        4,
+    )
+    .unwrap();
+    for name in [
+        "gnm",
+        "vint",
+        "nomad",
+        "nomad (best of 8)",
+        "straight-ahead",
+        "constant-velocity",
+    ] {
+        let m = r
+            .methods
+            .get(name)
+            .unwrap_or_else(|| panic!("no {name} row"));
+        assert!(m.ade.mean.is_finite() && m.ade.mean >= 0.0, "{name}");
+    }
+    done(&dir);
+}

@@ -290,14 +290,17 @@ impl BaselineConfig {
         // Bounds on what a file may ask for, so a hostile config cannot allocate terabytes.
         let widths = std::iter::once(self.encoder.stem)
             .chain(self.encoder.blocks.iter().map(|b| b.out * b.expand))
-            .chain([self.encoder.head, self.dim]);
+            .chain([self.encoder.head, self.dim])
+            .chain(self.head_hidden.iter().copied());
         if widths.clone().any(|w| w == 0 || w > 4096)
             || s.t_obs > 64
             || s.t_pred > 256
             || s.image_size > 1024
             || self.layers > 64
+            || self.encoder.blocks.len() > 64
+            || self.head_hidden.len() > 8
         {
-            bad.push("a width is 0 or above 4096, or t_obs > 64, t_pred > 256, image_size > 1024 or layers > 64".into());
+            bad.push("a width is 0 or above 4096, or t_obs > 64, t_pred > 256, image_size > 1024, layers or encoder blocks > 64 or head_hidden has more than 8 widths".into());
         }
         if self
             .encoder
