@@ -24,7 +24,7 @@ use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// The small version CI runs: tiny models, small data, a few minutes.
+    /// The small version CI runs: tiny models, small data, about 7 minutes on two cores.
     #[arg(long)]
     pub quick: bool,
     /// Where data, models and the report go.
@@ -67,9 +67,11 @@ impl DemoScale {
             // Evaluation is cheap next to training; more samples, steadier figures.
             test_samples: 240,
             ood_samples: 240,
-            // Sized to finish well within 5 minutes on two cores (measured 2026-12-16: 169 s
-            // for all four models with the test build's binary in `.ci/run`, 138 s with
-            // the release build).
+            // Measured 2026-12-16 on Sapphire Rapids: 169 s for the four models of then with
+            // the test build's binary in `.ci/run`, 138 s with the release build. On AMD
+            // EPYC Zen 4, 2026-12-21, release build: 444 s with the three baselines (data
+            // 48 s; teacher and students about 190 s; GNM 43 s, ViNT 46 s, NoMaD 100 s),
+            // over the 5 minutes issue 16 asks for.
             teacher_epochs: 30,
             student_epochs: 10,
             baselines: vec![("gnm", 30, 1e-3), ("vint", 10, 3e-3), ("nomad", 20, 3e-3)],
