@@ -84,6 +84,7 @@ pub fn evaluate_with_predictions(
     untrained: Untrained,
     batch_size: usize,
 ) -> Result<(EvalReport, BTreeMap<String, Predictions>)> {
+    check_names(models)?;
     let ds = Dataset::open(data)?;
     let rate = ds.manifest().rate_hz as f64;
     let mut methods = BTreeMap::new();
@@ -115,6 +116,31 @@ pub fn evaluate_with_predictions(
         methods,
     };
     Ok((report, predictions))
+}
+
+/// Names of rows the table makes itself, which no model may take.
+const RESERVED: [&str; 2] = ["constant-velocity", "straight-ahead"];
+
+/// Every model needs a row of its own: two with one name (two files of one stem) would
+/// merge, and a model named like a row the table adds would be overwritten.
+fn check_names(models: &[(String, PathBuf)]) -> Result<()> {
+    let mut seen = BTreeMap::new();
+    for (name, path) in models {
+        if RESERVED.contains(&name.as_str()) || name.contains("(best of") {
+            return Err(Error::invalid(format!(
+                "{} would be named '{name}', a row of the table's own: rename the file",
+                path.display()
+            )));
+        }
+        if let Some(first) = seen.insert(name.clone(), path) {
+            return Err(Error::invalid(format!(
+                "{} and {} would both be named '{name}' (the file stem): rename one",
+                first.display(),
+                path.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The per-sample CSV of `humain eval --per-sample`: a header, then one row per method and
@@ -169,6 +195,19 @@ pub fn run(a: EvalArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn two_models_of_one_name_or_a_reserved_one_are_refused() {
+        let m = |n: &str, p: &str| (n.to_string(), PathBuf::from(p));
+        let e = check_names(&[m("gnm", "a/gnm.safetensors"), m("gnm", "b/gnm.safetensors")])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a/gnm.safetensors and b/gnm.safetensors"), "{e}");
+        for bad in ["constant-velocity", "straight-ahead", "x (best of 8)"] {
+            assert!(check_names(&[m(bad, "m.safetensors")]).is_err(), "{bad}");
+        }
+        check_names(&[m("gnm", "gnm.safetensors"), m("vint", "vint.safetensors")]).unwrap();
+    }
 
     #[test]
     fn the_per_sample_csv_has_a_row_per_method_and_sample_with_its_scores_and_waypoints() {

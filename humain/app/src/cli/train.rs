@@ -6,12 +6,12 @@ use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::{ModelConfig, Variant};
 use crate::train::baseline::BaselineTask;
 use crate::train::distill::StudentTask;
-use crate::train::fit::{fit, Task, TrainOptions, TrainReport};
+use crate::train::fit::{fit, sibling, Task, TrainOptions, TrainReport};
 use crate::train::teacher::TeacherTask;
 use crate::{Error, Result};
 use clap::{Args, Subcommand};
 use humain_data::Dataset;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Subcommand, Debug)]
 pub enum TrainCommand {
@@ -108,7 +108,57 @@ pub struct StudentArgs {
     pub odometry: bool,
 }
 
+/// The files training writes for `--out`: the best model and its siblings (`train::fit`).
+fn outputs(out: &Path) -> Vec<PathBuf> {
+    let mut v = vec![out.to_path_buf()];
+    v.extend(["last.safetensors", "log.csv", "loss.png"].map(|s| sibling(out, s)));
+    v
+}
+
+/// `p` with its directory resolved (symlinks, `..`), the file itself possibly not there yet.
+fn resolved(p: &Path) -> PathBuf {
+    let dir = match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    match (dir.canonicalize(), p.file_name()) {
+        (Ok(d), Some(f)) => d.join(f),
+        _ => p.to_path_buf(),
+    }
+}
+
 impl Common {
+    /// Refuses an `--out` whose files would land on one of the run's inputs: inside the
+    /// dataset directory, or on a model file it reads (`--teacher`).
+    pub fn check_out(&self, inputs: &[&Path]) -> Result<()> {
+        let data = self
+            .data
+            .canonicalize()
+            .unwrap_or_else(|_| self.data.clone());
+        for o in outputs(&self.out) {
+            let r = resolved(&o);
+            if r.starts_with(&data) {
+                return Err(Error::invalid(format!(
+                    "--out {}: training would write {} inside the dataset {}; put it elsewhere",
+                    self.out.display(),
+                    o.display(),
+                    self.data.display()
+                )));
+            }
+            for i in inputs {
+                if r == resolved(i) {
+                    return Err(Error::invalid(format!(
+                        "--out {}: training would write {} over its input {}",
+                        self.out.display(),
+                        o.display(),
+                        i.display()
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
     pub fn options(&self) -> TrainOptions {
         TrainOptions {
             epochs: self.epochs,
@@ -145,6 +195,8 @@ pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Sen
 }
 
 pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport> {
+    let backbone: Vec<&Path> = a.backbone.iter().map(|p| p.as_path()).collect();
+    a.common.check_out(&backbone)?;
     let ds = Dataset::open(&a.common.data)?;
     let config = ModelConfig::resolve(&a.config)?;
     let variant = Variant::parse(&a.variant)?;
@@ -166,6 +218,8 @@ pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport> {
 }
 
 pub fn train_student(a: &StudentArgs) -> Result<TrainReport> {
+    let teacher: Vec<&Path> = a.teacher.iter().map(|p| p.as_path()).collect();
+    a.common.check_out(&teacher)?;
     let ds = Dataset::open(&a.common.data)?;
     let teacher = match &a.teacher {
         Some(p) => match load_model(p)? {
@@ -209,6 +263,7 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport> {
 pub fn train_baseline(a: &BaselineArgs) -> Result<TrainReport> {
     let kind = BaselineKind::parse(&a.kind)?;
     let config = BaselineConfig::resolve(kind, &a.config)?;
+    a.common.check_out(&[])?;
     let ds = Dataset::open(&a.common.data)?;
     let mut task = BaselineTask::new(&config, a.common.seed)?;
     task.augment = !a.no_augment;
@@ -228,5 +283,50 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
         TrainCommand::Baseline(a) => {
             with_threads(a.common.threads, || train_baseline(&a))?.map(|_| ())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_out_on_an_input_or_inside_the_dataset_is_refused() {
+        let dir = std::env::temp_dir().join(format!("humain-out-{}", std::process::id()));
+        let data = dir.join("data");
+        std::fs::create_dir_all(&data).unwrap();
+        let teacher = dir.join("t.safetensors");
+        std::fs::write(&teacher, b"x").unwrap();
+        let common = |out: PathBuf| Common {
+            data: data.clone(),
+            out,
+            epochs: 1,
+            batch_size: 1,
+            lr: 1e-3,
+            seed: 0,
+            resume: false,
+            threads: None,
+        };
+        let e = common(teacher.clone())
+            .check_out(&[&teacher])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("over its input"), "{e}");
+        // Through `..`, and a sibling landing on the input (t.safetensors's log is t.log.csv).
+        let roundabout = data.join("..").join("t.safetensors");
+        assert!(common(roundabout).check_out(&[&teacher]).is_err());
+        let log = dir.join("t.log.csv");
+        assert!(common(dir.join("t.safetensors"))
+            .check_out(&[&log])
+            .is_err());
+        let e = common(data.join("manifest.json"))
+            .check_out(&[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("inside the dataset"), "{e}");
+        common(dir.join("student.safetensors"))
+            .check_out(&[&teacher])
+            .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -145,6 +145,10 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
     };
     let config: ModelConfig = serde_json::from_str(&meta("config")?)
         .map_err(|e| Error::checkpoint(path, format!("bad config metadata: {e}")))?;
+    // Before anything is built from it: the sizes are bounded (`ModelConfig::validate`).
+    config
+        .validate()
+        .map_err(|e| Error::checkpoint(path, format!("its config metadata: {e}")))?;
     let mut init = Init::new(0, DType::F32);
     let err = |e: humain_tensor::Error| Error::checkpoint(path, e.to_string());
     let model = match meta("model")?.as_str() {
@@ -184,4 +188,54 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
         LoadedModel::Baseline(b) => b.eval(),
     }
     Ok(model)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use humain_nn::{save_checkpoint, SaveOptions};
+
+    #[test]
+    fn a_checkpoint_whose_config_asks_for_terabytes_is_refused_before_building() {
+        let dir = std::env::temp_dir().join(format!("humain-bundle-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.safetensors");
+        let c = ModelConfig::tiny();
+        let s = Student::new(&c, &mut Init::f32(0)).unwrap();
+        let mut huge = c.clone();
+        huge.student.dim = 1 << 20;
+        huge.t_obs = 1_000_000_000;
+        let metadata = student_metadata(&huge, 1.0);
+        save_checkpoint(
+            &path,
+            &s,
+            &SaveOptions {
+                metadata,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let e = match load_model(&path) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("a hostile config loaded"),
+        };
+        assert!(e.contains("student.dim 1048576 is outside 1..=4096"), "{e}");
+        assert!(e.contains("s.safetensors"), "{e}");
+        // The same file with its true config loads.
+        let metadata = student_metadata(&c, 1.0);
+        save_checkpoint(
+            &path,
+            &s,
+            &SaveOptions {
+                metadata,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(matches!(
+            load_model(&path).unwrap(),
+            LoadedModel::Student(_)
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

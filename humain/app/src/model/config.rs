@@ -129,6 +129,15 @@ pub const TEACHER_POSITION_UNIT_M: f64 = 1.0;
 /// with 1 m without distillation.
 pub const STUDENT_POSITION_UNIT_M: f64 = 4.0;
 
+/// The largest layer width a configuration may ask for (base's widest is 512).
+pub const MAX_WIDTH: usize = 4096;
+/// The most observed frames, future steps, humans, image side and layers of a stack.
+pub const MAX_FRAMES: usize = 64;
+pub const MAX_HORIZON: usize = 256;
+pub const MAX_HUMANS: usize = 256;
+pub const MAX_IMAGE: usize = 1024;
+pub const MAX_LAYERS: usize = 64;
+
 impl ModelConfig {
     /// The spec's configuration.
     pub fn base() -> ModelConfig {
@@ -260,6 +269,72 @@ impl ModelConfig {
         if self.student.widths.len() != 4 {
             bad.push("student.widths needs four stage widths".into());
         }
+        // Limits on what a file (a --config, a checkpoint's metadata) may ask for, checked
+        // before any model is built: far above `base`, far below what would allocate
+        // terabytes.
+        let widths = [
+            ("backbone.width", self.backbone.width),
+            ("teacher.dim", self.teacher.dim),
+            ("student.dim", self.student.dim),
+            ("student.stem", self.student.stem),
+            ("student.head_hidden", self.student.head_hidden),
+        ]
+        .into_iter()
+        .chain(self.student.widths.iter().map(|&w| ("student.widths", w)))
+        .chain(
+            self.teacher
+                .head_hidden
+                .iter()
+                .map(|&w| ("teacher.head_hidden", w)),
+        );
+        for (what, w) in widths {
+            if w == 0 || w > MAX_WIDTH {
+                bad.push(format!("{what} {w} is outside 1..={MAX_WIDTH}"));
+            }
+        }
+        for (what, n, max) in [
+            ("t_obs", self.t_obs, MAX_FRAMES),
+            ("t_pred", self.t_pred, MAX_HORIZON),
+            ("max_humans", self.max_humans, MAX_HUMANS),
+            ("image_size", self.image_size, MAX_IMAGE),
+            ("backbone.depth", self.backbone.depth, MAX_LAYERS),
+            ("backbone.registers", self.backbone.registers, MAX_LAYERS),
+            (
+                "teacher.social_layers",
+                self.teacher.social_layers,
+                MAX_LAYERS,
+            ),
+            (
+                "teacher.grounding_layers",
+                self.teacher.grounding_layers,
+                MAX_LAYERS,
+            ),
+            ("teacher.goal_layers", self.teacher.goal_layers, MAX_LAYERS),
+            ("student.blocks", self.student.blocks, MAX_LAYERS),
+            (
+                "teacher.head_hidden layers",
+                self.teacher.head_hidden.len(),
+                8,
+            ),
+        ] {
+            if n > max {
+                bad.push(format!("{what} {n} is above its limit {max}"));
+            }
+        }
+        if self.image_size < self.backbone.patch {
+            bad.push(format!(
+                "image_size {} is smaller than backbone.patch {}",
+                self.image_size, self.backbone.patch
+            ));
+        }
+        for (what, p) in [
+            ("teacher.dropout", self.teacher.dropout),
+            ("student.dropout", self.student.dropout),
+        ] {
+            if !(0.0..1.0).contains(&p) {
+                bad.push(format!("{what} {p} is outside [0, 1)"));
+            }
+        }
         if bad.is_empty() {
             Ok(())
         } else {
@@ -314,6 +389,21 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("neither"));
+        // Sizes a hostile file could use to allocate terabytes are refused by name.
+        let mut huge = ModelConfig::tiny();
+        huge.backbone.width = 1 << 20;
+        huge.t_obs = 1_000_000_000;
+        huge.student.widths[2] = 65536;
+        huge.teacher.dropout = f64::NAN;
+        let e = huge.validate().unwrap_err().to_string();
+        for want in [
+            "backbone.width 1048576 is outside 1..=4096",
+            "t_obs 1000000000 is above its limit 64",
+            "student.widths 65536",
+            "teacher.dropout NaN",
+        ] {
+            assert!(e.contains(want), "{want} not in: {e}");
+        }
         // A file from before `student.odometry` existed: the paper's student.
         let mut v = serde_json::to_value(ModelConfig::tiny()).unwrap();
         v["student"].as_object_mut().unwrap().remove("odometry");
