@@ -438,6 +438,30 @@ fn loader_error_missing_and_truncated_manifest_and_wrong_version() {
 }
 
 #[test]
+fn loader_error_manifest_sizes_past_their_limits() {
+    // Each would have the loader allocate or loop over its size: refused by name first.
+    type Edit = fn(&mut Manifest);
+    let cases: [(&str, Edit); 4] = [
+        ("max_humans 1000000000000 is above its limit", |m| {
+            m.max_humans = 1_000_000_000_000
+        }),
+        ("t_pred 18446744073709551615 is above its limit", |m| {
+            m.t_pred = usize::MAX
+        }),
+        ("rate_hz must be in (0, 100], got 0", |m| m.rate_hz = 0.0),
+        ("image.width 1000000 is above its limit", |m| {
+            m.image.width = 1_000_000
+        }),
+    ];
+    for (want, edit) in cases {
+        let dir = fresh("err-limits");
+        edit_manifest(&dir, edit);
+        has(&open_err(&dir), &["manifest.json", want]);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+#[test]
 fn loader_error_missing_and_truncated_episode_files() {
     let dir = fresh("err-episode");
     let p = dir.join("episodes/e000000.safetensors");

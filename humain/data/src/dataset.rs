@@ -225,6 +225,32 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
     if m.t_obs == 0 || m.t_pred == 0 || m.max_humans == 0 {
         return err(&path, "t_obs, t_pred and max_humans must be at least 1");
     }
+    {
+        // Before any size from the manifest is allocated or looped over.
+        use humain_schema::limits as lim;
+        for (n, v, max) in [
+            ("t_obs", m.t_obs, lim::MAX_FRAMES),
+            ("t_pred", m.t_pred, lim::MAX_HORIZON),
+            ("max_humans", m.max_humans, lim::MAX_HUMANS),
+            ("image.width", m.image.width, lim::MAX_IMAGE),
+            ("image.height", m.image.height, lim::MAX_IMAGE),
+            ("keypoints", m.keypoints.len(), 1024),
+        ] {
+            if v > max {
+                return err(&path, format!("{n} {v} is above its limit {max}"));
+            }
+        }
+        if !(m.rate_hz.is_finite() && m.rate_hz > 0.0 && m.rate_hz <= lim::MAX_RATE_HZ) {
+            return err(
+                &path,
+                format!(
+                    "rate_hz must be in (0, {}], got {}",
+                    lim::MAX_RATE_HZ,
+                    m.rate_hz
+                ),
+            );
+        }
+    }
     if m.image.width == 0 || m.image.height == 0 || m.image.channels != 3 {
         return err(
             &path,

@@ -486,6 +486,42 @@ impl GenConfig {
         if self.t_obs < 1 || self.t_pred < 1 || self.max_humans < 1 {
             return Err("config: `t_obs`, `t_pred` and `max_humans` must be at least 1".into());
         }
+        use humain_schema::limits as lim;
+        for (n, v, max) in [
+            ("t_obs", self.t_obs, lim::MAX_FRAMES),
+            ("t_pred", self.t_pred, lim::MAX_HORIZON),
+            ("max_humans", self.max_humans, lim::MAX_HUMANS),
+            ("camera.width", self.camera.width, lim::MAX_IMAGE),
+            ("camera.height", self.camera.height, lim::MAX_IMAGE),
+            ("crowd.max_people", self.crowd.max_people, lim::MAX_PEOPLE),
+        ] {
+            if v > max {
+                return Err(format!("config: `{n}` {v} is above its limit {max}"));
+            }
+        }
+        if self.crowd.min_people > self.crowd.max_people {
+            return Err(format!(
+                "config: `crowd.min_people` {} is above `crowd.max_people` {}",
+                self.crowd.min_people, self.crowd.max_people
+            ));
+        }
+        if !(self.episode_seconds.is_finite()
+            && self.episode_seconds > 0.0
+            && self.episode_seconds <= lim::MAX_EPISODE_SECONDS)
+        {
+            return Err(format!(
+                "config: `episode_seconds` must be in (0, {}], got {}",
+                lim::MAX_EPISODE_SECONDS,
+                self.episode_seconds
+            ));
+        }
+        if self.rate_hz > lim::MAX_RATE_HZ {
+            return Err(format!(
+                "config: `rate_hz` {} is above its limit {}",
+                self.rate_hz,
+                lim::MAX_RATE_HZ
+            ));
+        }
         if self.window_stride < 1 {
             return Err("config: `window_stride` must be at least 1".into());
         }
@@ -520,5 +556,42 @@ impl GenConfig {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_past_their_limits_and_min_above_max_are_refused_by_name() {
+        let ok = GenConfig::default();
+        ok.validate().unwrap();
+        type Edit = fn(&mut GenConfig);
+        let cases: [(&str, Edit); 6] = [
+            ("`t_obs` 18446744073709551615 is above", |c| {
+                c.t_obs = usize::MAX
+            }),
+            ("`crowd.max_people` 1000000000 is above", |c| {
+                c.crowd.max_people = 1_000_000_000
+            }),
+            ("`crowd.min_people` 9 is above `crowd.max_people` 3", |c| {
+                c.crowd.min_people = 9;
+                c.crowd.max_people = 3;
+            }),
+            ("`episode_seconds` must be in", |c| c.episode_seconds = 1e30),
+            ("`episode_seconds` must be in", |c| {
+                c.episode_seconds = f32::NAN
+            }),
+            ("`camera.width` 100000 is above", |c| {
+                c.camera.width = 100_000
+            }),
+        ];
+        for (want, edit) in cases {
+            let mut c = ok.clone();
+            edit(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(want), "{want} not in: {e}");
+        }
     }
 }

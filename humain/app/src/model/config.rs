@@ -129,13 +129,12 @@ pub const TEACHER_POSITION_UNIT_M: f64 = 1.0;
 /// with 1 m without distillation.
 pub const STUDENT_POSITION_UNIT_M: f64 = 4.0;
 
+/// The most frames, future steps, humans and image side an input may ask for: the data's
+/// limits, shared with the world and the loader.
+pub use humain_schema::limits::{MAX_FRAMES, MAX_HORIZON, MAX_HUMANS, MAX_IMAGE};
 /// The largest layer width a configuration may ask for (base's widest is 512).
 pub const MAX_WIDTH: usize = 4096;
-/// The most observed frames, future steps, humans, image side and layers of a stack.
-pub const MAX_FRAMES: usize = 64;
-pub const MAX_HORIZON: usize = 256;
-pub const MAX_HUMANS: usize = 256;
-pub const MAX_IMAGE: usize = 1024;
+/// The most layers of one stack (base's deepest is 6).
 pub const MAX_LAYERS: usize = 64;
 
 impl ModelConfig {

@@ -7,6 +7,7 @@
 //! holds it). The published models are far larger (GNM 9M, ViNT 31M, NoMaD 19M
 //! parameters) for 85-96 px inputs and datasets of millions of frames.
 
+use crate::model::config::{MAX_LAYERS, MAX_WIDTH};
 use crate::model::ModelConfig;
 use crate::{Error, Result};
 use humain_nn::{Activation, InvertedResidualConfig, MobileNetConfig};
@@ -292,15 +293,15 @@ impl BaselineConfig {
             .chain(self.encoder.blocks.iter().map(|b| b.out * b.expand))
             .chain([self.encoder.head, self.dim])
             .chain(self.head_hidden.iter().copied());
-        if widths.clone().any(|w| w == 0 || w > 4096)
-            || s.t_obs > 64
-            || s.t_pred > 256
-            || s.image_size > 1024
-            || self.layers > 64
-            || self.encoder.blocks.len() > 64
+        if let Err(e) = s.validate() {
+            bad.push(format!("shapes: {e}"));
+        }
+        if widths.clone().any(|w| w == 0 || w > MAX_WIDTH)
+            || self.layers > MAX_LAYERS
+            || self.encoder.blocks.len() > MAX_LAYERS
             || self.head_hidden.len() > 8
         {
-            bad.push("a width is 0 or above 4096, or t_obs > 64, t_pred > 256, image_size > 1024, layers or encoder blocks > 64 or head_hidden has more than 8 widths".into());
+            bad.push(format!("a width is 0 or above {MAX_WIDTH}, layers or encoder blocks are above {MAX_LAYERS}, or head_hidden has more than 8 widths"));
         }
         if self
             .encoder
