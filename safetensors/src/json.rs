@@ -78,6 +78,9 @@ impl<'a> Parser<'a> {
             Some(b'{') => {
                 self.i += 1;
                 let mut kv: Vec<(String, Json)> = Vec::new();
+                // The keys seen, for the duplicate check: a set, as a linear scan made a
+                // header of 80k tensors take seconds (quadratic).
+                let mut seen = std::collections::HashSet::new();
                 self.ws();
                 if self.peek() == Some(b'}') {
                     self.i += 1;
@@ -86,7 +89,7 @@ impl<'a> Parser<'a> {
                 loop {
                     self.ws();
                     let k = self.string()?;
-                    if kv.iter().any(|(e, _)| *e == k) {
+                    if !seen.insert(k.clone()) {
                         return self.err(&format!("duplicate key {k:?}"));
                     }
                     self.eat(b':')?;
@@ -258,4 +261,20 @@ pub fn string_map(m: &BTreeMap<String, String>) -> String {
         .map(|(k, v)| format!("{}:{}", quote(k), quote(v)))
         .collect();
     format!("{{{}}}", parts.join(","))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_key_repeated_in_one_object_is_refused_and_in_another_is_not() {
+        let e = parse(br#"{"a": 1, "b": 2, "a": 3}"#).unwrap_err();
+        assert!(e.contains("duplicate key \"a\""), "{e}");
+        let v = parse(br#"{"a": {"a": 1}, "b": {"a": 2}}"#).unwrap();
+        assert_eq!(
+            v.get("b").and_then(|b| b.get("a")),
+            Some(&Json::Number("2".into()))
+        );
+    }
 }
