@@ -110,8 +110,8 @@ pub fn save(
 }
 
 pub fn load(path: &Path) -> Result<SafeTensors> {
-    let bytes =
-        std::fs::read(path).map_err(|e| bad(format!("cannot read {}: {e}", path.display())))?;
+    let bytes = humain_safetensors::read_regular_file(path, humain_safetensors::MAX_FILE_BYTES)
+        .map_err(|e| bad(format!("cannot read {}: {e}", path.display())))?;
     deserialize(&bytes).map_err(|e| match e {
         Error::Other { why, .. } => bad(format!("{}: {why}", path.display())),
         e => e,

@@ -360,5 +360,17 @@ fn reads_a_hand_written_file_and_rejects_bad_ones() {
         .unwrap_err()
         .to_string()
         .contains("cannot read"));
+    // A device (read forever) or a directory is refused, not read.
+    let e = Checkpoint::load(&d).unwrap_err().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+    if std::path::Path::new("/dev/zero").exists() {
+        let e = Checkpoint::load(std::path::Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("/dev/zero") && e.contains("not a regular file"),
+            "{e}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&d);
 }

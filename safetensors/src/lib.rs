@@ -326,10 +326,69 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
+/// The largest safetensors file read (a checkpoint, an episode): 64 GiB, far above any this
+/// project writes, so a device or an endless file is never read to exhaustion.
+pub const MAX_FILE_BYTES: u64 = 64 << 30;
+
+/// Reads a whole file that must be a regular file (not a device such as /dev/zero, a pipe
+/// or a directory) of at most `max_bytes`; at most `max_bytes` are read even if it grows
+/// meanwhile. The error says which rule failed, for the caller to prefix with the path.
+pub fn read_regular_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    let md = std::fs::metadata(path)?;
+    if !md.is_file() {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            "not a regular file (a device, a pipe or a directory)",
+        ));
+    }
+    if md.len() > max_bytes {
+        return Err(Error::new(
+            ErrorKind::InvalidData,
+            format!(
+                "{} bytes, more than the {max_bytes} this kind of file may have",
+                md.len()
+            ),
+        ));
+    }
+    let mut out = Vec::with_capacity(md.len() as usize);
+    std::fs::File::open(path)?
+        .take(max_bytes + 1)
+        .read_to_end(&mut out)?;
+    if out.len() as u64 > max_bytes {
+        return Err(Error::new(
+            ErrorKind::InvalidData,
+            format!("grew past the {max_bytes} bytes this kind of file may have while read"),
+        ));
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn only_regular_files_within_their_limit_are_read() {
+        let dir = std::env::temp_dir().join(format!("st-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("f.bin");
+        std::fs::write(&p, [1u8, 2, 3]).unwrap();
+        assert_eq!(read_regular_file(&p, 3).unwrap(), vec![1, 2, 3]);
+        let e = read_regular_file(&p, 2).unwrap_err().to_string();
+        assert!(e.contains("3 bytes, more than the 2"), "{e}");
+        let e = read_regular_file(&dir, 10).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        if Path::new("/dev/zero").exists() {
+            let e = read_regular_file(Path::new("/dev/zero"), 10)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("not a regular file"), "{e}");
+        }
+        assert!(read_regular_file(&dir.join("missing"), 10).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     fn sample() -> Vec<u8> {
         let a: Vec<u8> = (0..24).collect();

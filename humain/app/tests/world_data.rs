@@ -462,6 +462,30 @@ fn loader_error_manifest_sizes_past_their_limits() {
 }
 
 #[test]
+fn loader_error_a_device_as_the_manifest_or_an_episode_file() {
+    #[cfg(unix)]
+    if Path::new("/dev/zero").exists() {
+        for file in [
+            "episodes/e000000.safetensors",
+            "manifest.json",
+            "index.json",
+        ] {
+            let dir = fresh("err-device");
+            let p = dir.join(file);
+            std::fs::remove_file(&p).unwrap();
+            std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
+            has(
+                &open_err(&dir),
+                &[file.rsplit('/').next().unwrap(), "not a regular file"],
+            );
+            let _ = std::fs::remove_dir_all(dir);
+        }
+    } else {
+        eprintln!("no /dev/zero on this system: the device case is not run");
+    }
+}
+
+#[test]
 fn loader_error_missing_and_truncated_episode_files() {
     let dir = fresh("err-episode");
     let p = dir.join("episodes/e000000.safetensors");
@@ -578,6 +602,25 @@ fn loader_error_missing_truncated_and_wrong_size_images() {
         .unwrap_err()
         .to_string();
     has(&err, &["is 10x10", "manifest says 48x48"]);
+    // Larger than the manifest says: refused by the PNG's header, before its pixels are
+    // allocated (a small file may declare a huge image).
+    humain_schema::io::write_png(&png, &vec![0u8; 3000 * 40 * 3], 3000, 40).unwrap();
+    let err = Dataset::open(&dir)
+        .unwrap()
+        .sample(0)
+        .unwrap_err()
+        .to_string();
+    has(&err, &[&format!("f{t0:04}.png"), "not 48x48"]);
+    // Not a regular file (here a device, through a symlink): refused, not read.
+    #[cfg(unix)]
+    if Path::new("/dev/zero").exists() {
+        std::fs::remove_file(&png).unwrap();
+        std::os::unix::fs::symlink("/dev/zero", &png).unwrap();
+        has(
+            &open_err(&dir),
+            &[&format!("f{t0:04}.png"), "not a regular file"],
+        );
+    }
     // Missing: caught at open.
     std::fs::remove_file(&png).unwrap();
     has(

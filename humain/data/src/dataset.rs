@@ -4,6 +4,7 @@
 //! Shape letters: T observed frames, P future steps, M humans per frame, J keypoints,
 //! H x W image size; F episode frames and K people in an episode.
 
+use crate::import::read_text;
 use humain_safetensors::Dtype;
 use humain_schema::format::{self, tensors, EpisodeArrays, Index, Manifest};
 use std::path::{Path, PathBuf};
@@ -161,6 +162,12 @@ impl Dataset {
     }
 }
 
+/// The largest manifest, sample index and stored frame read (far above what a dataset of
+/// millions of samples needs), so a device or an endless file is refused, not read.
+const MAX_MANIFEST_BYTES: u64 = 256 << 20;
+const MAX_INDEX_BYTES: u64 = 1 << 30;
+const MAX_IMAGE_BYTES: u64 = 64 << 20;
+
 /// RGB8 pixels (H x W x 3) appended to `out` as 3 x H x W, ImageNet-normalised.
 fn normalise_into(rgb: &[u8], out: &mut Vec<f32>) {
     for ch in 0..3 {
@@ -179,7 +186,7 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
     if !dir.is_dir() {
         return err(dir, "no such dataset directory");
     }
-    let text = match std::fs::read_to_string(&path) {
+    let text = match read_text(&path, MAX_MANIFEST_BYTES) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return err(&path, "missing: not a humain dataset directory")
@@ -285,7 +292,7 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
 
 fn read_index(dir: &Path, m: &Manifest) -> Result<Vec<[usize; 3]>, DataError> {
     let path = dir.join(&m.index);
-    let text = match std::fs::read_to_string(&path) {
+    let text = match read_text(&path, MAX_INDEX_BYTES) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return err(&path, "missing (the manifest's sample index)")
@@ -356,13 +363,14 @@ fn read_episode(
     entry: &format::EpisodeEntry,
 ) -> Result<EpisodeArrays, DataError> {
     let path = dir.join(&entry.file);
-    let bytes = match std::fs::read(&path) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return err(&path, "missing (listed in manifest.json)")
-        }
-        Err(e) => return Err(DataError::io(&path, e)),
-    };
+    let bytes =
+        match humain_safetensors::read_regular_file(&path, humain_safetensors::MAX_FILE_BYTES) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return err(&path, "missing (listed in manifest.json)")
+            }
+            Err(e) => return Err(DataError::io(&path, e)),
+        };
     let st = humain_safetensors::parse(&bytes).map_err(|e| {
         DataError::format(
             path.clone(),
@@ -456,6 +464,9 @@ impl Inner {
                     );
                 }
                 match std::fs::metadata(&p) {
+                    Ok(md) if !md.is_file() => {
+                        return err(&p, format!("not a regular file (needed by sample {i})"))
+                    }
                     Ok(md) if md.len() > 0 => {}
                     Ok(_) => return err(&p, format!("empty image (needed by sample {i})")),
                     Err(_) => return err(&p, format!("missing image (needed by sample {i})")),
@@ -467,10 +478,22 @@ impl Inner {
 
     pub(crate) fn frame_rgb(&self, e: usize, f: usize) -> Result<Vec<u8>, DataError> {
         let p = self.frame_path(e, f);
-        let bytes = std::fs::read(&p).map_err(|er| DataError::io(&p, er))?;
-        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-            .map_err(|er| DataError::format(&p, format!("cannot decode PNG (truncated?): {er}")))?;
+        let bytes = humain_safetensors::read_regular_file(&p, MAX_IMAGE_BYTES)
+            .map_err(|er| DataError::io(&p, er))?;
         let (w, h) = (self.manifest.image.width, self.manifest.image.height);
+        // The size from the PNG's header first: a small file may declare a huge image.
+        let mut reader =
+            image::ImageReader::with_format(std::io::Cursor::new(&bytes), image::ImageFormat::Png);
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(w as u32);
+        limits.max_image_height = Some(h as u32);
+        reader.limits(limits);
+        let img = reader.decode().map_err(|er| {
+            DataError::format(
+                &p,
+                format!("cannot decode PNG (truncated, or not {w}x{h}?): {er}"),
+            )
+        })?;
         if img.width() as usize != w || img.height() as usize != h {
             return err(
                 &p,

@@ -22,3 +22,15 @@ pub mod scand;
 pub mod tracks;
 pub mod vint;
 pub mod writer;
+
+/// The largest text or pickle file an importer reads (tracks, sidecars, trajectory
+/// pickles), and the largest source image: far above real recordings, so a device or an
+/// endless file is refused by `read_regular_file`, not read until memory runs out.
+pub const MAX_TEXT_BYTES: u64 = 1 << 30;
+pub const MAX_IMAGE_BYTES: u64 = 64 << 20;
+
+/// A regular file of at most `max` bytes, as UTF-8 text.
+pub fn read_text(path: &std::path::Path, max: u64) -> std::io::Result<String> {
+    let bytes = humain_safetensors::read_regular_file(path, max)?;
+    String::from_utf8(bytes).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+}

@@ -271,7 +271,8 @@ pub fn standing_keypoints(pos: V2, facing: f32) -> [[f32; 3]; skeleton::J] {
 
 /// Reads a sidecar and lays it out on the 4 Hz frames (`src` = source entry of each frame).
 pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanArrays> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::import::read_text(path, crate::import::MAX_TEXT_BYTES)
+        .map_err(|e| Error::io(path, e))?;
     let sc: Sidecar = serde_json::from_str(&text)
         .map_err(|e| Error::format(path, format!("not a human sidecar: {e}")))?;
     let mut by_entry: BTreeMap<usize, &SidecarFrame> = BTreeMap::new();
@@ -409,7 +410,8 @@ pub fn import_with_progress(
         let images = &tr.images;
         let mut image = |f: usize| -> Result<Vec<u8>> {
             let p = &images[src[f]];
-            let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
+            let bytes = humain_safetensors::read_regular_file(p, crate::import::MAX_IMAGE_BYTES)
+                .map_err(|e| Error::io(p, e))?;
             writer::decode_image(&bytes, size, &p.display().to_string())
         };
         w.add_episode(&ep, &mut image)?;

@@ -35,13 +35,28 @@ fn parse_shape(s: &str) -> Result<(usize, usize, usize)> {
         .map(|x| x.trim().parse::<usize>())
         .collect::<Result<_, _>>()
         .map_err(|e| Error::invalid(format!("--shape {s}: {e}")))?;
-    match v[..] {
-        [m, n, k] if m > 0 && n > 0 && k > 0 => Ok((m, n, k)),
-        _ => Err(Error::invalid(format!(
-            "--shape {s}: want MxNxK, e.g. 64x64x64"
-        ))),
+    let (m, n, k) = match v[..] {
+        [m, n, k] if m > 0 && n > 0 && k > 0 => (m, n, k),
+        _ => {
+            return Err(Error::invalid(format!(
+                "--shape {s}: want MxNxK, e.g. 64x64x64"
+            )))
+        }
+    };
+    // Each of A, B, C (and faer's copies) is allocated: bounded before any is.
+    let fits = |a: usize, b: usize| a.checked_mul(b).is_some_and(|e| e <= MAX_MATRIX_ELEMENTS);
+    if !(fits(m, k) && fits(k, n) && fits(m, n)) {
+        return Err(Error::invalid(format!(
+            "--shape {s}: a matrix of more than {MAX_MATRIX_ELEMENTS} elements (1 GiB of f32) is beyond this benchmark"
+        )));
     }
+    Ok((m, n, k))
 }
+
+/// The largest matrix `--shape` may ask for: 2^28 elements, 1 GiB of f32.
+const MAX_MATRIX_ELEMENTS: usize = 1 << 28;
+/// The most threads `--threads` may ask for.
+const MAX_THREADS: usize = 1024;
 
 /// The shapes (M, N, K) of the issue: square sizes and the transformer / conv-like ones.
 const SHAPES: [(usize, usize, usize); 11] = [
@@ -251,6 +266,11 @@ fn measure(
 pub fn run(args: GemmArgs) -> Result<()> {
     let thread_counts = match args.threads {
         Some(0) => return Err(Error::invalid("--threads must be at least 1")),
+        Some(t) if t > MAX_THREADS => {
+            return Err(Error::invalid(format!(
+                "--threads {t}: at most {MAX_THREADS}"
+            )))
+        }
         Some(t) => vec![t],
         None => vec![1, 2],
     };
@@ -301,4 +321,32 @@ pub fn run(args: GemmArgs) -> Result<()> {
         println!("peak~: ours / (211 GFLOP/s x threads), 211 being an estimated one-core peak");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_and_thread_counts_past_their_limits_are_refused() {
+        assert_eq!(parse_shape("64x32x16").unwrap(), (64, 32, 16));
+        for bad in [
+            "100000x100000x100000",
+            "18446744073709551615x2x2",
+            "0x4x4",
+            "4x4",
+        ] {
+            assert!(parse_shape(bad).is_err(), "{bad}");
+        }
+        let e = parse_shape("100000x100000x100000").unwrap_err().to_string();
+        assert!(e.contains("1 GiB"), "{e}");
+        let args = GemmArgs {
+            json: false,
+            threads: Some(100_000),
+            samples: 1,
+            print_samples: false,
+            shape: Some("8x8x8".into()),
+        };
+        assert!(run(args).unwrap_err().to_string().contains("at most 1024"));
+    }
 }
