@@ -285,6 +285,35 @@ fn vint_refuses_bad_input_naming_the_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("no trajectory"), "{e}");
+    // Options that would write gigabytes, or a dataset the loader rejects, or never end:
+    // refused before anything is written.
+    write_traj(&src, "a", 30, false);
+    let mut slow = vint::VintOptions::default();
+    slow.rate_hz = 0.001;
+    let e = vint::import(&src, &root.join("o7"), &slow)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("--rate must be in [1, 1000] Hz, got 0.001"),
+        "{e}"
+    );
+    for hfov in [0.0, f32::NAN, f32::INFINITY] {
+        let mut o = vint::VintOptions::default();
+        o.writer.hfov_deg = hfov;
+        let e = vint::import(&src, &root.join("o8"), &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--hfov must be in (0, 170)"), "{hfov}: {e}");
+        assert!(!root.join("o8").exists(), "nothing is written");
+    }
+    let mut far = vint::VintOptions::default();
+    far.writer.stride = usize::MAX;
+    far.writer.image_size = 64;
+    let s = vint::import(&src, &root.join("o9"), &far).unwrap();
+    assert_eq!(
+        s.samples, 1,
+        "a stride past the episode leaves its first window"
+    );
     cleanup(&root);
 }
 

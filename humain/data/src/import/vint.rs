@@ -357,6 +357,10 @@ pub fn import(dir: &Path, out: &Path, opts: &VintOptions) -> Result<ImportSummar
     import_with_progress(dir, out, opts, &mut |_| {})
 }
 
+/// The source rates `--rate` accepts (Hz).
+pub const MIN_RATE_HZ: f64 = 1.0;
+pub const MAX_RATE_HZ: f64 = 1000.0;
+
 /// [`import`], reporting after each item of the source.
 pub fn import_with_progress(
     dir: &Path,
@@ -364,9 +368,12 @@ pub fn import_with_progress(
     opts: &VintOptions,
     on_progress: writer::OnProgress,
 ) -> Result<ImportSummary> {
-    if !(opts.rate_hz > 0.0 && opts.rate_hz.is_finite()) {
+    // Below 1 Hz the 4 Hz resampling would repeat each source frame four times or more
+    // (a source at 0.001 Hz made 1.1 GB of PNGs from 40 frames): not a recording to
+    // import. Above 1 kHz no camera records.
+    if !(opts.rate_hz.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&opts.rate_hz)) {
         return Err(Error::invalid(format!(
-            "--rate must be positive, got {}",
+            "--rate must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz, got {}",
             opts.rate_hz
         )));
     }

@@ -147,6 +147,21 @@ impl DatasetWriter {
         if opts.stride == 0 {
             return Err(Error::invalid("--stride must be at least 1"));
         }
+        if opts.image_size > humain_schema::limits::MAX_IMAGE {
+            return Err(Error::invalid(format!(
+                "--image-size {} is above its limit {}",
+                opts.image_size,
+                humain_schema::limits::MAX_IMAGE
+            )));
+        }
+        // What the world's camera (and so the loader) accepts; checked before anything is
+        // written rather than by the loader after.
+        if !(opts.hfov_deg.is_finite() && opts.hfov_deg > 0.0 && opts.hfov_deg < 170.0) {
+            return Err(Error::invalid(format!(
+                "--hfov must be in (0, 170) degrees, got {}",
+                opts.hfov_deg
+            )));
+        }
         create_dataset_dir(out)?;
         let mut cfg = GenConfig::for_split(Split::Train);
         cfg.rate_hz = RATE_HZ as f32;
@@ -205,14 +220,18 @@ impl DatasetWriter {
             return out;
         }
         let mut t0 = t - 1;
-        while t0 + p < f_n {
+        while t0.checked_add(p).is_some_and(|end| end < f_n) {
             if !self.opts.require_human || near_human(ep, t0, self.cfg.filter.human_range_m) {
                 out.push((
                     t0,
                     labels::goal_frame(&ep.pose, t0, self.cfg.goal_distance_m),
                 ));
             }
-            t0 += self.opts.stride;
+            // A stride past the episode ends it (and never wraps).
+            match t0.checked_add(self.opts.stride) {
+                Some(next) => t0 = next,
+                None => break,
+            }
         }
         out
     }
