@@ -322,6 +322,19 @@ fn vint_refuses_bad_input_naming_the_file() {
 /// A bag driving `fwd1` s forward along yaw 0.5 at 1 m/s, 2 s backwards, `fwd2` s forward:
 /// odometry at `hz`, a 64x48 JPEG every second odometry message.
 fn scand_bag(image_topic: &str, odom_topic: &str, fwd1: f64, fwd2: f64, hz: f64) -> Vec<u8> {
+    scand_bag_with_gap(image_topic, odom_topic, fwd1, fwd2, hz, 0.0)
+}
+
+/// [`scand_bag`] with the stamps of the last forward stretch `gap_s` later (a recording
+/// paused, or a corrupt clock).
+fn scand_bag_with_gap(
+    image_topic: &str,
+    odom_topic: &str,
+    fwd1: f64,
+    fwd2: f64,
+    hz: f64,
+    gap_s: f64,
+) -> Vec<u8> {
     let mut w = BagWriter::with_chunk_size(64 * 1024);
     let ci = w.add_connection(
         image_topic,
@@ -351,7 +364,8 @@ fn scand_bag(image_topic: &str, odom_topic: &str, fwd1: f64, fwd2: f64, hz: f64)
         if s > 0 {
             x += v / hz;
         }
-        let time = Time::new((t0 + t) as u32, (((t0 + t).fract()) * 1e9) as u32);
+        let at = t0 + t + if t >= fwd1 + 2.0 { gap_s } else { 0.0 };
+        let time = Time::new(at as u32, (at.fract() * 1e9) as u32);
         let mut o = Odometry::default();
         o.header = RosHeader {
             seq: s as u32,
@@ -371,6 +385,37 @@ fn scand_bag(image_topic: &str, odom_topic: &str, fwd1: f64, fwd2: f64, hz: f64)
         }
     }
     w.finish()
+}
+
+#[test]
+fn a_long_gap_in_a_bag_makes_no_frames_and_splits_its_segment() {
+    let root = tmp("scand-gap");
+    let a = root.join("gap.bag");
+    // 8 s forward, 2 s back, 8 s forward, the last stretch stamped 2,600 s late.
+    std::fs::write(
+        &a,
+        scand_bag_with_gap(
+            scand::IMAGE_TOPICS[0],
+            scand::ODOM_TOPICS[0],
+            8.0,
+            8.0,
+            20.0,
+            2600.0,
+        ),
+    )
+    .unwrap();
+    let f = scand::read_frames(&a).unwrap();
+    // 18 s of messages less the 5 s skipped, at 4 Hz: about 52 frames, not 10,000.
+    assert!(f.frames.len() <= 60, "{} frames", f.frames.len());
+    let segs = scand::segments(&f.frames);
+    for r in &segs {
+        let fr = &f.frames[r.clone()];
+        assert!(
+            fr.windows(2).all(|w| w[1].time - w[0].time < 0.3),
+            "a segment spans the gap: {r:?}"
+        );
+    }
+    cleanup(&root);
 }
 
 #[test]

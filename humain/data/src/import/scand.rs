@@ -3,8 +3,11 @@
 //!
 //! Per bag: the first image topic and the first odometry topic of [`IMAGE_TOPICS`] and
 //! [`ODOM_TOPICS`] that the bag has; every 0.25 s (bag time) the latest image and odometry
-//! received so far become a frame; the first [`SKIP_S`] seconds are skipped; the frames are
-//! split into segments where the robot moves backwards; each segment is an episode.
+//! received so far become a frame; the first [`SKIP_S`] seconds are skipped; no frames are
+//! made across a gap of more than [`MAX_GAP_S`] without a message (a recording paused, or
+//! a corrupt stamp), so the frames a bag gives are bounded by its messages; the frames are
+//! split into segments where the robot moves backwards or time jumps; each segment is an
+//! episode.
 
 use super::rosbag::{Bag, CompressedImage, Odometry};
 use super::writer::{
@@ -23,6 +26,10 @@ pub const IMAGE_TOPICS: [&str; 3] = [
 pub const ODOM_TOPICS: [&str; 2] = ["/jackal_velocity_controller/odom", "/odom"];
 /// Seconds skipped at the start of every bag.
 pub const SKIP_S: f64 = 5.0;
+/// The longest stretch without an image or odometry message that frames are made across
+/// (the latest of each repeated); a longer gap is skipped and splits the segment. A message
+/// stamped 2^32 s late once asked for 17 billion frames.
+pub const MAX_GAP_S: f64 = 1.0;
 /// Backward motion (metres along the heading between two 4 Hz frames) that splits a segment.
 pub const BACKWARD_M: f64 = 0.02;
 
@@ -106,11 +113,29 @@ pub fn read_frames(path: &Path) -> Result<BagFrames> {
             *next += 1.0 / writer::RATE_HZ;
         }
     };
+    let dt = 1.0 / writer::RATE_HZ;
+    let mut last_t: Option<f64> = None;
     for m in bag.messages_on(&topics_wanted) {
         let m = m?;
         let t = m.time.as_secs_f64();
-        // Frames strictly before this message see only what came before it.
-        emit(t - 1e-9, &mut next, latest_img, latest_odom, &mut frames);
+        // Frames strictly before this message see only what came before it; across a long
+        // gap, none: the frame clock jumps to this message (in one step, not a loop).
+        let gap = last_t.is_some_and(|l| t - l > MAX_GAP_S);
+        if gap && t > next {
+            emit(
+                last_t.unwrap_or(t) + MAX_GAP_S,
+                &mut next,
+                latest_img,
+                latest_odom,
+                &mut frames,
+            );
+            if t > next {
+                next += ((t - 1e-9 - next) / dt).ceil().max(0.0) * dt;
+            }
+        } else {
+            emit(t - 1e-9, &mut next, latest_img, latest_odom, &mut frames);
+        }
+        last_t = Some(t);
         if img_conns.contains(&m.conn) {
             let ci = CompressedImage::decode(&m.data)
                 .map_err(|e| Error::invalid(format!("{name}: {img_t} message at {t:.3} s: {e}")))?;
@@ -151,14 +176,15 @@ pub fn read_frames(path: &Path) -> Result<BagFrames> {
 }
 
 /// Splits frames into segments where the robot moves backwards (its displacement along its
-/// heading is below -[`BACKWARD_M`]): returns index ranges.
+/// heading is below -[`BACKWARD_M`]) or time jumps (a skipped gap): returns index ranges.
 pub fn segments(frames: &[BagFrame]) -> Vec<std::ops::Range<usize>> {
     let mut out = Vec::new();
     let mut a = 0;
     for i in 1..frames.len() {
         let (p, q) = (frames[i - 1].pose, frames[i].pose);
         let along = (q[0] - p[0]) * p[2].cos() + (q[1] - p[1]) * p[2].sin();
-        if along < -BACKWARD_M {
+        let jump = frames[i].time - frames[i - 1].time > 1.5 / writer::RATE_HZ;
+        if along < -BACKWARD_M || jump {
             if i > a {
                 out.push(a..i);
             }
