@@ -536,3 +536,39 @@ fn baselines_train_resume_reload_evaluate_and_plan_to_a_goal_image() {
     }
     done(&dir);
 }
+
+#[test]
+fn a_resume_state_that_does_not_fit_the_run_is_refused() {
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("resume-misfit");
+    let out = dir.join("t.safetensors");
+    let mut first = opts(&out, 3);
+    first.stop_after = Some(2);
+    fit(&mut teacher(Variant::Full), &ds, &first).unwrap();
+    // Fewer epochs than were done, or another batch size (so another step count): the
+    // schedule would wrap or rerun epochs.
+    for (epochs, batch) in [(1, 4), (3, 2)] {
+        let mut again = opts(&out, epochs);
+        again.batch_size = batch;
+        again.resume = true;
+        let e = match fit(&mut teacher(Variant::Full), &ds, &again) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("resumed {epochs} epochs of batch {batch}"),
+        };
+        assert!(
+            e.contains("do not fit this run") && e.contains("t.last.safetensors"),
+            "{e}"
+        );
+    }
+    // The run's own settings resume.
+    let mut again = opts(&out, 3);
+    again.resume = true;
+    assert_eq!(
+        fit(&mut teacher(Variant::Full), &ds, &again)
+            .unwrap()
+            .epochs
+            .len(),
+        3
+    );
+    done(&dir);
+}

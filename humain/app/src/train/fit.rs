@@ -299,7 +299,23 @@ fn fit_here(
             .parse::<usize>()
             .map_err(|e| bad("epoch", e))?;
         step = get("step")?.parse::<u64>().map_err(|e| bad("step", e))?;
-        best_val = get("best_val")?.parse::<f64>().unwrap_or(f64::INFINITY);
+        // The state must be one this run could have written: an epoch past the run's, or a
+        // step other than that epoch's count, would wrap the schedule or rerun epochs.
+        if start_epoch > opts.epochs || step != start_epoch as u64 * steps_per_epoch {
+            return Err(Error::checkpoint(
+                &last_path,
+                format!(
+                    "--resume: epoch {start_epoch}, step {step} do not fit this run ({} epochs of {steps_per_epoch} steps; another --epochs, --batch-size or dataset?)",
+                    opts.epochs
+                ),
+            ));
+        }
+        // A NaN or missing best would never be beaten: then any finite loss is better.
+        best_val = get("best_val")?
+            .parse::<f64>()
+            .ok()
+            .filter(|v| !v.is_nan())
+            .unwrap_or(f64::INFINITY);
         logs = read_log(&log_path)
             .into_iter()
             .filter(|r| r.epoch <= start_epoch)
