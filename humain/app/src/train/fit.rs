@@ -156,7 +156,9 @@ fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
             r.epoch, r.step, r.train_loss, r.val_loss, r.lr, r.seconds
         ));
     }
-    std::fs::write(path, s).map_err(|e| Error::io(path, e))
+    // Atomically, as the checkpoints: a run killed mid-write keeps the previous log.
+    humain_nn::safetensors::write_atomic(path, s.as_bytes())
+        .map_err(|e| Error::checkpoint(path, format!("cannot write the loss log: {e}")))
 }
 
 fn plot_log(path: &Path, title: &str, rows: &[EpochLog]) -> Result<()> {
