@@ -14,7 +14,7 @@ use crate::model::bundle::{load_model, LoadedModel};
 use crate::model::Student;
 use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
-use humain_data::dataset::{robot_history_in_last_frame, IMAGENET_MEAN, IMAGENET_STD};
+use humain_data::dataset::{normalise_into, robot_history_in_last_frame};
 use humain_tensor::Tensor;
 use std::collections::VecDeque;
 use std::path::Path;
@@ -30,15 +30,7 @@ pub fn normalise_rgb(rgb: &[u8], w: usize, h: usize) -> Result<Tensor> {
         )));
     }
     let mut out = Vec::with_capacity(3 * w * h);
-    for ch in 0..3 {
-        let (mu, sd) = (IMAGENET_MEAN[ch], IMAGENET_STD[ch]);
-        out.extend(
-            rgb.iter()
-                .skip(ch)
-                .step_by(3)
-                .map(|&v| (v as f32 / 255.0 - mu) / sd),
-        );
-    }
+    normalise_into(rgb, &mut out);
     Tensor::from_vec(out, &[3, h, w]).map_err(Error::from)
 }
 

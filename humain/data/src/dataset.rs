@@ -168,8 +168,9 @@ const MAX_MANIFEST_BYTES: u64 = 256 << 20;
 const MAX_INDEX_BYTES: u64 = 1 << 30;
 const MAX_IMAGE_BYTES: u64 = 64 << 20;
 
-/// RGB8 pixels (H x W x 3) appended to `out` as 3 x H x W, ImageNet-normalised.
-fn normalise_into(rgb: &[u8], out: &mut Vec<f32>) {
+/// RGB8 pixels (H x W x 3) appended to `out` as 3 x H x W, ImageNet-normalised: what every
+/// model sees of a frame (the loader's frames and goal images, the planner's stream).
+pub fn normalise_into(rgb: &[u8], out: &mut Vec<f32>) {
     for ch in 0..3 {
         let (mu, sd) = (IMAGENET_MEAN[ch], IMAGENET_STD[ch]);
         out.extend(

@@ -133,7 +133,7 @@ pub fn predict_with_best_of(
                 if let Some(samples) = &plan.samples {
                     let n = samples.shape()[0];
                     best_n = Some(n);
-                    best.push_batch(&mb, &best_by_ade(samples, &mb.future)?);
+                    best.push_batch(&mb, &best_by_ade(samples, &mb.future));
                 }
                 plan.traj.to_vec_f64()
             }
@@ -176,7 +176,7 @@ pub fn predict_with_best_of(
 
 /// Per input, the sample closest to the truth by ADE: samples [S, B, P, 2], truth
 /// [B, P, 2] -> [B P 2] values.
-fn best_by_ade(samples: &humain_tensor::Tensor, truth: &humain_tensor::Tensor) -> Result<Vec<f64>> {
+fn best_by_ade(samples: &humain_tensor::Tensor, truth: &humain_tensor::Tensor) -> Vec<f64> {
     let s = samples.shape().to_vec();
     let (n, b, p) = (s[0], s[1], s[2]);
     let (v, t) = (samples.to_vec_f64(), truth.to_vec_f64());
@@ -194,7 +194,7 @@ fn best_by_ade(samples: &humain_tensor::Tensor, truth: &humain_tensor::Tensor) -
             .unwrap_or(0);
         out.extend_from_slice(&v[(k * b + i) * p * 2..(k * b + i + 1) * p * 2]);
     }
-    Ok(out)
+    out
 }
 
 /// The `humain eval --json` document.
