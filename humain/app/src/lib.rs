@@ -10,6 +10,7 @@ pub mod cli;
 pub mod error;
 pub mod eval;
 pub mod model;
+pub mod mpc;
 pub mod plan;
 pub mod report;
 pub mod train;
