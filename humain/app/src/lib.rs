@@ -9,6 +9,7 @@ pub mod alloc_tuning;
 pub mod cli;
 pub mod error;
 pub mod eval;
+pub mod hst_mpc_planner;
 pub mod model;
 pub mod mpc;
 pub mod plan;

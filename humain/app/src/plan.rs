@@ -70,13 +70,22 @@ impl Planner {
     /// Loads a student or baseline checkpoint (a teacher needs privileged inputs and
     /// cannot deploy).
     pub fn from_checkpoint(path: &Path) -> Result<Planner> {
-        match load_model(path)? {
+        Self::from_model(load_model(path)?, path)
+    }
+    /// [`Planner::from_checkpoint`] for a model already read from `path`.
+    pub fn from_model(model: LoadedModel, path: &Path) -> Result<Planner> {
+        match model {
             LoadedModel::Student(s) => Ok(Planner::new(s)),
             LoadedModel::Baseline(b) => {
                 Ok(Planner::with_baseline(b, crate::eval::run::SAMPLING_SEED))
             }
             LoadedModel::Teacher(_) => Err(Error::mismatch(format!(
                 "{} is a teacher: deploy a student (the teacher needs skeletons)",
+                path.display()
+            ))),
+            LoadedModel::Hst(_) => Err(Error::mismatch(format!(
+                "{} is HST, which plans from tracked people and odometry, not frames: \
+                 use HstMpcPlanner",
                 path.display()
             ))),
         }

@@ -572,3 +572,89 @@ fn a_resume_state_that_does_not_fit_the_run_is_refused() {
     );
     done(&dir);
 }
+
+#[test]
+fn hst_trains_resumes_reloads_and_plans_in_eval_and_in_the_planner_alike() {
+    use humain::cli::eval::{evaluate_with_predictions, Untrained};
+    use humain::hst_mpc_planner::{HstMpcPlanner, Observation, TrackedPerson};
+    use humain::model::hst::HstConfig;
+    use humain::train::hst::HstTask;
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("hst");
+    let c = HstConfig::tiny();
+    let out = dir.join("hst-mpc.safetensors");
+    let mut task = HstTask::new(&c, 4).unwrap();
+    assert!(!humain::train::fit::Task::reads_images(&task));
+    let r = fit(&mut task, &ds, &opts(&out, 2)).unwrap();
+    assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
+    // Interrupted after one epoch and resumed, it lands where the straight run did.
+    let split = dir.join("split.safetensors");
+    let mut first = opts(&split, 2);
+    first.stop_after = Some(1);
+    fit(&mut HstTask::new(&c, 4).unwrap(), &ds, &first).unwrap();
+    let mut second = opts(&split, 2);
+    second.resume = true;
+    let mut resumed = HstTask::new(&c, 4).unwrap();
+    fit(&mut resumed, &ds, &second).unwrap();
+    let (a, b) = (params(&task.model), params(&resumed.model));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+        .fold(0.0f64, f64::max);
+    assert!(worst <= 1e-6, "resumed HST differs by up to {worst}");
+    let LoadedModel::Hst(h) = load_model(&out).unwrap() else {
+        panic!("not an HST checkpoint")
+    };
+    assert_eq!(h.config, c);
+    // Evaluated as HST + MPC, with the forecaster's own row.
+    let models = vec![("hst-mpc".to_string(), out.clone())];
+    let (report, preds) =
+        evaluate_with_predictions(dataset(), &models, Untrained::default(), 4, None).unwrap();
+    let m = &report.methods["hst-mpc"];
+    assert!(m.ade.mean.is_finite() && m.ade.mean > 0.0);
+    let f = &report.forecasts["hst-mpc"];
+    assert!(
+        f.humans > 0 && f.ade.is_finite() && f.constant_velocity_ade.is_finite(),
+        "{f:?}"
+    );
+    // The streaming planner on sample 0's odometry and people plans what eval planned.
+    let s = ds.sample_labels(0).unwrap();
+    let (t, mh) = (c.shapes.t_obs, c.shapes.max_humans);
+    let odometry: Vec<[f32; 3]> = s
+        .robot_history
+        .chunks(4)
+        .map(|r| [r[0], r[1], r[3].atan2(r[2])])
+        .collect();
+    let people: Vec<TrackedPerson> = (0..mh)
+        .map(|h| TrackedPerson {
+            steps: (0..t)
+                .map(|k| {
+                    let o = k * mh + h;
+                    (s.human_mask[o] != 0).then(|| Observation {
+                        pos: [s.human_pos[2 * o], s.human_pos[2 * o + 1]],
+                        facing: [s.human_facing[2 * o], s.human_facing[2 * o + 1]],
+                        keypoints: s.human_keypoints[o * 90..(o + 1) * 90]
+                            .chunks(3)
+                            .map(|q| [q[0], q[1], q[2]])
+                            .collect(),
+                    })
+                })
+                .collect(),
+        })
+        .filter(|p| p.steps.iter().any(Option::is_some))
+        .collect();
+    let rate = ds.manifest().rate_hz as f64;
+    let mut planner = HstMpcPlanner::from_checkpoint(&out, rate).unwrap();
+    let plan = planner.plan(s.goal, &odometry, &people).unwrap();
+    let want = &preds["hst-mpc"].pred[0];
+    for (a, e) in plan.waypoints.iter().zip(want) {
+        for d in 0..2 {
+            assert!(
+                (a[d] as f64 - e[d]).abs() < 1e-3,
+                "planner {a:?} vs eval {e:?}"
+            );
+        }
+    }
+    done(&dir);
+}

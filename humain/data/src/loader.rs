@@ -144,14 +144,43 @@ impl Dataset {
         batch_size: usize,
         prefetch: usize,
     ) -> Batches {
+        self.batches_decoding(order, batch_size, prefetch, true)
+    }
+
+    /// [`Dataset::batches_in_order`] without decoding any image (`images` and
+    /// `goal_images` empty): for models that read only the labels (the human forecaster).
+    pub fn label_batches_in_order(
+        &self,
+        order: Vec<usize>,
+        batch_size: usize,
+        prefetch: usize,
+    ) -> Batches {
+        self.batches_decoding(order, batch_size, prefetch, false)
+    }
+
+    fn batches_decoding(
+        &self,
+        order: Vec<usize>,
+        batch_size: usize,
+        prefetch: usize,
+        images: bool,
+    ) -> Batches {
         let batch_size = batch_size.max(1);
         let n_batches = order.len().div_ceil(batch_size);
         let (tx, rx) = mpsc::sync_channel(prefetch.max(1));
         let ds = self.clone();
         std::thread::spawn(move || {
             for chunk in order.chunks(batch_size) {
-                let samples: Result<Vec<Sample>, DataError> =
-                    chunk.par_iter().map(|&i| ds.sample(i)).collect();
+                let samples: Result<Vec<Sample>, DataError> = chunk
+                    .par_iter()
+                    .map(|&i| {
+                        if images {
+                            ds.sample(i)
+                        } else {
+                            ds.sample_labels(i)
+                        }
+                    })
+                    .collect();
                 let failed = samples.is_err();
                 // A closed receiver (the consumer stopped early) ends the thread.
                 if tx.send(samples.map(|s| Batch::stack(&s))).is_err() || failed {

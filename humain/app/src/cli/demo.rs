@@ -1,13 +1,15 @@
 //! `humain demo`: the whole system on embedded defaults. Generates train, test and OOD
 //! data, trains the teacher, distills the student, trains the same student without
 //! distillation and (not in the paper) a distilled student that also gets the robot's
-//! odometry, trains the paper's image-goal baselines GNM, ViNT and NoMaD, evaluates all of
-//! them, constant velocity and straight ahead on test and OOD, prints the table and writes
-//! a Markdown report with figures.
+//! odometry, trains the paper's image-goal baselines GNM, ViNT and NoMaD and its modular
+//! baseline's forecaster (HST, planned from by an MPC), evaluates all of them, constant
+//! velocity and straight ahead on test and OOD, prints the table and writes a Markdown
+//! report with figures.
 
 use super::eval::{evaluate_with_predictions, Untrained};
 use super::train::{
-    train_baseline, train_student, train_teacher, BaselineArgs, Common, StudentArgs, TeacherArgs,
+    train_baseline, train_hst, train_student, train_teacher, BaselineArgs, Common, HstArgs,
+    StudentArgs, TeacherArgs,
 };
 use crate::eval::by_speed::{ade_by_speed, speeds_at_t0, SpeedBin, SPEED_EDGES};
 use crate::eval::run::EvalReport;
@@ -47,6 +49,8 @@ pub struct DemoScale {
     /// GNM, ViNT and NoMaD: (kind, epochs, peak learning rate) each, chosen on a
     /// validation set of the training world (docs/baselines.md).
     pub baselines: Vec<(&'static str, usize, f64)>,
+    /// HST (of HST + MPC): epochs and peak learning rate.
+    pub hst: (usize, f64),
     pub batch_size: usize,
     pub lr: f64,
     /// Frames between the t0 of consecutive samples of an episode (the generator's
@@ -75,6 +79,9 @@ impl DemoScale {
             teacher_epochs: 30,
             student_epochs: 10,
             baselines: vec![("gnm", 30, 1e-3), ("vint", 10, 3e-3), ("nomad", 20, 3e-3)],
+            // Chosen on the validation set (docs/hst_mpc.md): 10 epochs only matched
+            // constant velocity on the people.
+            hst: (20, 2e-3),
             batch_size: 32,
             lr: 1e-3,
             window_stride: 8,
@@ -94,6 +101,7 @@ impl DemoScale {
             student_epochs: 8,
             // Not yet tuned at this scale: the students' budget.
             baselines: vec![("gnm", 8, 3e-4), ("vint", 8, 3e-4), ("nomad", 8, 3e-4)],
+            hst: (8, 3e-4),
             batch_size: 32,
             lr: 3e-4,
             window_stride: 8,
@@ -102,7 +110,7 @@ impl DemoScale {
 }
 
 /// The demo's trained models, in training order (each `<name>.safetensors` in --out).
-const TRAINED: [&str; 7] = [
+const TRAINED: [&str; 8] = [
     "teacher",
     "student",
     "student-nodistill",
@@ -110,6 +118,8 @@ const TRAINED: [&str; 7] = [
     "gnm",
     "vint",
     "nomad",
+    // HST, evaluated as HST + MPC.
+    "hst-mpc",
 ];
 
 fn gen_split(
@@ -229,7 +239,114 @@ fn markdown_table(r: &EvalReport) -> String {
             m.ade.mean, m.ade.std, m.fde.mean, m.fde.std, m.aoe.mean, m.aoe.std, m.ade_1s.mean, m.ade_2s.mean, m.min_human_distance.mean, 100.0 * m.near_miss_rate
         );
     }
+    if !r.forecasts.is_empty() {
+        s.push_str("\nThe human forecaster's own scores (m; NLL in nats per known step), against constant velocity for the same people:\n\n| forecaster | humans | ADE | FDE | minADE | minFDE | NLL | CV ADE | CV FDE |\n|---|---|---|---|---|---|---|---|---|\n");
+        for (n, f) in &r.forecasts {
+            let _ = writeln!(
+                s,
+                "| {n} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                f.humans,
+                f.ade,
+                f.fde,
+                f.min_ade,
+                f.min_fde,
+                f.nll,
+                f.constant_velocity_ade,
+                f.constant_velocity_fde
+            );
+        }
+    }
     s
+}
+
+/// The OOD sample of the HST + MPC figure, by a stated rule: the one with the most people
+/// whose true future comes within 3 m of the robot's true path at the same step (the
+/// first such sample on a tie). None if no sample has anyone that close.
+fn crowded_sample(p: &Predictions) -> Option<usize> {
+    let near = |i: usize| {
+        p.humans[i]
+            .iter()
+            .filter(|h| {
+                h.iter()
+                    .zip(&p.truth[i])
+                    .any(|(q, t)| q.is_some_and(|q| (q[0] - t[0]).hypot(q[1] - t[1]) < 3.0))
+            })
+            .count()
+    };
+    let (best, n) = (0..p.truth.len())
+        .map(|i| (i, near(i)))
+        .fold((0, 0), |a, b| if b.1 > a.1 { b } else { a });
+    (n > 0).then_some(best)
+}
+
+/// Draws HST + MPC on sample `i` of `data` (forecasts, plan, truth) into `png`.
+fn hst_mpc_figure(model: &Path, data: &Path, i: usize, png: &Path) -> Result<()> {
+    use crate::eval::hst_mpc::{forecast_batch, mpc_seed, sample_problem};
+    use crate::model::batch::ModelBatch;
+    use crate::model::hst::features::human_tracks;
+    use crate::report::forecast_figure::{forecast_figure, ForecastScene};
+    let crate::model::bundle::LoadedModel::Hst(hst) = crate::model::bundle::load_model(model)?
+    else {
+        return Err(Error::invalid(format!(
+            "{} is not an HST checkpoint",
+            model.display()
+        )));
+    };
+    let ds = Dataset::open(data)?;
+    let rate = ds.manifest().rate_hz as f64;
+    let b = ds
+        .label_batches_in_order(vec![i], 1, 1)
+        .next()
+        .ok_or_else(|| Error::invalid(format!("{} has no sample {i}", data.display())))??;
+    let mb = ModelBatch::from_batch(&b, &hst.config.shapes)?;
+    let forecasts = forecast_batch(&hst, &mb)?.people;
+    let (t, p) = (hst.config.shapes.t_obs, hst.config.shapes.t_pred);
+    let robot = mb.robot.to_vec_f64();
+    let history: Vec<[f64; 4]> = robot.chunks(4).map(|r| [r[0], r[1], r[2], r[3]]).collect();
+    let goal = mb.goal.to_vec_f64();
+    let goal = [goal[0], goal[1]];
+    let people_f: Vec<_> = forecasts[0].iter().flatten().cloned().collect();
+    let problem = sample_problem(&history, goal, &people_f, &hst.config.mpc, rate, p);
+    let plan = crate::mpc::plan(&problem, &hst.config.mpc, None, mpc_seed(i));
+    let tracks = human_tracks(&mb);
+    let (hf, hm) = (
+        mb.human_future.to_vec_f64(),
+        mb.human_future_mask.to_vec_f64(),
+    );
+    let people = forecasts[0]
+        .iter()
+        .enumerate()
+        .filter_map(|(h, f)| {
+            let f = f.as_ref()?;
+            let (pos, here) = &tracks[0][h];
+            let observed = (0..t).filter(|&k| here[k]).map(|k| pos[k]).collect();
+            let future = (0..p)
+                .map(|j| {
+                    let o = h * p + j;
+                    (hm[o] != 0.0).then(|| [hf[2 * o], hf[2 * o + 1]])
+                })
+                .collect();
+            Some((observed, f, future))
+        })
+        .collect();
+    let truth: Vec<[f64; 2]> = mb
+        .future
+        .to_vec_f64()
+        .chunks(2)
+        .map(|c| [c[0], c[1]])
+        .collect();
+    forecast_figure(
+        &ForecastScene {
+            title: format!("HST + MPC, {} sample {i}", ds.manifest().split),
+            robot_history: history.iter().map(|r| [r[0], r[1]]).collect(),
+            plan: plan.path.iter().map(|q| [q[0], q[1]]).collect(),
+            truth,
+            goal,
+            people,
+            mpc: &hst.config.mpc,
+        },
+        png,
+    )
 }
 
 pub fn run(a: DemoArgs) -> Result<()> {
@@ -320,6 +437,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
             no_augment: false,
         })?;
     }
+    // The modular baseline: HST forecasts the people, the MPC in its checkpoint plans.
+    train_hst(&HstArgs {
+        common: Common {
+            lr: scale.hst.1,
+            ..common("hst-mpc", scale.hst.0)
+        },
+        config: scale.config.into(),
+        mpc_config: None,
+    })?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
     let models: Vec<(String, PathBuf)> = TRAINED
@@ -328,9 +454,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
         .collect();
     let untrained = Untrained::with_train(Some(&data("train")))?;
     let (test, test_pred) =
-        evaluate_with_predictions(&data("test"), &models, untrained, scale.batch_size)?;
+        evaluate_with_predictions(&data("test"), &models, untrained, scale.batch_size, None)?;
     let (ood, ood_pred) =
-        evaluate_with_predictions(&data("ood"), &models, untrained, scale.batch_size)?;
+        evaluate_with_predictions(&data("ood"), &models, untrained, scale.batch_size, None)?;
     let total = start.elapsed().as_secs_f64();
 
     eprint!("\n{}\n{}", test.table(), ood.table());
@@ -368,16 +494,30 @@ pub fn run(a: DemoArgs) -> Result<()> {
         &names,
         &out.join("ade_by_speed.png"),
     )?;
+    // One OOD sample of HST + MPC, drawn.
+    let figure = match ood_pred.get("hst-mpc").and_then(crowded_sample) {
+        Some(i) => {
+            hst_mpc_figure(
+                &out.join("hst-mpc.safetensors"),
+                &data("ood"),
+                i,
+                &out.join("hst_mpc_ood.png"),
+            )?;
+            Some(i)
+        }
+        None => None,
+    };
     let mut md = String::new();
     let _ = writeln!(md, "# HumAIN demo report\n");
     let _ = writeln!(
         md,
         "Scale: `{}` configuration; {} train, {} test and {} OOD samples of the synthetic world at {}x{} px, one sample every {} frames of an episode; \
-         teacher {} epochs, students {} epochs, baselines (epochs, learning rate) {}; batch {}, peak learning rate {}. \
+         teacher {} epochs, students {} epochs, baselines (epochs, learning rate) {}, hst ({}, {}); batch {}, peak learning rate {}. \
          Data {:.0} s, training {:.0} s, total {:.0} s on this machine.\n",
         scale.config, scale.train_samples, scale.test_samples, scale.ood_samples, config.image_size, config.image_size,
         scale.window_stride, scale.teacher_epochs, scale.student_epochs,
         scale.baselines.iter().map(|(k, e, lr)| format!("{k} ({e}, {lr})")).collect::<Vec<_>>().join(", "),
+        scale.hst.0, scale.hst.1,
         scale.batch_size, scale.lr, t_data, t_train, total
     );
     let _ = writeln!(
@@ -399,6 +539,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
         markdown_table(&ood)
     );
     let _ = writeln!(md, "![ADE per method](ade.png)\n");
+    if let Some(i) = figure {
+        let _ = writeln!(
+            md,
+            "## HST + MPC on one OOD sample\n\n\
+             Sample {i}, the OOD sample with the most people whose true future comes within 3 m of the robot's true path: \
+             each person's track and the keep-out discs of their most likely forecast mode over the next 3 s, the MPC's plan and the ground truth, top-down in the robot's frame at t0.\n\n\
+             ![HST + MPC, OOD sample {i}](hst_mpc_ood.png)\n"
+        );
+    }
     let _ = writeln!(
         md,
         "## Error by the robot's speed at t0\n\n\
@@ -418,6 +567,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         to show what seeing the robot's own speed is worth (docs/models.md). \
         `gnm`, `vint` and `nomad` are the paper's vision-only baselines, told their goal by the image taken at it instead of its coordinates \
         (docs/baselines.md); `nomad` is scored on the mean of its 8 sampled paths, `nomad (best of 8)` on the sample closest to the truth (an oracle choice). \
+        `hst-mpc` is the paper's modular baseline: a Human Scene Transformer forecasts every tracked person from their positions, facing and keypoints, and an MPC plans from the robot's odometry toward the goal around the forecasts (docs/hst_mpc.md). \
         `straight-ahead` drives along the current heading at the training set's mean speed: the floor every learned planner must beat.");
     std::fs::write(out.join("report.md"), md).map_err(|e| Error::io(out.join("report.md"), e))?;
     eprintln!(
@@ -429,4 +579,32 @@ pub fn run(a: DemoArgs) -> Result<()> {
         println!("{}", serde_json::json!({ "test": test, "ood": ood }));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_figure_takes_the_sample_with_most_people_near_the_robots_path() {
+        let truth = vec![[1.0, 0.0], [2.0, 0.0]];
+        let near = |d: f64| vec![Some([1.0, d]), None];
+        let p = Predictions {
+            pred: vec![truth.clone(); 3],
+            truth: vec![truth.clone(); 3],
+            // Sample 0: one person 1 m off; sample 1: two people 2.9 m off and one 3.1 m;
+            // sample 2: two people 1 m off (a tie with sample 1 goes to the first).
+            humans: vec![
+                vec![near(1.0)],
+                vec![near(2.9), near(-2.9), near(3.1)],
+                vec![near(1.0), near(1.0)],
+            ],
+        };
+        assert_eq!(crowded_sample(&p), Some(1));
+        let empty = Predictions {
+            humans: vec![vec![near(5.0)]; 3],
+            ..p
+        };
+        assert_eq!(crowded_sample(&empty), None);
+    }
 }

@@ -1,11 +1,13 @@
 //! `humain eval`: ADE, FDE, AOE (mean and std) and the secondary measures per model, with
 //! the constant-velocity baseline beside them (and straight ahead at the training set's
-//! mean speed, given `--train-data`). A NoMaD checkpoint also gets a `(best of N)` row.
+//! mean speed, given `--train-data`). A NoMaD checkpoint also gets a `(best of N)` row;
+//! an HST checkpoint is evaluated as HST + MPC, with its forecasts' own scores beside.
 
 use crate::eval::baselines::mean_future_speed;
 use crate::eval::metrics::{ade, fde};
-use crate::eval::run::{predict, predict_with_best_of, EvalReport, Method, Predictions};
-use crate::model::bundle::load_model;
+use crate::eval::run::{predict, predict_all, EvalReport, Method, Predictions};
+use crate::model::bundle::{load_model, LoadedModel};
+use crate::mpc::MpcConfig;
 use crate::{Error, Result};
 use clap::Args;
 use humain_data::Dataset;
@@ -31,6 +33,10 @@ pub struct EvalArgs {
     pub train_data: Option<PathBuf>,
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
+    /// A JSON file of MPC settings to plan with instead of those an HST checkpoint
+    /// carries (any field left out keeps its default; docs/hst_mpc.md).
+    #[arg(long)]
+    pub mpc_config: Option<PathBuf>,
     /// Also write every sample's scores and waypoints to this CSV file (one row per method
     /// and sample: method, sample, ade, fde, then the predicted and the true waypoints), for
     /// error analysis.
@@ -74,27 +80,36 @@ pub fn evaluate(
     untrained: Untrained,
     batch_size: usize,
 ) -> Result<EvalReport> {
-    Ok(evaluate_with_predictions(data, models, untrained, batch_size)?.0)
+    Ok(evaluate_with_predictions(data, models, untrained, batch_size, None)?.0)
 }
 
-/// [`evaluate`], also returning every method's per-sample predictions.
+/// [`evaluate`], also returning every method's per-sample predictions. `mpc` replaces the
+/// MPC settings an HST checkpoint carries (`--mpc-config`).
 pub fn evaluate_with_predictions(
     data: &Path,
     models: &[(String, PathBuf)],
     untrained: Untrained,
     batch_size: usize,
+    mpc: Option<&MpcConfig>,
 ) -> Result<(EvalReport, BTreeMap<String, Predictions>)> {
     check_names(models)?;
     let ds = Dataset::open(data)?;
     let rate = ds.manifest().rate_hz as f64;
     let mut methods = BTreeMap::new();
     let mut predictions = BTreeMap::new();
+    let mut forecasts = BTreeMap::new();
     for (name, path) in models {
-        let m = load_model(path)?;
-        let (p, best) = predict_with_best_of(&Method::Model(&m), &ds, batch_size)?;
-        methods.insert(name.clone(), p.summary(rate));
-        predictions.insert(name.clone(), p);
-        if let Some((n, b)) = best {
+        let mut m = load_model(path)?;
+        if let (LoadedModel::Hst(h), Some(mpc)) = (&mut m, mpc) {
+            h.config.mpc = mpc.clone();
+        }
+        let run = predict_all(&Method::Model(&m), &ds, batch_size)?;
+        methods.insert(name.clone(), run.pred.summary(rate));
+        predictions.insert(name.clone(), run.pred);
+        if let Some(f) = run.forecast {
+            forecasts.insert(name.clone(), f);
+        }
+        if let Some((n, b)) = run.best {
             let name = format!("{name} (best of {n})");
             methods.insert(name.clone(), b.summary(rate));
             predictions.insert(name, b);
@@ -114,6 +129,7 @@ pub fn evaluate_with_predictions(
         split: ds.manifest().split.clone(),
         samples: ds.len(),
         methods,
+        forecasts,
     };
     Ok((report, predictions))
 }
@@ -180,7 +196,12 @@ pub fn run(a: EvalArgs) -> Result<()> {
     } else {
         Untrained::with_train(a.train_data.as_deref())?
     };
-    let (r, predictions) = evaluate_with_predictions(&a.data, &models, untrained, a.batch_size)?;
+    let mpc = match &a.mpc_config {
+        Some(p) => Some(MpcConfig::from_file(p)?),
+        None => None,
+    };
+    let (r, predictions) =
+        evaluate_with_predictions(&a.data, &models, untrained, a.batch_size, mpc.as_ref())?;
     if let Some(path) = &a.per_sample {
         std::fs::write(path, per_sample_csv(&predictions)).map_err(|e| Error::io(path, e))?;
     }

@@ -1,6 +1,10 @@
-//! `humain infer`: a student's 12 waypoints from six frames and a goal (X,Y), or a
-//! baseline's (GNM, ViNT, NoMaD) from six frames and a goal image.
+//! `humain infer`: a student's 12 waypoints from six frames and a goal (X,Y), a
+//! baseline's (GNM, ViNT, NoMaD) from six frames and a goal image, or HST + MPC's from
+//! the odometry, the tracked people and a goal.
 
+use crate::hst_mpc_planner::{HstMpcPlanner, TrackedPerson};
+use crate::model::bundle::{load_model, LoadedModel};
+use crate::model::hst::Hst;
 use crate::plan::Planner;
 use crate::{Error, Result};
 use clap::Args;
@@ -8,7 +12,7 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct InferArgs {
-    /// A student or baseline checkpoint.
+    /// A student, baseline or HST checkpoint.
     #[arg(long)]
     pub model: PathBuf,
     /// The observed frames, oldest first, comma-separated PNG (or JPEG) files.
@@ -26,12 +30,85 @@ pub struct InferArgs {
     /// the last frame's robot frame), separated by ';' (e.g. "-1.2,0,0;-1,0,0;...;0,0,0").
     #[arg(long, allow_hyphen_values = true)]
     pub odometry: Option<String>,
+    /// For HST (HST + MPC): the tracked people, a JSON file of
+    /// [{"steps": [null or {"pos": [x, y], "facing": [cos, sin], "keypoints": [[x, y, z] x 30]}, ... one per observed step]}, ...]
+    /// in the last observed robot frame, keypoints pelvis-centred (docs/hst_mpc.md).
+    #[arg(long)]
+    pub people: Option<PathBuf>,
+    /// For HST: the rate (Hz) of the observed steps and of the plan (the training data's).
+    #[arg(long, default_value_t = 4.0)]
+    pub rate_hz: f64,
     #[arg(long)]
     pub json: bool,
 }
 
+/// HST + MPC: plans from the odometry, the people and the goal; takes no frames.
+fn run_hst(a: &InferArgs, hst: Hst) -> Result<()> {
+    let name = a.model.display();
+    if !a.frames.is_empty() || a.goal_image.is_some() {
+        return Err(Error::invalid(format!(
+            "{name} is HST, which plans from the odometry and the tracked people: give --odometry, --people and --goal X,Y (no --frames or --goal-image)"
+        )));
+    }
+    let (Some(goal), Some(odometry)) = (&a.goal, &a.odometry) else {
+        return Err(Error::invalid(format!(
+            "{name} is HST: give --goal X,Y and --odometry with the observed poses (and --people FILE)"
+        )));
+    };
+    let goal = numbers::<2>(goal)
+        .ok_or_else(|| Error::invalid(format!("--goal must be X,Y in metres, got '{goal}'")))?;
+    let poses = parse_poses(odometry)?;
+    let people: Vec<TrackedPerson> = match &a.people {
+        Some(p) => {
+            let text = humain_data::import::read_text(p, humain_data::import::MAX_TEXT_BYTES)
+                .map_err(|e| Error::io(p, e))?;
+            serde_json::from_str(&text)
+                .map_err(|e| Error::format(p, format!("not a list of tracked people: {e}")))?
+        }
+        None => Vec::new(),
+    };
+    let mut planner = HstMpcPlanner::new(hst, a.rate_hz)?;
+    let plan = planner.plan(goal, &poses, &people)?;
+    if a.json {
+        let forecasts: Vec<_> = plan
+            .forecasts
+            .iter()
+            .map(|f| serde_json::json!({ "probs": f.probs, "means": f.means, "sigmas": f.sigmas }))
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "waypoints": plan.waypoints, "forecasts": forecasts })
+        );
+    } else {
+        print_waypoints(&plan.waypoints, a.rate_hz);
+        println!("({} people forecast)", plan.forecasts.len());
+    }
+    Ok(())
+}
+
+fn print_waypoints(plan: &[[f32; 2]], rate_hz: f64) {
+    for (k, w) in plan.iter().enumerate() {
+        println!(
+            "{:>5.2} s  x {:>7.3}  y {:>7.3}",
+            (k + 1) as f64 / rate_hz,
+            w[0],
+            w[1]
+        );
+    }
+}
+
 pub fn run(a: InferArgs) -> Result<()> {
-    let mut planner = Planner::from_checkpoint(&a.model)?;
+    let model = load_model(&a.model)?;
+    if let LoadedModel::Hst(h) = model {
+        return run_hst(&a, h);
+    }
+    if a.people.is_some() {
+        return Err(Error::invalid(format!(
+            "{} plans from camera frames; --people is for HST",
+            a.model.display()
+        )));
+    }
+    let mut planner = Planner::from_model(model, &a.model)?;
     let poses = match (&a.odometry, planner.takes_odometry()) {
         (Some(text), true) => Some(parse_poses(text)?),
         (None, false) => None,
@@ -93,14 +170,7 @@ pub fn run(a: InferArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::json!({ "waypoints": plan }));
     } else {
-        for (k, w) in plan.iter().enumerate() {
-            println!(
-                "{:>5.2} s  x {:>7.3}  y {:>7.3}",
-                (k + 1) as f64 * 0.25,
-                w[0],
-                w[1]
-            );
-        }
+        print_waypoints(&plan, 4.0);
     }
     Ok(())
 }

@@ -1,12 +1,15 @@
-//! `humain train teacher|student|baseline`: fits a model on a dataset, with checkpoints,
+//! `humain train teacher|student|baseline|hst`: fits a model on a dataset, with checkpoints,
 //! resume, validation, a loss log and its plot (see `train::fit`).
 
 use crate::model::baselines::{BaselineConfig, BaselineKind};
 use crate::model::bundle::{load_model, LoadedModel};
+use crate::model::hst::HstConfig;
 use crate::model::{ModelConfig, Variant};
+use crate::mpc::MpcConfig;
 use crate::train::baseline::BaselineTask;
 use crate::train::distill::StudentTask;
 use crate::train::fit::{fit, sibling, Task, TrainOptions, TrainReport};
+use crate::train::hst::HstTask;
 use crate::train::teacher::TeacherTask;
 use crate::{Error, Result};
 use clap::{Args, Subcommand};
@@ -22,6 +25,21 @@ pub enum TrainCommand {
     Student(StudentArgs),
     /// Train one of the paper's image-goal baselines: GNM, ViNT or NoMaD.
     Baseline(BaselineArgs),
+    /// Train the Human Scene Transformer forecaster of the HST + MPC baseline (its
+    /// checkpoint carries the MPC settings it plans with).
+    Hst(HstArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct HstArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// tiny, base, or a JSON file of HST's configuration (docs/hst_mpc.md).
+    #[arg(long, default_value = "base")]
+    pub config: String,
+    /// A JSON file of MPC settings to keep in the checkpoint instead of the defaults.
+    #[arg(long)]
+    pub mpc_config: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -272,6 +290,19 @@ pub fn train_baseline(a: &BaselineArgs) -> Result<TrainReport> {
     Ok(r)
 }
 
+pub fn train_hst(a: &HstArgs) -> Result<TrainReport> {
+    let mut config = HstConfig::resolve(&a.config)?;
+    if let Some(p) = &a.mpc_config {
+        config.mpc = MpcConfig::from_file(p)?;
+    }
+    a.common.check_out(&[])?;
+    let ds = Dataset::open(&a.common.data)?;
+    let mut task = HstTask::new(&config, a.common.seed)?;
+    let r = fit(&mut task, &ds, &a.common.options())?;
+    summary("hst", &r);
+    Ok(r)
+}
+
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Teacher(a) => {
@@ -283,6 +314,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
         TrainCommand::Baseline(a) => {
             with_threads(a.common.threads, || train_baseline(&a))?.map(|_| ())
         }
+        TrainCommand::Hst(a) => with_threads(a.common.threads, || train_hst(&a))?.map(|_| ()),
     }
 }
 

@@ -1,8 +1,10 @@
 //! Running models over a dataset and scoring them: the teacher, the student, the
-//! navigation baselines (GNM, ViNT, NoMaD), constant velocity and straight ahead, with
-//! every metric of `metrics.md`.
+//! navigation baselines (GNM, ViNT, NoMaD), HST + MPC, constant velocity and straight
+//! ahead, with every metric of `metrics.md`.
 
 use super::baselines::{constant_velocity, straight_ahead};
+use super::forecast::{ForecastScores, ForecastSummary};
+use super::hst_mpc::plan_batch;
 use super::metrics::{summarise, MetricSummary, Scored};
 use crate::model::batch::ModelBatch;
 use crate::model::bundle::run_teacher;
@@ -78,17 +80,23 @@ pub const SAMPLING_SEED: u64 = 0x5A4D_9137;
 
 /// Runs one method over every sample of `ds`.
 pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predictions> {
-    Ok(predict_with_best_of(method, ds, batch_size)?.0)
+    Ok(predict_all(method, ds, batch_size)?.pred)
 }
 
-/// [`predict`], and for a model that samples several plans (NoMaD) also the per-sample best
-/// of them by ADE against the truth: the oracle best-of-N, with N.
-pub fn predict_with_best_of(
-    method: &Method,
-    ds: &Dataset,
-    batch_size: usize,
-) -> Result<(Predictions, Option<(usize, Predictions)>)> {
+/// Everything one method's run over a dataset gives.
+pub struct MethodRun {
+    pub pred: Predictions,
+    /// For a model that samples several plans (NoMaD): the per-sample best of them by ADE
+    /// against the truth (the oracle best-of-N), with N.
+    pub best: Option<(usize, Predictions)>,
+    /// For HST + MPC: the forecaster's own scores on the people.
+    pub forecast: Option<ForecastSummary>,
+}
+
+/// [`predict`], with the best-of-N and the forecast scores where the method has them.
+pub fn predict_all(method: &Method, ds: &Dataset, batch_size: usize) -> Result<MethodRun> {
     let mut out = Predictions::default();
+    let mut forecast: Option<ForecastScores> = None;
     let mut best = Predictions::default();
     let mut best_n = None;
     let cfg = match method {
@@ -104,10 +112,18 @@ pub fn predict_with_best_of(
             c
         }
     };
+    // HST reads labels alone: no image is decoded for it.
+    let images = !matches!(method, Method::Model(LoadedModel::Hst(_)));
     if let Method::Model(_) = method {
-        crate::model::batch::check_dataset(ds, &cfg)?;
+        crate::model::batch::check_dataset_shapes(ds, &cfg, images)?;
     }
-    for b in ds.batches_in_order((0..ds.len()).collect(), batch_size, 2) {
+    let order = (0..ds.len()).collect();
+    let batches = if images {
+        ds.batches_in_order(order, batch_size, 2)
+    } else {
+        ds.label_batches_in_order(order, batch_size, 2)
+    };
+    for b in batches {
         let b = b?;
         let mb = ModelBatch::from_batch(&b, &cfg)?;
         let pred: Vec<f64> = match method {
@@ -136,6 +152,11 @@ pub fn predict_with_best_of(
                     best.push_batch(&mb, &best_by_ade(samples, &mb.future));
                 }
                 plan.traj.to_vec_f64()
+            }
+            Method::Model(LoadedModel::Hst(h)) => {
+                let rate = ds.manifest().rate_hz as f64;
+                let scores = forecast.get_or_insert_with(ForecastScores::default);
+                plan_batch(h, &h.config.mpc, &mb, rate, scores)?
             }
             Method::StraightAhead(speed) => {
                 let rate = ds.manifest().rate_hz as f64;
@@ -171,7 +192,11 @@ pub fn predict_with_best_of(
         }
         out.push_batch(&mb, &pred);
     }
-    Ok((out, best_n.map(|n| (n, best))))
+    Ok(MethodRun {
+        pred: out,
+        best: best_n.map(|n| (n, best)),
+        forecast: forecast.map(|f| f.summary()),
+    })
 }
 
 /// Per input, the sample closest to the truth by ADE: samples [S, B, P, 2], truth
@@ -203,6 +228,9 @@ pub struct EvalReport {
     pub split: String,
     pub samples: usize,
     pub methods: BTreeMap<String, MetricSummary>,
+    /// The human forecasters' own scores (HST of HST + MPC), by method name.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub forecasts: BTreeMap<String, ForecastSummary>,
 }
 
 impl EvalReport {
@@ -225,6 +253,26 @@ impl EvalReport {
                 m.aoe.std,
                 100.0 * m.near_miss_rate
             ));
+        }
+        if !self.forecasts.is_empty() {
+            s.push_str(&format!(
+                "human forecasts: {:<8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}\n",
+                "humans", "ADE", "FDE", "minADE", "minFDE", "NLL", "CV ADE", "CV FDE"
+            ));
+            for (name, f) in &self.forecasts {
+                s.push_str(&format!(
+                    "{:<16} {:<8} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3}\n",
+                    name,
+                    f.humans,
+                    f.ade,
+                    f.fde,
+                    f.min_ade,
+                    f.min_fde,
+                    f.nll,
+                    f.constant_velocity_ade,
+                    f.constant_velocity_fde
+                ));
+            }
         }
         s
     }

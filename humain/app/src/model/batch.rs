@@ -52,6 +52,11 @@ fn mask(v: &[u8], shape: &[usize], what: &str) -> Result<Tensor> {
 
 /// Checks a dataset fits a model configuration: frames, horizon, humans, image size.
 pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<()> {
+    check_dataset_shapes(ds, c, true)
+}
+
+/// [`check_dataset`], leaving out the image size for a model that reads no images.
+pub fn check_dataset_shapes(ds: &Dataset, c: &ModelConfig, images: bool) -> Result<()> {
     let m = ds.manifest();
     let mut bad = Vec::new();
     if m.t_obs != c.t_obs {
@@ -66,7 +71,7 @@ pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<()> {
             m.max_humans, c.max_humans
         ));
     }
-    if m.image.width != c.image_size || m.image.height != c.image_size {
+    if images && (m.image.width != c.image_size || m.image.height != c.image_size) {
         bad.push(format!(
             "images {}x{} (model {}x{})",
             m.image.width, m.image.height, c.image_size, c.image_size
@@ -90,6 +95,12 @@ pub fn check_dataset(ds: &Dataset, c: &ModelConfig) -> Result<()> {
 impl ModelBatch {
     pub fn from_batch(b: &Batch, c: &ModelConfig) -> Result<ModelBatch> {
         let (n, tt, m, p, hw) = (b.size, c.t_obs, c.max_humans, c.t_pred, c.image_size);
+        // A batch of labels alone (`label_batches_in_order`) has 0 x 0 images.
+        let hw = if b.images.is_empty() && b.goal_images.is_empty() {
+            0
+        } else {
+            hw
+        };
         Ok(ModelBatch {
             size: n,
             indices: b.indices.clone(),

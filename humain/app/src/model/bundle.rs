@@ -1,12 +1,14 @@
 //! Self-contained checkpoints: a teacher file carries its frozen backbone (under
 //! `backbone.`) and its configuration; a student file carries its configuration; a
-//! baseline file (GNM, ViNT, NoMaD) its kind and configuration. Each rebuilds its model
-//! from the file alone.
+//! baseline file (GNM, ViNT, NoMaD) its kind and configuration; an HST file its
+//! configuration with the MPC settings that plan from it. Each rebuilds its model from the
+//! file alone.
 
 use super::backbone::Backbone;
 use super::baselines::{Baseline, BaselineConfig};
 use super::batch::ModelBatch;
 use super::config::{ModelConfig, Variant};
+use super::hst::{Hst, HstConfig};
 use super::student::Student;
 use super::teacher::{Teacher, TeacherInput, TeacherOutput};
 use crate::{Error, Result};
@@ -65,6 +67,8 @@ pub enum LoadedModel {
     Teacher(TeacherModel),
     Student(Student),
     Baseline(Baseline),
+    /// The human forecaster of HST + MPC, planned from by `mpc`.
+    Hst(Hst),
 }
 
 impl LoadedModel {
@@ -74,14 +78,16 @@ impl LoadedModel {
             LoadedModel::Teacher(t) => &t.teacher.config,
             LoadedModel::Student(s) => &s.config,
             LoadedModel::Baseline(b) => &b.config().shapes,
+            LoadedModel::Hst(h) => &h.config.shapes,
         }
     }
-    /// "teacher", "student", or the baseline's kind.
+    /// "teacher", "student", "hst", or the baseline's kind.
     pub fn kind(&self) -> &'static str {
         match self {
             LoadedModel::Teacher(_) => "teacher",
             LoadedModel::Student(_) => "student",
             LoadedModel::Baseline(b) => b.config().kind.name(),
+            LoadedModel::Hst(_) => "hst",
         }
     }
 }
@@ -121,6 +127,20 @@ pub fn baseline_metadata(c: &BaselineConfig) -> BTreeMap<String, String> {
     m.insert("kind".into(), c.kind.name().into());
     m.insert(
         "baseline".into(),
+        serde_json::to_string(c).expect("config serialises"),
+    );
+    m.insert(
+        "config".into(),
+        serde_json::to_string(&c.shapes).expect("config serialises"),
+    );
+    m
+}
+
+pub fn hst_metadata(c: &HstConfig) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("model".into(), "hst".into());
+    m.insert(
+        "hst".into(),
         serde_json::to_string(c).expect("config serialises"),
     );
     m.insert(
@@ -175,6 +195,15 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             ck.load_into(&b, LoadOptions::default()).map_err(err)?;
             LoadedModel::Baseline(b)
         }
+        "hst" => {
+            let c: HstConfig = serde_json::from_str(&meta("hst")?)
+                .map_err(|e| Error::checkpoint(path, format!("bad hst metadata: {e}")))?;
+            c.validate()
+                .map_err(|e| Error::checkpoint(path, e.to_string()))?;
+            let h = Hst::new(&c, &mut init).map_err(err)?;
+            ck.load_into(&h, LoadOptions::default()).map_err(err)?;
+            LoadedModel::Hst(h)
+        }
         other => {
             return Err(Error::checkpoint(
                 path,
@@ -186,6 +215,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
         LoadedModel::Teacher(t) => t.eval(),
         LoadedModel::Student(s) => s.eval(),
         LoadedModel::Baseline(b) => b.eval(),
+        LoadedModel::Hst(h) => h.eval(),
     }
     Ok(model)
 }

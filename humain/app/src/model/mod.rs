@@ -6,6 +6,7 @@ pub mod baselines;
 pub mod batch;
 pub mod bundle;
 pub mod config;
+pub mod hst;
 pub mod human_encoder;
 pub mod loss;
 pub mod student;

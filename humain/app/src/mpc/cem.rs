@@ -31,6 +31,9 @@ pub fn shift_warm_start(controls: &[[f64; 2]]) -> Vec<[f64; 2]> {
     v
 }
 
+/// A drawn sequence: its cost, its projected controls, its path.
+type Candidate = (f64, Vec<[f64; 2]>, Vec<[f64; 3]>);
+
 /// The smallest spread the sampling Gaussian keeps, so it never collapses to a point
 /// before the last round.
 const MIN_STD: [f64; 2] = [0.02, 0.02];
@@ -54,7 +57,7 @@ pub fn plan(pr: &Problem, c: &MpcConfig, warm: Option<&[[f64; 2]]>, seed: u64) -
     let mut history = Vec::with_capacity(c.iterations + 1);
     history.push(best.0);
     for _ in 0..c.iterations {
-        let mut drawn: Vec<(f64, Vec<[f64; 2]>, Vec<[f64; 3]>)> = Vec::with_capacity(c.population);
+        let mut drawn: Vec<Candidate> = Vec::with_capacity(c.population);
         drawn.push(evaluate(mean.clone()));
         while drawn.len() < c.population {
             let u = mean
@@ -67,11 +70,11 @@ pub fn plan(pr: &Problem, c: &MpcConfig, warm: Option<&[[f64; 2]]>, seed: u64) -
         drawn.sort_by(|a, b| a.0.total_cmp(&b.0));
         let elites = &drawn[..c.elites.min(drawn.len())];
         let n = elites.len() as f64;
-        for k in 0..p {
-            for d in 0..2 {
+        for (k, spread) in std.iter_mut().enumerate() {
+            for (d, s) in spread.iter_mut().enumerate() {
                 let m = elites.iter().map(|e| e.1[k][d]).sum::<f64>() / n;
                 let var = elites.iter().map(|e| (e.1[k][d] - m).powi(2)).sum::<f64>() / n;
-                std[k][d] = var.sqrt().max(MIN_STD[d]);
+                *s = var.sqrt().max(MIN_STD[d]);
             }
         }
         if drawn[0].0 < best.0 {

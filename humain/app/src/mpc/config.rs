@@ -50,14 +50,20 @@ impl Default for MpcConfig {
             max_turn_rate: robot.max_turn_rate as f64,
             max_accel: robot.max_accel as f64,
             max_turn_accel: robot.max_turn_accel as f64,
-            preferred_speed: 1.2,
-            w_goal: 1.0,
-            w_speed: 1.0,
-            w_smooth: 0.5,
-            w_effort: 0.1,
-            w_keep_out: 20.0,
-            r0: 0.6,
-            k_sigma: 1.0,
+            // Chosen by the search of docs/hst_mpc.md on a validation set of the training
+            // world (HST tiny, quick scale): 64 settings, ADE 0.369-0.49 m.
+            preferred_speed: 0.8,
+            w_goal: 0.3,
+            w_speed: 0.3,
+            w_smooth: 2.0,
+            w_effort: 0.5,
+            w_keep_out: 5.0,
+            // Not below the robot's 0.3 m body plus a person's 0.2 m (the search's best,
+            // 0.3 m, was 0.008 m of ADE better: bodies would touch).
+            r0: 0.5,
+            // The search's choice: 0.5 cost 0.02-0.03 m of ADE (3 s forecasts spread
+            // about a metre, and discs that wide push the robot off the expert's line).
+            k_sigma: 0.0,
             hard_keep_out: false,
             min_mode_prob: 0.1,
             population: 96,
@@ -70,6 +76,16 @@ impl Default for MpcConfig {
 }
 
 impl MpcConfig {
+    /// Reads a JSON file of these settings (fields left out keep their defaults).
+    pub fn from_file(path: &std::path::Path) -> Result<MpcConfig> {
+        let text = humain_data::import::read_text(path, humain_data::import::MAX_TEXT_BYTES)
+            .map_err(|e| Error::io(path, e))?;
+        let c: MpcConfig = serde_json::from_str(&text)
+            .map_err(|e| Error::invalid(format!("mpc config {}: {e}", path.display())))?;
+        c.validate()?;
+        Ok(c)
+    }
+
     /// Checks every value is usable and bounded (a file cannot ask for a billion samples).
     pub fn validate(&self) -> Result<()> {
         let mut bad = Vec::new();

@@ -1,11 +1,13 @@
 //! The MPC's cost of a (projected) control sequence and its path:
 //!
+//! ```text
 //!   w_goal     * mean over steps of |p_k - goal|              progress toward the goal
 //! + w_speed    * mean over steps of (v_k - preferred)^2       keep moving
 //! + w_smooth   * mean over steps of (dv_k^2 + dw_k^2)         smoothness (from the start)
 //! + w_effort   * mean over steps of w_k^2                     control effort (turning)
 //! + w_keep_out * sum over steps and discs of weight * max(0, radius - |p_k - centre|)^2
 //! [+ HARD_PENALTY * sum over steps and discs of weight * max(0, radius - |p_k - centre|)]
+//! ```
 //!
 //! Steps are P at dt; changes are per step of the rates (m/s, rad/s).
 

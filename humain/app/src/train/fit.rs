@@ -45,6 +45,25 @@ pub trait Task {
     fn augment(&self, b: ModelBatch, _step: u64) -> Result<ModelBatch> {
         Ok(b)
     }
+    /// Whether the model reads images; one that does not gets batches without them
+    /// (nothing decoded). Default: it does.
+    fn reads_images(&self) -> bool {
+        true
+    }
+}
+
+/// The batches of `order` as `task` reads them: with decoded images, or labels alone.
+pub fn task_batches(
+    task: &dyn Task,
+    ds: &Dataset,
+    order: Vec<usize>,
+    batch_size: usize,
+) -> humain_data::loader::Batches {
+    if task.reads_images() {
+        ds.batches_in_order(order, batch_size, 2)
+    } else {
+        ds.label_batches_in_order(order, batch_size, 2)
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -135,7 +154,7 @@ pub fn evaluate_loss(
     m.eval();
     let mut sum = 0.0;
     let mut n = 0usize;
-    for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
+    for b in task_batches(task, ds, indices.to_vec(), batch_size) {
         let b = task.convert(&b?)?;
         let l = humain_autograd::no_grad(|| task.loss(&b))?
             .0
@@ -341,7 +360,7 @@ fn fit_here(
         let mut order = train_idx.clone();
         humain_tensor::Rng::new(opts.seed.wrapping_add(epoch as u64 * 0x9E37)).shuffle(&mut order);
         let (mut sum, mut count) = (0.0, 0usize);
-        for (i, b) in ds.batches_in_order(order, opts.batch_size, 2).enumerate() {
+        for (i, b) in task_batches(task, ds, order, opts.batch_size).enumerate() {
             let b = task.convert(&b?)?;
             // The step's thousand-odd parallel ops, without a wake-up each (`humain_nn::WorkScope`).
             let _scope = humain_nn::WorkScope::begin();

@@ -21,7 +21,10 @@
 //! Reproduce: `cargo run --release -p humain -- bench train-step --json` and
 //! `cargo run --release -p humain -- bench infer --json`.
 
+use crate::eval::hst_mpc::sample_problem;
+use crate::hst_mpc_planner::{HstMpcPlanner, Observation, TrackedPerson, KEYPOINTS};
 use crate::model::baselines::{Baseline, BaselineConfig, BaselineKind};
+use crate::model::hst::{Hst, HstConfig};
 use crate::model::loss::{distillation, mse};
 use crate::model::{ModelConfig, Student, Teacher, TeacherInput, Variant};
 use crate::plan::Planner;
@@ -53,8 +56,8 @@ pub struct ModelBenchArgs {
     #[arg(long, default_value = "base")]
     pub config: String,
     /// Time just one case, for a profiler: `teacher` or `student` (train-step and infer),
-    /// or `stream`, `gnm`, `vint`, `nomad` (infer).
-    #[arg(long, value_parser = ["teacher", "student", "stream", "gnm", "vint", "nomad"])]
+    /// or `stream`, `gnm`, `vint`, `nomad`, `hst_mpc` (infer).
+    #[arg(long, value_parser = ["teacher", "student", "stream", "gnm", "vint", "nomad", "hst_mpc"])]
     pub only: Option<String>,
 }
 
@@ -263,60 +266,106 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
         .map(|_| rng.normal_tensor(&[3, hw, hw], 0.0, 1.0, DType::F32))
         .collect();
 
-    let (student_ms, teacher_ms, stream_ms, baseline_ms) = pool(threads)?.install(|| {
-        let student = Student::new(&c, &mut Init::f32(2))?;
-        student.eval();
-        let (w, r) = plan("student");
-        let student_ms = time_ms(w, r, || {
-            no_grad(|| student.forward(&images, &x.goal, Some(&x.robot)))?;
-            Ok(())
-        })?;
+    let (student_ms, teacher_ms, stream_ms, baseline_ms, hst_ms) =
+        pool(threads)?.install(|| {
+            let student = Student::new(&c, &mut Init::f32(2))?;
+            student.eval();
+            let (w, r) = plan("student");
+            let student_ms = time_ms(w, r, || {
+                no_grad(|| student.forward(&images, &x.goal, Some(&x.robot)))?;
+                Ok(())
+            })?;
 
-        let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1))?;
-        teacher.eval();
-        let (w, r) = plan("teacher");
-        let teacher_ms = time_ms(w, r, || {
-            no_grad(|| teacher.forward(&x))?;
-            Ok(())
-        })?;
+            let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1))?;
+            teacher.eval();
+            let (w, r) = plan("teacher");
+            let teacher_ms = time_ms(w, r, || {
+                no_grad(|| teacher.forward(&x))?;
+                Ok(())
+            })?;
 
-        // The stream: fill the ring buffer, then time one new frame + one plan each.
-        let mut planner = Planner::new(Student::new(&c, &mut Init::f32(2))?);
-        for f in &frames[..t] {
-            planner.push_frame(f)?;
-        }
-        let mut next = frames[t..].iter();
-        let (w, r) = plan("stream");
-        let stream_ms = time_ms(w, r, || {
-            planner.push_frame(next.next().expect("one frame per run"))?;
-            if planner.takes_odometry() {
-                let poses: Vec<[f32; 3]> = (0..t).map(|k| [0.25 * k as f32, 0.0, 0.0]).collect();
-                planner.plan_with_odometry([3.0, -1.0], &poses).map(|_| ())
-            } else {
-                planner.plan([3.0, -1.0]).map(|_| ())
+            // The stream: fill the ring buffer, then time one new frame + one plan each.
+            let mut planner = Planner::new(Student::new(&c, &mut Init::f32(2))?);
+            for f in &frames[..t] {
+                planner.push_frame(f)?;
             }
-        })?;
-        // The image-goal baselines at the configuration's size and shapes.
-        let mut baseline_ms = Vec::new();
-        let goal_image = Var::constant(rng.normal_tensor(&[b, 3, hw, hw], 0.0, 1.0, DType::F32));
-        for kind in BaselineKind::ALL {
-            let mut bc = if c.name == "tiny" {
-                BaselineConfig::tiny(kind)
+            let mut next = frames[t..].iter();
+            let (w, r) = plan("stream");
+            let stream_ms = time_ms(w, r, || {
+                planner.push_frame(next.next().expect("one frame per run"))?;
+                if planner.takes_odometry() {
+                    let poses: Vec<[f32; 3]> =
+                        (0..t).map(|k| [0.25 * k as f32, 0.0, 0.0]).collect();
+                    planner.plan_with_odometry([3.0, -1.0], &poses).map(|_| ())
+                } else {
+                    planner.plan([3.0, -1.0]).map(|_| ())
+                }
+            })?;
+            // The image-goal baselines at the configuration's size and shapes.
+            let mut baseline_ms = Vec::new();
+            let goal_image =
+                Var::constant(rng.normal_tensor(&[b, 3, hw, hw], 0.0, 1.0, DType::F32));
+            for kind in BaselineKind::ALL {
+                let mut bc = if c.name == "tiny" {
+                    BaselineConfig::tiny(kind)
+                } else {
+                    BaselineConfig::base(kind)
+                };
+                bc.shapes = c.clone();
+                let m = Baseline::new(&bc, &mut Init::f32(3))?;
+                m.eval();
+                let (w, r) = plan(kind.name());
+                baseline_ms.push((
+                    kind.name(),
+                    m.num_parameters(),
+                    time_ms(w, r, || Ok(m.plan(&images, &goal_image, 5).map(|_| ())?))?,
+                ));
+            }
+            // HST + MPC: one streamed plan among ten tracked people (the forecast, then the
+            // MPC, warm-started from the plan before), and the MPC alone on that scene.
+            let hc = if c.name == "tiny" {
+                HstConfig::tiny()
             } else {
-                BaselineConfig::base(kind)
+                HstConfig::base()
             };
-            bc.shapes = c.clone();
-            let m = Baseline::new(&bc, &mut Init::f32(3))?;
-            m.eval();
-            let (w, r) = plan(kind.name());
-            baseline_ms.push((
-                kind.name(),
-                m.num_parameters(),
-                time_ms(w, r, || Ok(m.plan(&images, &goal_image, 5).map(|_| ())?))?,
-            ));
-        }
-        Ok::<_, Error>((student_ms, teacher_ms, stream_ms, baseline_ms))
-    })?;
+            let hc = HstConfig {
+                shapes: c.clone(),
+                ..hc
+            };
+            let mut hst = HstMpcPlanner::new(Hst::new(&hc, &mut Init::f32(4))?, 4.0)?;
+            let odometry: Vec<[f32; 3]> = (0..t).map(|k| [0.3 * k as f32, 0.0, 0.0]).collect();
+            let people: Vec<TrackedPerson> = (0..c.max_humans)
+                .map(|i| TrackedPerson {
+                    steps: (0..t)
+                        .map(|k| {
+                            Some(Observation {
+                                pos: [1.0 + i as f32 + 0.2 * k as f32, (i % 3) as f32 - 1.0],
+                                facing: [0.0, 1.0],
+                                keypoints: vec![[0.1, 0.0, 0.4]; KEYPOINTS],
+                            })
+                        })
+                        .collect(),
+                })
+                .collect();
+            let (w, r) = plan("hst_mpc");
+            let hst_mpc_ms = time_ms(w, r, || {
+                hst.plan([12.0, 2.0], &odometry, &people).map(|_| ())
+            })?;
+            let scene = hst.plan([12.0, 2.0], &odometry, &people)?.forecasts;
+            let history = [[-0.3, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+            let problem = sample_problem(&history, [12.0, 2.0], &scene, &hc.mpc, 4.0, c.t_pred);
+            let mpc_ms = time_ms(w, r, || {
+                crate::mpc::plan(&problem, &hc.mpc, None, 9);
+                Ok(())
+            })?;
+            Ok::<_, Error>((
+                student_ms,
+                teacher_ms,
+                stream_ms,
+                baseline_ms,
+                (hst_mpc_ms, mpc_ms),
+            ))
+        })?;
 
     let mut out = json!({
         "bench": "infer",
@@ -344,11 +393,18 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
             "baselines": { "images": [b, t, 3, hw, hw], "goal_image": [b, 3, hw, hw] },
         },
         "nomad_note": "the whole plan: the encoder, then 10 denoising steps of the U-Net over 8 samples, and their mean",
+        "hst_mpc_plan_ms": median(&hst_ms.0),
+        "mpc_plan_ms": median(&hst_ms.1),
+        "hst_mpc_runs_ms": hst_ms.0,
+        "mpc_runs_ms": hst_ms.1,
+        "hst_mpc_note": "HstMpcPlanner::plan among max_humans tracked people: HST's forecast, then the MPC (CEM), warm-started; mpc_plan_ms is the MPC alone on that scene's forecasts, cold",
     });
     let mut keys = vec![
         "student_infer_b1_ms".to_string(),
         "teacher_infer_b1_ms".to_string(),
         "student_stream_frame_ms".to_string(),
+        "hst_mpc_plan_ms".to_string(),
+        "mpc_plan_ms".to_string(),
     ];
     for (name, params, ms) in &baseline_ms {
         out[format!("{name}_infer_b1_ms")] = json!(median(ms));
