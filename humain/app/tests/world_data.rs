@@ -462,6 +462,64 @@ fn loader_error_manifest_sizes_past_their_limits() {
 }
 
 #[test]
+fn loader_error_paths_that_leave_the_dataset_directory() {
+    // Absolute paths and `..` in the manifest are refused before anything is read.
+    type Edit = fn(&mut Manifest);
+    let cases: [(&str, Edit); 4] = [
+        ("index \"/etc/passwd\" must be a relative path", |m| {
+            m.index = "/etc/passwd".into()
+        }),
+        ("episodes[0].file \"../other/e000000.safetensors\"", |m| {
+            m.episodes[0].file = "../other/e000000.safetensors".into()
+        }),
+        ("episodes[0].images \"images/../../x\"", |m| {
+            m.episodes[0].images = "images/../../x".into()
+        }),
+        ("index \"\" must be a relative path", |m| {
+            m.index = String::new()
+        }),
+    ];
+    for (want, edit) in cases {
+        let dir = fresh("err-paths");
+        edit_manifest(&dir, edit);
+        has(&open_err(&dir), &["manifest.json", want]);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    // A symlink out of the directory is refused too, by the path it resolves to: an episode
+    // file, and a frame.
+    let outside = fresh("err-links-outside");
+    let dir = fresh("err-links");
+    let m: Manifest =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(format::MANIFEST_FILE)).unwrap())
+            .unwrap();
+    let ep = dir.join(&m.episodes[0].file);
+    std::fs::remove_file(&ep).unwrap();
+    std::os::unix::fs::symlink(outside.join(&m.episodes[0].file), &ep).unwrap();
+    has(&open_err(&dir), &["outside the dataset directory"]);
+    std::fs::remove_file(&ep).unwrap();
+    std::fs::copy(outside.join(&m.episodes[0].file), &ep).unwrap();
+    Dataset::open(&dir).expect("restored");
+    // The last observed frame of sample 0, which opening checks.
+    let [e, t0, _] = Dataset::open(&dir).unwrap().row(0).unwrap();
+    let frame = dir.join(format::frame_file(&m.episodes[e].images, t0));
+    let kept = dir.join("frame-kept.png");
+    std::fs::rename(&frame, &kept).unwrap();
+    let away = outside.join("frame-away.png");
+    std::fs::copy(&kept, &away).unwrap();
+    std::os::unix::fs::symlink(&away, &frame).unwrap();
+    has(
+        &open_err(&dir),
+        &["frame-away.png", "outside the dataset directory"],
+    );
+    // A symlink that stays inside the directory is fine.
+    std::fs::remove_file(&frame).unwrap();
+    std::os::unix::fs::symlink(&kept, &frame).unwrap();
+    Dataset::open(&dir).expect("a symlink inside the dataset");
+    let _ = std::fs::remove_dir_all(dir);
+    let _ = std::fs::remove_dir_all(outside);
+}
+
+#[test]
 fn loader_error_a_device_as_the_manifest_or_an_episode_file() {
     #[cfg(unix)]
     if Path::new("/dev/zero").exists() {

@@ -100,6 +100,14 @@ impl Dataset {
     pub fn open(dir: impl AsRef<Path>) -> Result<Dataset, DataError> {
         let dir = dir.as_ref().to_path_buf();
         let manifest = read_manifest(&dir)?;
+        // Symlinks may not lead out of the directory either (the frames are checked with
+        // the index below).
+        let root = dir.canonicalize().map_err(|e| DataError::io(&dir, e))?;
+        check_inside(&root, &dir.join(&manifest.index))?;
+        for e in &manifest.episodes {
+            check_inside(&root, &dir.join(&e.file))?;
+            check_inside(&root, &dir.join(&e.images))?;
+        }
         let index = read_index(&dir, &manifest)?;
         let episodes: Vec<EpisodeArrays> = {
             use rayon::prelude::*;
@@ -115,7 +123,7 @@ impl Dataset {
             index,
             episodes,
         };
-        ds.check_index_against_episodes()?;
+        ds.check_index_against_episodes(&root)?;
         Ok(Dataset {
             inner: Arc::new(ds),
         })
@@ -179,6 +187,39 @@ pub fn normalise_into(rgb: &[u8], out: &mut Vec<f32>) {
                 .step_by(3)
                 .map(|&v| (v as f32 / 255.0 - mu) / sd),
         );
+    }
+}
+
+/// A path the manifest names must be relative to the dataset directory and stay inside
+/// it: not empty, not absolute, and made of plain names only (no `..`, no root or drive).
+fn check_relative(rel: &str, what: &str, manifest: &Path) -> Result<(), DataError> {
+    use std::path::Component;
+    let p = Path::new(rel);
+    let plain = p
+        .components()
+        .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+    if rel.is_empty() || !plain || p.components().next().is_none() {
+        return err(
+            manifest,
+            format!("{what} \"{rel}\" must be a relative path inside the dataset directory (no absolute path, no \"..\")"),
+        );
+    }
+    Ok(())
+}
+
+/// `path`, resolved through any symlinks, must stay inside the (resolved) dataset
+/// directory `root`. A path that does not exist passes here (its reader reports it).
+fn check_inside(root: &Path, path: &Path) -> Result<(), DataError> {
+    match path.canonicalize() {
+        Ok(real) if !real.starts_with(root) => err(
+            path,
+            format!(
+                "resolves to {}, outside the dataset directory {}",
+                real.display(),
+                root.display()
+            ),
+        ),
+        _ => Ok(()),
     }
 }
 
@@ -287,6 +328,11 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
                 m.episodes.len()
             ),
         );
+    }
+    check_relative(&m.index, "index", &path)?;
+    for (i, e) in m.episodes.iter().enumerate() {
+        check_relative(&e.file, &format!("episodes[{i}].file"), &path)?;
+        check_relative(&e.images, &format!("episodes[{i}].images"), &path)?;
     }
     Ok(m)
 }
@@ -448,7 +494,7 @@ impl Inner {
     }
 
     /// Every frame a sample needs must be marked stored and exist as a non-empty file.
-    fn check_index_against_episodes(&self) -> Result<(), DataError> {
+    fn check_index_against_episodes(&self, root: &Path) -> Result<(), DataError> {
         let m = &self.manifest;
         let mut checked = std::collections::HashSet::new();
         for (i, &[e, t0, g]) in self.index.iter().enumerate() {
@@ -463,6 +509,9 @@ impl Inner {
                         &self.dir.join(&m.episodes[e].file),
                         format!("image_present[{f}] = 0, but sample {i} needs frame {f}"),
                     );
+                }
+                if std::fs::symlink_metadata(&p).is_ok_and(|md| md.file_type().is_symlink()) {
+                    check_inside(root, &p)?;
                 }
                 match std::fs::metadata(&p) {
                     Ok(md) if !md.is_file() => {
