@@ -291,9 +291,35 @@ fn read_view<'a>(name: &str, v: &Json, data: &'a [u8]) -> Result<(View<'a>, u64,
     Ok((view, b, end))
 }
 
+/// Removes what killed writers of `fname` left in `dir`: `.{fname}.tmp.{pid}` files whose
+/// process no longer runs (on Linux, where `/proc` says; elsewhere none are touched).
+fn sweep_stale_temporaries(dir: &Path, fname: &str) {
+    let proc_fs = Path::new("/proc/self");
+    if !proc_fs.exists() {
+        return;
+    }
+    let prefix = format!(".{fname}.tmp.");
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let alive = pid
+            .parse::<u32>()
+            .map(|p| Path::new("/proc").join(p.to_string()).exists());
+        if alive == Ok(false) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, fsync,
 /// rename over the target, then fsync of the directory (best effort). A crash leaves
-/// either the old file or the new one, never a torn one.
+/// either the old file or the new one, never a torn one; the temporary a killed writer
+/// left is removed by the next write of the same file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     let io = |what: &str, e: std::io::Error| format!("{what} {}: {e}", path.display());
     let dir = path
@@ -303,6 +329,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     let fname = path
         .file_name()
         .ok_or_else(|| format!("{} is not a file path", path.display()))?;
+    sweep_stale_temporaries(dir, &fname.to_string_lossy());
     let tmp = dir.join(format!(
         ".{}.tmp.{}",
         fname.to_string_lossy(),
@@ -368,6 +395,33 @@ pub fn read_regular_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_write_removes_the_temporaries_killed_writers_left() {
+        let dir = std::env::temp_dir().join(format!("st-sweep-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.safetensors");
+        // No process has a pid this large (Linux caps them at 2^22); the parent runs.
+        let dead = dir.join(".m.safetensors.tmp.999999999");
+        let alive = dir.join(format!(
+            ".m.safetensors.tmp.{}",
+            std::os::unix::process::parent_id()
+        ));
+        let other = dir.join(".n.safetensors.tmp.999999999");
+        for p in [&dead, &alive, &other] {
+            std::fs::write(p, b"torn").unwrap();
+        }
+        write_atomic(&path, b"whole").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"whole");
+        if Path::new("/proc/self").exists() {
+            assert!(!dead.exists(), "a dead writer's temporary is left");
+        } else {
+            eprintln!("no /proc here: stale temporaries are not swept, not tested");
+        }
+        assert!(alive.exists(), "a running writer's temporary was removed");
+        assert!(other.exists(), "another file's temporary was removed");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn only_regular_files_within_their_limit_are_read() {
