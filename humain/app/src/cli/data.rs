@@ -37,6 +37,9 @@ pub struct ShowArgs {
     /// Output PNG file.
     #[arg(long)]
     pub out: PathBuf,
+    /// Write over --out even if it is not a PNG.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// What `data check` reports.
@@ -318,6 +321,12 @@ pub fn run(c: DataCommand) -> Result<()> {
             Ok(())
         }
         DataCommand::Show(a) => {
+            super::overwrite::check_overwrite(
+                &a.out,
+                super::overwrite::FileKind::Png,
+                a.force,
+                "--out",
+            )?;
             let ds = Dataset::open(&a.dir)?;
             if a.sample >= ds.len() {
                 return Err(Error::invalid(format!(

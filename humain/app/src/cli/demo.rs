@@ -399,6 +399,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         seed: 0,
         resume: false,
         threads: None,
+        force: false,
     };
     let teacher_path = out.join("teacher.safetensors");
     train_teacher(&TeacherArgs {

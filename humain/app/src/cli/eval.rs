@@ -42,6 +42,9 @@ pub struct EvalArgs {
     /// error analysis.
     #[arg(long)]
     pub per_sample: Option<PathBuf>,
+    /// Write --per-sample over a file that is not a per-sample table.
+    #[arg(long)]
+    pub force: bool,
 }
 
 fn stem(p: &Path) -> String {
@@ -190,6 +193,14 @@ pub fn per_sample_csv(predictions: &BTreeMap<String, Predictions>) -> String {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
+    if let Some(p) = &a.per_sample {
+        super::overwrite::check_overwrite(
+            p,
+            super::overwrite::FileKind::ScoresCsv,
+            a.force,
+            "--per-sample",
+        )?;
+    }
     let models: Vec<(String, PathBuf)> = a.model.iter().map(|p| (stem(p), p.clone())).collect();
     let untrained = if a.no_baseline {
         Untrained::default()

@@ -80,6 +80,9 @@ pub struct Common {
     /// Threads for training (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Write over --out (and its siblings) even if they are not checkpoints (or a PNG).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Args, Debug)]
@@ -174,6 +177,17 @@ impl Common {
                 }
             }
         }
+        // The best and the last checkpoints over checkpoints only, the plot over a PNG.
+        use super::overwrite::{check_overwrite, FileKind};
+        check_overwrite(&self.out, FileKind::Safetensors, self.force, "--out")?;
+        let last = sibling(&self.out, "last.safetensors");
+        check_overwrite(&last, FileKind::Safetensors, self.force, "--out")?;
+        check_overwrite(
+            &sibling(&self.out, "loss.png"),
+            FileKind::Png,
+            self.force,
+            "--out",
+        )?;
         Ok(())
     }
 
@@ -338,6 +352,7 @@ mod tests {
             seed: 0,
             resume: false,
             threads: None,
+            force: false,
         };
         let e = common(teacher.clone())
             .check_out(&[&teacher])
@@ -359,6 +374,23 @@ mod tests {
         common(dir.join("student.safetensors"))
             .check_out(&[&teacher])
             .unwrap();
+        // An existing file that is not a checkpoint is not written over without --force.
+        let notes = dir.join("notes.txt");
+        std::fs::write(&notes, b"my notes").unwrap();
+        let e = common(notes.clone())
+            .check_out(&[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("notes.txt exists and is not a safetensors checkpoint"),
+            "{e}"
+        );
+        Common {
+            force: true,
+            ..common(notes)
+        }
+        .check_out(&[])
+        .unwrap();
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

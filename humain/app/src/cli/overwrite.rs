@@ -1,0 +1,103 @@
+//! What a command may write over: a file it is about to write that already exists must be
+//! of the kind it writes (a checkpoint over a checkpoint, a PNG over a PNG, a score table
+//! over a score table), unless `--force` says otherwise. So `data show --out
+//! model.safetensors` cannot turn a checkpoint into a picture, nor `train --out
+//! data/manifest.json` a dataset into a checkpoint.
+
+use crate::{Error, Result};
+use std::io::Read;
+use std::path::Path;
+
+/// The kinds of file the commands write.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FileKind {
+    Png,
+    Safetensors,
+    /// `humain eval --per-sample`'s CSV.
+    ScoresCsv,
+}
+
+impl FileKind {
+    fn name(self) -> &'static str {
+        match self {
+            FileKind::Png => "a PNG image",
+            FileKind::Safetensors => "a safetensors checkpoint",
+            FileKind::ScoresCsv => "a per-sample score table",
+        }
+    }
+    /// Whether the first bytes of a file are of this kind.
+    fn matches(self, head: &[u8]) -> bool {
+        match self {
+            FileKind::Png => head.starts_with(b"\x89PNG\r\n\x1a\n"),
+            // An 8-byte little-endian header length, then the JSON header.
+            FileKind::Safetensors => head.len() >= 9 && head[8] == b'{',
+            FileKind::ScoresCsv => head.starts_with(b"method,sample,"),
+        }
+    }
+}
+
+/// Refuses to write `kind` to `path` over an existing file of another kind (or a
+/// directory), unless `force`. A missing file, or one of the same kind, passes.
+pub fn check_overwrite(path: &Path, kind: FileKind, force: bool, option: &str) -> Result<()> {
+    let md = match std::fs::metadata(path) {
+        Ok(md) => md,
+        Err(_) => return Ok(()),
+    };
+    if md.is_dir() {
+        return Err(Error::invalid(format!(
+            "{option} {} is a directory; give a file path",
+            path.display()
+        )));
+    }
+    if force {
+        return Ok(());
+    }
+    let mut head = [0u8; 16];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| f.read(&mut head))
+        .unwrap_or(0);
+    if md.len() == 0 || kind.matches(&head[..n]) {
+        return Ok(());
+    }
+    Err(Error::invalid(format!(
+        "{option} {} exists and is not {}: refusing to write over it (--force to replace it)",
+        path.display(),
+        kind.name()
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_file_of_the_same_kind_is_written_over_without_force() {
+        let dir = std::env::temp_dir().join(format!("humain-overwrite-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let png = dir.join("a.png");
+        let ckpt = dir.join("m.safetensors");
+        let csv = dir.join("s.csv");
+        let text = dir.join("manifest.json");
+        std::fs::write(&png, b"\x89PNG\r\n\x1a\n....").unwrap();
+        std::fs::write(&ckpt, b"\x10\0\0\0\0\0\0\0{\"a\":1}").unwrap();
+        std::fs::write(&csv, b"method,sample,ade\n").unwrap();
+        std::fs::write(&text, b"{\"format\": \"humain-dataset\"}").unwrap();
+        let ok = |p: &Path, k| check_overwrite(p, k, false, "--out").is_ok();
+        assert!(ok(&png, FileKind::Png) && ok(&ckpt, FileKind::Safetensors));
+        assert!(ok(&csv, FileKind::ScoresCsv) && ok(&dir.join("new.png"), FileKind::Png));
+        let e = check_overwrite(&ckpt, FileKind::Png, false, "--out")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m.safetensors exists and is not a PNG image") && e.contains("--force"),
+            "{e}"
+        );
+        assert!(!ok(&text, FileKind::Safetensors) && !ok(&png, FileKind::ScoresCsv));
+        assert!(check_overwrite(&text, FileKind::Safetensors, true, "--out").is_ok());
+        let e = check_overwrite(&dir, FileKind::Png, true, "--out")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is a directory"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
