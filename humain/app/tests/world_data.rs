@@ -462,6 +462,42 @@ fn loader_error_manifest_sizes_past_their_limits() {
 }
 
 #[test]
+fn loader_error_semantic_garbage_in_the_manifest_and_the_episodes() {
+    type Edit = fn(&mut Manifest);
+    let cases: [(&str, Edit); 3] = [
+        ("camera.fx and camera.fy must be positive, got 0", |m| {
+            m.camera.fx = 0.0
+        }),
+        ("counts.frames = 7 but the episodes list", |m| {
+            m.counts.frames = 7
+        }),
+        ("episodes[1].file \"", |m| {
+            // A second entry for the first episode's file.
+            let again = m.episodes[0].clone();
+            m.counts.frames += again.frames;
+            m.counts.episodes += 1;
+            m.episodes.push(again);
+        }),
+    ];
+    for (want, edit) in cases {
+        let dir = fresh("err-semantic");
+        edit_manifest(&dir, edit);
+        has(&open_err(&dir), &["manifest.json", want]);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    // Zero samples.
+    let dir = fresh("err-empty");
+    edit_manifest(&dir, |m| m.counts.samples = 0);
+    let idx = dir.join("index.json");
+    let text = std::fs::read_to_string(&idx).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["samples"] = serde_json::json!([]);
+    std::fs::write(&idx, v.to_string()).unwrap();
+    has(&open_err(&dir), &["index.json", "no samples"]);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
 fn loader_error_paths_that_leave_the_dataset_directory() {
     // Absolute paths and `..` in the manifest are refused before anything is read.
     type Edit = fn(&mut Manifest);
@@ -532,9 +568,13 @@ fn loader_error_a_device_as_the_manifest_or_an_episode_file() {
             let p = dir.join(file);
             std::fs::remove_file(&p).unwrap();
             std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
-            has(
-                &open_err(&dir),
-                &[file.rsplit('/').next().unwrap(), "not a regular file"],
+            // Refused as a device, or (the files the manifest names) as a symlink out of
+            // the dataset directory, whichever check comes first: never read.
+            let e = open_err(&dir);
+            has(&e, &[file.rsplit('/').next().unwrap()]);
+            assert!(
+                e.contains("not a regular file") || e.contains("resolves to /dev/zero, outside"),
+                "{e}"
             );
             let _ = std::fs::remove_dir_all(dir);
         }
@@ -593,6 +633,26 @@ fn loader_error_nan_and_inf_values() {
         );
         let _ = std::fs::remove_dir_all(dir);
     }
+    // A huge keypoint, and a presence flag of 7.
+    let dir = fresh("err-huge");
+    let ds = Dataset::open(&dir).unwrap();
+    let mut ep = ds.episode(0).unwrap().clone();
+    drop(ds);
+    let path = dir.join("episodes/e000000.safetensors");
+    ep.human_keypoints[7] = 3e38;
+    std::fs::write(&path, ep.to_safetensors(30).unwrap()).unwrap();
+    has(
+        &open_err(&dir),
+        &["human_keypoints", "at most 1e5 in magnitude"],
+    );
+    ep.human_keypoints[7] = 0.1;
+    ep.human_present[0] = 7;
+    std::fs::write(&path, ep.to_safetensors(30).unwrap()).unwrap();
+    has(
+        &open_err(&dir),
+        &["human_present", "holds 7", "a flag is 0 or 1"],
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
@@ -676,7 +736,7 @@ fn loader_error_missing_truncated_and_wrong_size_images() {
         std::os::unix::fs::symlink("/dev/zero", &png).unwrap();
         has(
             &open_err(&dir),
-            &[&format!("f{t0:04}.png"), "not a regular file"],
+            &[&format!("f{t0:04}.png"), "resolves to /dev/zero, outside"],
         );
     }
     // Missing: caught at open.

@@ -329,6 +329,41 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
             ),
         );
     }
+    let c = &m.camera;
+    if !(c.fx.is_finite() && c.fx > 0.0 && c.fy.is_finite() && c.fy > 0.0) {
+        return err(
+            &path,
+            format!(
+                "camera.fx and camera.fy must be positive, got {} and {}",
+                c.fx, c.fy
+            ),
+        );
+    }
+    let frames: usize = m
+        .episodes
+        .iter()
+        .map(|e| e.frames)
+        .fold(0, usize::saturating_add);
+    if frames != m.counts.frames {
+        return err(
+            &path,
+            format!(
+                "counts.frames = {} but the episodes list {frames} frames",
+                m.counts.frames
+            ),
+        );
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (i, e) in m.episodes.iter().enumerate() {
+        for (what, p) in [("file", &e.file), ("images", &e.images)] {
+            if !seen.insert((what, p.as_str())) {
+                return err(
+                    &path,
+                    format!("episodes[{i}].{what} \"{p}\" is listed by an earlier episode too"),
+                );
+            }
+        }
+    }
     check_relative(&m.index, "index", &path)?;
     for (i, e) in m.episodes.iter().enumerate() {
         check_relative(&e.file, &format!("episodes[{i}].file"), &path)?;
@@ -360,6 +395,9 @@ fn read_index(dir: &Path, m: &Manifest) -> Result<Vec<[usize; 3]>, DataError> {
                 idx.columns
             ),
         );
+    }
+    if idx.samples.is_empty() {
+        return err(&path, "no samples: nothing to train on or score");
     }
     if idx.samples.len() != m.counts.samples {
         return err(
@@ -453,14 +491,29 @@ fn read_episode(
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
-        if let Some(bad) = v.iter().position(|x| !x.is_finite()) {
+        let limit = humain_schema::limits::MAX_COORDINATE;
+        if let Some(bad) = v.iter().position(|x| !(x.is_finite() && x.abs() <= limit)) {
             let per_frame = v.len() / f.max(1);
             return err(
                 &path,
                 format!(
-                    "tensor \"{name}\" holds {} at element {bad} (frame {})",
+                    "tensor \"{name}\" holds {} at element {bad} (frame {}): values must be finite and at most {limit:e} in magnitude",
                     v[bad],
                     bad / per_frame.max(1)
+                ),
+            );
+        }
+        Ok(v)
+    };
+    // A flag per frame (and human): 0 or 1, nothing else.
+    let flags = |name: &str, shape: &[usize]| -> Result<Vec<u8>, DataError> {
+        let v = get(name, Dtype::U8, shape)?;
+        if let Some(bad) = v.iter().position(|&x| x > 1) {
+            return err(
+                &path,
+                format!(
+                    "tensor \"{name}\" holds {} at element {bad}: a flag is 0 or 1",
+                    v[bad]
                 ),
             );
         }
@@ -480,10 +533,10 @@ fn read_episode(
         human_keypoints: floats(tensors::HUMAN_KEYPOINTS, &[f, k, j, 3])?,
         human_pos: floats(tensors::HUMAN_POS, &[f, k, 2])?,
         human_facing: floats(tensors::HUMAN_FACING, &[f, k])?,
-        human_present: get(tensors::HUMAN_PRESENT, Dtype::U8, &[f, k])?,
-        human_visible: get(tensors::HUMAN_VISIBLE, Dtype::U8, &[f, k])?,
+        human_present: flags(tensors::HUMAN_PRESENT, &[f, k])?,
+        human_visible: flags(tensors::HUMAN_VISIBLE, &[f, k])?,
         human_track_id: ints(tensors::HUMAN_TRACK_ID, &[k])?,
-        image_present: get(tensors::IMAGE_PRESENT, Dtype::U8, &[f])?,
+        image_present: flags(tensors::IMAGE_PRESENT, &[f])?,
     })
 }
 

@@ -17,3 +17,7 @@ pub const MAX_PEOPLE: usize = 1000;
 pub const MAX_EPISODE_SECONDS: f32 = 3600.0;
 /// Frames per second of data.
 pub const MAX_RATE_HZ: f32 = 100.0;
+/// The largest magnitude of any stored value of a dataset's episodes (positions and
+/// keypoints in metres, speeds in m/s, angles in radians): 100 km, so a value near f32's
+/// limit (3e38) cannot overflow what is computed from it.
+pub const MAX_COORDINATE: f32 = 1.0e5;
