@@ -33,28 +33,48 @@ pub struct GenArgs {
 }
 
 /// Loads a config file as overrides on top of `base` (fields not given keep base values).
+/// An unknown key (a typo such as `max_peeple`) is an error naming it, not ignored.
 pub fn load_config(path: &std::path::Path, base: &GenConfig) -> Result<GenConfig> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = humain_data::import::read_text(path, humain_data::import::MAX_TEXT_BYTES)
+        .map_err(|e| Error::io(path, e))?;
     let over: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
     let mut v = serde_json::to_value(base)?;
-    merge(&mut v, over);
+    merge(&mut v, over, "").map_err(|key| {
+        Error::format(
+            path,
+            format!("unknown key \"{key}\" (the generator config has no such setting)"),
+        )
+    })?;
     serde_json::from_value(v).map_err(|e| Error::format(path, format!("bad generator config: {e}")))
 }
 
-fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+/// Overrides `base` with `over`, key by key; the first key `base` does not have is the
+/// error (its dotted path).
+fn merge(
+    base: &mut serde_json::Value,
+    over: serde_json::Value,
+    at: &str,
+) -> std::result::Result<(), String> {
     match (base, over) {
         (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
             for (k, v) in o {
+                let path = if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                };
                 match b.get_mut(&k) {
-                    Some(slot) => merge(slot, v),
-                    None => {
-                        b.insert(k, v);
-                    }
+                    Some(slot) => merge(slot, v, &path)?,
+                    None => return Err(path),
                 }
             }
+            Ok(())
         }
-        (slot, v) => *slot = v,
+        (slot, v) => {
+            *slot = v;
+            Ok(())
+        }
     }
 }
 
@@ -96,4 +116,27 @@ pub fn run(a: GenArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_key_the_generator_does_not_have_is_named() {
+        let dir = std::env::temp_dir().join(format!("humain-gen-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.json");
+        let base = GenConfig::default();
+        std::fs::write(&p, r#"{"window_stride": 8, "crowd": {"max_peeple": 3}}"#).unwrap();
+        let e = load_config(&p, &base).unwrap_err().to_string();
+        assert!(
+            e.contains("unknown key \"crowd.max_peeple\"") && e.contains("c.json"),
+            "{e}"
+        );
+        std::fs::write(&p, r#"{"window_stride": 8, "crowd": {"max_people": 3}}"#).unwrap();
+        let c = load_config(&p, &base).unwrap();
+        assert_eq!((c.window_stride, c.crowd.max_people), (8, 3));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
