@@ -658,3 +658,60 @@ fn hst_trains_resumes_reloads_and_plans_in_eval_and_in_the_planner_alike() {
     }
     done(&dir);
 }
+
+#[test]
+fn infer_refuses_a_frame_of_another_size_unless_told_to_resize() {
+    use humain::model::bundle::student_metadata;
+    use humain::model::Student;
+    use humain_nn::{save_checkpoint, Init, SaveOptions};
+    let ds = Dataset::open(dataset()).unwrap();
+    let dir = tmp("infer-size");
+    let c = ModelConfig::tiny();
+    let model = dir.join("student.safetensors");
+    let s = Student::new(&c, &mut Init::f32(1)).unwrap();
+    let opts = SaveOptions {
+        metadata: student_metadata(&c, 1.0),
+        ..Default::default()
+    };
+    save_checkpoint(&model, &s, &opts).unwrap();
+    let [e, t0, _] = ds.row(0).unwrap();
+    let frames: Vec<PathBuf> = (t0 + 1 - c.t_obs..=t0)
+        .map(|f| ds.frame_path(e, f))
+        .collect();
+    // The last frame at half the size.
+    let small = dir.join("small.png");
+    let img = image::open(&frames[c.t_obs - 1]).unwrap();
+    img.resize_exact(32, 32, image::imageops::FilterType::Triangle)
+        .save(&small)
+        .unwrap();
+    let mut list: Vec<String> = frames.iter().map(|p| p.display().to_string()).collect();
+    let run = |list: &[String], extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_humain"))
+            .args([
+                "infer",
+                "--model",
+                model.to_str().unwrap(),
+                "--goal",
+                "5,1",
+                "--json",
+            ])
+            .arg("--frames")
+            .arg(list.join(","))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    assert!(run(&list, &[]).status.success());
+    list[c.t_obs - 1] = small.display().to_string();
+    let out = run(&list, &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("small.png")
+            && err.contains("is 32x32, the model takes 64x64")
+            && err.contains("--resize"),
+        "{err}"
+    );
+    assert!(run(&list, &["--resize"]).status.success());
+    done(&dir);
+}

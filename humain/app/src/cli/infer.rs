@@ -38,6 +38,10 @@ pub struct InferArgs {
     /// For HST: the rate (Hz) of the observed steps and of the plan (the training data's).
     #[arg(long, default_value_t = 4.0)]
     pub rate_hz: f64,
+    /// Resize frames (and the goal image) of another size to the model's instead of
+    /// refusing them.
+    #[arg(long)]
+    pub resize: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -154,11 +158,15 @@ pub fn run(a: InferArgs) -> Result<()> {
     }
     let s = planner.image_size() as u32;
     for f in &a.frames {
-        planner.push_rgb(read_frame(f, s, "frame")?.as_raw(), s as usize, s as usize)?;
+        planner.push_rgb(
+            read_frame(f, s, "frame", a.resize)?.as_raw(),
+            s as usize,
+            s as usize,
+        )?;
     }
     let plan = match (&goal, &poses) {
         (Goal::Image(p), _) => planner.plan_to_image_rgb(
-            read_frame(p, s, "goal image")?.as_raw(),
+            read_frame(p, s, "goal image", a.resize)?.as_raw(),
             s as usize,
             s as usize,
         )?,
@@ -180,16 +188,30 @@ enum Goal {
     Image(PathBuf),
 }
 
-/// An image file as RGB8 of s x s (resized if it is not).
-fn read_frame(f: &std::path::Path, s: u32, what: &str) -> Result<image::RgbImage> {
-    let img = image::open(f)
+/// An image file as RGB8 of s x s: one of another size is an error, or with `resize`
+/// resized (a camera of another resolution, or another aspect, changes what the model
+/// sees: the user says so).
+fn read_frame(f: &std::path::Path, s: u32, what: &str, resize: bool) -> Result<image::RgbImage> {
+    let bytes = humain_data::import::read_bytes(f, humain_data::import::MAX_IMAGE_BYTES)
+        .map_err(|e| Error::io(f, e))?;
+    let img = image::load_from_memory(&bytes)
         .map_err(|e| Error::format(f, format!("cannot read the {what}: {e}")))?
         .to_rgb8();
-    Ok(if img.dimensions() == (s, s) {
-        img
-    } else {
-        image::imageops::resize(&img, s, s, image::imageops::FilterType::Triangle)
-    })
+    match (img.dimensions() == (s, s), resize) {
+        (true, _) => Ok(img),
+        (false, true) => Ok(image::imageops::resize(
+            &img,
+            s,
+            s,
+            image::imageops::FilterType::Triangle,
+        )),
+        (false, false) => Err(Error::mismatch(format!(
+            "{}: the {what} is {}x{}, the model takes {s}x{s} (--resize to resize it)",
+            f.display(),
+            img.width(),
+            img.height()
+        ))),
+    }
 }
 
 /// "a,b,..." -> exactly N numbers, or None.

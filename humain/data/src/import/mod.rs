@@ -29,6 +29,11 @@ pub mod writer;
 pub const MAX_TEXT_BYTES: u64 = 1 << 30;
 pub const MAX_IMAGE_BYTES: u64 = 64 << 20;
 
+/// A regular file of at most `max` bytes (`humain_safetensors::read_regular_file`).
+pub fn read_bytes(path: &std::path::Path, max: u64) -> std::io::Result<Vec<u8>> {
+    humain_safetensors::read_regular_file(path, max)
+}
+
 /// A regular file of at most `max` bytes, as UTF-8 text.
 pub fn read_text(path: &std::path::Path, max: u64) -> std::io::Result<String> {
     let bytes = humain_safetensors::read_regular_file(path, max)?;
