@@ -213,6 +213,7 @@ impl Optimizer for AdamW {
         load_slots(
             &mut self.slots,
             ["exp_avg", "exp_avg_sq"],
+            [true, true],
             "adamw",
             tensors,
             meta,
@@ -248,9 +249,13 @@ fn save_slots(
     (t, m)
 }
 
+/// Restores the slots' state; `required[k]`: whether a parameter that has been updated
+/// (its step count above 0) must have its `names[k]` tensor (a missing one would restart
+/// that moment from zero under a bias correction that assumes it was kept).
 fn load_slots(
     slots: &mut [Slot],
     names: [&str; 2],
+    required: [bool; 2],
     kind: &str,
     tensors: &BTreeMap<String, Tensor>,
     meta: &BTreeMap<String, String>,
@@ -289,6 +294,11 @@ fn load_slots(
                 } else {
                     st[k] = Some(t.to_dtype(s.var.dtype()).contiguous());
                 }
+            } else if required[k] && steps > 0 {
+                problems.push(format!(
+                    "{key}: missing, but {} has had {steps} updates",
+                    s.name
+                ));
             }
         }
         new_state.push((steps, st));
@@ -409,6 +419,7 @@ impl Optimizer for Sgd {
         load_slots(
             &mut self.slots,
             ["momentum_buffer", "unused"],
+            [self.cfg.momentum != 0.0, false],
             "sgd",
             tensors,
             meta,

@@ -165,6 +165,17 @@ fn optimizer_state_round_trip_continues_identically() {
         .unwrap_err()
         .to_string()
         .contains("kind"));
+    // A state with a moment missing for an updated parameter is refused, by name.
+    let mut torn = Checkpoint::load(&path).unwrap();
+    let key = torn
+        .optimizer_tensors
+        .keys()
+        .find(|k| k.starts_with("exp_avg_sq."))
+        .cloned()
+        .unwrap();
+    torn.optimizer_tensors.remove(&key);
+    let e = torn.restore_optimizer(&mut ob).unwrap_err().to_string();
+    assert!(e.contains(&key) && e.contains("missing"), "{e}");
     save_checkpoint(&path, &a, &SaveOptions::default()).unwrap();
     assert!(Checkpoint::load(&path)
         .unwrap()
