@@ -398,6 +398,16 @@ fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
     assert_eq!(hit2, 0, "another backbone must miss the cache");
     assert_ne!(path2, path0);
     assert_ne!(rows2, rows0);
+    // A frame replaced in place (same manifest, same backbone): the cache misses too.
+    let [e, t0, _] = ds.row(0).unwrap();
+    let frame = ds.frame_path(e, t0);
+    let img = image::open(&frame).unwrap().to_rgb8();
+    let flipped = image::imageops::flip_horizontal(&img);
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    flipped.save(&frame).unwrap();
+    let (hit3, _, path3) = run(Backbone::new_default(&c, DType::F32).unwrap());
+    assert_ne!(path3, path0, "a replaced image must change the cache's key");
+    assert_eq!(hit3, 0);
     done(&dir);
 }
 

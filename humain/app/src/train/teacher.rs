@@ -32,12 +32,30 @@ pub struct TeacherTask {
 
 /// Where the on-disk backbone-token cache of a dataset and backbone lives:
 /// `DIR/cache/backbone-tokens-<hash>.bin`, the hash covering the backbone's weights and
-/// configuration and the dataset's manifest (a regenerated dataset or another backbone
-/// misses the cache).
+/// configuration, the dataset's manifest, and the size and modification time of every
+/// stored frame (a regenerated dataset, another backbone, or images replaced in place
+/// miss the cache; stating the frames costs far less than decoding them).
 pub fn token_cache_path(ds: &Dataset, backbone: &Backbone) -> std::path::PathBuf {
     use crate::model::backbone::fnv1a;
     let manifest = std::fs::read(ds.dir().join("manifest.json")).unwrap_or_default();
-    let h = fnv1a(backbone.weights_hash(), &manifest);
+    let mut h = fnv1a(backbone.weights_hash(), &manifest);
+    for (e, entry) in ds.manifest().episodes.iter().enumerate() {
+        for f in 0..entry.frames {
+            let stamp = std::fs::metadata(ds.frame_path(e, f)).ok().map(|m| {
+                let t = m
+                    .modified()
+                    .ok()
+                    .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                    .map_or(0, |d| d.as_nanos());
+                (m.len(), t)
+            });
+            if let Some((len, t)) = stamp {
+                h = fnv1a(h, &(f as u64).to_le_bytes());
+                h = fnv1a(h, &len.to_le_bytes());
+                h = fnv1a(h, &t.to_le_bytes());
+            }
+        }
+    }
     ds.dir()
         .join("cache")
         .join(format!("backbone-tokens-{h:016x}.bin"))
