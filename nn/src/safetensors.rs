@@ -4,7 +4,9 @@
 //! typed byte views to and from [`Tensor`]s.
 //!
 //! Dtypes: F32, F64, F16 and BF16 load as themselves; I64 (PyTorch's num_batches_tracked)
-//! loads as F64. Tensors whose name ends in `num_batches_tracked` are written as I64.
+//! loads as F64, and only under a name ending in `num_batches_tracked`: an integer tensor
+//! anywhere else would be cast into a weight. Tensors whose name ends in
+//! `num_batches_tracked` are written as I64.
 
 use humain_safetensors::{self as format, Dtype, Entry};
 use humain_tensor::{DType, Error, Result, Storage, Tensor};
@@ -77,6 +79,11 @@ pub fn deserialize(bytes: &[u8]) -> Result<SafeTensors> {
     };
     for (name, v) in f.tensors {
         let storage = match v.dtype {
+            Dtype::I64 if !name.ends_with("num_batches_tracked") => {
+                return Err(bad(format!(
+                    "{name}: an integer (I64) tensor where a float weight belongs (only a BatchNorm's num_batches_tracked may be I64)"
+                )))
+            }
             Dtype::I64 => Storage::F64(
                 v.data
                     .chunks_exact(8)

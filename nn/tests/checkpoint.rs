@@ -333,6 +333,20 @@ fn reads_a_hand_written_file_and_rejects_bad_ones() {
         1
     ))
     .contains("unsupported dtype"));
+    // An integer tensor is a BatchNorm's step count, never a weight.
+    assert!(err(&mk(
+        r#"{"fc.weight":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}}"#,
+        8
+    ))
+    .contains("fc.weight: an integer (I64) tensor"));
+    let ok = mk(
+        r#"{"bn.num_batches_tracked":{"dtype":"I64","shape":[],"data_offsets":[0,8]}}"#,
+        8,
+    );
+    assert_eq!(
+        deserialize(&ok).unwrap().tensors["bn.num_batches_tracked"].to_vec_f64(),
+        [0.0]
+    );
     assert!(err(&mk(
         r#"{"a":{"dtype":"F32","shape":[-1],"data_offsets":[0,4]}}"#,
         4
