@@ -193,6 +193,9 @@ pub fn per_sample_csv(predictions: &BTreeMap<String, Predictions>) -> String {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
+    if a.batch_size == 0 {
+        return Err(Error::invalid("--batch-size must be at least 1"));
+    }
     if let Some(p) = &a.per_sample {
         super::overwrite::check_overwrite(
             p,

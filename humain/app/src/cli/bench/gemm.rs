@@ -32,9 +32,14 @@ pub struct GemmArgs {
 fn parse_shape(s: &str) -> Result<(usize, usize, usize)> {
     let v: Vec<usize> = s
         .split('x')
-        .map(|x| x.trim().parse::<usize>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| Error::invalid(format!("--shape {s}: {e}")))?;
+        .map(|x| {
+            x.trim().parse::<usize>().map_err(|_| {
+                Error::invalid(format!(
+                    "--shape {s}: '{x}' is not a whole number (want MxNxK, e.g. 64x64x64)"
+                ))
+            })
+        })
+        .collect::<Result<_>>()?;
     let (m, n, k) = match v[..] {
         [m, n, k] if m > 0 && n > 0 && k > 0 => (m, n, k),
         _ => {

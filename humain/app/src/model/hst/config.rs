@@ -10,10 +10,11 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// HST's training loss.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum HstLoss {
     /// The mixture's negative log-likelihood (HST's).
+    #[default]
     MixtureNll,
     /// MultiPath's: the closest mode's classification and likelihood.
     ClosestMode,
@@ -38,7 +39,8 @@ pub struct HstConfig {
     pub dropout: f64,
     /// Metres per model unit of positions and displacements (inputs and outputs).
     pub position_unit_m: f64,
-    /// What training minimises (`model::hst::mixture`).
+    /// What training minimises (`model::hst::mixture`); files without it: the NLL.
+    #[serde(default)]
     pub loss: HstLoss,
     /// The planner fed by the forecasts.
     pub mpc: MpcConfig,
