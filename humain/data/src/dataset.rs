@@ -420,10 +420,17 @@ fn read_index(dir: &Path, m: &Manifest) -> Result<Vec<[usize; 3]>, DataError> {
             );
         };
         let f = ep.frames;
+        // t0 comes from the file: compared without overflow (t0 < f, which is bounded).
+        if t0 >= f {
+            return err(
+                &path,
+                format!("sample {i}: t0 = {t0} is outside episode {e} ({f} frames)"),
+            );
+        }
         if t0 + 1 < m.t_obs {
             return err(&path, format!("sample {i}: t0 = {t0} leaves no room for {} observed frames (t0 >= {}) in episode {e}", m.t_obs, m.t_obs - 1));
         }
-        if t0 + m.t_pred >= f {
+        if t0.saturating_add(m.t_pred) >= f {
             return err(
                 &path,
                 format!(

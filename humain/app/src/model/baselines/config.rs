@@ -290,7 +290,12 @@ impl BaselineConfig {
         }
         // Bounds on what a file may ask for, so a hostile config cannot allocate terabytes.
         let widths = std::iter::once(self.encoder.stem)
-            .chain(self.encoder.blocks.iter().map(|b| b.out * b.expand))
+            .chain(
+                self.encoder
+                    .blocks
+                    .iter()
+                    .map(|b| b.out.saturating_mul(b.expand)),
+            )
             .chain([self.encoder.head, self.dim])
             .chain(self.head_hidden.iter().copied());
         if let Err(e) = s.validate() {

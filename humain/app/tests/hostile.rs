@@ -1,0 +1,294 @@
+//! Hostile inputs against every loader that reads JSON: a valid document with one value
+//! swapped for a hostile one (the largest integers, negative, zero, huge or tiny floats,
+//! strings that are paths out of the directory, empty containers, nulls) or one key
+//! removed or added. The loader must answer with a value or an error, never a panic, and
+//! within bounded memory: `.ci/run` runs this file under a virtual-memory limit. Seeded
+//! (proptest), so a failure repeats.
+
+use humain::model::baselines::{BaselineConfig, BaselineKind};
+use humain::model::hst::HstConfig;
+use humain::model::ModelConfig;
+use humain::mpc::MpcConfig;
+use humain_data::Dataset;
+use humain_world::{self as world, GenConfig, Split};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, TestRunner};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("hostile-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The values a hostile file puts in place of a good one.
+fn hostile_values() -> Vec<Value> {
+    serde_json::from_str(
+        r#"[18446744073709551615, 9223372036854775807, -1, 0, 1e308, -1e308, 1e-320,
+            4294967296, 1000000000000, 0.5, "", "../../etc/passwd", "/dev/zero",
+            "x", [], {}, null, true, [1e308, -1], {"a": 1}]"#,
+    )
+    .unwrap()
+}
+
+/// Every path (object keys, array indices) into a JSON tree.
+fn paths(v: &Value, at: Vec<String>, out: &mut Vec<Vec<String>>) {
+    out.push(at.clone());
+    match v {
+        Value::Object(m) => {
+            for (k, c) in m {
+                let mut p = at.clone();
+                p.push(k.clone());
+                paths(c, p, out);
+            }
+        }
+        Value::Array(a) => {
+            // The first few elements stand for the rest.
+            for (i, c) in a.iter().enumerate().take(3) {
+                let mut p = at.clone();
+                p.push(i.to_string());
+                paths(c, p, out);
+            }
+        }
+        _ => {}
+    }
+}
+
+fn slot<'a>(v: &'a mut Value, path: &[String]) -> Option<&'a mut Value> {
+    path.iter().try_fold(v, |v, k| match v {
+        Value::Object(m) => m.get_mut(k),
+        Value::Array(a) => k.parse::<usize>().ok().and_then(|i| a.get_mut(i)),
+        _ => None,
+    })
+}
+
+/// One mutation of `doc`: replace the value at a path, remove a key, or add one.
+fn mutate(doc: &Value, pick: usize, value: usize, how: u8) -> Value {
+    let mut all = Vec::new();
+    paths(doc, Vec::new(), &mut all);
+    let path = &all[pick % all.len()];
+    let mut out = doc.clone();
+    let hostile = hostile_values();
+    let v = hostile[value % hostile.len()].clone();
+    match how % 3 {
+        0 => {
+            if let Some(s) = slot(&mut out, path) {
+                *s = v;
+            }
+        }
+        1 => {
+            if let Some((last, parent)) = path.split_last() {
+                if let Some(Value::Object(m)) = slot(&mut out, parent) {
+                    m.remove(last);
+                }
+            }
+        }
+        _ => {
+            if let Some(Value::Object(m)) = slot(&mut out, path) {
+                m.insert("unexpected_key".into(), v);
+            }
+        }
+    }
+    out
+}
+
+fn runner(cases: u32) -> TestRunner {
+    TestRunner::new(Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    })
+}
+
+fn mutations() -> impl Strategy<Value = (usize, usize, u8)> {
+    (0usize..10_000, 0usize..100, 0u8..3)
+}
+
+/// A small valid dataset, made once.
+fn dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch("data");
+        let mut c = GenConfig {
+            episode_seconds: 12.0,
+            goal_distance_m: 5.0,
+            ..Default::default()
+        };
+        c.crowd.min_people = 2;
+        c.crowd.max_people = 4;
+        c.camera.width = 32;
+        c.camera.height = 32;
+        world::generate(&c, Split::Train, 3, 7, &dir, &mut |_| {}).expect("generate");
+        dir
+    })
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        let q = to.join(e.file_name());
+        if p.is_dir() {
+            copy_dir(&p, &q);
+        } else {
+            std::fs::copy(&p, &q).unwrap();
+        }
+    }
+}
+
+/// A dataset whose `file` (manifest.json or index.json) is mutated: it opens or is refused,
+/// and if it opens its first sample reads or is refused.
+fn hostile_dataset_file(file: &str, cases: u32) {
+    let good = dataset();
+    let dir = scratch(&format!("mutated-{file}"));
+    let ds = dir.join("d");
+    copy_dir(good, &ds);
+    let original: Value =
+        serde_json::from_str(&std::fs::read_to_string(good.join(file)).unwrap()).unwrap();
+    let (opened, refused) = (std::cell::Cell::new(0), std::cell::Cell::new(0));
+    runner(cases)
+        .run(&mutations(), |(pick, value, how)| {
+            let doc = mutate(&original, pick, value, how);
+            std::fs::write(ds.join(file), doc.to_string()).unwrap();
+            match Dataset::open(&ds) {
+                Ok(d) => {
+                    opened.set(opened.get() + 1);
+                    if !d.is_empty() {
+                        let _ = d.sample(0);
+                    }
+                }
+                Err(e) => {
+                    refused.set(refused.get() + 1);
+                    prop_assert!(!e.to_string().is_empty());
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    let (opened, refused) = (opened.get(), refused.get());
+    eprintln!("{file}: {cases} mutations, {opened} opened, {refused} refused with an error");
+    assert!(
+        refused > 0,
+        "no mutation of {file} was refused: the test mutates nothing"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_mutated_manifest_is_refused_or_opens_never_panics() {
+    hostile_dataset_file("manifest.json", 400);
+}
+
+#[test]
+fn a_mutated_index_is_refused_or_opens_never_panics() {
+    hostile_dataset_file("index.json", 200);
+}
+
+/// A config file mutated from a good one: `load` gives a value or an error, never panics.
+fn hostile_config<T>(name: &str, good: &T, cases: u32, load: impl Fn(&Path) -> Result<(), String>)
+where
+    T: serde::Serialize,
+{
+    let dir = scratch(name);
+    let p = dir.join(format!("{name}.json"));
+    let original = serde_json::to_value(good).unwrap();
+    let refused = std::cell::Cell::new(0);
+    runner(cases)
+        .run(&mutations(), |(pick, value, how)| {
+            let doc = mutate(&original, pick, value, how);
+            std::fs::write(&p, doc.to_string()).unwrap();
+            if load(&p).is_err() {
+                refused.set(refused.get() + 1);
+            }
+            Ok(())
+        })
+        .unwrap();
+    let refused = refused.get();
+    eprintln!("{name}: {cases} mutations, {refused} refused with an error");
+    assert!(refused > 0, "no mutation of {name} was refused");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn mutated_configs_are_refused_or_accepted_never_panic() {
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    hostile_config("model", &ModelConfig::tiny(), 96, |p| {
+        // Accepted sizes must be buildable without exhausting memory: build the student.
+        let c = ModelConfig::resolve(&s(p)).map_err(|e| e.to_string())?;
+        humain::model::Student::new(&c, &mut humain_nn::Init::f32(0)).map_err(|e| e.to_string())?;
+        Ok(())
+    });
+    for kind in BaselineKind::ALL {
+        hostile_config(kind.name(), &BaselineConfig::tiny(kind), 64, |p| {
+            let c = BaselineConfig::resolve(kind, &s(p)).map_err(|e| e.to_string())?;
+            humain::model::baselines::Baseline::new(&c, &mut humain_nn::Init::f32(0))
+                .map_err(|e| e.to_string())?;
+            Ok(())
+        });
+    }
+    hostile_config("hst", &HstConfig::tiny(), 96, |p| {
+        let c = HstConfig::resolve(&s(p)).map_err(|e| e.to_string())?;
+        humain::model::hst::Hst::new(&c, &mut humain_nn::Init::f32(0))
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    });
+    hostile_config("mpc", &MpcConfig::default(), 96, |p| {
+        MpcConfig::from_file(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    });
+    let base = GenConfig::default();
+    hostile_config("gen", &base, 128, |p| {
+        let c = humain::cli::gen::load_config(p, &base).map_err(|e| e.to_string())?;
+        c.validate().map_err(|e| e.to_string())
+    });
+}
+
+#[test]
+fn a_checkpoint_with_mutated_config_metadata_is_refused_or_loads_never_panics() {
+    use humain::model::bundle::{hst_metadata, load_model, student_metadata};
+    use humain_nn::{save_checkpoint, Init, SaveOptions};
+    let dir = scratch("ckpt");
+    let path = dir.join("m.safetensors");
+    let c = ModelConfig::tiny();
+    let student = humain::model::Student::new(&c, &mut Init::f32(0)).unwrap();
+    let hc = HstConfig::tiny();
+    let hst = humain::model::hst::Hst::new(&hc, &mut Init::f32(0)).unwrap();
+    let cases: [(
+        &dyn humain_nn::Module,
+        std::collections::BTreeMap<String, String>,
+        &str,
+    ); 2] = [
+        (&student, student_metadata(&c, 1.0), "config"),
+        (&hst, hst_metadata(&hc), "hst"),
+    ];
+    for (module, meta, key) in cases {
+        let original: Value = serde_json::from_str(&meta[key]).unwrap();
+        let refused = std::cell::Cell::new(0);
+        runner(64)
+            .run(&mutations(), |(pick, value, how)| {
+                let mut m = meta.clone();
+                m.insert(key.into(), mutate(&original, pick, value, how).to_string());
+                let opts = SaveOptions {
+                    metadata: m,
+                    ..Default::default()
+                };
+                save_checkpoint(&path, module, &opts).unwrap();
+                if load_model(&path).is_err() {
+                    refused.set(refused.get() + 1);
+                }
+                Ok(())
+            })
+            .unwrap();
+        eprintln!(
+            "checkpoint {key} metadata: 64 mutations, {} refused",
+            refused.get()
+        );
+        assert!(refused.get() > 0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
