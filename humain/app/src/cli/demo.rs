@@ -101,7 +101,8 @@ impl DemoScale {
             student_epochs: 8,
             // Not yet tuned at this scale: the students' budget.
             baselines: vec![("gnm", 8, 3e-4), ("vint", 8, 3e-4), ("nomad", 8, 3e-4)],
-            hst: (8, 3e-4),
+            // Not tuned at this scale: ten epochs at half the quick scale's rate.
+            hst: (10, 1e-3),
             batch_size: 32,
             lr: 3e-4,
             window_stride: 8,

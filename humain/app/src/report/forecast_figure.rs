@@ -28,6 +28,7 @@ pub struct ForecastScene<'a> {
 const PLAN: Color = [214, 39, 40];
 const TRUTH: Color = [44, 160, 44];
 const PERSON: Color = [31, 119, 180];
+const GOAL: Color = [255, 180, 0];
 
 /// A disc's outline, `thick` pixels.
 fn ring(c: &mut Canvas, (cx, cy): (f64, f64), r: f64, thick: i64, color: Color) {
@@ -124,30 +125,32 @@ pub fn forecast_figure(s: &ForecastScene<'_>, path: &Path) -> Result<()> {
     }
     let (x, y) = px([0.0, 0.0]);
     c.circle(x, y, 5.0, BLACK);
-    // The goal, or an arrow toward it at the frame's edge.
+    // The goal, or, when it is further, a marker 5 m along its direction (inside the plot).
     let g = s.goal;
     let dist = g[0].hypot(g[1]).max(1e-9);
-    let shown = if dist > 8.0 {
-        [g[0] / dist * 8.0, g[1] / dist * 8.0]
+    let shown = if dist > 5.0 {
+        [g[0] / dist * 5.0, g[1] / dist * 5.0]
     } else {
         g
     };
     let (gx, gy) = px(shown);
-    c.circle(gx, gy, 6.0, [255, 180, 0]);
+    c.circle(gx, gy, 6.0, GOAL);
+    let label_x = (gx as i64 + 8).min(w as i64 - 90);
     c.text(
-        gx as i64 + 8,
-        gy as i64 - 4,
+        label_x,
+        gy as i64 + 8,
         &format!("goal {dist:.0} m"),
         1,
         BLACK,
     );
     c.text(10, 10, &s.title, 2, BLACK);
-    let legend: [(&str, Color); 5] = [
+    let legend: [(&str, Color); 6] = [
         ("MPC plan (dots light to dark by step)", PLAN),
         ("ground truth", TRUTH),
         ("robot past", BLACK),
         ("people: past, true future (dots)", PERSON),
         ("forecast discs, light = soon, dark = 3 s", [40, 70, 140]),
+        ("goal (beyond 5 m: its direction, at 5 m)", GOAL),
     ];
     c.fill_rect(4, 30, 330, 34 + 14 * legend.len() as i64, WHITE);
     for (i, (label, color)) in legend.iter().enumerate() {
@@ -156,4 +159,46 @@ pub fn forecast_figure(s: &ForecastScene<'_>, path: &Path) -> Result<()> {
         c.text(28, y, label, 1, BLACK);
     }
     c.save_png(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_figure_draws_the_plan_the_truth_the_discs_and_the_goal() {
+        let mpc = MpcConfig::default();
+        let f = HumanForecast {
+            probs: vec![1.0],
+            means: vec![(1..=12).map(|k| [2.0, 1.5 - 0.25 * k as f64]).collect()],
+            sigmas: vec![vec![0.2; 12]],
+        };
+        let scene = ForecastScene {
+            title: "test".into(),
+            robot_history: (0..6).map(|k| [-0.3 * (5 - k) as f64, 0.0]).collect(),
+            plan: (1..=12)
+                .map(|k| [0.3 * k as f64, 0.02 * k as f64])
+                .collect(),
+            truth: (1..=12)
+                .map(|k| [0.3 * k as f64, -0.05 * k as f64])
+                .collect(),
+            goal: [15.0, 3.0],
+            people: vec![(vec![[2.0, 2.5], [2.0, 2.0]], &f, vec![Some([2.0, 1.0]); 12])],
+            mpc: &mpc,
+        };
+        let path = std::env::temp_dir().join(format!("humain-fig-{}.png", std::process::id()));
+        forecast_figure(&scene, &path).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        let count = |c: Color| img.pixels().filter(|p| p.0 == c).count();
+        // Each element is there (in the plot, not only in the legend's swatch of 12 x 8).
+        for (what, c) in [
+            ("plan", PLAN),
+            ("truth", TRUTH),
+            ("person", PERSON),
+            ("goal", GOAL),
+        ] {
+            assert!(count(c) > 96, "{what}: {} pixels", count(c));
+        }
+        let _ = std::fs::remove_file(&path);
+    }
 }
