@@ -74,8 +74,9 @@ impl DemoScale {
             // Measured 2026-12-16 on Sapphire Rapids: 169 s for the four models of then with
             // the test build's binary in `.ci/run`, 138 s with the release build. On AMD
             // EPYC Zen 4, 2026-12-21, release build: 444 s with the three baselines (data
-            // 48 s; teacher and students about 190 s; GNM 43 s, ViNT 46 s, NoMaD 100 s),
-            // over the 5 minutes issue 16 asks for.
+            // 48 s; teacher and students about 190 s; GNM 43 s, ViNT 46 s, NoMaD 100 s);
+            // with HST + MPC too, 371 s on a quiet machine and 462 s on a busier one, over
+            // the 5 minutes issues 16 and 17 ask for.
             teacher_epochs: 30,
             student_epochs: 10,
             baselines: vec![("gnm", 30, 1e-3), ("vint", 10, 3e-3), ("nomad", 20, 3e-3)],
