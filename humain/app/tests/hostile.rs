@@ -292,3 +292,50 @@ fn a_checkpoint_with_mutated_config_metadata_is_refused_or_loads_never_panics() 
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_frame_with_mutated_bytes_decodes_or_is_refused_never_panics() {
+    // Byte edits anywhere in a needed frame's PNG (its size fields and chunk lengths
+    // included), and truncations: reading the sample decodes or refuses it.
+    let dir = scratch("png");
+    let ds_dir = dir.join("d");
+    copy_dir(dataset(), &ds_dir);
+    let ds = Dataset::open(&ds_dir).unwrap();
+    let [e, t0, _] = ds.row(0).unwrap();
+    let frame = ds.frame_path(e, t0);
+    let good = std::fs::read(&frame).unwrap();
+    let refused = std::cell::Cell::new(0);
+    let edits = (
+        proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
+        any::<bool>(),
+        any::<usize>(),
+    );
+    runner(160)
+        .run(&edits, |(edits, truncate, at)| {
+            let mut b = good.clone();
+            for (i, v) in edits {
+                // Mostly the header and the first chunks, where the sizes are.
+                let n = if i % 2 == 0 { b.len().min(64) } else { b.len() };
+                b[i % n] = v;
+            }
+            if truncate {
+                b.truncate(at % good.len());
+            }
+            std::fs::write(&frame, &b).unwrap();
+            // A PNG that no longer opens is refused when the dataset opens (empty) or when
+            // the sample is read.
+            match Dataset::open(&ds_dir) {
+                Ok(d) => {
+                    if d.sample(0).is_err() {
+                        refused.set(refused.get() + 1);
+                    }
+                }
+                Err(_) => refused.set(refused.get() + 1),
+            }
+            Ok(())
+        })
+        .unwrap();
+    eprintln!("frame PNG: 160 mutations, {} refused", refused.get());
+    assert!(refused.get() > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
