@@ -188,7 +188,7 @@ impl HstMpcPlanner {
         people: &[TrackedPerson],
     ) -> Result<HstMpcPlan> {
         self.check(goal, odometry, people)?;
-        let c = self.hst.config.clone();
+        let c = &self.hst.config;
         let last_seen = |p: &TrackedPerson| {
             p.steps
                 .iter()

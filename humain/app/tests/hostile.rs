@@ -12,7 +12,7 @@ use humain::mpc::MpcConfig;
 use humain_data::Dataset;
 use humain_world::{self as world, GenConfig, Split};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -96,12 +96,14 @@ fn mutate(doc: &Value, pick: usize, value: usize, how: u8) -> Value {
     out
 }
 
+/// A runner with a fixed seed: every run tries the same mutations, so CI repeats.
 fn runner(cases: u32) -> TestRunner {
-    TestRunner::new(Config {
+    let config = Config {
         cases,
         failure_persistence: None,
         ..Config::default()
-    })
+    };
+    TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha))
 }
 
 fn mutations() -> impl Strategy<Value = (usize, usize, u8)> {

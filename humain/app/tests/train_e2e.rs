@@ -91,6 +91,38 @@ fn teacher(variant: Variant) -> TeacherTask {
     t
 }
 
+/// The largest difference between two models' parameters and buffers (the same names,
+/// in the same order).
+fn max_abs_diff(a: &[(String, Vec<f64>)], b: &[(String, Vec<f64>)]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let mut worst = 0.0f64;
+    for ((na, va), (nb, vb)) in a.iter().zip(b) {
+        assert_eq!(na, nb);
+        for (x, y) in va.iter().zip(vb) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    worst
+}
+
+/// A fresh task from `make` trained for `epochs` into `out` in two runs, stopped after the
+/// first epoch and resumed as a new process would (a new task, --resume): the resumed task.
+fn fit_interrupted<T: Task + Send>(
+    make: impl Fn() -> T,
+    ds: &Dataset,
+    out: &Path,
+    epochs: usize,
+) -> T {
+    let mut first = opts(out, epochs);
+    first.stop_after = Some(1);
+    fit(&mut make(), ds, &first).unwrap();
+    let mut second = opts(out, epochs);
+    second.resume = true;
+    let mut resumed = make();
+    fit(&mut resumed, ds, &second).unwrap();
+    resumed
+}
+
 /// name -> values of every parameter and buffer.
 fn params(m: &dyn humain_nn::Module) -> Vec<(String, Vec<f64>)> {
     m.state_dict()
@@ -278,24 +310,12 @@ fn resuming_an_interrupted_run_equals_the_uninterrupted_run() {
         epochs,
         "the resumed log keeps the first epochs"
     );
-    let (pa, pc) = (params(&a.model), params(&c.model));
-    assert_eq!(pa.len(), pc.len());
-    let mut worst = 0.0f64;
-    for ((na, va), (nc, vc)) in pa.iter().zip(&pc) {
-        assert_eq!(na, nc);
-        for (x, y) in va.iter().zip(vc) {
-            worst = worst.max((x - y).abs());
-        }
-    }
+    let pa = params(&a.model);
+    let worst = max_abs_diff(&pa, &params(&c.model));
     assert!(worst <= 1e-6, "parameters differ by up to {worst}");
     // And a resumed run that changed its data order or schedule would not be this close:
     // the parameters did move.
-    let init = params(&teacher(Variant::Full).model);
-    let moved = init
-        .iter()
-        .zip(&pa)
-        .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
-        .fold(0.0f64, f64::max);
+    let moved = max_abs_diff(&params(&teacher(Variant::Full).model), &pa);
     assert!(
         moved > 1e-3,
         "training did not move the parameters ({moved})"
@@ -476,19 +496,8 @@ fn baselines_train_resume_reload_evaluate_and_plan_to_a_goal_image() {
         assert_eq!(task.name(), kind.name());
         if kind == BaselineKind::Nomad {
             let split = dir.join("nomad-split.safetensors");
-            let mut first = opts(&split, 2);
-            first.stop_after = Some(1);
-            fit(&mut BaselineTask::new(&c, 6).unwrap(), &ds, &first).unwrap();
-            let mut second = opts(&split, 2);
-            second.resume = true;
-            let mut resumed = BaselineTask::new(&c, 6).unwrap();
-            fit(&mut resumed, &ds, &second).unwrap();
-            let (a, b) = (params(&task.model), params(&resumed.model));
-            let worst = a
-                .iter()
-                .zip(&b)
-                .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
-                .fold(0.0f64, f64::max);
+            let resumed = fit_interrupted(|| BaselineTask::new(&c, 6).unwrap(), &ds, &split, 2);
+            let worst = max_abs_diff(&params(&task.model), &params(&resumed.model));
             assert!(worst <= 1e-6, "resumed NoMaD differs by up to {worst}");
         }
         // The checkpoint rebuilds the model, which plans as the trained one does.
@@ -599,19 +608,8 @@ fn hst_trains_resumes_reloads_and_plans_in_eval_and_in_the_planner_alike() {
     assert!(r.epochs.iter().all(|e| e.train_loss.is_finite()));
     // Interrupted after one epoch and resumed, it lands where the straight run did.
     let split = dir.join("split.safetensors");
-    let mut first = opts(&split, 2);
-    first.stop_after = Some(1);
-    fit(&mut HstTask::new(&c, 4).unwrap(), &ds, &first).unwrap();
-    let mut second = opts(&split, 2);
-    second.resume = true;
-    let mut resumed = HstTask::new(&c, 4).unwrap();
-    fit(&mut resumed, &ds, &second).unwrap();
-    let (a, b) = (params(&task.model), params(&resumed.model));
-    let worst = a
-        .iter()
-        .zip(&b)
-        .flat_map(|((_, x), (_, y))| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
-        .fold(0.0f64, f64::max);
+    let resumed = fit_interrupted(|| HstTask::new(&c, 4).unwrap(), &ds, &split, 2);
+    let worst = max_abs_diff(&params(&task.model), &params(&resumed.model));
     assert!(worst <= 1e-6, "resumed HST differs by up to {worst}");
     let LoadedModel::Hst(h) = load_model(&out).unwrap() else {
         panic!("not an HST checkpoint")

@@ -242,20 +242,17 @@ fn markdown_table(r: &EvalReport) -> String {
         );
     }
     if !r.forecasts.is_empty() {
-        s.push_str("\nThe human forecaster's own scores (m; NLL in nats per known step), against constant velocity for the same people:\n\n| forecaster | humans | ADE | FDE | minADE | minFDE | NLL | CV ADE | CV FDE |\n|---|---|---|---|---|---|---|---|---|\n");
+        use crate::eval::forecast::ForecastSummary;
+        let cols = ForecastSummary::COLUMNS;
+        let _ = write!(
+            s,
+            "\nThe human forecaster's own scores (m; NLL in nats per known step), against constant velocity for the same people:\n\n| forecaster | humans | {} |\n|---|---|{}\n",
+            cols.join(" | "),
+            "---|".repeat(cols.len())
+        );
         for (n, f) in &r.forecasts {
-            let _ = writeln!(
-                s,
-                "| {n} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
-                f.humans,
-                f.ade,
-                f.fde,
-                f.min_ade,
-                f.min_fde,
-                f.nll,
-                f.constant_velocity_ade,
-                f.constant_velocity_fde
-            );
+            let values: Vec<String> = f.values().iter().map(|v| format!("{v:.3}")).collect();
+            let _ = writeln!(s, "| {n} | {} | {} |", f.humans, values.join(" | "));
         }
     }
     s

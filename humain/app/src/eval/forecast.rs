@@ -4,9 +4,8 @@
 //! modes, and the mixture's NLL. FDE is at the human's last known future step. Means are
 //! over humans; the NLL is per known human step (nats, positions in metres).
 
+use super::hst_mpc::BatchForecast;
 use crate::model::batch::ModelBatch;
-use crate::model::hst::features::{constant_velocity, human_tracks};
-use crate::mpc::HumanForecast;
 use serde::Serialize;
 
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
@@ -19,6 +18,23 @@ pub struct ForecastSummary {
     pub nll: f64,
     pub constant_velocity_ade: f64,
     pub constant_velocity_fde: f64,
+}
+
+impl ForecastSummary {
+    /// The tables' columns after the people count, and their values in that order.
+    pub const COLUMNS: [&'static str; 7] =
+        ["ADE", "FDE", "minADE", "minFDE", "NLL", "CV ADE", "CV FDE"];
+    pub fn values(&self) -> [f64; 7] {
+        [
+            self.ade,
+            self.fde,
+            self.min_ade,
+            self.min_fde,
+            self.nll,
+            self.constant_velocity_ade,
+            self.constant_velocity_fde,
+        ]
+    }
 }
 
 /// Running sums over the humans scored so far.
@@ -44,21 +60,15 @@ fn errors(path: &[[f64; 2]], truth: &[Option<[f64; 2]>]) -> (f64, f64) {
 }
 
 impl ForecastScores {
-    /// Scores one batch's forecasts (per sample and human), given the batch's mean NLL per
-    /// known step and its number of known steps.
-    pub fn add(
-        &mut self,
-        b: &ModelBatch,
-        forecasts: &[Vec<Option<HumanForecast>>],
-        nll: f64,
-        steps: f64,
-    ) {
+    /// Scores one batch's forecasts (per sample and human) and its NLL.
+    pub fn add(&mut self, b: &ModelBatch, f: &BatchForecast) {
+        let (forecasts, nll, steps) = (&f.people, f.nll, f.steps);
         let (m, p) = (b.human_future.shape()[1], b.human_future.shape()[2]);
         let (hf, hm) = (
             b.human_future.to_vec_f64(),
             b.human_future_mask.to_vec_f64(),
         );
-        let tracks = human_tracks(b);
+        let cv_all = f.constant_velocity.to_vec_f64();
         for (i, humans) in forecasts.iter().enumerate() {
             for (h, f) in humans.iter().enumerate() {
                 let Some(f) = f else { continue };
@@ -78,8 +88,11 @@ impl ForecastScores {
                 let per_mode: Vec<(f64, f64)> = f.means.iter().map(|m| errors(m, &truth)).collect();
                 let min_ade = per_mode.iter().map(|e| e.0).fold(f64::INFINITY, f64::min);
                 let min_fde = per_mode.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
-                let (pos, here) = &tracks[i][h];
-                let cv = constant_velocity(pos, here, p).unwrap_or_else(|| vec![pos[0]; p]);
+                let o = (i * m + h) * p * 2;
+                let cv: Vec<[f64; 2]> = cv_all[o..o + 2 * p]
+                    .chunks(2)
+                    .map(|q| [q[0], q[1]])
+                    .collect();
                 let (cv_ade, cv_fde) = errors(&cv, &truth);
                 for (s, v) in self
                     .sums

@@ -5,7 +5,7 @@
 
 use super::forecast::ForecastScores;
 use crate::model::batch::ModelBatch;
-use crate::model::hst::mixture::{human_forecasts, mixture_nll};
+use crate::model::hst::mixture::{human_forecasts, known_steps, mixture_nll};
 use crate::model::hst::{Hst, HstInput};
 use crate::mpc::{self, keep_out_discs, HumanForecast, MpcConfig, Problem, State};
 use crate::Result;
@@ -24,6 +24,9 @@ pub struct BatchForecast {
     /// The mixture NLL per known human step, and that number of steps.
     pub nll: f64,
     pub steps: f64,
+    /// [B, M, P, 2]: each human's constant-velocity extrapolation (HST's reference, and
+    /// the forecast scores'), metres.
+    pub constant_velocity: humain_tensor::Tensor,
 }
 
 pub fn forecast_batch(hst: &Hst, b: &ModelBatch) -> Result<BatchForecast> {
@@ -33,15 +36,11 @@ pub fn forecast_batch(hst: &Hst, b: &ModelBatch) -> Result<BatchForecast> {
         let f = hst.forward(&x)?;
         let tracked = x.tracked.narrow(1, 1, c.shapes.max_humans)?.contiguous();
         let nll = mixture_nll(&f, &b.human_future, &b.human_future_mask, &tracked)?;
-        let steps = b
-            .human_future_mask
-            .mul(&tracked.unsqueeze(2)?)?
-            .sum_all()?
-            .item()?;
         Ok(BatchForecast {
             people: human_forecasts(&f, &x.tracked),
             nll: nll.value().item()?,
-            steps,
+            steps: known_steps(&b.human_future_mask, &tracked)?,
+            constant_velocity: x.constant_velocity.clone(),
         })
     })
 }
@@ -77,7 +76,7 @@ pub fn plan_batch(
 ) -> Result<Vec<f64>> {
     let c = &hst.config;
     let f = forecast_batch(hst, b)?;
-    scores.add(b, &f.people, f.nll, f.steps);
+    scores.add(b, &f);
     let (t, p) = (c.shapes.t_obs, c.shapes.t_pred);
     let (robot, goal) = (b.robot.to_vec_f64(), b.goal.to_vec_f64());
     let plans: Vec<Vec<f64>> = (0..b.size)

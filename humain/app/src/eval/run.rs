@@ -255,23 +255,17 @@ impl EvalReport {
             ));
         }
         if !self.forecasts.is_empty() {
-            s.push_str(&format!(
-                "human forecasts: {:<8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}\n",
-                "humans", "ADE", "FDE", "minADE", "minFDE", "NLL", "CV ADE", "CV FDE"
-            ));
+            s.push_str(&format!("human forecasts: {:<8}", "humans"));
+            for c in ForecastSummary::COLUMNS {
+                s.push_str(&format!(" {c:>7}"));
+            }
+            s.push('\n');
             for (name, f) in &self.forecasts {
-                s.push_str(&format!(
-                    "{:<16} {:<8} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3}\n",
-                    name,
-                    f.humans,
-                    f.ade,
-                    f.fde,
-                    f.min_ade,
-                    f.min_fde,
-                    f.nll,
-                    f.constant_velocity_ade,
-                    f.constant_velocity_fde
-                ));
+                s.push_str(&format!("{name:<16} {:<8}", f.humans));
+                for v in f.values() {
+                    s.push_str(&format!(" {v:>7.3}"));
+                }
+                s.push('\n');
             }
         }
         s

@@ -92,62 +92,45 @@ impl LoadedModel {
     }
 }
 
-pub fn teacher_metadata(c: &ModelConfig, variant: Variant) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    m.insert("model".into(), "teacher".into());
-    m.insert(
-        "variant".into(),
-        serde_json::to_value(variant)
-            .unwrap()
-            .as_str()
-            .unwrap_or("full")
-            .to_string(),
-    );
-    m.insert(
-        "config".into(),
-        serde_json::to_string(c).expect("config serialises"),
-    );
+/// A checkpoint's metadata: `model` (its kind), `config` (the data's shapes, which every
+/// kind has) and the kind's own entries.
+fn metadata(model: &str, shapes: &ModelConfig, own: &[(&str, String)]) -> BTreeMap<String, String> {
+    let mut m: BTreeMap<String, String> = own
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect();
+    m.insert("model".into(), model.into());
+    m.insert("config".into(), json(shapes));
     m
+}
+
+fn json(v: &impl serde::Serialize) -> String {
+    serde_json::to_string(v).expect("config serialises")
+}
+
+pub fn teacher_metadata(c: &ModelConfig, variant: Variant) -> BTreeMap<String, String> {
+    let variant = serde_json::to_value(variant)
+        .unwrap()
+        .as_str()
+        .unwrap_or("full")
+        .to_string();
+    metadata("teacher", c, &[("variant", variant)])
 }
 
 pub fn student_metadata(c: &ModelConfig, lambda: f64) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    m.insert("model".into(), "student".into());
-    m.insert("lambda".into(), lambda.to_string());
-    m.insert(
-        "config".into(),
-        serde_json::to_string(c).expect("config serialises"),
-    );
-    m
+    metadata("student", c, &[("lambda", lambda.to_string())])
 }
 
 pub fn baseline_metadata(c: &BaselineConfig) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    m.insert("model".into(), "baseline".into());
-    m.insert("kind".into(), c.kind.name().into());
-    m.insert(
-        "baseline".into(),
-        serde_json::to_string(c).expect("config serialises"),
-    );
-    m.insert(
-        "config".into(),
-        serde_json::to_string(&c.shapes).expect("config serialises"),
-    );
-    m
+    metadata(
+        "baseline",
+        &c.shapes,
+        &[("kind", c.kind.name().into()), ("baseline", json(c))],
+    )
 }
 
 pub fn hst_metadata(c: &HstConfig) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    m.insert("model".into(), "hst".into());
-    m.insert(
-        "hst".into(),
-        serde_json::to_string(c).expect("config serialises"),
-    );
-    m.insert(
-        "config".into(),
-        serde_json::to_string(&c.shapes).expect("config serialises"),
-    );
-    m
+    metadata("hst", &c.shapes, &[("hst", json(c))])
 }
 
 /// Reads a checkpoint and rebuilds its model from the metadata, loading every tensor
@@ -169,6 +152,11 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
     config
         .validate()
         .map_err(|e| Error::checkpoint(path, format!("its config metadata: {e}")))?;
+    // A kind's own configuration, under its name.
+    fn parse<T: serde::de::DeserializeOwned>(path: &Path, key: &str, text: &str) -> Result<T> {
+        serde_json::from_str(text)
+            .map_err(|e| Error::checkpoint(path, format!("bad {key} metadata: {e}")))
+    }
     let mut init = Init::new(0, DType::F32);
     let err = |e: humain_tensor::Error| Error::checkpoint(path, e.to_string());
     let model = match meta("model")?.as_str() {
@@ -187,8 +175,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             LoadedModel::Student(s)
         }
         "baseline" => {
-            let c: BaselineConfig = serde_json::from_str(&meta("baseline")?)
-                .map_err(|e| Error::checkpoint(path, format!("bad baseline metadata: {e}")))?;
+            let c: BaselineConfig = parse(path, "baseline", &meta("baseline")?)?;
             c.validate()
                 .map_err(|e| Error::checkpoint(path, e.to_string()))?;
             let b = Baseline::new(&c, &mut init).map_err(err)?;
@@ -196,8 +183,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             LoadedModel::Baseline(b)
         }
         "hst" => {
-            let c: HstConfig = serde_json::from_str(&meta("hst")?)
-                .map_err(|e| Error::checkpoint(path, format!("bad hst metadata: {e}")))?;
+            let c: HstConfig = parse(path, "hst", &meta("hst")?)?;
             c.validate()
                 .map_err(|e| Error::checkpoint(path, e.to_string()))?;
             let h = Hst::new(&c, &mut init).map_err(err)?;

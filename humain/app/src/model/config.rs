@@ -134,6 +134,8 @@ pub const STUDENT_POSITION_UNIT_M: f64 = 4.0;
 pub use humain_schema::limits::{MAX_FRAMES, MAX_HORIZON, MAX_HUMANS, MAX_IMAGE};
 /// The largest layer width a configuration may ask for (base's widest is 512).
 pub const MAX_WIDTH: usize = 4096;
+/// The largest ViT patch side (ours 16, DINOv2's 14).
+pub const MAX_PATCH: usize = 64;
 /// The most layers of one stack (base's deepest is 6).
 pub const MAX_LAYERS: usize = 64;
 
@@ -237,6 +239,12 @@ impl ModelConfig {
         let mut bad = Vec::new();
         if self.t_obs == 0 || self.t_pred == 0 {
             bad.push("t_obs and t_pred must be positive".to_string());
+        }
+        if self.backbone.patch > MAX_PATCH {
+            bad.push(format!(
+                "backbone.patch {} is above its limit {MAX_PATCH} (its embedding is patch^2 x 3 x width)",
+                self.backbone.patch
+            ));
         }
         if self.backbone.patch == 0 || !self.image_size.is_multiple_of(self.backbone.patch) {
             bad.push(format!(

@@ -51,7 +51,7 @@ impl Default for MpcConfig {
             max_accel: robot.max_accel as f64,
             max_turn_accel: robot.max_turn_accel as f64,
             // Chosen by the search of docs/hst_mpc.md on a validation set of the training
-            // world (HST tiny, quick scale): 64 settings, ADE 0.369-0.49 m.
+            // world (HST tiny, quick scale): the last of three grids (148 settings), ADE 0.369-0.49 m.
             preferred_speed: 0.8,
             w_goal: 0.3,
             w_speed: 0.3,

@@ -143,6 +143,10 @@ pub struct BaselineConfig {
     pub dropout: f64,
 }
 
+/// The largest convolution kernel a configuration may ask for (the published models use
+/// 3 and 5): a kernel's square is allocated per channel pair.
+pub const MAX_KERNEL: usize = 31;
+
 const B: fn(usize, usize, usize, usize) -> BlockSpec = |out, kernel, stride, expand| BlockSpec {
     out,
     kernel,
@@ -308,13 +312,16 @@ impl BaselineConfig {
         {
             bad.push(format!("a width is 0 or above {MAX_WIDTH}, layers or encoder blocks are above {MAX_LAYERS}, or head_hidden has more than 8 widths"));
         }
-        if self
-            .encoder
-            .blocks
-            .iter()
-            .any(|b| b.kernel.is_multiple_of(2) || b.stride == 0 || b.stride > 2 || b.expand == 0)
-        {
-            bad.push("every encoder block needs an odd kernel, stride 1 or 2, expand >= 1".into());
+        if self.encoder.blocks.iter().any(|b| {
+            b.kernel.is_multiple_of(2)
+                || b.kernel > MAX_KERNEL
+                || b.stride == 0
+                || b.stride > 2
+                || b.expand == 0
+        }) {
+            bad.push(format!(
+                "every encoder block needs an odd kernel of at most {MAX_KERNEL}, stride 1 or 2, expand >= 1"
+            ));
         }
         if self.kind != BaselineKind::Gnm
             && (self.heads == 0 || !self.dim.is_multiple_of(self.heads))
@@ -355,8 +362,10 @@ impl BaselineConfig {
                 if d.time_dim < 4 || !d.time_dim.is_multiple_of(2) || d.time_dim > 4096 {
                     bad.push("diffusion.time_dim must be even, 4..=4096".into());
                 }
-                if d.kernel.is_multiple_of(2) {
-                    bad.push("diffusion.kernel must be odd".into());
+                if d.kernel.is_multiple_of(2) || d.kernel > MAX_KERNEL {
+                    bad.push(format!(
+                        "diffusion.kernel must be odd, at most {MAX_KERNEL}"
+                    ));
                 }
                 if d.steps == 0 || d.steps > 1000 || d.samples == 0 || d.samples > 256 {
                     bad.push("diffusion.steps must be 1..=1000 and samples 1..=256".into());

@@ -180,3 +180,23 @@ fn configurations_round_trip_and_bad_ones_are_named() {
     assert!(BaselineKind::parse("rt2").is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_kernel_too_large_to_allocate_is_refused() {
+    let mut c = BaselineConfig::tiny(BaselineKind::Nomad);
+    c.encoder.blocks[0].kernel = (1usize << 63) + 1;
+    c.diffusion.as_mut().unwrap().kernel = 33;
+    let e = c.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("odd kernel of at most 31") && e.contains("diffusion.kernel"),
+        "{e}"
+    );
+    let mut m = crate::model::ModelConfig::tiny();
+    m.backbone.patch = 128;
+    m.image_size = 256;
+    assert!(m
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("backbone.patch 128"));
+}

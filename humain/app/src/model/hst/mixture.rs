@@ -26,6 +26,7 @@ fn mode_log_likelihoods(
 ) -> Result<(Var, Tensor, Tensor, f64)> {
     let s = future.shape().to_vec();
     let (n, m, p) = (s[0], s[1], s[2]);
+    let steps = known_steps(mask, tracked)?;
     let mask = mask.mul(&tracked.reshape(&[n, m, 1])?)?;
     let truth = Var::constant(future.reshape(&[n, m, 1, p, 2])?);
     let z = truth.sub(&f.mean)?.mul(&f.log_sigma.neg()?.exp()?)?;
@@ -45,8 +46,15 @@ fn mode_log_likelihoods(
         .map(|&c| (c > 0.0) as u8 as f64)
         .collect();
     let known = Tensor::from_f64s(&known, &[n, m], counts.dtype())?;
-    let steps = mask.sum_all()?.item()?;
     Ok((per_mode, known, mask, steps))
+}
+
+/// The known future steps of the tracked humans: what `mixture_nll` divides by.
+pub fn known_steps(mask: &Tensor, tracked: &Tensor) -> Result<f64> {
+    let s = mask.shape();
+    mask.mul(&tracked.reshape(&[s[0], s[1], 1])?)?
+        .sum_all()?
+        .item()
 }
 
 /// The mixture NLL of the true futures [B, M, P, 2] where `mask` [B, M, P] is 1. Humans

@@ -128,7 +128,9 @@ fn the_nll_is_the_mixture_density_computed_directly() {
         f.log_sigma.value().to_vec_f64(),
     );
     let k_modes = c.modes;
-    let (mut total, mut steps) = (0.0, 0.0);
+    // Per forecast human with a known future: per mode, log pi_k + the log-likelihood of
+    // the known steps, and the squared distance over them.
+    let (mut per_human, mut steps) = (Vec::new(), 0.0);
     for (i, humans) in forecasts.iter().enumerate() {
         for (h, fc) in humans.iter().enumerate() {
             let Some(fc) = fc else { continue };
@@ -137,28 +139,32 @@ fn the_nll_is_the_mixture_density_computed_directly() {
                 continue;
             }
             steps += known.len() as f64;
-            let like: f64 = (0..k_modes)
+            let modes: Vec<(f64, f64)> = (0..k_modes)
                 .map(|k| {
-                    let mut l = fc.probs[k].ln();
+                    let (mut l, mut sq) = (fc.probs[k].ln(), 0.0);
                     for &j in &known {
                         for d in 0..2 {
                             let s = ls[((((i * m + h) * k_modes + k) * p + j) * 2) + d];
-                            let z =
-                                (y[((i * m + h) * p + j) * 2 + d] - fc.means[k][j][d]) / s.exp();
+                            let err = y[((i * m + h) * p + j) * 2 + d] - fc.means[k][j][d];
+                            let z = err / s.exp();
                             l += -0.5 * z * z - s - 0.5 * (2.0 * std::f64::consts::PI).ln();
+                            sq += err * err;
                         }
                     }
-                    l.exp()
+                    (l, sq)
                 })
-                .sum();
-            total -= like.ln();
+                .collect();
+            per_human.push(modes);
         }
     }
-    let want = total / steps;
-    assert!(
-        (nll - want).abs() < 1e-9 * want.abs().max(1.0),
-        "{nll} vs {want}"
-    );
+    let close = |a: f64, want: f64| (a - want).abs() < 1e-9 * want.abs().max(1.0);
+    // The mixture: minus the log of the summed mode likelihoods.
+    let want = -per_human
+        .iter()
+        .map(|modes| modes.iter().map(|(l, _)| l.exp()).sum::<f64>().ln())
+        .sum::<f64>()
+        / steps;
+    assert!(close(nll, want), "{nll} vs {want}");
     // The closest-mode loss: the mode nearest the truth (squared distance over the known
     // steps), its log probability and log-likelihood.
     let wta = closest_mode_loss(&f, &future, &mask, &tracked_h)
@@ -166,44 +172,12 @@ fn the_nll_is_the_mixture_density_computed_directly() {
         .value()
         .item()
         .unwrap();
-    let mut total = 0.0;
-    for (i, humans) in forecasts.iter().enumerate() {
-        for (h, fc) in humans.iter().enumerate() {
-            let Some(fc) = fc else { continue };
-            let known: Vec<usize> = (0..p).filter(|&j| mk[(i * m + h) * p + j] != 0.0).collect();
-            if known.is_empty() {
-                continue;
-            }
-            let truth = |j: usize, d: usize| y[((i * m + h) * p + j) * 2 + d];
-            let sq = |k: usize| -> f64 {
-                known
-                    .iter()
-                    .map(|&j| {
-                        (0..2)
-                            .map(|d| (fc.means[k][j][d] - truth(j, d)).powi(2))
-                            .sum::<f64>()
-                    })
-                    .sum()
-            };
-            let k = (0..k_modes)
-                .min_by(|&a, &b| sq(a).total_cmp(&sq(b)))
-                .unwrap();
-            let mut l = fc.probs[k].ln();
-            for &j in &known {
-                for d in 0..2 {
-                    let s = ls[((((i * m + h) * k_modes + k) * p + j) * 2) + d];
-                    let z = (truth(j, d) - fc.means[k][j][d]) / s.exp();
-                    l += -0.5 * z * z - s - 0.5 * (2.0 * std::f64::consts::PI).ln();
-                }
-            }
-            total -= l;
-        }
-    }
-    let want = total / steps;
-    assert!(
-        (wta - want).abs() < 1e-9 * want.abs().max(1.0),
-        "{wta} vs {want}"
-    );
+    let want = -per_human
+        .iter()
+        .map(|modes| modes.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0)
+        .sum::<f64>()
+        / steps;
+    assert!(close(wta, want), "{wta} vs {want}");
     // Untracked humans have no forecast; tracked ones have probabilities summing to one.
     assert!(forecasts[0][9].is_none() && forecasts[0][0].is_some());
     let sum: f64 = forecasts[0][0].as_ref().unwrap().probs.iter().sum();
