@@ -7,6 +7,7 @@
 //! report with figures.
 
 use super::eval::{evaluate_with_predictions, Untrained};
+use super::lanes::{self, Job};
 use super::train::{
     train_baseline, train_hst, train_student, train_teacher, BaselineArgs, Common, HstArgs,
     StudentArgs, TeacherArgs,
@@ -61,6 +62,9 @@ pub struct DemoScale {
     /// students' test ADE from 0.55 to 0.49-0.52 m for 12 epochs each, where 30 epochs on
     /// 480 samples gave 0.53 and a worse OOD ADE (0.65 against 0.57).
     pub window_stride: usize,
+    /// Trainings run side by side, this many at a time, the cores split between them
+    /// (`cli/lanes.rs`): one training keeps two cores 85% busy, two keep them full.
+    pub lanes: usize,
 }
 
 impl DemoScale {
@@ -86,6 +90,7 @@ impl DemoScale {
             batch_size: 32,
             lr: 1e-3,
             window_stride: 8,
+            lanes: 2,
         }
     }
     /// Sized to train in about an hour on two cores. Measured 2026-12-16 (load about 1-2):
@@ -107,6 +112,7 @@ impl DemoScale {
             batch_size: 32,
             lr: 3e-4,
             window_stride: 8,
+            lanes: 2,
         }
     }
 }
@@ -389,6 +395,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
     )?;
     let t_data = start.elapsed().as_secs_f64();
 
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let lanes = scale.lanes.clamp(1, cores);
     let common = |name: &str, epochs: usize| Common {
         data: data("train"),
         out: out.join(format!("{name}.safetensors")),
@@ -399,35 +407,34 @@ pub fn run(a: DemoArgs) -> Result<()> {
         resume: false,
         threads: None,
         force: false,
+        shared_stderr: lanes > 1,
     };
     let teacher_path = out.join("teacher.safetensors");
-    train_teacher(&TeacherArgs {
+    let teacher = TeacherArgs {
         common: common("teacher", scale.teacher_epochs),
         variant: "full".into(),
         config: scale.config.into(),
         backbone: None,
         token_cache: false,
-    })?;
+    };
     // Distilled (lambda > 0) from the teacher, whose configuration it takes; without
     // distillation from the scale's configuration.
-    let student = |name: &str, lambda: f64, odometry: bool| {
-        train_student(&StudentArgs {
-            common: common(name, scale.student_epochs),
-            teacher: (lambda > 0.0).then(|| teacher_path.clone()),
-            lambda,
-            config: (lambda == 0.0).then(|| scale.config.into()),
-            no_augment: false,
-            odometry,
-        })
+    let student = |name: &str, lambda: f64, odometry: bool| StudentArgs {
+        common: common(name, scale.student_epochs),
+        teacher: (lambda > 0.0).then(|| teacher_path.clone()),
+        lambda,
+        config: (lambda == 0.0).then(|| scale.config.into()),
+        no_augment: false,
+        odometry,
     };
-    student("student", 1.0, false)?;
-    student("student-nodistill", 0.0, false)?;
-    // Not the paper's: the distilled student given the odometry too, for what a student
-    // that sees the robot's speed gains (docs/models.md).
-    student("student-odometry", 1.0, true)?;
     // The paper's image-goal baselines, at the scale's configuration.
-    for &(kind, epochs, lr) in &scale.baselines {
-        train_baseline(&BaselineArgs {
+    let baseline = |kind: &str| -> Result<BaselineArgs> {
+        let &(kind, epochs, lr) = scale
+            .baselines
+            .iter()
+            .find(|b| b.0 == kind)
+            .ok_or_else(|| Error::invalid(format!("demo: no {kind} in the scale")))?;
+        Ok(BaselineArgs {
             common: Common {
                 lr,
                 ..common(kind, epochs)
@@ -435,17 +442,51 @@ pub fn run(a: DemoArgs) -> Result<()> {
             kind: kind.into(),
             config: scale.config.into(),
             no_augment: false,
-        })?;
-    }
+        })
+    };
     // The modular baseline: HST forecasts the people, the MPC in its checkpoint plans.
-    train_hst(&HstArgs {
+    let hst = HstArgs {
         common: Common {
             lr: scale.hst.1,
             ..common("hst-mpc", scale.hst.0)
         },
         config: scale.config.into(),
         mpc_config: None,
-    })?;
+    };
+    let (st, nodistill, odometry) = (
+        student("student", 1.0, false),
+        student("student-nodistill", 0.0, false),
+        // Not the paper's: the distilled student given the odometry too, for what a
+        // student that sees the robot's speed gains (docs/models.md).
+        student("student-odometry", 1.0, true),
+    );
+    let (gnm, vint, nomad) = (baseline("gnm")?, baseline("vint")?, baseline("nomad")?);
+    // Longest first, so that the lanes end together (quick scale, one thread: NoMaD about
+    // 3 minutes, the others 1 to 1.5); the teacher first of all, three students wait for it.
+    let jobs = vec![
+        Job::new("teacher", &[], move || train_teacher(&teacher).map(drop)),
+        Job::new("nomad", &[], move || train_baseline(&nomad).map(drop)),
+        Job::new("student-odometry", &["teacher"], move || {
+            train_student(&odometry).map(drop)
+        }),
+        Job::new("vint", &[], move || train_baseline(&vint).map(drop)),
+        Job::new("gnm", &[], move || train_baseline(&gnm).map(drop)),
+        Job::new("student-nodistill", &[], move || {
+            train_student(&nodistill).map(drop)
+        }),
+        Job::new("student", &["teacher"], move || {
+            train_student(&st).map(drop)
+        }),
+        Job::new("hst-mpc", &[], move || train_hst(&hst).map(drop)),
+    ];
+    if verbose && lanes > 1 {
+        eprintln!(
+            "demo: training {} models, {lanes} at a time on {} thread(s) each",
+            jobs.len(),
+            (cores / lanes).max(1)
+        );
+    }
+    lanes::run(jobs, lanes, (cores / lanes).max(1))?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
     let models: Vec<(String, PathBuf)> = TRAINED

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod gen;
 pub mod import;
 pub mod infer;
+pub mod lanes;
 pub mod overwrite;
 pub mod train;
 

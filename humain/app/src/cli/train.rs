@@ -83,6 +83,10 @@ pub struct Common {
     /// Write over --out (and its siblings) even if they are not checkpoints (or a PNG).
     #[arg(long)]
     pub force: bool,
+    /// Other work writes to stderr at the same time (the demo's lanes): progress comes in
+    /// lines, never redrawn in place. Not a flag.
+    #[arg(skip)]
+    pub shared_stderr: bool,
 }
 
 #[derive(Args, Debug)]
@@ -199,6 +203,7 @@ impl Common {
             seed: self.seed,
             out: self.out.clone(),
             resume: self.resume,
+            in_place: !self.shared_stderr,
             ..Default::default()
         }
     }
@@ -353,6 +358,7 @@ mod tests {
             resume: false,
             threads: None,
             force: false,
+            shared_stderr: false,
         };
         let e = common(teacher.clone())
             .check_out(&[&teacher])

@@ -11,7 +11,7 @@
 
 use crate::model::batch::ModelBatch;
 use crate::report::plot::{LineChart, Series};
-use crate::report::progress::Progress;
+use crate::report::progress::{Mode, Progress};
 use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_data::Dataset;
@@ -83,6 +83,9 @@ pub struct TrainOptions {
     pub resume: bool,
     /// Print progress to stderr.
     pub verbose: bool,
+    /// Progress may redraw one line in place when stderr is a terminal; false when other
+    /// jobs write to stderr at the same time (the demo's lanes), where it comes in lines.
+    pub in_place: bool,
     /// Stop after this epoch as if interrupted (the schedule still spans `epochs`), so a
     /// later `resume` continues the same run; tests use it.
     pub stop_after: Option<usize>,
@@ -102,6 +105,7 @@ impl Default for TrainOptions {
             out: PathBuf::from("model.safetensors"),
             resume: false,
             verbose: true,
+            in_place: true,
             stop_after: None,
         }
     }
@@ -350,7 +354,12 @@ fn fit_here(
     }
 
     // Steps over the whole run, resumed ones included: the bar shows the run, not the epoch.
-    let mut bar = Progress::new(name.to_string(), !opts.verbose);
+    let mode = match (opts.verbose, opts.in_place) {
+        (false, _) => Mode::Quiet,
+        (true, true) => Mode::for_stderr(false),
+        (true, false) => Mode::Lines,
+    };
+    let mut bar = Progress::to(name.to_string(), mode, Box::new(std::io::stderr()));
     bar.resume_at(step as usize);
     let started = Instant::now();
     let mut seen = 0usize;
