@@ -7,6 +7,9 @@
 //! so on, and gets the SIMD, multithreaded path for `f32` and the plain (reference-grade)
 //! path for `f64`, which gradient checks use.
 
+#![warn(unsafe_op_in_unsafe_fn)]
+#![warn(clippy::undocumented_unsafe_blocks, clippy::missing_safety_doc)]
+
 pub mod awake;
 pub mod config;
 pub mod dispatch;

@@ -319,19 +319,23 @@ impl Real for f32 {
         c_batch_stride: usize,
         kept: Option<&crate::gemm::KeptOperand>,
     ) {
-        crate::gemm::batched::gemm_batched_f32_on(
-            crate::dispatch::isa(),
-            batch,
-            alpha,
-            a,
-            a_batch_stride,
-            b,
-            b_batch_stride,
-            beta,
-            c,
-            c_batch_stride,
-            kept,
-        )
+        // SAFETY: a given `kept` is a packing of this `b`, unchanged since (this method's
+        // contract), which is all `gemm_batched_f32_on` asks.
+        unsafe {
+            crate::gemm::batched::gemm_batched_f32_on(
+                crate::dispatch::isa(),
+                batch,
+                alpha,
+                a,
+                a_batch_stride,
+                b,
+                b_batch_stride,
+                beta,
+                c,
+                c_batch_stride,
+                kept,
+            )
+        }
     }
     fn vexp(x: &[f32], y: &mut [f32]) {
         vector::exp_f32(x, y)

@@ -85,30 +85,48 @@ unsafe impl Sync for Dst {}
 
 impl Src {
     /// The same view moved `off` elements on (a batch member).
+    ///
+    /// # Safety
+    /// `ptr + off` must stay inside (or one past) the allocation `ptr` points into.
     pub(crate) unsafe fn offset(self, off: usize) -> Src {
         Src {
-            ptr: self.ptr.add(off),
+            // SAFETY: in bounds by this function's contract.
+            ptr: unsafe { self.ptr.add(off) },
             ..self
         }
     }
+    /// The view from element (i, j) on.
+    ///
+    /// # Safety
+    /// Element (i, j) must lie inside (or one past) the allocation `ptr` points into.
     pub(crate) unsafe fn at(self, i: usize, j: usize) -> Src {
         Src {
-            ptr: self.ptr.add(i * self.rs + j * self.cs),
+            // SAFETY: in bounds by this function's contract.
+            ptr: unsafe { self.ptr.add(i * self.rs + j * self.cs) },
             ..self
         }
     }
 }
 impl Dst {
     /// The same view moved `off` elements on (a batch member).
+    ///
+    /// # Safety
+    /// `ptr + off` must stay inside (or one past) the allocation `ptr` points into.
     pub(crate) unsafe fn offset(self, off: usize) -> Dst {
         Dst {
-            ptr: self.ptr.add(off),
+            // SAFETY: in bounds by this function's contract.
+            ptr: unsafe { self.ptr.add(off) },
             ..self
         }
     }
+    /// The view from element (i, j) on.
+    ///
+    /// # Safety
+    /// Element (i, j) must lie inside (or one past) the allocation `ptr` points into.
     pub(crate) unsafe fn at(self, i: usize, j: usize) -> Dst {
         Dst {
-            ptr: self.ptr.add(i * self.rs + j * self.cs),
+            // SAFETY: in bounds by this function's contract.
+            ptr: unsafe { self.ptr.add(i * self.rs + j * self.cs) },
             ..self
         }
     }
@@ -127,13 +145,20 @@ enum AOperand {
 
 impl AOperand {
     /// The block of A from row i, column p on.
+    ///
+    /// # Safety
+    /// Element (i, p) of A must be inside its allocation (for offsets: `base + i` and
+    /// `offs + p` inside theirs).
     unsafe fn at(self, i: usize, p: usize) -> AOperand {
-        match self {
-            AOperand::Strided(a) => AOperand::Strided(a.at(i, p)),
-            AOperand::KOffsets { base, offs } => AOperand::KOffsets {
-                base: base.add(i),
-                offs: offs.add(p),
-            },
+        // SAFETY: in bounds by this function's contract.
+        unsafe {
+            match self {
+                AOperand::Strided(a) => AOperand::Strided(a.at(i, p)),
+                AOperand::KOffsets { base, offs } => AOperand::KOffsets {
+                    base: base.add(i),
+                    offs: offs.add(p),
+                },
+            }
         }
     }
 }
@@ -165,7 +190,9 @@ fn aligned(v: &mut Vec<f32>, len: usize) -> *mut f32 {
 ///
 /// # Safety
 /// Every element the views address for these sizes must be valid (A, B readable, C
-/// writable) and C must not overlap A or B.
+/// writable) and C must not overlap A or B. `kern` must be a path's own kernel (as
+/// `gemm::kernel` makes it: microkernel and packers of one MR x NR, for an instruction set
+/// the CPU has).
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn gemm_seq(
     kern: &Kernel,
@@ -178,7 +205,8 @@ pub unsafe fn gemm_seq(
     beta: f32,
     c: Dst,
 ) {
-    gemm_seq_a(kern, m, n, k, alpha, AOperand::Strided(a), b, beta, c)
+    // SAFETY: this function's contract, passed on.
+    unsafe { gemm_seq_a(kern, m, n, k, alpha, AOperand::Strided(a), b, beta, c) }
 }
 
 /// [`gemm_seq`] with A(i, p) = `a_base[offs[p] + i]` (an implicit im2col: column p of A is
@@ -201,9 +229,15 @@ pub unsafe fn gemm_seq_koffs(
     c: Dst,
 ) {
     let a = AOperand::KOffsets { base: a_base, offs };
-    gemm_seq_a(kern, m, n, k, alpha, a, b, beta, c)
+    // SAFETY: this function's contract, passed on.
+    unsafe { gemm_seq_a(kern, m, n, k, alpha, a, b, beta, c) }
 }
 
+/// [`gemm_seq`] for either kind of A, with this thread's packing buffers.
+///
+/// # Safety
+/// As [`gemm_seq`] (strided A) or [`gemm_seq_koffs`] (A by offsets); `kern` is the kernel
+/// of a path the CPU has.
 #[allow(clippy::too_many_arguments)]
 unsafe fn gemm_seq_a(
     kern: &Kernel,
@@ -217,10 +251,15 @@ unsafe fn gemm_seq_a(
     c: Dst,
 ) {
     crate::scratch::with(&BUFFERS, |bufs| {
-        gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, bufs)
+        // SAFETY: this function's contract, passed on.
+        unsafe { gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, bufs) }
     })
 }
 
+/// The loop nest of [`gemm_seq`].
+///
+/// # Safety
+/// As [`gemm_seq_a`].
 #[allow(clippy::too_many_arguments)]
 unsafe fn gemm_seq_in(
     kern: &Kernel,
@@ -256,14 +295,19 @@ unsafe fn gemm_seq_in(
             let beta_k = if pc == 0 { beta } else { 1.0 };
             // B block: kcb x ncb, packed as panels of NR columns (its transpose's rows),
             // unless the kernel can broadcast straight from B (see `read_b_in_place`).
-            let bb = b.at(pc, jc);
+            // SAFETY: pc < k, jc < n: element (pc, jc) of B (this function's contract).
+            let bb = unsafe { b.at(pc, jc) };
             if !in_place {
-                (kern.pack_b)(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb);
+                // SAFETY: B's block (kcb x ncb from (pc, jc)) is readable, and `pb` holds
+                // kc_max * ncb rounded up to NR >= what the packing writes; `pack_b` is the
+                // kernel's own, for a path the CPU has.
+                unsafe { (kern.pack_b)(bb.ptr, ncb, kcb, bb.cs, bb.rs, pb) };
             }
             let mut ic = 0;
             while ic < m {
                 let mcb = mc_max.min(m - ic);
-                let ab = a.at(ic, pc);
+                // SAFETY: ic < m, pc < k: element (ic, pc) of A (this function's contract).
+                let ab = unsafe { a.at(ic, pc) };
                 // With a unit M stride the kernel packs full A panels itself on the first B
                 // micro-panel's pass (A read once); only a partial last panel is packed here.
                 // Not for long K strides: the kernel walks a panel K step by K step, a new
@@ -293,17 +337,23 @@ unsafe fn gemm_seq_in(
                 };
                 let pack_from = if fuse { mcb / mr * mr } else { 0 };
                 if pack_from < mcb {
-                    match ab {
-                        AOperand::Strided(ab) => (kern.pack_a)(
-                            ab.ptr.add(pack_from * ab.rs),
-                            mcb - pack_from,
-                            kcb,
-                            ab.rs,
-                            ab.cs,
-                            pa.add(pack_from * kcb),
-                        ),
-                        AOperand::KOffsets { base, offs } => {
-                            super::implicit::pack_koffs(base, offs, mcb, kcb, mr, pa)
+                    // SAFETY: rows pack_from .. mcb of A's block (kcb K values) are readable,
+                    // and `pa` holds kc_max * mcb rounded up to MR >= the panels written from
+                    // pack_from * kcb on (pack_from a multiple of MR); `pack_a` is the
+                    // kernel's own.
+                    unsafe {
+                        match ab {
+                            AOperand::Strided(ab) => (kern.pack_a)(
+                                ab.ptr.add(pack_from * ab.rs),
+                                mcb - pack_from,
+                                kcb,
+                                ab.rs,
+                                ab.cs,
+                                pa.add(pack_from * kcb),
+                            ),
+                            AOperand::KOffsets { base, offs } => {
+                                super::implicit::pack_koffs(base, offs, mcb, kcb, mr, pa)
+                            }
                         }
                     }
                 }
@@ -312,35 +362,47 @@ unsafe fn gemm_seq_in(
                 let mut jr = 0;
                 while jr < ncb {
                     let nn = nr.min(ncb - jr);
-                    let (bp, ldb) = if in_place {
-                        (bb.ptr.add(jr * bb.cs), bb.cs)
-                    } else {
-                        (pb.add(jr * kcb) as *const f32, 0)
+                    // SAFETY: jr < ncb: column jr of B's block, or the start of its packed
+                    // micro-panel (jr * kcb floats into `pb`).
+                    let (bp, ldb) = unsafe {
+                        if in_place {
+                            (bb.ptr.add(jr * bb.cs), bb.cs)
+                        } else {
+                            (pb.add(jr * kcb) as *const f32, 0)
+                        }
                     };
                     let mut ir = 0;
                     while ir < mcb {
                         let mm = mr.min(mcb - ir);
-                        let cc = c.at(ic + ir, jc + jr);
-                        let (a_src, lda) = if jr == 0 && ir < pack_from {
-                            (strided.ptr.add(ir), strided.cs)
-                        } else {
-                            (std::ptr::null(), 0)
-                        };
-                        (kern.run)(
-                            kcb,
-                            pa.add(ir * kcb),
-                            a_src,
-                            lda,
-                            bp,
-                            ldb,
-                            cc.ptr,
-                            cc.rs,
-                            cc.cs,
-                            mm,
-                            nn,
-                            alpha,
-                            beta_k,
-                        );
+                        // SAFETY: one mm x nn tile: element (ic + ir, jc + jr) of C and row ir
+                        // of A's block exist (ir < mcb); `pa + ir * kcb` is its packed panel
+                        // (packed above, or packed by the kernel itself from `a_src` when
+                        // lda != 0, a full panel since ir < pack_from); `bp` is B's (packed)
+                        // micro-panel of kcb steps; C is valid and apart from A and B (this
+                        // function's contract); `run` is the kernel of a path the CPU has.
+                        unsafe {
+                            let cc = c.at(ic + ir, jc + jr);
+                            let (a_src, lda) = if jr == 0 && ir < pack_from {
+                                (strided.ptr.add(ir), strided.cs)
+                            } else {
+                                (std::ptr::null(), 0)
+                            };
+                            (kern.run)(
+                                kcb,
+                                pa.add(ir * kcb),
+                                a_src,
+                                lda,
+                                bp,
+                                ldb,
+                                cc.ptr,
+                                cc.rs,
+                                cc.cs,
+                                mm,
+                                nn,
+                                alpha,
+                                beta_k,
+                            );
+                        }
                         ir += mr;
                     }
                     jr += nr;
@@ -450,7 +512,8 @@ pub unsafe fn gemm_par(
         (tm, tn) = grid(m, n, kern.mr, kern.nr, t);
     }
     if tm * tn <= 1 {
-        return gemm_seq(kern, m, n, k, alpha, a, b, beta, c);
+        // SAFETY: this function's contract, passed on.
+        return unsafe { gemm_seq(kern, m, n, k, alpha, a, b, beta, c) };
     }
     for_each_block(m, n, kern.mr, kern.nr, tm, tn, |i0, j0, mm, nn| {
         // SAFETY: blocks are disjoint index ranges of an injective C.

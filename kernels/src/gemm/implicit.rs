@@ -30,13 +30,19 @@ pub(crate) unsafe fn pack_koffs(
 ) {
     // The panel height as a constant, so each run's copy is a few vector moves rather than
     // a call to memcpy (a quarter of a frame's packing time when it was).
-    match r {
-        #[cfg(target_arch = "x86_64")]
-        32 if dispatch::detected() == Isa::Avx512 => pack_koffs_avx512(base, offs, rows, cols, dst),
-        32 => pack_koffs_r::<32>(base, offs, rows, cols, dst),
-        16 => pack_koffs_r::<16>(base, offs, rows, cols, dst),
-        8 => pack_koffs_r::<8>(base, offs, rows, cols, dst),
-        _ => pack_koffs_any(base, offs, rows, cols, r, dst),
+    // SAFETY: this function's contract, passed on with R = r; the AVX-512 copy only where
+    // the CPU has AVX-512F (`detected`).
+    unsafe {
+        match r {
+            #[cfg(target_arch = "x86_64")]
+            32 if dispatch::detected() == Isa::Avx512 => {
+                pack_koffs_avx512(base, offs, rows, cols, dst)
+            }
+            32 => pack_koffs_r::<32>(base, offs, rows, cols, dst),
+            16 => pack_koffs_r::<16>(base, offs, rows, cols, dst),
+            8 => pack_koffs_r::<8>(base, offs, rows, cols, dst),
+            _ => pack_koffs_any(base, offs, rows, cols, r, dst),
+        }
     }
 }
 
@@ -54,9 +60,14 @@ unsafe fn pack_koffs_avx512(
     cols: usize,
     dst: *mut f32,
 ) {
-    pack_koffs_r::<32>(base, offs, rows, cols, dst)
+    // SAFETY: the same contract as `pack_koffs` with r = 32, passed on.
+    unsafe { pack_koffs_r::<32>(base, offs, rows, cols, dst) }
 }
 
+/// [`pack_koffs`] with the panel height a constant R.
+///
+/// # Safety
+/// As [`pack_koffs`] with r = R.
 #[inline(always)]
 unsafe fn pack_koffs_r<const R: usize>(
     base: *const f32,
@@ -65,27 +76,42 @@ unsafe fn pack_koffs_r<const R: usize>(
     cols: usize,
     dst: *mut f32,
 ) {
-    let offs = std::slice::from_raw_parts(offs, cols);
+    // SAFETY: `offs` holds `cols` offsets (this function's contract).
+    let offs = unsafe { std::slice::from_raw_parts(offs, cols) };
     let full = rows / R;
     for q in 0..full {
-        let panel = dst.add(q * cols * R);
+        // SAFETY: q < full: panel q starts inside `dst` (this function's contract).
+        let panel = unsafe { dst.add(q * cols * R) };
         for (p, &off) in offs.iter().enumerate() {
-            let run = (base.add(off + q * R) as *const [f32; R]).read_unaligned();
-            (panel.add(p * R) as *mut [f32; R]).write_unaligned(run);
+            // SAFETY: q < full, so rows q * R .. q * R + R <= rows of run p are readable at
+            // base + off; panel q's column p (R floats) is inside `dst`'s
+            // rows.div_ceil(R) * R * cols (this function's contract).
+            unsafe {
+                let run = (base.add(off + q * R) as *const [f32; R]).read_unaligned();
+                (panel.add(p * R) as *mut [f32; R]).write_unaligned(run);
+            }
         }
     }
     if full * R < rows {
-        pack_koffs_any(
-            base.add(full * R),
-            offs.as_ptr(),
-            rows - full * R,
-            cols,
-            R,
-            dst.add(full * cols * R),
-        );
+        // SAFETY: the remaining rows full * R .. rows of every run, into the panels after
+        // the full ones: the same contract for the smaller block.
+        unsafe {
+            pack_koffs_any(
+                base.add(full * R),
+                offs.as_ptr(),
+                rows - full * R,
+                cols,
+                R,
+                dst.add(full * cols * R),
+            )
+        };
     }
 }
 
+/// [`pack_koffs`] for any panel height.
+///
+/// # Safety
+/// As [`pack_koffs`].
 unsafe fn pack_koffs_any(
     base: *const f32,
     offs: *const usize,
@@ -94,16 +120,24 @@ unsafe fn pack_koffs_any(
     r: usize,
     dst: *mut f32,
 ) {
-    let offs = std::slice::from_raw_parts(offs, cols);
+    // SAFETY: `offs` holds `cols` offsets (this function's contract).
+    let offs = unsafe { std::slice::from_raw_parts(offs, cols) };
     let mut q = 0;
     while q * r < rows {
         let (r0, rr) = (q * r, r.min(rows - q * r));
-        let panel = dst.add(q * cols * r);
+        // SAFETY: q * r < rows: panel q starts inside `dst` (this function's contract).
+        let panel = unsafe { dst.add(q * cols * r) };
         for (p, &off) in offs.iter().enumerate() {
-            let out = panel.add(p * r);
-            std::ptr::copy_nonoverlapping(base.add(off + r0), out, rr);
-            if rr < r {
-                std::ptr::write_bytes(out.add(rr), 0, r - rr);
+            // SAFETY: rows r0 .. r0 + rr <= rows of run p are readable at base + off, and
+            // panel q's column p (r floats, the last r - rr zeroed) is inside `dst`'s
+            // rows.div_ceil(r) * r * cols (this function's contract); `dst` is a packing
+            // buffer, apart from the source.
+            unsafe {
+                let out = panel.add(p * r);
+                std::ptr::copy_nonoverlapping(base.add(off + r0), out, rr);
+                if rr < r {
+                    std::ptr::write_bytes(out.add(rr), 0, r - rr);
+                }
             }
         }
         q += 1;

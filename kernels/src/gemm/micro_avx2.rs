@@ -19,8 +19,9 @@ pub const NR: usize = 6;
 /// One tile: C[0..m, 0..NC] = alpha * Apanel * Bpanel + beta * C (beta == 0: overwrite).
 ///
 /// # Safety
-/// AVX2 and FMA must be available; `pa` / `pb` must hold k * MR / k * NR elements; C must
-/// be writable for i < m <= 8 * MV, j < NC at `c[i * rs_c + j * cs_c]`.
+/// AVX2 and FMA must be available; `pa` must hold k * MR elements; with PACKED_B `pb` must
+/// hold k * NR elements, else `pb[p + j * ldb]` be readable for p < k, j < NC; C must be
+/// readable and writable for i < m <= 8 * MV, j < NC at `c[i * rs_c + j * cs_c]`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
@@ -42,18 +43,23 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
     // B(p, j) at pb[p * bk + j * bj]: packed, or B itself when its K stride is 1.
     let (bk, bj) = if PACKED_B { (NR, 1) } else { (1, ldb) };
     for _ in 0..k {
-        let mut a = [_mm256_setzero_ps(); MV];
-        for v in 0..MV {
-            a[v] = _mm256_loadu_ps(pa.add(v * 8));
-        }
-        for j in 0..NC {
-            let bv = _mm256_broadcast_ss(&*pb.add(j * bj));
+        // SAFETY: one of the k K steps: `pa` is at the panel's step (MR = 8 * MV values,
+        // readable) and `pb` at B's (NC values bj apart, readable), by this function's
+        // contract; the pointers move on to the next step.
+        unsafe {
+            let mut a = [_mm256_setzero_ps(); MV];
             for v in 0..MV {
-                acc[j][v] = _mm256_fmadd_ps(a[v], bv, acc[j][v]);
+                a[v] = _mm256_loadu_ps(pa.add(v * 8));
             }
+            for j in 0..NC {
+                let bv = _mm256_broadcast_ss(&*pb.add(j * bj));
+                for v in 0..MV {
+                    acc[j][v] = _mm256_fmadd_ps(a[v], bv, acc[j][v]);
+                }
+            }
+            pa = pa.add(MR);
+            pb = pb.add(bk);
         }
-        pa = pa.add(MR);
-        pb = pb.add(bk);
     }
 
     let va = _mm256_set1_ps(alpha);
@@ -68,31 +74,42 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool>(
             *mk = _mm256_cmpgt_epi32(_mm256_set1_epi32(rest), iota);
         }
         for j in 0..NC {
-            let col = c.add(j * cs_c);
-            for v in 0..MV {
-                let mut r = _mm256_mul_ps(va, acc[j][v]);
-                if beta != 0.0 {
-                    let old = _mm256_maskload_ps(col.add(v * 8), masks[v]);
-                    r = _mm256_fmadd_ps(vb, old, r);
+            // SAFETY: column j < NC of C; vector v covers rows v * 8.., and its mask keeps
+            // only rows < m, which are readable and writable (this function's contract);
+            // masked-off lanes are not accessed.
+            unsafe {
+                let col = c.add(j * cs_c);
+                for v in 0..MV {
+                    let mut r = _mm256_mul_ps(va, acc[j][v]);
+                    if beta != 0.0 {
+                        let old = _mm256_maskload_ps(col.add(v * 8), masks[v]);
+                        r = _mm256_fmadd_ps(vb, old, r);
+                    }
+                    _mm256_maskstore_ps(col.add(v * 8), masks[v], r);
                 }
-                _mm256_maskstore_ps(col.add(v * 8), masks[v], r);
             }
         }
     } else {
         let mut buf = [0f32; MR * NR];
         for j in 0..NC {
             for v in 0..MV {
-                _mm256_storeu_ps(buf.as_mut_ptr().add(j * MR + v * 8), acc[j][v]);
+                // SAFETY: j * MR + v * 8 + 8 <= NC * MR <= MR * NR, inside `buf`.
+                unsafe { _mm256_storeu_ps(buf.as_mut_ptr().add(j * MR + v * 8), acc[j][v]) };
             }
         }
-        super::micro_scalar::store_strided(&buf, MR, m, NC, c, rs_c, cs_c, alpha, beta);
+        // SAFETY: C is readable and writable for i < m, j < NC (this function's contract).
+        unsafe { super::micro_scalar::store_strided(&buf, MR, m, NC, c, rs_c, cs_c, alpha, beta) };
     }
 }
 
 /// Runs the kernel specialised for this edge: m <= MR rows, n <= NR columns.
 ///
 /// # Safety
-/// As [`tile`]; the caller has checked that the CPU has AVX2 and FMA.
+/// The CPU has AVX2 and FMA (the caller checked it); 1 <= m <= MR, 1 <= n <= NR; `pa`
+/// holds k * MR elements, and when `lda != 0` is writable, with A's panel readable at
+/// `a_src[i + p * lda]` for i < MR, p < k; when `ldb == 0` `pb` holds a packed panel of
+/// k * NR elements, else `pb[p + j * ldb]` is readable for p < k, j < n; C is readable and
+/// writable at `c[i * rs_c + j * cs_c]` for i < m, j < n.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn run(
@@ -113,18 +130,28 @@ pub unsafe fn run(
     // This kernel's `Kernel` never asks for fused packing; honour it anyway by copying.
     if lda != 0 {
         for p in 0..k {
-            std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR);
+            // SAFETY: p < k: A's column p (MR values at a_src + p * lda) is readable and the
+            // panel's step p (MR values at pa + p * MR) writable, by this function's contract;
+            // a packing buffer does not overlap A.
+            unsafe {
+                std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR)
+            };
         }
     }
     macro_rules! by_n {
         ($mv:literal, $pk:literal) => {
-            match n {
-                1 => tile::<$mv, 1, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                2 => tile::<$mv, 2, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                3 => tile::<$mv, 3, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                4 => tile::<$mv, 4, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                5 => tile::<$mv, 5, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
-                _ => tile::<$mv, 6, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+            // SAFETY: the caller checked AVX2 and FMA and guarantees the panels and C for this
+            // m x n tile (this function's contract); `$mv` vectors cover m (m > 8 picks 2),
+            // and the n-column kernel reads and writes only n <= NR columns.
+            unsafe {
+                match n {
+                    1 => tile::<$mv, 1, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                    2 => tile::<$mv, 2, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                    3 => tile::<$mv, 3, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                    4 => tile::<$mv, 4, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                    5 => tile::<$mv, 5, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                    _ => tile::<$mv, 6, $pk>(k, pa, pb, ldb, c, rs_c, cs_c, m, alpha, beta),
+                }
             }
         };
     }

@@ -27,8 +27,10 @@ pub const NR: usize = 12;
 /// PACKED_B, else B itself with unit K stride and column stride `ldb`.
 ///
 /// # Safety
-/// AVX-512F must be available; `pa` / `pb` must hold k * MR / k * NR elements; C must be
-/// writable for i < m <= 16 * MV, j < NC at `c[i * rs_c + j * cs_c]`.
+/// AVX-512F must be available. `pa` must hold k * MR elements (and, with FUSE_A, be
+/// writable, and `a_src[v + p * lda]` readable for v < MR, p < k). With PACKED_B `pb` must
+/// hold k * NR elements, else `pb[p + j * ldb]` be readable for p < k, j < NC. C must be
+/// readable and writable for i < m <= 16 * MV, j < NC at `c[i * rs_c + j * cs_c]`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
@@ -60,51 +62,64 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool, const FUS
         let mut src = a_src;
         let dst = pa as *mut f32;
         for p in 0..k {
-            let mut a = [_mm512_setzero_ps(); MV];
-            for v in 0..MV {
-                a[v] = _mm512_loadu_ps(src.add(v * 16));
-            }
-            for j in 0..NC {
-                let bv = _mm512_set1_ps(*pb.add(j * bj));
+            // SAFETY: K step p < k: `src` is A's column p, whose 16 * MV = MR values are
+            // readable; `pb` is at B's K step p, whose NC values (bj apart) are readable;
+            // the panel's step p (MR values at p * MR) is writable (this function's contract).
+            unsafe {
+                let mut a = [_mm512_setzero_ps(); MV];
                 for v in 0..MV {
-                    acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                    a[v] = _mm512_loadu_ps(src.add(v * 16));
                 }
+                for j in 0..NC {
+                    let bv = _mm512_set1_ps(*pb.add(j * bj));
+                    for v in 0..MV {
+                        acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                    }
+                }
+                for v in 0..MV {
+                    _mm512_storeu_ps(dst.add(p * MR + v * 16), a[v]);
+                }
+                src = src.add(lda);
+                pb = pb.add(bk);
             }
-            for v in 0..MV {
-                _mm512_storeu_ps(dst.add(p * MR + v * 16), a[v]);
-            }
-            src = src.add(lda);
-            pb = pb.add(bk);
         }
     } else {
         // Two K steps per iteration halves the loop overhead; the body is 2 x 24 FMAs.
         let mut p = 0;
         while p + 2 <= k {
-            for s in 0..2 {
-                let mut a = [_mm512_setzero_ps(); MV];
-                for v in 0..MV {
-                    a[v] = _mm512_loadu_ps(pa.add(s * MR + v * 16));
-                }
-                for j in 0..NC {
-                    let bv = _mm512_set1_ps(*pb.add(s * bk + j * bj));
+            // SAFETY: K steps p and p + 1 < k: `pa` / `pb` are at step p of the A panel
+            // (MR values per step) and of B (NC values bj apart per step, steps bk apart),
+            // all readable by this function's contract.
+            unsafe {
+                for s in 0..2 {
+                    let mut a = [_mm512_setzero_ps(); MV];
                     for v in 0..MV {
-                        acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                        a[v] = _mm512_loadu_ps(pa.add(s * MR + v * 16));
+                    }
+                    for j in 0..NC {
+                        let bv = _mm512_set1_ps(*pb.add(s * bk + j * bj));
+                        for v in 0..MV {
+                            acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                        }
                     }
                 }
+                pa = pa.add(2 * MR);
+                pb = pb.add(2 * bk);
             }
-            pa = pa.add(2 * MR);
-            pb = pb.add(2 * bk);
             p += 2;
         }
         if p < k {
-            let mut a = [_mm512_setzero_ps(); MV];
-            for v in 0..MV {
-                a[v] = _mm512_loadu_ps(pa.add(v * 16));
-            }
-            for j in 0..NC {
-                let bv = _mm512_set1_ps(*pb.add(j * bj));
+            // SAFETY: the last K step, p = k - 1, as above.
+            unsafe {
+                let mut a = [_mm512_setzero_ps(); MV];
                 for v in 0..MV {
-                    acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                    a[v] = _mm512_loadu_ps(pa.add(v * 16));
+                }
+                for j in 0..NC {
+                    let bv = _mm512_set1_ps(*pb.add(j * bj));
+                    for v in 0..MV {
+                        acc[j][v] = _mm512_fmadd_ps(a[v], bv, acc[j][v]);
+                    }
                 }
             }
         }
@@ -121,31 +136,42 @@ unsafe fn tile<const MV: usize, const NC: usize, const PACKED_B: bool, const FUS
             *mk = ((1u32 << rest) - 1) as u16;
         }
         for j in 0..NC {
-            let col = c.add(j * cs_c);
-            for v in 0..MV {
-                let mut r = _mm512_mul_ps(va, acc[j][v]);
-                if beta != 0.0 {
-                    let old = _mm512_maskz_loadu_ps(masks[v], col.add(v * 16));
-                    r = _mm512_fmadd_ps(vb, old, r);
+            // SAFETY: column j < NC of C; vector v covers rows v * 16.., and its mask keeps
+            // only rows < m, which are readable and writable (this function's contract);
+            // masked-off lanes are not accessed.
+            unsafe {
+                let col = c.add(j * cs_c);
+                for v in 0..MV {
+                    let mut r = _mm512_mul_ps(va, acc[j][v]);
+                    if beta != 0.0 {
+                        let old = _mm512_maskz_loadu_ps(masks[v], col.add(v * 16));
+                        r = _mm512_fmadd_ps(vb, old, r);
+                    }
+                    _mm512_mask_storeu_ps(col.add(v * 16), masks[v], r);
                 }
-                _mm512_mask_storeu_ps(col.add(v * 16), masks[v], r);
             }
         }
     } else {
         let mut buf = [0f32; MR * NR];
         for j in 0..NC {
             for v in 0..MV {
-                _mm512_storeu_ps(buf.as_mut_ptr().add(j * MR + v * 16), acc[j][v]);
+                // SAFETY: j * MR + v * 16 + 16 <= NC * MR <= MR * NR, inside `buf`.
+                unsafe { _mm512_storeu_ps(buf.as_mut_ptr().add(j * MR + v * 16), acc[j][v]) };
             }
         }
-        super::micro_scalar::store_strided(&buf, MR, m, NC, c, rs_c, cs_c, alpha, beta);
+        // SAFETY: C is readable and writable for i < m, j < NC (this function's contract).
+        unsafe { super::micro_scalar::store_strided(&buf, MR, m, NC, c, rs_c, cs_c, alpha, beta) };
     }
 }
 
 /// Runs the kernel specialised for this edge: m <= MR rows, n <= NR columns.
 ///
 /// # Safety
-/// As [`tile`]; the caller has checked that the CPU has AVX-512F.
+/// The CPU has AVX-512F (the caller checked it); 1 <= m <= MR, 1 <= n <= NR; `pa` holds k * MR
+/// elements, and when `lda != 0` (only with m == MR) is writable, with A's panel readable at
+/// `a_src[i + p * lda]` for i < MR, p < k; when `ldb == 0` `pb` holds a packed panel of
+/// k * NR elements, else `pb[p + j * ldb]` is readable for p < k, j < n; C is readable and
+/// writable at `c[i * rs_c + j * cs_c]` for i < m, j < n.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn run(
@@ -165,43 +191,48 @@ pub unsafe fn run(
 ) {
     macro_rules! by_n {
         ($mv:literal, $pk:literal, $fa:literal) => {
-            match n {
-                1 => tile::<$mv, 1, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                2 => tile::<$mv, 2, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                3 => tile::<$mv, 3, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                4 => tile::<$mv, 4, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                5 => tile::<$mv, 5, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                6 => tile::<$mv, 6, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                7 => tile::<$mv, 7, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                8 => tile::<$mv, 8, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                9 => tile::<$mv, 9, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                10 => tile::<$mv, 10, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                11 => tile::<$mv, 11, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
-                _ => tile::<$mv, 12, $pk, $fa>(
-                    k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
-                ),
+            // SAFETY: the caller checked AVX-512F and guarantees the panels and C for this
+            // m x n tile (this function's contract); `$mv` vectors cover m (m > 16 picks
+            // 2), and the n-column kernel reads and writes only n <= NR columns.
+            unsafe {
+                match n {
+                    1 => tile::<$mv, 1, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    2 => tile::<$mv, 2, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    3 => tile::<$mv, 3, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    4 => tile::<$mv, 4, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    5 => tile::<$mv, 5, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    6 => tile::<$mv, 6, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    7 => tile::<$mv, 7, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    8 => tile::<$mv, 8, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    9 => tile::<$mv, 9, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    10 => tile::<$mv, 10, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    11 => tile::<$mv, 11, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                    _ => tile::<$mv, 12, $pk, $fa>(
+                        k, pa, a_src, lda, pb, ldb, c, rs_c, cs_c, m, alpha, beta,
+                    ),
+                }
             }
         };
     }

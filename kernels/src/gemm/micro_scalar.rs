@@ -10,7 +10,8 @@ pub const NR: usize = 4;
 /// strides: C = alpha * buf + beta * C, and C is not read when beta == 0.
 ///
 /// # Safety
-/// C must be writable for i < m, j < n at `c[i * rs_c + j * cs_c]`.
+/// C must be writable (and, when beta != 0, readable) for i < m, j < n at
+/// `c[i * rs_c + j * cs_c]`. (`buf` is indexed with bounds checks.)
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub unsafe fn store_strided(
@@ -26,9 +27,13 @@ pub unsafe fn store_strided(
 ) {
     for j in 0..n {
         for i in 0..m {
-            let dst = c.add(i * rs_c + j * cs_c);
             let r = alpha * buf[j * ld + i];
-            *dst = if beta == 0.0 { r } else { r + beta * *dst };
+            // SAFETY: i < m, j < n: an element of C the caller guarantees (this function's
+            // contract).
+            unsafe {
+                let dst = c.add(i * rs_c + j * cs_c);
+                *dst = if beta == 0.0 { r } else { r + beta * *dst };
+            }
         }
     }
 }
@@ -37,7 +42,10 @@ pub unsafe fn store_strided(
 /// `pb` is a packed B panel when `ldb == 0`, else B itself (unit K stride, columns ldb apart).
 ///
 /// # Safety
-/// `pa` / `pb` must hold k * MR / k * NR elements; C must be writable for i < m, j < n.
+/// m <= MR, n <= NR; `pa` must hold k * MR elements, and when `lda != 0` be writable, with
+/// A's panel readable at `a_src[i + p * lda]` for i < MR, p < k; when `ldb == 0` `pb` must
+/// hold k * NR elements, else `pb[p + j * ldb]` be readable for p < k, j < n; C must be
+/// readable and writable for i < m, j < n at `c[i * rs_c + j * cs_c]`.
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn run(
     k: usize,
@@ -57,10 +65,17 @@ pub unsafe fn run(
     // This kernel's `Kernel` never asks for fused packing; honour it anyway by copying.
     if lda != 0 {
         for p in 0..k {
-            std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR);
+            // SAFETY: p < k: A's column p (MR values at a_src + p * lda) is readable and the
+            // panel's step p (MR values at pa + p * MR) writable, by this function's contract;
+            // a packing buffer does not overlap A.
+            unsafe {
+                std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR)
+            };
         }
     }
-    let a = std::slice::from_raw_parts(pa, k * MR);
+    // SAFETY: `pa` holds k * MR initialised elements (this function's contract), not written
+    // while `a` lives.
+    let a = unsafe { std::slice::from_raw_parts(pa, k * MR) };
     let mut acc = [[0f32; MR]; NR];
     // Fixed-size arrays and constant trip counts throughout, so LLVM keeps `acc` in
     // registers and vectorises the i loop.
@@ -74,7 +89,8 @@ pub unsafe fn run(
     };
     if ldb == 0 {
         // Packed B: K steps of NR.
-        let b = std::slice::from_raw_parts(pb, k * NR);
+        // SAFETY: a packed panel of k * NR elements (this function's contract).
+        let b = unsafe { std::slice::from_raw_parts(pb, k * NR) };
         for (ap, bp) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
             step(ap, bp.try_into().unwrap());
         }
@@ -83,10 +99,13 @@ pub unsafe fn run(
         for (p, ap) in a.chunks_exact(MR).enumerate() {
             let mut bv = [0f32; NR];
             for (j, x) in bv.iter_mut().enumerate().take(n) {
-                *x = *pb.add(p + j * ldb);
+                // SAFETY: p < k (one chunk of `a` per K step) and j < n: readable (this
+                // function's contract).
+                *x = unsafe { *pb.add(p + j * ldb) };
             }
             step(ap, &bv);
         }
     }
-    store_strided(acc.as_flattened(), MR, m, n, c, rs_c, cs_c, alpha, beta);
+    // SAFETY: C as this function's contract guarantees it for i < m, j < n.
+    unsafe { store_strided(acc.as_flattened(), MR, m, n, c, rs_c, cs_c, alpha, beta) };
 }

@@ -349,7 +349,8 @@ pub(crate) unsafe fn gemm_raw(
         return;
     }
     if k == 0 || alpha == 0.0 {
-        return scale_c(m, n, beta, c);
+        // SAFETY: C is valid for m x n (this function's contract).
+        return unsafe { scale_c(m, n, beta, c) };
     }
     // The microkernels' vectors run along M and want C's unit stride there. For row-major C
     // (cs == 1) compute the transpose instead: C^T (N x M) = B^T A^T, all by swapped strides.
@@ -371,7 +372,10 @@ pub(crate) unsafe fn gemm_raw(
     let t = driver::threads_for(m, n, k, threads);
     #[cfg(target_arch = "x86_64")]
     if isa.min(dispatch::detected()) == Isa::Avx512 && skinny::applies(m, n, k, a, b) {
-        return skinny_rows(t, m, n, k, alpha, a, b, beta, c);
+        // SAFETY: the views as this function's contract guarantees them (swapping the roles
+        // of A and B and transposing C addresses the same elements); `skinny::applies` just
+        // held, and the CPU has AVX-512F (isa capped by `detected`).
+        return unsafe { skinny_rows(t, m, n, k, alpha, a, b, beta, c) };
     }
     #[cfg(target_arch = "x86_64")]
     if isa.min(dispatch::detected()) == Isa::Avx512 && amx_applies(m, n, k) {
@@ -379,16 +383,24 @@ pub(crate) unsafe fn gemm_raw(
             Some(packed) => packed,
             None => amx::AOperand::Strided(a),
         };
-        return amx::gemm(t, m, n, k, alpha, a, b, beta, c);
+        // SAFETY: `amx_applies` held, so `amx::available()` is true
+        // (`bf16_matmul_active`); the views as this function's contract guarantees them,
+        // C injective when t > 1 (t <= threads); a kept A (`as_driver_a`) was made from a
+        // view with this A's pointer, strides and [m, k], so its tiles cover every block read.
+        return unsafe { amx::gemm(t, m, n, k, alpha, a, b, beta, c) };
     }
     let _ = kept;
     let kern = kernel(isa);
     #[cfg(feature = "threads")]
     if t > 1 {
-        return driver::gemm_par(kern, t, m, n, k, alpha, a, b, beta, c);
+        // SAFETY: the views as this function's contract guarantees them, and C injective
+        // since t > 1 means threads > 1; `kernel` never picks a path the CPU lacks.
+        return unsafe { driver::gemm_par(kern, t, m, n, k, alpha, a, b, beta, c) };
     }
     let _ = t;
-    driver::gemm_seq(kern, m, n, k, alpha, a, b, beta, c)
+    // SAFETY: the views as this function's contract guarantees them; `kernel` never picks
+    // a path the CPU lacks.
+    unsafe { driver::gemm_seq(kern, m, n, k, alpha, a, b, beta, c) }
 }
 
 /// Whether a product goes to the bf16 tile unit: only when bf16 matmuls are allowed
@@ -408,8 +420,12 @@ pub(crate) fn amx_applies(m: usize, n: usize, k: usize) -> bool {
 pub(crate) unsafe fn scale_c(m: usize, n: usize, beta: f32, c: Dst) {
     for i in 0..m {
         for j in 0..n {
-            let p = c.ptr.add(i * c.rs + j * c.cs);
-            *p = if beta == 0.0 { 0.0 } else { beta * *p };
+            // SAFETY: i < m, j < n: an element of C the caller guarantees writable (and
+            // readable: it is initialised f32).
+            unsafe {
+                let p = c.ptr.add(i * c.rs + j * c.cs);
+                *p = if beta == 0.0 { 0.0 } else { beta * *p };
+            }
         }
     }
 }
@@ -456,7 +472,8 @@ unsafe fn skinny_rows(
         return;
     }
     let _ = t;
-    skinny::gemm(m, n, k, alpha, a, b, beta, c)
+    // SAFETY: this function's contract, passed on.
+    unsafe { skinny::gemm(m, n, k, alpha, a, b, beta, c) }
 }
 
 #[cfg(test)]

@@ -31,20 +31,30 @@ pub unsafe fn pack_panels<const R: usize>(
         // here that way).
         let full = rows / R;
         for p in 0..cols {
-            let col = src.add(p * cs);
             for q in 0..full {
-                std::ptr::copy_nonoverlapping(col.add(q * R), dst.add(q * cols * R + p * R), R);
+                // SAFETY: rows q * R .. q * R + R <= rows of column p < cols are readable at
+                // unit stride, and panel q's K step p (R values) is inside `dst`'s
+                // rows.div_ceil(R) * R * cols (this function's contract); `dst` is a
+                // packing buffer, apart from `src`.
+                unsafe {
+                    let col = src.add(p * cs);
+                    std::ptr::copy_nonoverlapping(col.add(q * R), dst.add(q * cols * R + p * R), R);
+                }
             }
         }
         if full * R < rows {
-            pack_panels::<R>(
-                src.add(full * R),
-                rows - full * R,
-                cols,
-                rs,
-                cs,
-                dst.add(full * cols * R),
-            );
+            // SAFETY: the remaining rows full * R .. rows of the same block, and the panels
+            // after the full ones in `dst`: the same contract for the smaller block.
+            unsafe {
+                pack_panels::<R>(
+                    src.add(full * R),
+                    rows - full * R,
+                    cols,
+                    rs,
+                    cs,
+                    dst.add(full * cols * R),
+                )
+            };
         }
         return;
     }
@@ -52,12 +62,15 @@ pub unsafe fn pack_panels<const R: usize>(
     while q * R < rows {
         let r0 = q * R;
         let rr = R.min(rows - r0);
-        let panel = dst.add(q * cols * R);
-        let base = src.add(r0 * rs);
+        // SAFETY: r0 < rows: panel q starts inside `dst` and row r0 is an element of the
+        // block (this function's contract).
+        let (panel, base) = unsafe { (dst.add(q * cols * R), src.add(r0 * rs)) };
         if rr == R && rs == 1 {
             // Each K step is R contiguous source values: a straight copy.
             for p in 0..cols {
-                std::ptr::copy_nonoverlapping(base.add(p * cs), panel.add(p * R), R);
+                // SAFETY: rows r0 .. r0 + R <= rows of column p < cols, at unit stride, are
+                // readable; panel q's step p is R values inside `dst`; they do not overlap.
+                unsafe { std::ptr::copy_nonoverlapping(base.add(p * cs), panel.add(p * R), R) };
             }
         } else if rr == R && cs == 1 {
             // Source rows are contiguous along K: transpose R rows at a time, reading each
@@ -66,21 +79,29 @@ pub unsafe fn pack_panels<const R: usize>(
             while p0 < cols {
                 let pw = 8.min(cols - p0);
                 for i in 0..R {
-                    let row = base.add(i * rs + p0);
-                    for p in 0..pw {
-                        *panel.add((p0 + p) * R + i) = *row.add(p);
+                    // SAFETY: row r0 + i < rows (rr == R), K p0 + p < cols at unit stride:
+                    // readable; slot i of panel q's step p0 + p is inside `dst`.
+                    unsafe {
+                        let row = base.add(i * rs + p0);
+                        for p in 0..pw {
+                            *panel.add((p0 + p) * R + i) = *row.add(p);
+                        }
                     }
                 }
                 p0 += pw;
             }
         } else {
             for p in 0..cols {
-                let out = panel.add(p * R);
-                for i in 0..rr {
-                    *out.add(i) = *base.add(i * rs + p * cs);
-                }
-                for i in rr..R {
-                    *out.add(i) = 0.0;
+                // SAFETY: elements (r0 + i, p) with i < rr (so r0 + i < rows), p < cols are
+                // readable, and all R slots of panel q's step p are inside `dst`.
+                unsafe {
+                    let out = panel.add(p * R);
+                    for i in 0..rr {
+                        *out.add(i) = *base.add(i * rs + p * cs);
+                    }
+                    for i in rr..R {
+                        *out.add(i) = 0.0;
+                    }
                 }
             }
         }
@@ -106,7 +127,8 @@ pub unsafe fn pack_panels_avx512<const R: usize>(
     cs: usize,
     dst: *mut f32,
 ) {
-    pack_panels::<R>(src, rows, cols, rs, cs, dst)
+    // SAFETY: the same contract as `pack_panels`, passed on.
+    unsafe { pack_panels::<R>(src, rows, cols, rs, cs, dst) }
 }
 
 /// [`pack_panels`] compiled for AVX2 (32-byte moves).
@@ -123,7 +145,8 @@ pub unsafe fn pack_panels_avx2<const R: usize>(
     cs: usize,
     dst: *mut f32,
 ) {
-    pack_panels::<R>(src, rows, cols, rs, cs, dst)
+    // SAFETY: the same contract as `pack_panels`, passed on.
+    unsafe { pack_panels::<R>(src, rows, cols, rs, cs, dst) }
 }
 
 #[cfg(test)]

@@ -49,14 +49,25 @@ pub unsafe fn gemm(m: usize, n: usize, k: usize, alpha: f32, a: Src, b: Src, bet
         let mut j = 0;
         while j < n {
             let nj = NJ.min(n - j);
-            let ab = a.ptr.add(i * a.rs);
-            let bb = b.ptr.add(j * b.cs);
-            let cb = c.ptr.add(i * c.rs + j * c.cs);
+            // SAFETY: i < m, j < n: row i of A, column j of B and element (i, j) of C are
+            // inside their views (this function's contract).
+            let (ab, bb, cb) = unsafe {
+                (
+                    a.ptr.add(i * a.rs),
+                    b.ptr.add(j * b.cs),
+                    c.ptr.add(i * c.rs + j * c.cs),
+                )
+            };
             // Every block shape is its own monomorphised kernel (accumulators in registers).
             macro_rules! run {
                 ($($i:literal $j:literal),*) => {
                     match (ni, nj) {
-                        $(($i, $j) => block::<$i, $j>(k, ab, a.rs, bb, b.cs, cb, c.rs, c.cs, alpha, beta),)*
+                        // SAFETY: the caller has AVX-512F; the block's ni <= m - i rows of A,
+                        // nj <= n - j columns of B (k values each, unit K stride) and ni x nj
+                        // elements of C are inside the views (this function's contract).
+                        $(($i, $j) => unsafe {
+                            block::<$i, $j>(k, ab, a.rs, bb, b.cs, cb, c.rs, c.cs, alpha, beta)
+                        },)*
                         _ => unreachable!("block sizes are at most NI x NJ"),
                     }
                 };
@@ -69,6 +80,10 @@ pub unsafe fn gemm(m: usize, n: usize, k: usize, alpha: f32, a: Src, b: Src, bet
 }
 
 /// C[0..BI, 0..BJ] = alpha sum_p A[i, p] B[p, j] + beta C: one block of dot products.
+///
+/// # Safety
+/// AVX-512F available; `a[ii * lda + p]` and `b[jj * ldb + p]` readable for ii < BI,
+/// jj < BJ, p < k; C readable and writable at `c[ii * rs_c + jj * cs_c]`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
@@ -89,10 +104,13 @@ unsafe fn block<const BI: usize, const BJ: usize>(
     while p + 16 <= k {
         let mut bv = [_mm512_setzero_ps(); BJ];
         for (jj, v) in bv.iter_mut().enumerate() {
-            *v = _mm512_loadu_ps(b.add(jj * ldb + p));
+            // SAFETY: jj < BJ and p + 16 <= k: 16 values of B's column jj (this function's
+            // contract).
+            *v = unsafe { _mm512_loadu_ps(b.add(jj * ldb + p)) };
         }
         for (ii, row) in acc.iter_mut().enumerate() {
-            let av = _mm512_loadu_ps(a.add(ii * lda + p));
+            // SAFETY: ii < BI and p + 16 <= k: 16 values of A's row ii.
+            let av = unsafe { _mm512_loadu_ps(a.add(ii * lda + p)) };
             for (s, &v) in row.iter_mut().zip(&bv) {
                 *s = _mm512_fmadd_ps(av, v, *s);
             }
@@ -104,10 +122,13 @@ unsafe fn block<const BI: usize, const BJ: usize>(
         let mask: __mmask16 = (1u32 << (k - p)) as u16 - 1;
         let mut bv = [_mm512_setzero_ps(); BJ];
         for (jj, v) in bv.iter_mut().enumerate() {
-            *v = _mm512_maskz_loadu_ps(mask, b.add(jj * ldb + p));
+            // SAFETY: jj < BJ, p < k: the mask keeps the k - p < 16 values of B's column jj
+            // from p on, and masked-off lanes are not read.
+            *v = unsafe { _mm512_maskz_loadu_ps(mask, b.add(jj * ldb + p)) };
         }
         for (ii, row) in acc.iter_mut().enumerate() {
-            let av = _mm512_maskz_loadu_ps(mask, a.add(ii * lda + p));
+            // SAFETY: as above, for A's row ii < BI.
+            let av = unsafe { _mm512_maskz_loadu_ps(mask, a.add(ii * lda + p)) };
             for (s, &v) in row.iter_mut().zip(&bv) {
                 *s = _mm512_fmadd_ps(av, v, *s);
             }
@@ -115,9 +136,12 @@ unsafe fn block<const BI: usize, const BJ: usize>(
     }
     for (ii, row) in acc.iter().enumerate() {
         for (jj, s) in row.iter().enumerate() {
-            let dst = c.add(ii * rs_c + jj * cs_c);
             let dot = alpha * _mm512_reduce_add_ps(*s);
-            *dst = if beta == 0.0 { dot } else { dot + beta * *dst };
+            // SAFETY: ii < BI, jj < BJ: an element of C (this function's contract).
+            unsafe {
+                let dst = c.add(ii * rs_c + jj * cs_c);
+                *dst = if beta == 0.0 { dot } else { dot + beta * *dst };
+            }
         }
     }
 }

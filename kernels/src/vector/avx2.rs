@@ -15,92 +15,118 @@ impl Simd for Avx2 {
 
     #[inline(always)]
     unsafe fn splat(x: f32) -> __m256 {
-        _mm256_set1_ps(x)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_set1_ps(x) }
     }
     #[inline(always)]
     unsafe fn load(p: *const f32) -> __m256 {
-        _mm256_loadu_ps(p)
+        // SAFETY: the caller has AVX2 and FMA enabled and `p` valid for 8 f32 reads (the trait's
+        // contract).
+        unsafe { _mm256_loadu_ps(p) }
     }
     #[inline(always)]
     unsafe fn store(p: *mut f32, v: __m256) {
-        _mm256_storeu_ps(p, v)
+        // SAFETY: the caller has AVX2 and FMA enabled and `p` valid for 8 f32 writes (the trait's
+        // contract).
+        unsafe { _mm256_storeu_ps(p, v) }
     }
     #[inline(always)]
     unsafe fn add(a: __m256, b: __m256) -> __m256 {
-        _mm256_add_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_add_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn sub(a: __m256, b: __m256) -> __m256 {
-        _mm256_sub_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_sub_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn mul(a: __m256, b: __m256) -> __m256 {
-        _mm256_mul_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_mul_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn div(a: __m256, b: __m256) -> __m256 {
-        _mm256_div_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_div_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn fma(a: __m256, b: __m256, c: __m256) -> __m256 {
-        _mm256_fmadd_ps(a, b, c)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_fmadd_ps(a, b, c) }
     }
     #[inline(always)]
     unsafe fn fnma(a: __m256, b: __m256, c: __m256) -> __m256 {
-        _mm256_fnmadd_ps(a, b, c)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_fnmadd_ps(a, b, c) }
     }
     #[inline(always)]
     unsafe fn min(a: __m256, b: __m256) -> __m256 {
-        _mm256_min_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_min_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn max(a: __m256, b: __m256) -> __m256 {
-        _mm256_max_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_max_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn abs(a: __m256) -> __m256 {
-        _mm256_andnot_ps(_mm256_set1_ps(-0.0), a)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_andnot_ps(_mm256_set1_ps(-0.0), a) }
     }
     #[inline(always)]
     unsafe fn sign_bit(a: __m256) -> __m256 {
-        _mm256_and_ps(_mm256_set1_ps(-0.0), a)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_and_ps(_mm256_set1_ps(-0.0), a) }
     }
     #[inline(always)]
     unsafe fn or_bits(a: __m256, b: __m256) -> __m256 {
-        _mm256_or_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_or_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn round(a: __m256) -> __m256 {
-        _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(a)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(a) }
     }
     #[inline(always)]
     unsafe fn pow2i(k: __m256) -> __m256 {
-        let e = _mm256_add_epi32(_mm256_cvtps_epi32(k), _mm256_set1_epi32(127));
-        _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e))
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe {
+            let e = _mm256_add_epi32(_mm256_cvtps_epi32(k), _mm256_set1_epi32(127));
+            _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e))
+        }
     }
     #[inline(always)]
     unsafe fn lt(a: __m256, b: __m256) -> __m256 {
-        _mm256_cmp_ps::<_CMP_LT_OQ>(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_cmp_ps::<_CMP_LT_OQ>(a, b) }
     }
     #[inline(always)]
     unsafe fn gt(a: __m256, b: __m256) -> __m256 {
-        _mm256_cmp_ps::<_CMP_GT_OQ>(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_cmp_ps::<_CMP_GT_OQ>(a, b) }
     }
     #[inline(always)]
     unsafe fn is_nan(a: __m256) -> __m256 {
-        _mm256_cmp_ps::<_CMP_UNORD_Q>(a, a)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_cmp_ps::<_CMP_UNORD_Q>(a, a) }
     }
     #[inline(always)]
     unsafe fn mask_or(a: __m256, b: __m256) -> __m256 {
-        _mm256_or_ps(a, b)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_or_ps(a, b) }
     }
     #[inline(always)]
     unsafe fn any(m: __m256) -> bool {
-        _mm256_movemask_ps(m) != 0
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_movemask_ps(m) != 0 }
     }
     #[inline(always)]
     unsafe fn select(m: __m256, t: __m256, f: __m256) -> __m256 {
-        _mm256_blendv_ps(f, t, m)
+        // SAFETY: register-only lane ops; the caller has AVX2 and FMA enabled (trait contract).
+        unsafe { _mm256_blendv_ps(f, t, m) }
     }
 }
 

@@ -20,54 +20,69 @@ mod math;
 mod simd;
 
 /// Defines, inside an ISA module, one `#[target_feature]` entry per kernel that inlines the
-/// generic kernel with that module's lanes.
+/// generic kernel with that module's lanes. The entries are safe functions: their only
+/// requirement is the instruction set, so calling one from code without it (the
+/// `dispatch!` below, after its CPU check) takes an `unsafe` block.
 #[cfg(target_arch = "x86_64")]
 macro_rules! entry_points {
     ($feature:literal, $S:ty) => {
         use super::kernels as k;
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn exp(x: &[f32], y: &mut [f32]) {
-            k::exp::<$S>(x, y)
+        pub(crate) fn exp(x: &[f32], y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::exp::<$S>(x, y) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn tanh(x: &[f32], y: &mut [f32]) {
-            k::tanh::<$S>(x, y)
+        pub(crate) fn tanh(x: &[f32], y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::tanh::<$S>(x, y) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn erf(x: &[f32], y: &mut [f32]) {
-            k::erf::<$S>(x, y)
+        pub(crate) fn erf(x: &[f32], y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::erf::<$S>(x, y) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn gelu_tanh(x: &[f32], y: &mut [f32]) {
-            k::gelu_tanh::<$S>(x, y)
+        pub(crate) fn gelu_tanh(x: &[f32], y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::gelu_tanh::<$S>(x, y) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn gelu_tanh_backward(x: &[f32], dy: &[f32], dx: &mut [f32]) {
-            k::gelu_tanh_backward::<$S>(x, dy, dx)
+        pub(crate) fn gelu_tanh_backward(x: &[f32], dy: &[f32], dx: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::gelu_tanh_backward::<$S>(x, dy, dx) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn gelu_erf(x: &[f32], y: &mut [f32]) {
-            k::gelu_erf::<$S>(x, y)
+        pub(crate) fn gelu_erf(x: &[f32], y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::gelu_erf::<$S>(x, y) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn gelu_erf_backward(x: &[f32], dy: &[f32], dx: &mut [f32]) {
-            k::gelu_erf_backward::<$S>(x, dy, dx)
+        pub(crate) fn gelu_erf_backward(x: &[f32], dy: &[f32], dx: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::gelu_erf_backward::<$S>(x, dy, dx) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn softmax_rows(x: &[f32], cols: usize, y: &mut [f32]) {
-            k::softmax_rows::<$S>(x, cols, y)
+        pub(crate) fn softmax_rows(x: &[f32], cols: usize, y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::softmax_rows::<$S>(x, cols, y) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn softmax_rows_backward(
-            y: &[f32],
-            dy: &[f32],
-            cols: usize,
-            dx: &mut [f32],
-        ) {
-            k::softmax_rows_backward::<$S>(y, dy, cols, dx)
+        pub(crate) fn softmax_rows_backward(y: &[f32], dy: &[f32], cols: usize, dx: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::softmax_rows_backward::<$S>(y, dy, cols, dx) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn layernorm_rows(
+        pub(crate) fn layernorm_rows(
             x: &[f32],
             cols: usize,
             eps: f32,
@@ -75,10 +90,12 @@ macro_rules! entry_points {
             mean: &mut [f32],
             rstd: &mut [f32],
         ) {
-            k::layernorm_rows::<$S>(x, cols, eps, y, mean, rstd)
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::layernorm_rows::<$S>(x, cols, eps, y, mean, rstd) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn layernorm_rows_backward(
+        pub(crate) fn layernorm_rows_backward(
             x: &[f32],
             mean: &[f32],
             rstd: &[f32],
@@ -86,24 +103,34 @@ macro_rules! entry_points {
             cols: usize,
             dx: &mut [f32],
         ) {
-            k::layernorm_rows_backward::<$S>(x, mean, rstd, dxhat, cols, dx)
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::layernorm_rows_backward::<$S>(x, mean, rstd, dxhat, cols, dx) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn sum(x: &[f32]) -> f32 {
-            k::sum::<$S>(x)
+        pub(crate) fn sum(x: &[f32]) -> f32 {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::sum::<$S>(x) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn max(x: &[f32]) -> f32 {
-            k::max::<$S>(x)
+        pub(crate) fn max(x: &[f32]) -> f32 {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::max::<$S>(x) }
         }
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn dot(a: &[f32], b: &[f32]) -> f32 {
-            k::dot::<$S>(a, b)
+        pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::dot::<$S>(a, b) }
         }
         #[cfg(test)]
         #[target_feature(enable = $feature)]
-        pub(crate) unsafe fn normal_cdf(x: &[f32], y: &mut [f32]) {
-            k::normal_cdf::<$S>(x, y)
+        pub(crate) fn normal_cdf(x: &[f32], y: &mut [f32]) {
+            // SAFETY: compiled with `$feature`, the instruction set `$S`'s lanes need; the
+            // kernel bounds every pointer access by its slices' lengths.
+            unsafe { k::normal_cdf::<$S>(x, y) }
         }
     };
 }

@@ -9,7 +9,14 @@
 /// Widest vector we support, in f32 lanes (tail buffers are this long).
 pub(crate) const MAX_LANES: usize = 16;
 
-#[allow(clippy::missing_safety_doc)]
+/// The lane vocabulary of one instruction set.
+///
+/// # Safety
+/// Every method is `unsafe` for one reason shared by all: it may only run in code compiled
+/// with the implementation's instruction set enabled (AVX2 and FMA for `Avx2`, AVX-512F for
+/// `Avx512`), on a CPU that has it; in practice, inlined into the `#[target_feature]` entry
+/// points of `avx2.rs` / `avx512.rs`, which `dispatch!` calls only after the CPU check. The
+/// methods that touch memory say what else they need.
 pub(crate) trait Simd: Copy {
     /// A vector of `LANES` f32.
     type V: Copy;
@@ -19,8 +26,14 @@ pub(crate) trait Simd: Copy {
 
     unsafe fn splat(x: f32) -> Self::V;
     /// Unaligned load of `LANES` values starting at `p`.
+    ///
+    /// # Safety
+    /// As for every method (see [`Simd`]), and `p` valid for `LANES` f32 reads.
     unsafe fn load(p: *const f32) -> Self::V;
     /// Unaligned store of `LANES` values starting at `p`.
+    ///
+    /// # Safety
+    /// As for every method (see [`Simd`]), and `p` valid for `LANES` f32 writes.
     unsafe fn store(p: *mut f32, v: Self::V);
 
     unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
@@ -57,20 +70,30 @@ pub(crate) trait Simd: Copy {
     unsafe fn select(m: Self::M, t: Self::V, f: Self::V) -> Self::V;
 
     /// Load `x.len() < LANES` values, the missing lanes set to `fill`. Never reads past `x`.
+    ///
+    /// # Safety
+    /// As for every method (see [`Simd`]), and `x.len() <= LANES`.
     #[inline(always)]
     unsafe fn load_tail(x: &[f32], fill: f32) -> Self::V {
         debug_assert!(x.len() <= Self::LANES);
         let mut buf = [fill; MAX_LANES];
         buf[..x.len()].copy_from_slice(x);
-        Self::load(buf.as_ptr())
+        // SAFETY: `buf` holds MAX_LANES >= LANES floats; the instruction set is enabled (this
+        // method's contract).
+        unsafe { Self::load(buf.as_ptr()) }
     }
 
     /// Store the first `y.len() < LANES` lanes of `v`. Never writes past `y`.
+    ///
+    /// # Safety
+    /// As for every method (see [`Simd`]), and `y.len() <= LANES`.
     #[inline(always)]
     unsafe fn store_tail(y: &mut [f32], v: Self::V) {
         debug_assert!(y.len() <= Self::LANES);
         let mut buf = [0.0f32; MAX_LANES];
-        Self::store(buf.as_mut_ptr(), v);
+        // SAFETY: `buf` holds MAX_LANES >= LANES floats; the instruction set is enabled (this
+        // method's contract).
+        unsafe { Self::store(buf.as_mut_ptr(), v) };
         let n = y.len();
         y.copy_from_slice(&buf[..n]);
     }
@@ -79,7 +102,9 @@ pub(crate) trait Simd: Copy {
     #[inline(always)]
     unsafe fn reduce_add(v: Self::V) -> f32 {
         let mut buf = [0.0f32; MAX_LANES];
-        Self::store(buf.as_mut_ptr(), v);
+        // SAFETY: `buf` holds MAX_LANES >= LANES floats; the instruction set is enabled (this
+        // method's contract).
+        unsafe { Self::store(buf.as_mut_ptr(), v) };
         let mut n = Self::LANES;
         while n > 1 {
             n /= 2;
@@ -94,7 +119,9 @@ pub(crate) trait Simd: Copy {
     #[inline(always)]
     unsafe fn reduce_max(v: Self::V) -> f32 {
         let mut buf = [0.0f32; MAX_LANES];
-        Self::store(buf.as_mut_ptr(), v);
+        // SAFETY: `buf` holds MAX_LANES >= LANES floats; the instruction set is enabled (this
+        // method's contract).
+        unsafe { Self::store(buf.as_mut_ptr(), v) };
         buf[..Self::LANES]
             .iter()
             .fold(f32::NEG_INFINITY, |m, &x| if x > m { x } else { m })

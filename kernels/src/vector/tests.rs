@@ -942,17 +942,22 @@ fn avx512_tails_and_lane_sum() {
         return;
     }
     #[target_feature(enable = "avx512f")]
-    unsafe fn run(rng: &mut Rng) {
+    fn run(rng: &mut Rng) {
         let mut lanes = [0.0f32; 16];
         for n in 0..=16 {
             let src = rng.vec(n, -5.0, 5.0);
-            Avx512::store(lanes.as_mut_ptr(), Avx512::load_tail(&src, 9.5));
+            // SAFETY: (for all lane calls below) compiled with AVX-512F; `lanes` and every
+            // full load's source hold 16 floats, and the tails are at most 16 long.
+            unsafe { Avx512::store(lanes.as_mut_ptr(), Avx512::load_tail(&src, 9.5)) };
             assert_eq!(&lanes[..n], &src[..]);
             assert!(lanes[n..].iter().all(|&v| v == 9.5), "n {n}");
             let mut buf = [-1.0f32; 18];
-            let v = Avx512::load(rng.vec(16, -5.0, 5.0).as_ptr());
-            Avx512::store_tail(&mut buf[1..1 + n], v);
-            Avx512::store(lanes.as_mut_ptr(), v);
+            // SAFETY: as above.
+            unsafe {
+                let v = Avx512::load(rng.vec(16, -5.0, 5.0).as_ptr());
+                Avx512::store_tail(&mut buf[1..1 + n], v);
+                Avx512::store(lanes.as_mut_ptr(), v);
+            }
             assert_eq!(&buf[1..1 + n], &lanes[..n]);
             assert!(
                 buf[0] == -1.0 && buf[1 + n..].iter().all(|&x| x == -1.0),
@@ -969,7 +974,8 @@ fn avx512_tails_and_lane_sum() {
                     t[i] += t[i + n];
                 }
             }
-            let got = Avx512::reduce_add(Avx512::load(x.as_ptr()));
+            // SAFETY: as above.
+            let got = unsafe { Avx512::reduce_add(Avx512::load(x.as_ptr())) };
             assert_eq!(got.to_bits(), t[0].to_bits(), "{x:?}");
         }
     }
@@ -1194,6 +1200,8 @@ fn kernels_at_every_length_and_offset_stay_in_their_slices() {
 #[test]
 fn tail_loads_and_stores_stay_in_their_slices() {
     use super::simd::{Simd, MAX_LANES};
+    /// # Safety
+    /// `S`'s instruction set enabled in the calling code.
     #[inline(always)]
     unsafe fn run<S: Simd>() {
         let mut rng = Rng(31337);
@@ -1201,7 +1209,9 @@ fn tail_loads_and_stores_stay_in_their_slices() {
         for n in 0..=S::LANES {
             for &off in &OFFSETS {
                 let src = Guarded::new(&rng.vec(n, -5.0, 5.0), off, READ_GUARD);
-                S::store(lanes.as_mut_ptr(), S::load_tail(src.get(), 9.5));
+                // SAFETY: `S`'s instruction set is enabled (this function's contract);
+                // `lanes` holds MAX_LANES >= LANES floats and the tail n <= LANES.
+                unsafe { S::store(lanes.as_mut_ptr(), S::load_tail(src.get(), 9.5)) };
                 assert_eq!(&lanes[..n], src.get(), "n {n} offset {off}");
                 assert!(
                     lanes[n..S::LANES].iter().all(|&v| v == 9.5),
@@ -1209,7 +1219,8 @@ fn tail_loads_and_stores_stay_in_their_slices() {
                 );
                 let full = rng.vec(S::LANES, -5.0, 5.0);
                 let mut dst = Guarded::new(&vec![0.0; n], off, WRITE_GUARD);
-                S::store_tail(dst.get_mut(), S::load(full.as_ptr()));
+                // SAFETY: as above; `full` holds LANES floats and the tail n <= LANES.
+                unsafe { S::store_tail(dst.get_mut(), S::load(full.as_ptr())) };
                 assert_eq!(dst.get(), &full[..n], "n {n} offset {off}");
                 dst.check()
                     .unwrap_or_else(|e| panic!("n {n} offset {off}: {e}"));
@@ -1217,12 +1228,14 @@ fn tail_loads_and_stores_stay_in_their_slices() {
         }
     }
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn avx2() {
-        run::<super::avx2::Avx2>()
+    fn avx2() {
+        // SAFETY: compiled with AVX2 and FMA, the lanes' instruction set.
+        unsafe { run::<super::avx2::Avx2>() }
     }
     #[target_feature(enable = "avx512f")]
-    unsafe fn avx512() {
-        run::<super::avx512::Avx512>()
+    fn avx512() {
+        // SAFETY: compiled with AVX-512F, the lanes' instruction set.
+        unsafe { run::<super::avx512::Avx512>() }
     }
     for path in simd_isas() {
         match path {

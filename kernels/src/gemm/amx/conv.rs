@@ -97,15 +97,25 @@ impl ConvTiles {
         for o0 in (0..n).step_by(TILE) {
             for s in 0..steps {
                 let (t, c0) = (s / steps_per_tap, (s % steps_per_tap) * kstep);
-                let tile = x.as_mut_ptr().add(((o0 / TILE) * steps + s) * xtile);
                 let (rn, cn) = (TILE.min(n - o0), kstep.min(channels.saturating_sub(c0)));
-                let row0 = b.ptr.add(t * b.rs + o0 * b.cs + c0 * cstride);
-                if gather {
-                    vec::gathered_rows(row0, b.cs, cstride as i32, rn, cn, kstep, tile);
-                } else {
-                    for r in 0..rn {
-                        for j in 0..cn {
-                            *tile.add(r * kstep + j) = to_bf16(*row0.add(r * b.cs + j * cstride));
+                // SAFETY: tile (o0 / 16, s) is one of the n.div_ceil(16) * steps tiles of xtile
+                // values in `x`. Its weights are B's rows k = (c0 + j) * T + t for j < cn (so c0 +
+                // j < channels) and columns o0 + r < n for r < rn, all readable (this function's
+                // contract); `row0` is row c0 * T + t, column o0 (c0 < channels: the steps cover
+                // the channels rounded up to whole steps). The gather's i32 offsets do not overflow
+                // (`gather` checked cstride * (kstep - 1)); the packers' instructions come with the
+                // tile unit.
+                unsafe {
+                    let tile = x.as_mut_ptr().add(((o0 / TILE) * steps + s) * xtile);
+                    let row0 = b.ptr.add(t * b.rs + o0 * b.cs + c0 * cstride);
+                    if gather {
+                        vec::gathered_rows(row0, b.cs, cstride as i32, rn, cn, kstep, tile);
+                    } else {
+                        for r in 0..rn {
+                            for j in 0..cn {
+                                *tile.add(r * kstep + j) =
+                                    to_bf16(*row0.add(r * b.cs + j * cstride));
+                            }
                         }
                     }
                 }
@@ -162,21 +172,32 @@ impl ConvTiles {
     pub(crate) unsafe fn run(&self, m: usize, alpha: f32, a: *const f32, beta: f32, c: Dst) {
         let per_block = self.channels * self.plane;
         // Each block's channel planes paired as they are: one row of `plane` values.
-        let pair = |blk: usize, ch: usize, out: *mut u16| {
+        // SAFETY: (each call, from `with_paired`) block blk is one of `blocks`, whose
+        // planes are readable at `a` (this function's contract), ch < channels (and ch + 1
+        // paired only if < channels); `out` is that pair plane's 2 * plane values.
+        let pair = |blk: usize, ch: usize, out: *mut u16| unsafe {
             let first = a.add(blk * per_block + ch * self.plane);
             let second = (ch + 1 < self.channels).then(|| first.add(self.plane));
             let whole = (1, self.plane);
             vec::pair_phase_plane(first, second, whole, (1, 1), (0, 0), whole, out)
         };
-        self.with_paired(pair, |paired| {
-            self.blocks_on_tiles(m, alpha, paired, beta, c)
-        })
+        // SAFETY: `pair` as above; every tap's run of m positions stays in its plane and C
+        // is writable for m x n, apart from A (this function's contract).
+        unsafe {
+            self.with_paired(pair, |paired| {
+                self.blocks_on_tiles(m, alpha, paired, beta, c)
+            })
+        }
     }
 
     /// Builds the paired image in this thread's scratch and hands it to `then`:
     /// `pair(blk, ch, out)` pairs channels ch and ch + 1 (if there is one) of source block
     /// blk into the pair plane at `out`. Pair planes past the channels are zero, and so is
     /// the margin read past the last plane.
+    ///
+    /// # Safety
+    /// `pair(blk, ch, out)` is sound for every blk in `blocks`, ch < channels and `out` a
+    /// pair plane of 2 * plane values; the tile unit's packers usable.
     unsafe fn with_paired<R>(
         &self,
         pair: impl Fn(usize, usize, *mut u16),
@@ -187,13 +208,18 @@ impl ConvTiles {
         crate::scratch::with(&PAIRED, |paired| {
             crate::scratch::fit(paired, len, 0);
             for (u, &blk) in self.blocks.iter().enumerate() {
-                let dst = paired.as_mut_ptr().add(u * pairs_per_block);
+                // SAFETY: u < blocks.len(): block u's pair planes start inside the `len`
+                // values just fitted.
+                let dst = unsafe { paired.as_mut_ptr().add(u * pairs_per_block) };
                 for cp in 0..self.padded / 2 {
-                    let out = dst.add(cp * 2 * self.plane);
+                    // SAFETY: cp < padded / 2: pair plane cp of block u is the 2 * plane
+                    // values from 2 cp * plane on, inside block u's padded * plane.
+                    let out = unsafe { dst.add(cp * 2 * self.plane) };
                     if 2 * cp < self.channels {
                         pair(blk, 2 * cp, out);
                     } else {
-                        std::ptr::write_bytes(out, 0, 2 * self.plane);
+                        // SAFETY: as above: that pair plane's 2 * plane values.
+                        unsafe { std::ptr::write_bytes(out, 0, 2 * self.plane) };
                     }
                 }
             }
@@ -242,7 +268,10 @@ impl ConvTiles {
         let sw = g.stride.1;
         let image = g.h * g.w;
         // Block (ri, rj) row rq, column cq is padded pixel (rq SH + ri, cq SW + rj).
-        let pair = |blk: usize, ch: usize, out: *mut u16| {
+        // SAFETY: (each call, from `with_paired`) ch < channels (ch + 1 paired only if
+        // < channels), whose H x W planes x holds (this function's contract); `out` is a
+        // pair plane of 2 * plane = 2 hq wq values; sw is 1 or 2 (`takes_image`).
+        let pair = |blk: usize, ch: usize, out: *mut u16| unsafe {
             let (ri, rj) = (blk / sw, blk % sw);
             let origin = (
                 ri as isize - g.pad.0 as isize,
@@ -254,16 +283,26 @@ impl ConvTiles {
             vec::pair_phase_plane(first, second, (g.h, g.w), g.stride, origin, phase, out)
         };
         let m = g.wide_positions();
-        self.with_paired(pair, |paired| {
-            self.for_each_block(m, paired, |t, width, pb, pm, qb, qm| {
-                write_cropped(t, width, pb, pm, qb, qm, g, epi, y)
+        // SAFETY: `pair` as above; `takes_image` holds (runs of the m wide positions stay in
+        // their planes, blocks within the phases); each block handed to `write_cropped` has
+        // pm rows of `width` values and lies inside y's N x OH x OW (this function's
+        // contract); AVX-512F comes with the tile unit.
+        unsafe {
+            self.with_paired(pair, |paired| {
+                self.for_each_block(m, paired, |t, width, pb, pm, qb, qm| {
+                    write_cropped(t, width, pb, pm, qb, qm, g, epi, y)
+                })
             })
-        })
+        }
     }
 
     /// The block loop: every 32 x 32 (or 16 x 64) block of C^T from the packed weights and
     /// the paired image, handed to `write(t, width, pb, pm, qb, qm)`: T[p][q] at
     /// t[p * width + q] is C's element (qb + q, pb + p), for p < pm, q < qm.
+    ///
+    /// # Safety
+    /// `paired` is this packing's paired image (from [`ConvTiles::with_paired`]) and every
+    /// tap's run of m positions stays in its plane; the tile unit usable on this thread.
     unsafe fn for_each_block(
         &self,
         m: usize,
@@ -282,7 +321,8 @@ impl ConvTiles {
         let mut loaded: Option<*const TileConfig> = None;
         let mut release: Option<TileRelease> = None;
         for pb in (0..self.n).step_by(32) {
-            let x0 = self.x.as_ptr().add((pb / TILE) * steps * xtile);
+            // SAFETY: pb < n: output-channel tile pb / 16 of the packed weights.
+            let x0 = unsafe { self.x.as_ptr().add((pb / TILE) * steps * xtile) };
             let pm = 32.min(self.n - pb);
             let wide = pm <= TILE;
             let width = if wide { 64 } else { 32 };
@@ -292,7 +332,9 @@ impl ConvTiles {
                 (false, false) => &HALF_2X2,
             };
             if loaded != Some(config) {
-                asm!("ldtilecfg [{}]", in(reg) config, options(nostack, readonly));
+                // SAFETY: the tile unit is usable on this thread (this function's contract);
+                // `config` is one of the valid 64-byte palette-1 configurations above.
+                unsafe { asm!("ldtilecfg [{}]", in(reg) config, options(nostack, readonly)) };
                 loaded = Some(config);
                 // Released however this returns (once, at the end), now that tiles are
                 // configured. (Not `get_or_insert`: a second guard made and dropped there
@@ -302,17 +344,26 @@ impl ConvTiles {
                 }
             }
             for qb in (0..m).step_by(width) {
-                let y = YTiles {
-                    // Position qb: one pair (4 bytes) per position.
-                    base: (paired as *const u8).add(4 * qb),
-                    offs: self.yoffs.as_ptr(),
-                    stride: 4 * self.plane,
-                    next: 4 * TILE,
-                };
-                if wide {
-                    block_1x4(x0, xt, y, steps, &mut block);
-                } else {
-                    block_2x2(x0, x0.add(steps * xtile), xt, y, steps, &mut block);
+                // SAFETY: the tiles are configured for this block shape (above). X: tile rows
+                // pb / 16 (and the next for pm > 16) of `steps` tiles each, inside the
+                // packed weights. Y: step s's tile rows are pair planes of the paired image,
+                // each read at positions within + qb .. within + qb + 64 (`within` the tap's
+                // offset in its plane, yoffs[s]); within + qb < within + m <= plane, so a
+                // read ends at most 64 positions past its plane: in the next pair plane, or
+                // in the 64-position zero margin past the last (`with_paired`).
+                unsafe {
+                    let y = YTiles {
+                        // Position qb: one pair (4 bytes) per position.
+                        base: (paired as *const u8).add(4 * qb),
+                        offs: self.yoffs.as_ptr(),
+                        stride: 4 * self.plane,
+                        next: 4 * TILE,
+                    };
+                    if wide {
+                        block_1x4(x0, xt, y, steps, &mut block);
+                    } else {
+                        block_2x2(x0, x0.add(steps * xtile), xt, y, steps, &mut block);
+                    }
                 }
                 write(block.0.as_ptr(), width, pb, pm, qb, width.min(m - qb));
             }
@@ -320,11 +371,19 @@ impl ConvTiles {
     }
 
     /// C = alpha A B + beta C through [`write_block`].
+    ///
+    /// # Safety
+    /// As [`ConvTiles::for_each_block`], and C writable for m x n.
     unsafe fn blocks_on_tiles(&self, m: usize, alpha: f32, paired: *const u16, beta: f32, c: Dst) {
-        self.for_each_block(m, paired, |t, width, pb, pm, qb, qm| {
-            let corner = c.ptr.add(pb * c.cs + qb * c.rs);
-            write_block(t, width, pm, qm, alpha, beta, corner, c.rs, c.cs)
-        });
+        // SAFETY: this function's contract for the blocks; each block's C elements
+        // (qb + q, pb + p), q < qm, p < pm, lie inside C [m, n], and T holds pm rows of
+        // `width` >= qm rounded up to 16; AVX-512F comes with the tile unit.
+        unsafe {
+            self.for_each_block(m, paired, |t, width, pb, pm, qb, qm| {
+                let corner = c.ptr.add(pb * c.cs + qb * c.rs);
+                write_block(t, width, pm, qm, alpha, beta, corner, c.rs, c.cs)
+            })
+        };
     }
 }
 
@@ -375,27 +434,36 @@ unsafe fn write_cropped(
     let zero = _mm512_setzero_ps();
     for p in 0..pm {
         let oc = pb + p;
-        let (src, dst) = (t.add(p * width), y.add(oc * plane));
+        // SAFETY: p < pm: row p of T; oc < N: output channel oc's plane of y (this
+        // function's contract).
+        let (src, dst) = unsafe { (t.add(p * width), y.add(oc * plane)) };
         let (k, d) = match epi {
             Some(e) => (_mm512_set1_ps(e.scale[oc]), _mm512_set1_ps(e.shift[oc])),
             None => (zero, zero),
         };
         let res = epi
             .and_then(|e| e.residual)
-            .map(|r| r.as_ptr().add(oc * plane));
+            // SAFETY: the residual holds N * OH * OW values (this function's contract).
+            .map(|r| unsafe { r.as_ptr().add(oc * plane) });
         for &(from, to, len) in &runs[..n_runs] {
             let mask = ((1u32 << len) - 1) as u16;
-            let mut v = _mm512_maskz_loadu_ps(mask, src.add(from as usize));
-            if let Some(e) = epi {
-                v = _mm512_add_ps(_mm512_mul_ps(v, k), d);
-                if let Some(r) = res {
-                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to as usize)));
+            // SAFETY: a run is len <= 16 real columns: block positions from + l < qm
+            // <= width of T's row p, and output positions to + l inside the OH x OW plane
+            // (ow + l < OW on row oh < OH); the mask keeps exactly those lanes, and
+            // masked-off lanes are not accessed.
+            unsafe {
+                let mut v = _mm512_maskz_loadu_ps(mask, src.add(from as usize));
+                if let Some(e) = epi {
+                    v = _mm512_add_ps(_mm512_mul_ps(v, k), d);
+                    if let Some(r) = res {
+                        v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, r.add(to as usize)));
+                    }
+                    if e.relu {
+                        v = _mm512_max_ps(v, zero);
+                    }
                 }
-                if e.relu {
-                    v = _mm512_max_ps(v, zero);
-                }
+                _mm512_mask_storeu_ps(dst.add(to as usize), mask, v);
             }
-            _mm512_mask_storeu_ps(dst.add(to as usize), mask, v);
         }
     }
 }

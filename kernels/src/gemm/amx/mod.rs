@@ -196,55 +196,63 @@ unsafe fn block_2x2(
 ) {
     debug_assert!(steps >= 1);
     let p = out.0.as_mut_ptr();
-    asm!(
-        "tilezero tmm0",
-        "tilezero tmm1",
-        "tilezero tmm2",
-        "tilezero tmm3",
-        "2:",
-        "tileloadd tmm4, [{x0} + {xst}*1]",
-        "tileloadd tmm5, [{x1} + {xst}*1]",
-        "mov {t}, qword ptr [{yo}]",
-        "add {t}, {yb}",
-        "tileloadd tmm6, [{t} + {yst}*1]",
-        "add {t}, {ynx}",
-        "tileloadd tmm7, [{t} + {yst}*1]",
-        "tdpbf16ps tmm0, tmm4, tmm6",
-        "tdpbf16ps tmm1, tmm4, tmm7",
-        "tdpbf16ps tmm2, tmm5, tmm6",
-        "tdpbf16ps tmm3, tmm5, tmm7",
-        "add {x0}, {xs}",
-        "add {x1}, {xs}",
-        "add {yo}, 8",
-        "dec {n}",
-        "jnz 2b",
-        "tilestored [{p} + {ost}*1], tmm0",
-        "tilestored [{p} + {ost}*1 + 64], tmm1",
-        "tilestored [{p2} + {ost}*1], tmm2",
-        "tilestored [{p2} + {ost}*1 + 64], tmm3",
-        x0 = inout(reg) x0 => _,
-        x1 = inout(reg) x1 => _,
-        yo = inout(reg) y.offs => _,
-        yb = in(reg) y.base,
-        ynx = in(reg) y.next,
-        yst = in(reg) y.stride,
-        t = out(reg) _,
-        n = inout(reg) steps => _,
-        p = in(reg) p,
-        p2 = in(reg) p.add(16 * 32),
-        xst = in(reg) xt.stride,
-        xs = in(reg) xt.step,
-        ost = in(reg) 128usize,
-        out("tmm0") _,
-        out("tmm1") _,
-        out("tmm2") _,
-        out("tmm3") _,
-        out("tmm4") _,
-        out("tmm5") _,
-        out("tmm6") _,
-        out("tmm7") _,
-        options(nostack)
-    );
+    // SAFETY: AMX is configured on this thread with tiles of the shapes used (this
+    // function's contract). The loop runs `steps` >= 1 times, each loading one X tile from
+    // x0 and x1 and the two Y tiles of one step, all readable by the contract, and
+    // advancing by whole steps. The stores write 16 rows of 2 x 64 bytes at 128-byte
+    // strides from `p` and from `p2` (row 16): exactly the 32 x 32 f32 of `out`. Every tile
+    // register and scratch register used is declared.
+    unsafe {
+        asm!(
+            "tilezero tmm0",
+            "tilezero tmm1",
+            "tilezero tmm2",
+            "tilezero tmm3",
+            "2:",
+            "tileloadd tmm4, [{x0} + {xst}*1]",
+            "tileloadd tmm5, [{x1} + {xst}*1]",
+            "mov {t}, qword ptr [{yo}]",
+            "add {t}, {yb}",
+            "tileloadd tmm6, [{t} + {yst}*1]",
+            "add {t}, {ynx}",
+            "tileloadd tmm7, [{t} + {yst}*1]",
+            "tdpbf16ps tmm0, tmm4, tmm6",
+            "tdpbf16ps tmm1, tmm4, tmm7",
+            "tdpbf16ps tmm2, tmm5, tmm6",
+            "tdpbf16ps tmm3, tmm5, tmm7",
+            "add {x0}, {xs}",
+            "add {x1}, {xs}",
+            "add {yo}, 8",
+            "dec {n}",
+            "jnz 2b",
+            "tilestored [{p} + {ost}*1], tmm0",
+            "tilestored [{p} + {ost}*1 + 64], tmm1",
+            "tilestored [{p2} + {ost}*1], tmm2",
+            "tilestored [{p2} + {ost}*1 + 64], tmm3",
+            x0 = inout(reg) x0 => _,
+            x1 = inout(reg) x1 => _,
+            yo = inout(reg) y.offs => _,
+            yb = in(reg) y.base,
+            ynx = in(reg) y.next,
+            yst = in(reg) y.stride,
+            t = out(reg) _,
+            n = inout(reg) steps => _,
+            p = in(reg) p,
+            p2 = in(reg) p.add(16 * 32),
+            xst = in(reg) xt.stride,
+            xs = in(reg) xt.step,
+            ost = in(reg) 128usize,
+            out("tmm0") _,
+            out("tmm1") _,
+            out("tmm2") _,
+            out("tmm3") _,
+            out("tmm4") _,
+            out("tmm5") _,
+            out("tmm6") _,
+            out("tmm7") _,
+            options(nostack)
+        )
+    };
 }
 
 /// T[16 x 64] = one X tile row (from `x`) times four Y tile columns of `y`, stored into
@@ -258,55 +266,63 @@ unsafe fn block_2x2(
 unsafe fn block_1x4(x: *const u16, xt: XTiles, y: YTiles, steps: usize, out: &mut Block) {
     debug_assert!(steps >= 1);
     let p = out.0.as_mut_ptr();
-    asm!(
-        "tilezero tmm0",
-        "tilezero tmm1",
-        "tilezero tmm2",
-        "tilezero tmm3",
-        "2:",
-        "tileloadd tmm4, [{x} + {xst}*1]",
-        "mov {t}, qword ptr [{yo}]",
-        "add {t}, {yb}",
-        "tileloadd tmm5, [{t} + {yst}*1]",
-        "add {t}, {ynx}",
-        "tileloadd tmm6, [{t} + {yst}*1]",
-        "add {t}, {ynx}",
-        "tileloadd tmm7, [{t} + {yst}*1]",
-        "tdpbf16ps tmm0, tmm4, tmm5",
-        "tdpbf16ps tmm1, tmm4, tmm6",
-        "tdpbf16ps tmm2, tmm4, tmm7",
-        "add {t}, {ynx}",
-        "tileloadd tmm5, [{t} + {yst}*1]",
-        "tdpbf16ps tmm3, tmm4, tmm5",
-        "add {x}, {xs}",
-        "add {yo}, 8",
-        "dec {n}",
-        "jnz 2b",
-        "tilestored [{p} + {ost}*1], tmm0",
-        "tilestored [{p} + {ost}*1 + 64], tmm1",
-        "tilestored [{p} + {ost}*1 + 128], tmm2",
-        "tilestored [{p} + {ost}*1 + 192], tmm3",
-        x = inout(reg) x => _,
-        yo = inout(reg) y.offs => _,
-        yb = in(reg) y.base,
-        ynx = in(reg) y.next,
-        yst = in(reg) y.stride,
-        t = out(reg) _,
-        n = inout(reg) steps => _,
-        p = in(reg) p,
-        xst = in(reg) xt.stride,
-        xs = in(reg) xt.step,
-        ost = in(reg) 256usize,
-        out("tmm0") _,
-        out("tmm1") _,
-        out("tmm2") _,
-        out("tmm3") _,
-        out("tmm4") _,
-        out("tmm5") _,
-        out("tmm6") _,
-        out("tmm7") _,
-        options(nostack)
-    );
+    // SAFETY: AMX is configured on this thread with tiles of the shapes used (this
+    // function's contract). The loop runs `steps` >= 1 times, each loading one X tile from
+    // x and the four Y tiles of one step, all readable by the contract, and advancing by
+    // whole steps. The stores write 16 rows of 4 x 64 bytes at 256-byte strides from `p`:
+    // exactly the 16 x 64 f32 of `out`. Every tile register and scratch register used is
+    // declared.
+    unsafe {
+        asm!(
+            "tilezero tmm0",
+            "tilezero tmm1",
+            "tilezero tmm2",
+            "tilezero tmm3",
+            "2:",
+            "tileloadd tmm4, [{x} + {xst}*1]",
+            "mov {t}, qword ptr [{yo}]",
+            "add {t}, {yb}",
+            "tileloadd tmm5, [{t} + {yst}*1]",
+            "add {t}, {ynx}",
+            "tileloadd tmm6, [{t} + {yst}*1]",
+            "add {t}, {ynx}",
+            "tileloadd tmm7, [{t} + {yst}*1]",
+            "tdpbf16ps tmm0, tmm4, tmm5",
+            "tdpbf16ps tmm1, tmm4, tmm6",
+            "tdpbf16ps tmm2, tmm4, tmm7",
+            "add {t}, {ynx}",
+            "tileloadd tmm5, [{t} + {yst}*1]",
+            "tdpbf16ps tmm3, tmm4, tmm5",
+            "add {x}, {xs}",
+            "add {yo}, 8",
+            "dec {n}",
+            "jnz 2b",
+            "tilestored [{p} + {ost}*1], tmm0",
+            "tilestored [{p} + {ost}*1 + 64], tmm1",
+            "tilestored [{p} + {ost}*1 + 128], tmm2",
+            "tilestored [{p} + {ost}*1 + 192], tmm3",
+            x = inout(reg) x => _,
+            yo = inout(reg) y.offs => _,
+            yb = in(reg) y.base,
+            ynx = in(reg) y.next,
+            yst = in(reg) y.stride,
+            t = out(reg) _,
+            n = inout(reg) steps => _,
+            p = in(reg) p,
+            xst = in(reg) xt.stride,
+            xs = in(reg) xt.step,
+            ost = in(reg) 256usize,
+            out("tmm0") _,
+            out("tmm1") _,
+            out("tmm2") _,
+            out("tmm3") _,
+            out("tmm4") _,
+            out("tmm5") _,
+            out("tmm6") _,
+            out("tmm7") _,
+            options(nostack)
+        )
+    };
 }
 
 /// C[q][p] = alpha T[p][q] + beta C[q][p] for p < pm, q < qm, with T[p][q] at
@@ -315,7 +331,9 @@ unsafe fn block_1x4(x: *const u16, xt: XTiles, y: YTiles, steps: usize, out: &mu
 /// is a few 16-float vectors.
 ///
 /// # Safety
-/// `t` readable and those elements of C writable; AVX-512F available.
+/// `t[p * ld + q]` readable for p < pm and q < qm rounded up to 16 when rs == 1 (a
+/// full-width load), else q < qm; those elements of C readable and writable; AVX-512F
+/// available.
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn write_block(
@@ -333,7 +351,9 @@ unsafe fn write_block(
     if rs == 1 {
         let (va, vb) = (_mm512_set1_ps(alpha), _mm512_set1_ps(beta));
         for p in 0..pm {
-            let (src, dst) = (t.add(p * ld), corner.add(p * cs));
+            // SAFETY: p < pm: row p of T and column p of C's block (this function's
+            // contract).
+            let (src, dst) = unsafe { (t.add(p * ld), corner.add(p * cs)) };
             for h in 0..qm.div_ceil(16) {
                 let n = qm.saturating_sub(16 * h).min(16);
                 if n == 0 {
@@ -344,22 +364,32 @@ unsafe fn write_block(
                 } else {
                     ((1u32 << n) - 1) as u16
                 };
-                let v = _mm512_mul_ps(va, _mm512_loadu_ps(src.add(16 * h)));
-                let out = if beta == 0.0 {
-                    v
-                } else {
-                    _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(mask, dst.add(16 * h)), v)
-                };
-                _mm512_mask_storeu_ps(dst.add(16 * h), mask, out);
+                // SAFETY: 16 h < qm: T's 16 values from q = 16 h are readable (row p holds
+                // qm rounded up to 16), and the mask keeps C's n = min(qm - 16 h, 16)
+                // elements from there, all inside the block; masked-off lanes are not
+                // accessed.
+                unsafe {
+                    let v = _mm512_mul_ps(va, _mm512_loadu_ps(src.add(16 * h)));
+                    let out = if beta == 0.0 {
+                        v
+                    } else {
+                        _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(mask, dst.add(16 * h)), v)
+                    };
+                    _mm512_mask_storeu_ps(dst.add(16 * h), mask, out);
+                }
             }
         }
         return;
     }
     for p in 0..pm {
         for q in 0..qm {
-            let d = corner.add(q * rs + p * cs);
-            let v = alpha * *t.add(p * ld + q);
-            *d = if beta == 0.0 { v } else { v + beta * *d };
+            // SAFETY: p < pm, q < qm: an element of T and of C's block (this function's
+            // contract).
+            unsafe {
+                let d = corner.add(q * rs + p * cs);
+                let v = alpha * *t.add(p * ld + q);
+                *d = if beta == 0.0 { v } else { v + beta * *d };
+            }
         }
     }
 }
@@ -390,18 +420,25 @@ pub unsafe fn gemm_seq_koffs(
 ) {
     // A 3 x 3 convolution reads each input value through nine taps: round the source
     // (everything the runs reach) to bf16 once, not once per tap.
-    let extent = std::slice::from_raw_parts(offs, k)
+    // SAFETY: `offs` holds k offsets (this function's contract).
+    let extent = unsafe { std::slice::from_raw_parts(offs, k) }
         .iter()
         .max()
         .map_or(0, |&o| o + m);
     crate::scratch::with(&SOURCE16, |src| {
         crate::scratch::fit(src, extent, 0);
-        vec::round_all(a_base, extent, src.as_mut_ptr());
+        // SAFETY: `a_base[..extent]` is readable (this function's contract) and `src` was
+        // just made to hold `extent` values; `available` implies the AVX512-BF16/BW packers'
+        // instructions.
+        unsafe { vec::round_all(a_base, extent, src.as_mut_ptr()) };
         let a = AOperand::KOffsets {
             base: src.as_ptr(),
             offs,
         };
-        gemm_seq_a(m, n, k, alpha, a, b, beta, c)
+        // SAFETY: A is now the bf16 copy, with every offs[p] + i < extent inside it, and
+        // stays on this thread (`gemm_seq_a`, never `gemm`); B and C by this function's
+        // contract.
+        unsafe { gemm_seq_a(m, n, k, alpha, a, b, beta, c) }
     })
 }
 
@@ -421,7 +458,9 @@ unsafe fn gemm_seq_a(
     beta: f32,
     c: Dst,
 ) {
-    asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
+    // SAFETY: AMX is available and this thread may use its tiles (`available`, this
+    // function's contract); CONFIG is a valid 64-byte palette-1 configuration.
+    unsafe { asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly)) };
     // Released however this returns (a panic included), so the thread does not keep the
     // tile state, which makes every context switch save it.
     let _release = TileRelease;
@@ -436,12 +475,20 @@ unsafe fn gemm_seq_a(
                 let steps = kn.div_ceil(TK);
                 let beta_here = if k0 == 0 { beta } else { 1.0 };
                 // A^T: element (kk, q) = A[q0 + q][k0 + kk].
-                let a_here = a.at(q0, k0);
-                let y_tiles = match a_here.kept_tiles(kn) {
+                // SAFETY: q0 < m, k0 < k: element (q0, k0) of A; q0 is a multiple of QC and
+                // k0 of KC, as a kept A's blocks need.
+                let a_here = unsafe { a.at(q0, k0) };
+                // SAFETY: a kept A is a packing of all of A [m, k] (this function's
+                // contract), which holds the tiles of this block's qn rows and kn K values.
+                let y_tiles = match unsafe { a_here.kept_tiles(kn) } {
                     Some(kept) => kept,
                     None => {
                         crate::scratch::fit(ya, qt * steps * TILE_ELEMS, 0);
-                        a_here.pack(qn, kn, ya);
+                        // SAFETY: the block's qn x kn values of A are readable (this
+                        // function's contract) and `ya` holds qt >= qn.div_ceil(16) tile
+                        // columns of `steps` tiles; the packers' instructions come with
+                        // `available`.
+                        unsafe { a_here.pack(qn, kn, ya) };
                         ya[qn.div_ceil(TILE) * steps * TILE_ELEMS..qt * steps * TILE_ELEMS].fill(0);
                         ya.as_ptr()
                     }
@@ -451,28 +498,46 @@ unsafe fn gemm_seq_a(
                     let pt = pn.div_ceil(32) * 2;
                     // B^T: element (p, kk) = B[k0 + kk][p0 + p].
                     crate::scratch::fit(xb, pt * steps * TILE_ELEMS, 0);
-                    pack_rows(b.ptr.add(k0 * b.rs + p0 * b.cs), b.cs, b.rs, pn, kn, xb);
+                    // SAFETY: B's block of kn x pn values from (k0, p0) is readable (this
+                    // function's contract), and `xb` holds pt >= pn.div_ceil(16) tile rows
+                    // of `steps` tiles; the packers' instructions come with `available`.
+                    unsafe { pack_rows(b.ptr.add(k0 * b.rs + p0 * b.cs), b.cs, b.rs, pn, kn, xb) };
                     xb[pn.div_ceil(TILE) * steps * TILE_ELEMS..pt * steps * TILE_ELEMS].fill(0);
                     for pb in (0..pn).step_by(32) {
-                        let x0 = xb.as_ptr().add((pb / TILE) * steps * TILE_ELEMS);
+                        // SAFETY: pb < pn: tile row pb / 16 < pt of the packed B^T.
+                        let x0 = unsafe { xb.as_ptr().add((pb / TILE) * steps * TILE_ELEMS) };
                         let pm = 32.min(pn - pb);
                         // One X tile left: blocks of 16 x 64, else of 32 x 32.
                         let wide = pm <= TILE;
                         let width = if wide { 64 } else { 32 };
                         for qb in (0..qn).step_by(width) {
-                            let y0 = y_tiles.add((qb / TILE) * steps * TILE_ELEMS);
-                            let y = YTiles::packed(y0, steps);
-                            if wide {
-                                block_1x4(x0, X_FULL, y, steps, &mut block);
-                            } else {
-                                let x1 = x0.add(steps * TILE_ELEMS);
-                                block_2x2(x0, x1, X_FULL, y, steps, &mut block);
+                            // SAFETY: the tiles are configured (CONFIG, above). X: tile rows
+                            // pb / 16 and, for a 2 x 2 block (pm > 16), the next, both < pt
+                            // (zero-filled past pn). Y: tile columns qb / 16 .. + 2 (or + 4
+                            // when wide) of `steps` steps each, < qt, a multiple of four, in
+                            // the packing or in a kept A (whose row tiles count four zero
+                            // tiles past the last row), zero past qn.
+                            unsafe {
+                                let y0 = y_tiles.add((qb / TILE) * steps * TILE_ELEMS);
+                                let y = YTiles::packed(y0, steps);
+                                if wide {
+                                    block_1x4(x0, X_FULL, y, steps, &mut block);
+                                } else {
+                                    let x1 = x0.add(steps * TILE_ELEMS);
+                                    block_2x2(x0, x1, X_FULL, y, steps, &mut block);
+                                }
                             }
                             // T[p][q] is C[q0 + qb + q][p0 + pb + p].
                             let qm = width.min(qn - qb);
-                            let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
                             let t = block.0.as_ptr();
-                            write_block(t, width, pm, qm, alpha, beta_here, corner, c.rs, c.cs);
+                            // SAFETY: C's elements (q0 + qb + q, p0 + pb + p) for q < qm,
+                            // p < pm are inside C [m, n] (this function's contract); T holds
+                            // pm rows of `width` >= qm rounded up to 16; AVX-512F comes with
+                            // `available`.
+                            unsafe {
+                                let corner = c.ptr.add((p0 + pb) * c.cs + (q0 + qb) * c.rs);
+                                write_block(t, width, pm, qm, alpha, beta_here, corner, c.rs, c.cs);
+                            }
                         }
                     }
                 }
@@ -533,5 +598,6 @@ pub(crate) unsafe fn gemm(
         }
     }
     let _ = t;
-    gemm_seq_a(m, n, k, alpha, a, b, beta, c)
+    // SAFETY: this function's contract, passed on.
+    unsafe { gemm_seq_a(m, n, k, alpha, a, b, beta, c) }
 }

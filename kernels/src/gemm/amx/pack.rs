@@ -32,7 +32,8 @@ pub fn from_bf16(h: u16) -> f32 {
 /// are zero. Element (r, kk) of the operand is `src[r * rs + kk * ks]`.
 ///
 /// # Safety
-/// Those elements readable; `out` holds rows.div_ceil(16) * k.div_ceil(32) tiles.
+/// Those elements readable; `out` holds rows.div_ceil(16) * k.div_ceil(32) tiles;
+/// AVX512-F, -BW and -BF16 available (as [`super::available`] implies).
 pub(super) unsafe fn pack_rows(
     src: *const f32,
     rs: usize,
@@ -42,13 +43,18 @@ pub(super) unsafe fn pack_rows(
     out: &mut [u16],
 ) {
     for_each_tile(rows, k, out, |t, s, rn, kn, tile| {
-        let p = src.add(t * TILE * rs + s * TK * ks);
-        if ks == 1 {
-            vec::rows_along_k(p, rs, rn, kn, tile);
-        } else if rs == 1 {
-            vec::pairs_across(p, ks, rn, kn, tile);
-        } else {
-            scalar_tile(|r, kk| *p.add(r * rs + kk * ks), rn, kn, tile);
+        // SAFETY: tile t, step s covers the rn x kn elements from (16 t, 32 s) on, all
+        // readable (this function's contract), and `tile` is its TILE_ELEMS slots of `out`
+        // (`for_each_tile`); the vector packers' instructions are available (contract).
+        unsafe {
+            let p = src.add(t * TILE * rs + s * TK * ks);
+            if ks == 1 {
+                vec::rows_along_k(p, rs, rn, kn, tile);
+            } else if rs == 1 {
+                vec::pairs_across(p, ks, rn, kn, tile);
+            } else {
+                scalar_tile(|r, kk| *p.add(r * rs + kk * ks), rn, kn, tile);
+            }
         }
     })
 }
@@ -61,7 +67,8 @@ pub(super) unsafe fn pack_rows(
 /// row r, u32 slot q holds the pair of K indices 2r, 2r + 1 of column q.
 ///
 /// # Safety
-/// Those elements readable; `out` holds cols.div_ceil(16) * k.div_ceil(32) tiles.
+/// Those elements readable; `out` holds cols.div_ceil(16) * k.div_ceil(32) tiles;
+/// AVX512-F, -BW and -BF16 available.
 unsafe fn pack_pairs(
     src: *const f32,
     ks: usize,
@@ -71,27 +78,33 @@ unsafe fn pack_pairs(
     out: &mut [u16],
 ) {
     for_each_tile(cols, k, out, |t, s, qn, kn, tile| {
-        let p = src.add(s * TK * ks + t * TILE * cs);
-        if cs == 1 {
-            vec::pairs_along_q(|kk| p.add(kk * ks), qn, kn, tile);
-        } else if ks == 1 {
-            vec::rows_as_pairs(p, cs, qn, kn, tile);
-        } else {
-            // Slot (r, j) of the tile, j = 2q + half, is element (2r + half, q); an odd K
-            // end leaves the last pair's second half past K, which stays zero.
-            scalar_tile(
-                |r, j| {
-                    let kk = 2 * r + j % 2;
-                    if kk < kn {
-                        *p.add(kk * ks + (j / 2) * cs)
-                    } else {
-                        0.0
-                    }
-                },
-                TILE.min(kn.div_ceil(2)),
-                2 * qn,
-                tile,
-            );
+        // SAFETY: tile t, step s covers the kn x qn elements from (32 s, 16 t) on, all
+        // readable (this function's contract; the packers read only kk < kn, q < qn), and
+        // `tile` is its TILE_ELEMS slots of `out`; the vector packers' instructions are
+        // available (contract).
+        unsafe {
+            let p = src.add(s * TK * ks + t * TILE * cs);
+            if cs == 1 {
+                vec::pairs_along_q(|kk| p.add(kk * ks), qn, kn, tile);
+            } else if ks == 1 {
+                vec::rows_as_pairs(p, cs, qn, kn, tile);
+            } else {
+                // Slot (r, j) of the tile, j = 2q + half, is element (2r + half, q); an odd
+                // K end leaves the last pair's second half past K, which stays zero.
+                scalar_tile(
+                    |r, j| {
+                        let kk = 2 * r + j % 2;
+                        if kk < kn {
+                            *p.add(kk * ks + (j / 2) * cs)
+                        } else {
+                            0.0
+                        }
+                    },
+                    TILE.min(kn.div_ceil(2)),
+                    2 * qn,
+                    tile,
+                );
+            }
         }
     })
 }
@@ -101,7 +114,8 @@ unsafe fn pack_pairs(
 /// tap kk at column q, and packing only pairs runs up.
 ///
 /// # Safety
-/// `offs` holds k offsets and `base[offs[kk] + q]` is readable for q < cols.
+/// `offs` holds k offsets and `base[offs[kk] + q]` is readable for q < cols; `out` as for
+/// [`pack_pairs`]; AVX512-F, -BW, -VL and -BF16 available.
 unsafe fn pack_pairs_koffs(
     base: *const u16,
     offs: *const usize,
@@ -110,8 +124,13 @@ unsafe fn pack_pairs_koffs(
     out: &mut [u16],
 ) {
     for_each_tile(cols, k, out, |t, s, qn, kn, tile| {
-        let taps = offs.add(s * TK);
-        vec::pairs_along_q16(|kk| base.add(*taps.add(kk) + t * TILE), qn, kn, tile);
+        // SAFETY: step s's taps are offs[32 s + kk] for kk < kn <= k - 32 s, and each run
+        // base[offs[..] + 16 t + q] is readable for q < qn (this function's contract; the
+        // packer reads only kk < kn, q < qn); `tile` is this tile's slots of `out`.
+        unsafe {
+            let taps = offs.add(s * TK);
+            vec::pairs_along_q16(|kk| base.add(*taps.add(kk) + t * TILE), qn, kn, tile);
+        }
     })
 }
 
@@ -188,7 +207,10 @@ impl KeptTiles {
             let kn = KC.min(k - k0);
             let at = j * row_tiles * full_steps * TILE_ELEMS;
             let chunk = &mut data[at..at + row_tiles * kn.div_ceil(TK) * TILE_ELEMS];
-            AOperand::Strided(a.at(0, k0)).pack(m, kn, chunk);
+            // SAFETY: A's m x kn block from column k0 < k is readable (this function's
+            // contract), and `chunk` holds row_tiles >= m.div_ceil(16) tile columns of
+            // kn.div_ceil(32) steps; the packers' instructions are available (contract).
+            unsafe { AOperand::Strided(a.at(0, k0)).pack(m, kn, chunk) };
         }
         KeptTiles { data, row_tiles }
     }
@@ -208,12 +230,20 @@ impl AOperand {
     /// The block of A from row i, column p on.
     /// A kept packing's blocks start at whole row tiles and K chunks: `i` a multiple of 16
     /// (the GEMM's blocks are of 32 rows) and `p` of KC.
+    ///
+    /// # Safety
+    /// Element (i, p) inside A (for offsets: `base + i` and `offs + p` inside their
+    /// buffers); for a kept A, i and p multiples of 16 and KC.
     pub(super) unsafe fn at(self, i: usize, p: usize) -> AOperand {
         match self {
-            AOperand::Strided(a) => AOperand::Strided(a.at(i, p)),
-            AOperand::KOffsets { base, offs } => AOperand::KOffsets {
-                base: base.add(i),
-                offs: offs.add(p),
+            // SAFETY: in bounds by this function's contract.
+            AOperand::Strided(a) => AOperand::Strided(unsafe { a.at(i, p) }),
+            // SAFETY: in bounds by this function's contract.
+            AOperand::KOffsets { base, offs } => unsafe {
+                AOperand::KOffsets {
+                    base: base.add(i),
+                    offs: offs.add(p),
+                }
             },
             AOperand::Kept {
                 tiles,
@@ -233,14 +263,25 @@ impl AOperand {
     }
     /// Y tiles of A^T for rows [0, rows) and K [0, k) of this block, into `out` (a kept
     /// packing is not packed again: see [`AOperand::kept_tiles`]).
+    ///
+    /// # Safety
+    /// The block's rows x k elements readable; `out` holds rows.div_ceil(16) *
+    /// k.div_ceil(32) tiles; AVX512-F, -BW, -VL and -BF16 available.
     pub(super) unsafe fn pack(self, rows: usize, k: usize, out: &mut [u16]) {
-        match self {
-            AOperand::Strided(a) => pack_pairs(a.ptr, a.cs, a.rs, rows, k, out),
-            AOperand::KOffsets { base, offs } => pack_pairs_koffs(base, offs, rows, k, out),
-            AOperand::Kept { .. } => {}
+        // SAFETY: this function's contract, passed on (A^T's element (kk, q) is A's (q, kk)).
+        unsafe {
+            match self {
+                AOperand::Strided(a) => pack_pairs(a.ptr, a.cs, a.rs, rows, k, out),
+                AOperand::KOffsets { base, offs } => pack_pairs_koffs(base, offs, rows, k, out),
+                AOperand::Kept { .. } => {}
+            }
         }
     }
     /// Where this block's Y tiles (of `k` K values) already are, for a kept packing.
+    ///
+    /// # Safety
+    /// A kept block is one of its packing (from [`AOperand::at`] at whole tiles and
+    /// chunks), and `k` its chunk's K values.
     pub(super) unsafe fn kept_tiles(self, k: usize) -> Option<*const u16> {
         match self {
             AOperand::Kept {
@@ -250,7 +291,10 @@ impl AOperand {
                 k0,
             } => {
                 let chunk = (k0 / KC) * row_tiles * (KC / TK) * TILE_ELEMS;
-                Some(tiles.add(chunk + tile * k.div_ceil(TK) * TILE_ELEMS))
+                // SAFETY: chunk k0 / KC starts at `chunk` in the packing, and holds
+                // row_tiles > tile columns of k.div_ceil(32) steps (this function's
+                // contract).
+                Some(unsafe { tiles.add(chunk + tile * k.div_ceil(TK) * TILE_ELEMS) })
             }
             _ => None,
         }
@@ -259,14 +303,19 @@ impl AOperand {
 
 /// One tile from an element function: slot (r, j) for r < rn, j < jn from `at`, zero
 /// elsewhere.
+///
+/// # Safety
+/// `tile` writable for TILE_ELEMS values.
 unsafe fn scalar_tile(at: impl Fn(usize, usize) -> f32, rn: usize, jn: usize, tile: *mut u16) {
     for r in 0..TILE {
         for j in 0..TK {
-            *tile.add(r * TK + j) = if r < rn && j < jn {
+            let v = if r < rn && j < jn {
                 to_bf16(at(r, j))
             } else {
                 0
             };
+            // SAFETY: r * TK + j < TILE * TK = TILE_ELEMS (this function's contract).
+            unsafe { *tile.add(r * TK + j) = v };
         }
     }
 }
@@ -279,12 +328,20 @@ pub(super) mod vec {
     use std::arch::x86_64::*;
 
     /// 32 bf16: `lo` (16 floats) in the first half, `hi` in the second.
+    ///
+    /// # Safety
+    /// AVX512-F and -BF16 enabled in the calling code.
     #[inline(always)]
     unsafe fn cvt2(lo: __m512, hi: __m512) -> __m512i {
-        std::mem::transmute(_mm512_cvtne2ps_pbh(hi, lo))
+        // SAFETY: register-only; the instructions are enabled (this function's contract);
+        // `__m512bh` and `__m512i` are both 64 plain bytes.
+        unsafe { std::mem::transmute(_mm512_cvtne2ps_pbh(hi, lo)) }
     }
 
     /// [a0..a15, b0..b15] (u16) to [a0, b0, a1, b1, ...]: sixteen (a, b) pairs.
+    ///
+    /// # Safety
+    /// AVX512-F and -BW enabled in the calling code.
     #[inline(always)]
     unsafe fn interleave(v: __m512i) -> __m512i {
         const IDX: [u16; 32] = {
@@ -297,36 +354,58 @@ pub(super) mod vec {
             }
             x
         };
-        _mm512_permutexvar_epi16(_mm512_loadu_si512(IDX.as_ptr() as *const _), v)
+        // SAFETY: IDX is 32 u16 = 64 bytes, the one vector loaded; the instructions are
+        // enabled (this function's contract).
+        unsafe { _mm512_permutexvar_epi16(_mm512_loadu_si512(IDX.as_ptr() as *const _), v) }
     }
 
     /// The first n of 16 floats from p (zero beyond; with n = 0 nothing is read).
+    ///
+    /// # Safety
+    /// AVX-512F enabled in the calling code; `p[..min(n, 16)]` readable.
     #[inline(always)]
     unsafe fn load(p: *const f32, n: usize) -> __m512 {
-        if n >= 16 {
-            _mm512_loadu_ps(p)
-        } else {
-            _mm512_maskz_loadu_ps(((1u32 << n) - 1) as u16, p)
+        // SAFETY: with n >= 16 the 16 floats at p are readable, else the mask keeps only the
+        // first n, and masked-off lanes are not read (this function's contract).
+        unsafe {
+            if n >= 16 {
+                _mm512_loadu_ps(p)
+            } else {
+                _mm512_maskz_loadu_ps(((1u32 << n) - 1) as u16, p)
+            }
         }
     }
 
     /// Row tiles with K contiguous: row r is 32 floats from p + r * rs.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `p[r * rs + kk]` readable for r < rn <= 16,
+    /// kk < kn <= 32; `tile` writable for TILE_ELEMS values.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn rows_along_k(p: *const f32, rs: usize, rn: usize, kn: usize, tile: *mut u16) {
         for r in 0..TILE {
             let v = if r < rn {
-                let q = p.add(r * rs);
-                cvt2(load(q, kn), load(q.wrapping_add(16), kn.saturating_sub(16)))
+                // SAFETY: r < rn: row r's first kn values are readable, and `load` reads
+                // only those (the second half's pointer is only offset, by wrapping_add).
+                unsafe {
+                    let q = p.add(r * rs);
+                    cvt2(load(q, kn), load(q.wrapping_add(16), kn.saturating_sub(16)))
+                }
             } else {
                 _mm512_setzero_si512()
             };
-            _mm512_storeu_si512(tile.add(r * TK) as *mut _, v);
+            // SAFETY: tile row r < 16 is 32 u16 (64 bytes) inside `tile`.
+            unsafe { _mm512_storeu_si512(tile.add(r * TK) as *mut _, v) };
         }
     }
 
     /// Row tiles with the rows contiguous (K strided by ks): the values of K indices 2j and
     /// 2j + 1 across the 16 rows make 16 pairs, u32 column j of the tile; the 16 columns
     /// are transposed in registers into the tile's rows.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `p[r + kk * ks]` readable for r < rn <= 16,
+    /// kk < kn <= 32; `tile` writable for TILE_ELEMS values.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn pairs_across(p: *const f32, ks: usize, rn: usize, kn: usize, tile: *mut u16) {
         let mut cols = [_mm512_setzero_si512(); 16];
@@ -335,58 +414,75 @@ pub(super) mod vec {
             if k0 >= kn {
                 break;
             }
-            let a = load(p.add(k0 * ks), rn);
-            let b = if k1 < kn {
-                load(p.add(k1 * ks), rn)
-            } else {
-                _mm512_setzero_ps()
-            };
-            *col = interleave(cvt2(a, b));
+            // SAFETY: K indices k0 (and k1 if < kn) are below kn, and `load` reads only
+            // their first rn values (this function's contract); the instructions are
+            // enabled here.
+            unsafe {
+                let a = load(p.add(k0 * ks), rn);
+                let b = if k1 < kn {
+                    load(p.add(k1 * ks), rn)
+                } else {
+                    _mm512_setzero_ps()
+                };
+                *col = interleave(cvt2(a, b));
+            }
         }
-        transpose16(&mut cols);
+        // SAFETY: register-only; AVX-512F is enabled here.
+        unsafe { transpose16(&mut cols) };
         for (r, row) in cols.iter().enumerate() {
-            _mm512_storeu_si512(tile.add(r * TK) as *mut _, *row);
+            // SAFETY: tile row r < 16 is 64 bytes inside `tile`.
+            unsafe { _mm512_storeu_si512(tile.add(r * TK) as *mut _, *row) };
         }
     }
 
     /// Transposes a 16 x 16 matrix of u32 held as 16 rows: in four rounds of shuffles
     /// (pairs of lanes, quads, 128-bit blocks twice), each of 16 instructions.
+    ///
+    /// # Safety
+    /// AVX-512F enabled in the calling code.
     #[inline(always)]
     pub(super) unsafe fn transpose16(m: &mut [__m512i; 16]) {
-        let mut r = [_mm512_setzero_ps(); 16];
-        for (d, s) in r.iter_mut().zip(m.iter()) {
-            *d = _mm512_castsi512_ps(*s);
-        }
-        let mut t = [_mm512_setzero_ps(); 16];
-        for i in 0..8 {
-            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
-            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
-        }
-        for i in 0..4 {
-            let b = 4 * i;
-            r[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
-            r[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
-            r[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
-            r[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
-        }
-        for h in 0..2 {
-            let b = 8 * h;
-            for i in 0..4 {
-                t[b + i] = _mm512_shuffle_f32x4::<0x88>(r[b + i], r[b + 4 + i]);
-                t[b + 4 + i] = _mm512_shuffle_f32x4::<0xDD>(r[b + i], r[b + 4 + i]);
+        // SAFETY: register-only shuffles and casts; AVX-512F is enabled (this function's contract).
+        unsafe {
+            let mut r = [_mm512_setzero_ps(); 16];
+            for (d, s) in r.iter_mut().zip(m.iter()) {
+                *d = _mm512_castsi512_ps(*s);
             }
-        }
-        for i in 0..8 {
-            r[i] = _mm512_shuffle_f32x4::<0x88>(t[i], t[8 + i]);
-            r[8 + i] = _mm512_shuffle_f32x4::<0xDD>(t[i], t[8 + i]);
-        }
-        for (d, s) in m.iter_mut().zip(r.iter()) {
-            *d = _mm512_castps_si512(*s);
+            let mut t = [_mm512_setzero_ps(); 16];
+            for i in 0..8 {
+                t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+                t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+            }
+            for i in 0..4 {
+                let b = 4 * i;
+                r[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
+                r[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
+                r[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
+                r[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
+            }
+            for h in 0..2 {
+                let b = 8 * h;
+                for i in 0..4 {
+                    t[b + i] = _mm512_shuffle_f32x4::<0x88>(r[b + i], r[b + 4 + i]);
+                    t[b + 4 + i] = _mm512_shuffle_f32x4::<0xDD>(r[b + i], r[b + 4 + i]);
+                }
+            }
+            for i in 0..8 {
+                r[i] = _mm512_shuffle_f32x4::<0x88>(t[i], t[8 + i]);
+                r[8 + i] = _mm512_shuffle_f32x4::<0xDD>(t[i], t[8 + i]);
+            }
+            for (d, s) in m.iter_mut().zip(r.iter()) {
+                *d = _mm512_castps_si512(*s);
+            }
         }
     }
 
     /// Pair tiles with the columns contiguous: row r pairs K indices 2r and 2r + 1, each
     /// a run of 16 columns starting at `run(kk)`.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `run(kk)[..qn]` readable for kk < kn <= 32,
+    /// qn <= 16; `tile` writable for TILE_ELEMS values.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn pairs_along_q(
         run: impl Fn(usize) -> *const f32,
@@ -396,40 +492,57 @@ pub(super) mod vec {
     ) {
         for r in 0..TILE {
             let (k0, k1) = (2 * r, 2 * r + 1);
-            let a = if k0 < kn {
-                load(run(k0), qn)
-            } else {
-                _mm512_setzero_ps()
-            };
-            let b = if k1 < kn {
-                load(run(k1), qn)
-            } else {
-                _mm512_setzero_ps()
-            };
-            _mm512_storeu_si512(tile.add(r * TK) as *mut _, interleave(cvt2(a, b)));
+            // SAFETY: runs k0 and k1 are read only when below kn, and only their first qn
+            // values (this function's contract); tile row r < 16 is 64 bytes inside `tile`;
+            // the instructions are enabled here.
+            unsafe {
+                let a = if k0 < kn {
+                    load(run(k0), qn)
+                } else {
+                    _mm512_setzero_ps()
+                };
+                let b = if k1 < kn {
+                    load(run(k1), qn)
+                } else {
+                    _mm512_setzero_ps()
+                };
+                _mm512_storeu_si512(tile.add(r * TK) as *mut _, interleave(cvt2(a, b)));
+            }
         }
     }
 
     /// dst[i] = bf16(src[i]) for i < n.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `src[..n]` readable, `dst[..n]` writable.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn round_all(src: *const f32, n: usize, dst: *mut u16) {
         let mut i = 0;
         while i + 32 <= n {
-            let v = cvt2(
-                _mm512_loadu_ps(src.add(i)),
-                _mm512_loadu_ps(src.add(i + 16)),
-            );
-            _mm512_storeu_si512(dst.add(i) as *mut _, v);
+            // SAFETY: i + 32 <= n: src[i..i + 32] readable and dst[i..i + 32] writable
+            // (this function's contract).
+            unsafe {
+                let v = cvt2(
+                    _mm512_loadu_ps(src.add(i)),
+                    _mm512_loadu_ps(src.add(i + 16)),
+                );
+                _mm512_storeu_si512(dst.add(i) as *mut _, v);
+            }
             i += 32;
         }
         if i < n {
             let r = n - i;
-            let v = cvt2(
-                load(src.add(i), r),
-                load(src.wrapping_add(i + 16), r.saturating_sub(16)),
-            );
             let mask = if r >= 32 { u32::MAX } else { (1u32 << r) - 1 };
-            _mm512_mask_storeu_epi16(dst.add(i) as *mut _, mask, v);
+            // SAFETY: r = n - i < 32 values left: `load` reads only the first r (the
+            // second half's pointer only offset, by wrapping_add), and the store's mask
+            // keeps only dst[i..n]; masked-off lanes are not accessed.
+            unsafe {
+                let v = cvt2(
+                    load(src.add(i), r),
+                    load(src.wrapping_add(i + 16), r.saturating_sub(16)),
+                );
+                _mm512_mask_storeu_epi16(dst.add(i) as *mut _, mask, v);
+            }
         }
     }
 
@@ -438,6 +551,10 @@ pub(super) mod vec {
     /// `row0 + r * cs + j * cstride`; rows from rn on and channels from cn on are zero.
     /// Rows of `width` values (32, or 16 for half steps). Gathered 16 at a time: the
     /// channels of one tap are `cstride` (the tap count) apart.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `row0[r * cs + j * cstride]` readable for
+    /// r < rn <= 16, j < cn <= width; `tile` writable for 16 rows of `width` <= 32 values.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn gathered_rows(
         row0: *const f32,
@@ -468,19 +585,25 @@ pub(super) mod vec {
         };
         for r in 0..TILE {
             let v = if r < rn {
-                let p = row0.add(r * cs);
-                let lo = _mm512_mask_i32gather_ps::<4>(zero, m0, idx, p);
-                let hi = if m1 == 0 {
-                    zero
-                } else {
-                    let q = p.offset(16 * cstride as isize);
-                    _mm512_mask_i32gather_ps::<4>(zero, m1, idx, q)
-                };
-                cvt2(lo, hi)
+                // SAFETY: r < rn: the gathers read channels j < cn of row r only (lanes
+                // past cn are masked off, and not read), at p + j * cstride, all readable
+                // (this function's contract); the second half's base is channel 16 < cn.
+                unsafe {
+                    let p = row0.add(r * cs);
+                    let lo = _mm512_mask_i32gather_ps::<4>(zero, m0, idx, p);
+                    let hi = if m1 == 0 {
+                        zero
+                    } else {
+                        let q = p.offset(16 * cstride as isize);
+                        _mm512_mask_i32gather_ps::<4>(zero, m1, idx, q)
+                    };
+                    cvt2(lo, hi)
+                }
             } else {
                 _mm512_setzero_si512()
             };
-            _mm512_mask_storeu_epi16(tile.add(r * width) as *mut _, row_mask, v);
+            // SAFETY: tile row r < 16: the mask keeps its `width` u16, inside `tile`.
+            unsafe { _mm512_mask_storeu_epi16(tile.add(r * width) as *mut _, row_mask, v) };
         }
     }
 
@@ -490,6 +613,10 @@ pub(super) mod vec {
     /// padding); `b` None is a zero channel. `sw` is 1 or 2 (stride 2 loads 32 columns and
     /// keeps the even ones). Column chunk by chunk, so each chunk's masks are worked out
     /// once for all rows.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `a` (and `b` if Some) readable for h * w values;
+    /// `dst` writable for 2 * hq * wq values; `sw` 1 or 2.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn pair_phase_plane(
@@ -502,7 +629,8 @@ pub(super) mod vec {
         dst: *mut u16,
     ) {
         const EVEN: [i32; 16] = [0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30];
-        let even = _mm512_loadu_si512(EVEN.as_ptr() as *const _);
+        // SAFETY: EVEN is 16 i32 = 64 bytes, the one vector loaded.
+        let even = unsafe { _mm512_loadu_si512(EVEN.as_ptr() as *const _) };
         // Lanes l < 16 with 0 <= start + l < w.
         let inside = |start: isize| -> u16 {
             let lo = (-start).clamp(0, 16);
@@ -524,27 +652,41 @@ pub(super) mod vec {
                 (1u32 << (2 * r)) - 1
             };
             // Masked-off lanes are not read, so a pointer may point before its row.
+            // SAFETY: (each call) `row` is the start of a source row of w values, and
+            // the masks keep exactly the lanes l with 0 <= start + l < w (resp. start + 16
+            // + l), so only that row is read; the pointers are only offset, by
+            // wrapping_offset.
             let load = |row: *const f32| -> __m512 {
-                let lo = _mm512_maskz_loadu_ps(m_lo, row.wrapping_offset(start));
+                // SAFETY: see above.
+                let lo = unsafe { _mm512_maskz_loadu_ps(m_lo, row.wrapping_offset(start)) };
                 if sw == 1 {
                     return lo;
                 }
-                let hi = _mm512_maskz_loadu_ps(m_hi, row.wrapping_offset(start + 16));
+                // SAFETY: see above.
+                let hi = unsafe { _mm512_maskz_loadu_ps(m_hi, row.wrapping_offset(start + 16)) };
                 _mm512_permutex2var_ps(lo, even, hi)
             };
             for rq in 0..hq {
                 let ir = (rq * sh) as isize + row0;
                 let v = if ir >= 0 && (ir as usize) < h {
                     let at = ir as usize * w;
-                    let vb = match b {
-                        Some(b) => load(b.add(at)),
-                        None => _mm512_setzero_ps(),
-                    };
-                    interleave(cvt2(load(a.add(at)), vb))
+                    // SAFETY: 0 <= ir < h: `at` is the start of row ir of the h x w planes
+                    // (this function's contract); the instructions are enabled here.
+                    unsafe {
+                        let vb = match b {
+                            Some(b) => load(b.add(at)),
+                            None => _mm512_setzero_ps(),
+                        };
+                        interleave(cvt2(load(a.add(at)), vb))
+                    }
                 } else {
                     _mm512_setzero_si512()
                 };
-                _mm512_mask_storeu_epi16(dst.add(2 * (rq * wq + cq)) as *mut _, store, v);
+                // SAFETY: rq < hq, cq < wq: the mask keeps the 2 * min(wq - cq, 16) values
+                // from 2 (rq wq + cq) on, inside `dst`'s 2 hq wq (this function's contract).
+                unsafe {
+                    _mm512_mask_storeu_epi16(dst.add(2 * (rq * wq + cq)) as *mut _, store, v)
+                };
             }
             cq += 16;
         }
@@ -552,6 +694,10 @@ pub(super) mod vec {
 
     /// [`pairs_along_q`] over runs already in bf16: row r pairs the runs of K indices 2r
     /// and 2r + 1, 16 columns each, from `run(kk)`.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW, -VL and -BF16 available; `run(kk)[..qn]` readable for kk < kn <= 32,
+    /// qn <= 16; `tile` writable for TILE_ELEMS values.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
     pub unsafe fn pairs_along_q16(
         run: impl Fn(usize) -> *const u16,
@@ -566,33 +712,48 @@ pub(super) mod vec {
         };
         for r in 0..TILE {
             let (k0, k1) = (2 * r, 2 * r + 1);
-            let a = if k0 < kn {
-                _mm256_maskz_loadu_epi16(mask, run(k0) as *const _)
-            } else {
-                _mm256_setzero_si256()
-            };
-            let b = if k1 < kn {
-                _mm256_maskz_loadu_epi16(mask, run(k1) as *const _)
-            } else {
-                _mm256_setzero_si256()
-            };
-            let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
-            _mm512_storeu_si512(tile.add(r * TK) as *mut _, interleave(both));
+            // SAFETY: runs k0 and k1 are read only when below kn, and the mask keeps their
+            // first qn values (this function's contract); tile row r < 16 is 64 bytes inside
+            // `tile`; the instructions are enabled here.
+            unsafe {
+                let a = if k0 < kn {
+                    _mm256_maskz_loadu_epi16(mask, run(k0) as *const _)
+                } else {
+                    _mm256_setzero_si256()
+                };
+                let b = if k1 < kn {
+                    _mm256_maskz_loadu_epi16(mask, run(k1) as *const _)
+                } else {
+                    _mm256_setzero_si256()
+                };
+                let both = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
+                _mm512_storeu_si512(tile.add(r * TK) as *mut _, interleave(both));
+            }
         }
     }
 
     /// Pair tiles with K contiguous: column q's 32 K values are 16 pairs already in
     /// order, u32 column q of the tile; transposed in registers into the tile's rows.
+    ///
+    /// # Safety
+    /// AVX512-F, -BW and -BF16 available; `p[q * cs + kk]` readable for q < qn <= 16,
+    /// kk < kn <= 32; `tile` writable for TILE_ELEMS values.
     #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub unsafe fn rows_as_pairs(p: *const f32, cs: usize, qn: usize, kn: usize, tile: *mut u16) {
         let mut cols = [_mm512_setzero_si512(); 16];
         for (q, col) in cols.iter_mut().enumerate().take(qn) {
-            let c = p.add(q * cs);
-            *col = cvt2(load(c, kn), load(c.wrapping_add(16), kn.saturating_sub(16)));
+            // SAFETY: q < qn: column q's first kn values are readable, and `load` reads only
+            // those (the second half's pointer only offset, by wrapping_add).
+            unsafe {
+                let c = p.add(q * cs);
+                *col = cvt2(load(c, kn), load(c.wrapping_add(16), kn.saturating_sub(16)));
+            }
         }
-        transpose16(&mut cols);
+        // SAFETY: register-only; AVX-512F is enabled here.
+        unsafe { transpose16(&mut cols) };
         for (r, row) in cols.iter().enumerate() {
-            _mm512_storeu_si512(tile.add(r * TK) as *mut _, *row);
+            // SAFETY: tile row r < 16 is 64 bytes inside `tile`.
+            unsafe { _mm512_storeu_si512(tile.add(r * TK) as *mut _, *row) };
         }
     }
 }
@@ -717,7 +878,7 @@ mod tests {
             return;
         }
         use std::arch::x86_64::*;
-        // SAFETY (this test's intrinsics): AVX-512F is present (checked above), and every
+        // SAFETY: (all of this test's intrinsics) AVX-512F is present (checked above), and every
         // load and store reads or writes 16 u32 inside a live buffer of that many or more.
         let mut m = [unsafe { _mm512_setzero_si512() }; 16];
         let src: Vec<u32> = (0..256).collect();
@@ -726,8 +887,9 @@ mod tests {
             *row = unsafe { _mm512_loadu_si512(src[i * 16..].as_ptr() as *const _) };
         }
         #[target_feature(enable = "avx512f")]
-        unsafe fn run(m: &mut [__m512i; 16]) {
-            vec::transpose16(m)
+        fn run(m: &mut [__m512i; 16]) {
+            // SAFETY: compiled with AVX-512F, all transpose16 needs.
+            unsafe { vec::transpose16(m) }
         }
         // SAFETY: as above.
         unsafe { run(&mut m) };
