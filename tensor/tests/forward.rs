@@ -486,6 +486,53 @@ fn conv_gradients_on_split_batches() {
     }
 }
 
+/// Training gives the same bits on one thread or many: every convolution product, the
+/// weight gradient's partial sums over runs of images included, computed in pools of 1, 2,
+/// 3 and 5 threads. (With 1 or 2 threads per pool only, the weight gradient once took one
+/// run per thread and this failed.)
+#[test]
+fn conv_products_do_not_depend_on_the_thread_count() {
+    use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};
+    for (b, c, k, s, g) in [
+        (32, 8, 3, 1, 1),
+        (13, 6, 3, 2, 1),
+        (32, 8, 1, 1, 1),
+        (9, 8, 3, 1, 8),
+    ] {
+        let p = Conv2dParams {
+            stride: (s, s),
+            padding: (k / 2, k / 2),
+            groups: g,
+            ..Default::default()
+        };
+        let x = rand(&[b, c, 12, 10], 5, DType::F32);
+        let w = rand(&[8, c / g, k, k], 6, DType::F32);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let y = x.conv2d(&w, &p).unwrap();
+                let dy = rand(y.shape(), 7, DType::F32);
+                let dw = conv2d_weight_grad(&dy, &x, w.shape(), &p).unwrap();
+                let dx = conv2d_input_grad(&dy, &w, x.shape(), &p).unwrap();
+                [y.to_vec_f64(), dw.to_vec_f64(), dx.to_vec_f64()]
+            })
+        };
+        let one = run(1);
+        for t in [2, 3, 5] {
+            let many = run(t);
+            for (i, what) in ["y", "dw", "dx"].iter().enumerate() {
+                assert!(
+                    one[i] == many[i],
+                    "{what} on {t} threads, b {b} k {k} s {s} g {g}"
+                );
+            }
+        }
+    }
+}
+
 /// A product large enough for several K blocks (and threads, on a multi-core machine): the
 /// bias rows the output starts from are added once, not once per K block or thread block.
 #[test]

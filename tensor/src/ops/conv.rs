@@ -123,7 +123,8 @@ impl ConvShape {
 // the student's first stage, far past every cache.) A 1x1 stride-1 convolution needs no
 // columns at all: x[b] itself is [C, HW]. Each image's result is computed by one thread
 // alone, so outputs do not depend on the split; the weight gradient sums one partial per
-// run, in run order, so it depends only on the thread count.
+// run, in run order, over a number of runs fixed by the batch alone (`weight_grad_split`),
+// so it gives the same bits on one thread or many.
 
 /// How a batch of B images is split: (runs of images, threads for each GEMM). With at
 /// least one image per thread, the images take the threads (a few runs per thread, so a
@@ -136,6 +137,21 @@ fn split(b: usize) -> (usize, usize) {
     } else {
         (1, t)
     }
+}
+
+/// Runs of images of the weight gradient, at most: its partial sums are added in run order,
+/// so a count that followed the threads would make training depend on the machine (it
+/// did: the quick demo's GNM scored 0.71 or 0.81 m OOD ADE on one thread or two). Eight
+/// is what two threads took before (4 per thread) and keeps the partials' memory at
+/// 8 x O x KD.
+const WEIGHT_GRAD_RUNS: usize = 8;
+
+/// The weight gradient's split: (runs, threads for each GEMM), the runs independent of the
+/// thread count; a pool with more threads than runs gives the rest to each GEMM (whose
+/// result does not depend on its threads).
+fn weight_grad_split(b: usize) -> (usize, usize) {
+    let runs = b.clamp(1, WEIGHT_GRAD_RUNS);
+    (runs, (available_threads() / runs).max(1))
 }
 
 /// Image b's group g: its C/G input planes, [C/G, H*W].
@@ -394,7 +410,7 @@ fn conv2d_weight_grad_gemm(
         if s.o * kd == 0 {
             return Tensor::from_vec(Vec::<T>::new(), w_shape);
         }
-        let (runs, gemm_threads) = split(s.b);
+        let (runs, gemm_threads) = weight_grad_split(s.b);
         let per_run = s.b.div_ceil(runs);
         let col_major = og <= kd;
         // Element (o, j) of dw_g at o * rs + j * cs.
