@@ -22,6 +22,9 @@
 // whose edits are closures.
 #![allow(clippy::field_reassign_with_default, clippy::type_complexity)]
 
+mod common;
+
+use common::{hostile_values, paths, pickle_traj, slot};
 use humain::model::baselines::{BaselineConfig, BaselineKind};
 use humain::model::hst::HstConfig;
 use humain::model::ModelConfig;
@@ -306,49 +309,9 @@ fn specials(outside: &Path) -> Vec<Special> {
 // ---------------------------------------------------------------------------------------
 // JSON mutations (as in hostile.rs).
 
-fn hostile_values() -> Vec<Value> {
-    serde_json::from_str(
-        r#"[18446744073709551615, 9223372036854775807, -1, 0, 1e308, -1e308, 1e-320,
-            4294967296, 1000000000000, 0.5, "", "../../etc/passwd", "/dev/zero",
-            "x", [], {}, null, true, [1e308, -1], {"a": 1}]"#,
-    )
-    .unwrap()
-}
-
-fn json_paths(v: &Value, at: Vec<String>, out: &mut Vec<Vec<String>>) {
-    out.push(at.clone());
-    match v {
-        Value::Object(m) => {
-            for (k, c) in m {
-                let mut p = at.clone();
-                p.push(k.clone());
-                json_paths(c, p, out);
-            }
-        }
-        Value::Array(a) => {
-            for (i, c) in a.iter().enumerate().take(3) {
-                let mut p = at.clone();
-                p.push(i.to_string());
-                json_paths(c, p, out);
-            }
-        }
-        _ => {}
-    }
-}
-
-fn slot<'a>(v: &'a mut Value, path: &[String]) -> Option<&'a mut Value> {
-    path.iter().try_fold(v, |v, k| match v {
-        Value::Object(m) => m.get_mut(k),
-        Value::Array(a) => k.parse::<usize>().ok().and_then(|i| a.get_mut(i)),
-        _ => None,
-    })
-}
-
-/// One random edit of `doc`: a value replaced by a hostile one, a key removed, or one
-/// added; with its description.
 fn mutate(doc: &Value, rng: &mut Rng) -> (Value, String) {
     let mut all = Vec::new();
-    json_paths(doc, Vec::new(), &mut all);
+    paths(doc, Vec::new(), &mut all);
     let path = &all[rng.below(all.len())];
     let hostile = hostile_values();
     let v = hostile[rng.below(hostile.len())].clone();
@@ -723,37 +686,6 @@ fn jpeg_declaring(j: &[u8], w: u16, h: u16) -> Vec<u8> {
         i += 2 + len;
     }
     panic!("no SOF marker")
-}
-
-/// A protocol-2 pickle of {"position": [[x, y], ...], "yaw": [..]} (lists of floats).
-fn pickle_traj(pos: &[[f64; 2]], yaw: &[f64]) -> Vec<u8> {
-    let mut b = vec![0x80, 2, b'}', b'('];
-    let key = |b: &mut Vec<u8>, k: &str| {
-        b.push(b'X');
-        b.extend((k.len() as u32).to_le_bytes());
-        b.extend(k.as_bytes());
-    };
-    let float = |b: &mut Vec<u8>, x: f64| {
-        b.push(b'G');
-        b.extend(x.to_be_bytes());
-    };
-    key(&mut b, "position");
-    b.extend([b']', b'(']);
-    for p in pos {
-        b.extend([b']', b'(']);
-        float(&mut b, p[0]);
-        float(&mut b, p[1]);
-        b.push(b'e');
-    }
-    b.push(b'e');
-    key(&mut b, "yaw");
-    b.extend([b']', b'(']);
-    for &y in yaw {
-        float(&mut b, y);
-    }
-    b.push(b'e');
-    b.extend([b'u', b'.']);
-    b
 }
 
 /// A gentle arc at 1 m/s, `t` entries at 4 Hz.

@@ -5,6 +5,9 @@
 //! within bounded memory: `.ci/run` runs this file under a virtual-memory limit. Seeded
 //! (proptest), so a failure repeats.
 
+mod common;
+
+use common::{hostile_values, paths, slot};
 use humain::model::baselines::{BaselineConfig, BaselineKind};
 use humain::model::hst::HstConfig;
 use humain::model::ModelConfig;
@@ -23,47 +26,6 @@ fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// The values a hostile file puts in place of a good one.
-fn hostile_values() -> Vec<Value> {
-    serde_json::from_str(
-        r#"[18446744073709551615, 9223372036854775807, -1, 0, 1e308, -1e308, 1e-320,
-            4294967296, 1000000000000, 0.5, "", "../../etc/passwd", "/dev/zero",
-            "x", [], {}, null, true, [1e308, -1], {"a": 1}]"#,
-    )
-    .unwrap()
-}
-
-/// Every path (object keys, array indices) into a JSON tree.
-fn paths(v: &Value, at: Vec<String>, out: &mut Vec<Vec<String>>) {
-    out.push(at.clone());
-    match v {
-        Value::Object(m) => {
-            for (k, c) in m {
-                let mut p = at.clone();
-                p.push(k.clone());
-                paths(c, p, out);
-            }
-        }
-        Value::Array(a) => {
-            // The first few elements stand for the rest.
-            for (i, c) in a.iter().enumerate().take(3) {
-                let mut p = at.clone();
-                p.push(i.to_string());
-                paths(c, p, out);
-            }
-        }
-        _ => {}
-    }
-}
-
-fn slot<'a>(v: &'a mut Value, path: &[String]) -> Option<&'a mut Value> {
-    path.iter().try_fold(v, |v, k| match v {
-        Value::Object(m) => m.get_mut(k),
-        Value::Array(a) => k.parse::<usize>().ok().and_then(|i| a.get_mut(i)),
-        _ => None,
-    })
 }
 
 /// One mutation of `doc`: replace the value at a path, remove a key, or add one.

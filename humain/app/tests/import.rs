@@ -4,6 +4,9 @@
 // Test configurations read best as edits of the default, and inputs as literal slices.
 #![allow(clippy::field_reassign_with_default, clippy::cloned_ref_to_slice_refs)]
 
+mod common;
+
+use common::{jpeg, pickle_traj};
 use humain::eval::run::{predict, Method};
 use humain::model::bundle::LoadedModel;
 use humain::model::{ModelConfig, Variant};
@@ -31,48 +34,6 @@ fn cleanup(root: &Path) {
     if std::env::var_os("HUMAIN_IMPORT_KEEP").is_none() {
         let _ = std::fs::remove_dir_all(root);
     }
-}
-
-/// A protocol-2 pickle of {"position": [[x, y], ...], "yaw": [..]} (lists of floats).
-fn pickle_traj(pos: &[[f64; 2]], yaw: &[f64]) -> Vec<u8> {
-    let mut b = vec![0x80, 2, b'}', b'('];
-    let key = |b: &mut Vec<u8>, k: &str| {
-        b.push(b'X');
-        b.extend((k.len() as u32).to_le_bytes());
-        b.extend(k.as_bytes());
-    };
-    let float = |b: &mut Vec<u8>, x: f64| {
-        b.push(b'G');
-        b.extend(x.to_be_bytes());
-    };
-    key(&mut b, "position");
-    b.extend([b']', b'(']);
-    for p in pos {
-        b.extend([b']', b'(']);
-        float(&mut b, p[0]);
-        float(&mut b, p[1]);
-        b.push(b'e');
-    }
-    b.push(b'e');
-    key(&mut b, "yaw");
-    b.extend([b']', b'(']);
-    for &y in yaw {
-        float(&mut b, y);
-    }
-    b.push(b'e');
-    b.extend([b'u', b'.']);
-    b
-}
-
-fn jpeg(w: u32, h: u32, shade: u8) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(w, h, |x, y| {
-        image::Rgb([shade, (x * 255 / w) as u8, (y * 255 / h) as u8])
-    });
-    let mut out = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 80)
-        .encode_image(&img)
-        .unwrap();
-    out
 }
 
 /// A trajectory driving a gentle arc at 1 m/s, `t` entries at 4 Hz.
