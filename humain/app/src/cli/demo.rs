@@ -27,7 +27,7 @@ use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// The small version CI runs: tiny models, small data, about 7 minutes on two cores.
+    /// The small version CI runs: tiny models, small data, about 5.5 minutes on two cores.
     #[arg(long)]
     pub quick: bool,
     /// Where data, models and the report go.
@@ -77,10 +77,13 @@ impl DemoScale {
             ood_samples: 240,
             // Measured 2026-12-16 on Sapphire Rapids: 169 s for the four models of then with
             // the test build's binary in `.ci/run`, 138 s with the release build. On AMD
-            // EPYC Zen 4, 2026-12-21, release build: 444 s with the three baselines (data
+            // EPYC, 2026-12-21, release build: 444 s with the three baselines (data
             // 48 s; teacher and students about 190 s; GNM 43 s, ViNT 46 s, NoMaD 100 s);
-            // with HST + MPC too, 371 s on a quiet machine and 462 s on a busier one, over
-            // the 5 minutes issues 16 and 17 ask for.
+            // with HST + MPC too, 371 s on a quiet machine and 462 s on a busier one. With
+            // the trainings two at a time on one thread each (`lanes`), 2026-12-22, quiet
+            // machine: 326 s (578 s of CPU), then 347 s in the order the lanes use now, on a
+            // busier machine (the same jobs' epochs took 566 s against 497): still over the
+            // 5 minutes issues 16 and 17 ask for.
             teacher_epochs: 30,
             student_epochs: 10,
             baselines: vec![("gnm", 30, 1e-3), ("vint", 10, 3e-3), ("nomad", 20, 3e-3)],
@@ -461,23 +464,25 @@ pub fn run(a: DemoArgs) -> Result<()> {
         student("student-odometry", 1.0, true),
     );
     let (gnm, vint, nomad) = (baseline("gnm")?, baseline("vint")?, baseline("nomad")?);
-    // Longest first, so that the lanes end together (quick scale, one thread: NoMaD about
-    // 3 minutes, the others 1 to 1.5); the teacher first of all, three students wait for it.
+    // In the order that ends the two lanes closest together, found by simulating every
+    // order on the quick scale's measured times on one thread (teacher 36 s, NoMaD 121,
+    // the students 57-61, HST 60, ViNT 56, GNM 49; two lanes: 255 s, against 270 for
+    // longest first): the teacher first, three students wait for it.
     let jobs = vec![
         Job::new("teacher", &[], move || train_teacher(&teacher).map(drop)),
-        Job::new("nomad", &[], move || train_baseline(&nomad).map(drop)),
-        Job::new("student-odometry", &["teacher"], move || {
-            train_student(&odometry).map(drop)
-        }),
-        Job::new("vint", &[], move || train_baseline(&vint).map(drop)),
-        Job::new("gnm", &[], move || train_baseline(&gnm).map(drop)),
-        Job::new("student-nodistill", &[], move || {
-            train_student(&nodistill).map(drop)
-        }),
+        Job::new("hst-mpc", &[], move || train_hst(&hst).map(drop)),
         Job::new("student", &["teacher"], move || {
             train_student(&st).map(drop)
         }),
-        Job::new("hst-mpc", &[], move || train_hst(&hst).map(drop)),
+        Job::new("student-nodistill", &[], move || {
+            train_student(&nodistill).map(drop)
+        }),
+        Job::new("vint", &[], move || train_baseline(&vint).map(drop)),
+        Job::new("nomad", &[], move || train_baseline(&nomad).map(drop)),
+        Job::new("gnm", &[], move || train_baseline(&gnm).map(drop)),
+        Job::new("student-odometry", &["teacher"], move || {
+            train_student(&odometry).map(drop)
+        }),
     ];
     if verbose && lanes > 1 {
         eprintln!(
