@@ -488,8 +488,8 @@ fn conv_gradients_on_split_batches() {
 
 /// Training gives the same bits on one thread or many: every convolution product, the
 /// weight gradient's partial sums over runs of images included, computed in pools of 1, 2,
-/// 3 and 5 threads. (With 1 or 2 threads per pool only, the weight gradient once took one
-/// run per thread and this failed.)
+/// 3 and 5 threads. (With the weight gradient's runs following the thread count, as before
+/// 1ca19b5, it fails: dw on 2 threads differs from 1.)
 #[test]
 fn conv_products_do_not_depend_on_the_thread_count() {
     use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};

@@ -24,7 +24,7 @@
 
 mod common;
 
-use common::{hostile_values, paths, pickle_traj, slot};
+use common::{arc, hostile_values, paths, pickle_traj, slot, small_world};
 use humain::model::baselines::{BaselineConfig, BaselineKind};
 use humain::model::hst::HstConfig;
 use humain::model::ModelConfig;
@@ -688,20 +688,6 @@ fn jpeg_declaring(j: &[u8], w: u16, h: u16) -> Vec<u8> {
     panic!("no SOF marker")
 }
 
-/// A gentle arc at 1 m/s, `t` entries at 4 Hz.
-fn arc(t: usize) -> (Vec<[f64; 2]>, Vec<f64>) {
-    let (mut x, mut y, mut yaw) = (0.0f64, 0.0f64, 0.0f64);
-    let (mut pos, mut yaws) = (Vec::new(), Vec::new());
-    for _ in 0..t {
-        pos.push([x, y]);
-        yaws.push(yaw);
-        x += 0.25 * yaw.cos();
-        y += 0.25 * yaw.sin();
-        yaw += 0.03;
-    }
-    (pos, yaws)
-}
-
 /// A ROS bag: odometry at 8 Hz driving forward at 1 m/s along yaw 0.5 for 12 s, a 64x48
 /// JPEG with every second message; `edit` changes message `s` (its time, its odometry,
 /// its image or none) before it is written.
@@ -906,16 +892,8 @@ fn must_run(args: Vec<OsString>) {
 
 fn fixture(root: &Path) -> Fixture {
     let data = root.join("data");
-    let mut c = GenConfig {
-        episode_seconds: 12.0,
-        goal_distance_m: 5.0,
-        ..Default::default()
-    };
-    c.crowd.min_people = 2;
-    c.crowd.max_people = 4;
     // The tiny model configuration's image size.
-    c.camera.width = 64;
-    c.camera.height = 64;
+    let c = small_world(64);
     world::generate(&c, Split::Train, 4, 7, &data, &mut |_| {}).expect("generate");
     let m = root.join("models");
     let (teacher, student, gnm, hst) = (
@@ -2004,30 +1982,48 @@ fn manifests(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             true
         });
     }
-    for s in specials(&fx.data.join("manifest.json")) {
-        // A manifest behind a symlink out of the directory: read as the dataset's own
-        // (the rule on symlinks is for the files a manifest names).
-        let expect = if matches!(s, Special::Link(_)) {
+    // A manifest behind a symlink out of the directory: read as the dataset's own (the
+    // rule on symlinks is for the files a manifest names).
+    special_and_mutated_json(c, fx, rng, CLASS, "manifest.json", &good, 30, |s| {
+        if matches!(s, Special::Link(_)) {
             MayAccept
         } else {
             Refuse
-        };
+        }
+    });
+}
+
+/// The dataset's JSON `file` replaced by each special file (`expect` says which its loader
+/// may take), then by `edits` random mutations of `good`, any of which may stay valid (a
+/// layout name, a label threshold).
+#[allow(clippy::too_many_arguments)]
+fn special_and_mutated_json(
+    c: &mut Corpus,
+    fx: &Fixture,
+    rng: &mut Rng,
+    class: &'static str,
+    file: &str,
+    good: &Value,
+    edits: usize,
+    expect: impl Fn(&Special) -> Expect,
+) {
+    let stem = file.trim_end_matches(".json");
+    for s in specials(&fx.data.join(file)) {
         dataset_cases(
             c,
             fx,
-            CLASS,
-            &format!("manifest is {}", s.name()),
-            expect,
+            class,
+            &format!("{stem} is {}", s.name()),
+            expect(&s),
             false,
-            &|ds| place(&ds.join("manifest.json"), &s),
+            &|ds| place(&ds.join(file), &s),
         );
     }
-    // Random edits: a layout name or a label threshold may stay valid.
-    for _ in 0..30 {
-        let (m, what) = mutate(&good, rng);
+    for _ in 0..edits {
+        let (m, what) = mutate(good, rng);
         let text = m.to_string();
-        dataset_cases(c, fx, CLASS, &what, MayAccept, false, &|ds| {
-            write(&ds.join("manifest.json"), &text);
+        dataset_cases(c, fx, class, &what, MayAccept, false, &|ds| {
+            write(&ds.join(file), &text);
             true
         });
     }
@@ -2108,25 +2104,7 @@ fn indexes(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             },
         );
     }
-    for s in specials(&fx.data.join("index.json")) {
-        dataset_cases(
-            c,
-            fx,
-            CLASS,
-            &format!("index is {}", s.name()),
-            Refuse,
-            false,
-            &|ds| place(&ds.join("index.json"), &s),
-        );
-    }
-    for _ in 0..20 {
-        let (m, what) = mutate(&good, rng);
-        let text = m.to_string();
-        dataset_cases(c, fx, CLASS, &what, MayAccept, false, &|ds| {
-            write(&ds.join("index.json"), &text);
-            true
-        });
-    }
+    special_and_mutated_json(c, fx, rng, CLASS, "index.json", &good, 20, |_| Refuse);
 }
 
 fn episodes(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {

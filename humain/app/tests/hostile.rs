@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{hostile_values, paths, slot};
+use common::{hostile_values, paths, slot, small_world};
 use humain::model::baselines::{BaselineConfig, BaselineKind};
 use humain::model::hst::HstConfig;
 use humain::model::ModelConfig;
@@ -77,16 +77,7 @@ fn dataset() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = scratch("data");
-        let mut c = GenConfig {
-            episode_seconds: 12.0,
-            goal_distance_m: 5.0,
-            ..Default::default()
-        };
-        c.crowd.min_people = 2;
-        c.crowd.max_people = 4;
-        c.camera.width = 32;
-        c.camera.height = 32;
-        world::generate(&c, Split::Train, 3, 7, &dir, &mut |_| {}).expect("generate");
+        world::generate(&small_world(32), Split::Train, 3, 7, &dir, &mut |_| {}).expect("generate");
         dir
     })
 }

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{jpeg, pickle_traj};
+use common::{arc, jpeg, pickle_traj};
 use humain::eval::run::{predict, Method};
 use humain::model::bundle::LoadedModel;
 use humain::model::{ModelConfig, Variant};
@@ -34,20 +34,6 @@ fn cleanup(root: &Path) {
     if std::env::var_os("HUMAIN_IMPORT_KEEP").is_none() {
         let _ = std::fs::remove_dir_all(root);
     }
-}
-
-/// A trajectory driving a gentle arc at 1 m/s, `t` entries at 4 Hz.
-fn arc(t: usize) -> (Vec<[f64; 2]>, Vec<f64>) {
-    let (mut x, mut y, mut yaw) = (0.0f64, 0.0f64, 0.0f64);
-    let (mut pos, mut yaws) = (Vec::new(), Vec::new());
-    for _ in 0..t {
-        pos.push([x, y]);
-        yaws.push(yaw);
-        x += 0.25 * yaw.cos();
-        y += 0.25 * yaw.sin();
-        yaw += 0.03;
-    }
-    (pos, yaws)
 }
 
 fn write_traj(dir: &Path, name: &str, t: usize, rgb_sub: bool) {

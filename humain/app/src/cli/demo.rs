@@ -400,6 +400,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
 
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let lanes = scale.lanes.clamp(1, cores);
+    let threads_per_lane = (cores / lanes).max(1);
     let common = |name: &str, epochs: usize| Common {
         data: data("train"),
         out: out.join(format!("{name}.safetensors")),
@@ -486,12 +487,11 @@ pub fn run(a: DemoArgs) -> Result<()> {
     ];
     if verbose && lanes > 1 {
         eprintln!(
-            "demo: training {} models, {lanes} at a time on {} thread(s) each",
-            jobs.len(),
-            (cores / lanes).max(1)
+            "demo: training {} models, {lanes} at a time on {threads_per_lane} thread(s) each",
+            jobs.len()
         );
     }
-    lanes::run(jobs, lanes, (cores / lanes).max(1))?;
+    lanes::run(jobs, lanes, threads_per_lane)?;
     let t_train = start.elapsed().as_secs_f64() - t_data;
 
     let models: Vec<(String, PathBuf)> = TRAINED

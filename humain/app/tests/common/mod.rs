@@ -1,7 +1,37 @@
 //! Helpers the integration tests share (each test file that uses them says `mod common;`).
 #![allow(dead_code)]
 
+use humain_world::GenConfig;
 use serde_json::Value;
+
+/// The world of the small datasets the tests make: 12 s episodes, a goal 5 m away, 2 to 4
+/// people, `px` x `px` frames.
+pub fn small_world(px: usize) -> GenConfig {
+    let mut c = GenConfig {
+        episode_seconds: 12.0,
+        goal_distance_m: 5.0,
+        ..Default::default()
+    };
+    c.crowd.min_people = 2;
+    c.crowd.max_people = 4;
+    c.camera.width = px;
+    c.camera.height = px;
+    c
+}
+
+/// A trajectory driving a gentle arc at 1 m/s, `t` entries at 4 Hz.
+pub fn arc(t: usize) -> (Vec<[f64; 2]>, Vec<f64>) {
+    let (mut x, mut y, mut yaw) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut pos, mut yaws) = (Vec::new(), Vec::new());
+    for _ in 0..t {
+        pos.push([x, y]);
+        yaws.push(yaw);
+        x += 0.25 * yaw.cos();
+        y += 0.25 * yaw.sin();
+        yaw += 0.03;
+    }
+    (pos, yaws)
+}
 
 /// The values a hostile file puts in place of a good one.
 pub fn hostile_values() -> Vec<Value> {
