@@ -78,7 +78,7 @@ proptest! {
         assert_grads(move |v| {
             let a = if ta { v[0].transpose(-1, -2)? } else { v[0].clone() };
             let b = if tb { v[1].transpose(-1, -2)? } else { v[1].clone() };
-            a.matmul_weights(&b, Some(&v[2]))
+            a.matmul_weights(&b, Some(&v[2]), None)
         }, &[a, b, c]);
     }
 }

@@ -125,15 +125,15 @@ fn a_product_by_weights_records_only_with_a_graph() {
     let x = Var::parameter(t(&[1.0, 2.0, 3.0, 4.0]).reshape(&[2, 2]).unwrap());
     let w = Var::parameter(t(&[0.5, -1.0, 2.0, 0.25]).reshape(&[2, 2]).unwrap());
     let b = Var::parameter(t(&[0.1, -0.2]));
-    let with_graph = x.matmul_weights(&w, Some(&b)).unwrap();
+    let with_graph = x.matmul_weights(&w, Some(&b), None).unwrap();
     assert!(with_graph.requires_grad());
     let plain = x.matmul_bias(&w, &b).unwrap();
     assert_eq!(with_graph.value().to_vec_f64(), plain.value().to_vec_f64());
-    let without = no_grad(|| x.matmul_weights(&w, Some(&b)).unwrap());
+    let without = no_grad(|| x.matmul_weights(&w, Some(&b), None).unwrap());
     assert!(!without.requires_grad());
     assert_eq!(without.value().to_vec_f64(), plain.value().to_vec_f64());
     // A wrong bias is an error on both paths.
     let bad = Var::constant(t(&[1.0, 2.0, 3.0]));
-    assert!(x.matmul_weights(&w, Some(&bad)).is_err());
-    assert!(no_grad(|| x.matmul_weights(&w, Some(&bad))).is_err());
+    assert!(x.matmul_weights(&w, Some(&bad), None).is_err());
+    assert!(no_grad(|| x.matmul_weights(&w, Some(&bad), None)).is_err());
 }

@@ -422,6 +422,7 @@ impl BatchNorm2d {
             &conv.weight.value(),
             &conv.params,
             &epi,
+            Some(&conv.prepared),
         )?))
     }
 

@@ -2,12 +2,15 @@
 
 use crate::module::{Init, Module, Visitor};
 use humain_autograd::Var;
-use humain_tensor::{Conv2dParams, Result};
+use humain_tensor::{Conv2dParams, Prepared, Result};
 
 pub struct Conv2d {
     pub weight: Var,
     pub bias: Option<Var>,
     pub params: Conv2dParams,
+    /// The weights' tile packing for inference, once the model is prepared
+    /// (`ModuleExt::prepare`).
+    pub prepared: Prepared,
 }
 
 impl Conv2d {
@@ -29,10 +32,16 @@ impl Conv2d {
             weight,
             bias,
             params,
+            prepared: Prepared::new(),
         }
     }
     pub fn forward(&self, x: &Var) -> Result<Var> {
-        x.conv2d(&self.weight, self.bias.as_ref(), &self.params)
+        x.conv2d_prepared(
+            &self.weight,
+            self.bias.as_ref(),
+            &self.params,
+            Some(&self.prepared),
+        )
     }
 }
 
@@ -42,5 +51,6 @@ impl Module for Conv2d {
         if let Some(b) = &self.bias {
             v.param("bias", b);
         }
+        v.prepared(&self.prepared);
     }
 }

@@ -2,11 +2,13 @@
 
 use crate::module::{Init, Module, Visitor};
 use humain_autograd::Var;
-use humain_tensor::{Error, Result};
+use humain_tensor::{Error, Prepared, Result};
 
 pub struct Linear {
     pub weight: Var,
     pub bias: Option<Var>,
+    /// W's tile packing for inference, once the model is prepared (`ModuleExt::prepare`).
+    pub prepared: Prepared,
 }
 
 impl Linear {
@@ -14,7 +16,11 @@ impl Linear {
     pub fn new(in_features: usize, out_features: usize, bias: bool, init: &mut Init) -> Linear {
         let weight = Var::parameter(init.default_weight(&[out_features, in_features]));
         let bias = bias.then(|| Var::parameter(init.default_bias(out_features, in_features)));
-        Linear { weight, bias }
+        Linear {
+            weight,
+            bias,
+            prepared: Prepared::new(),
+        }
     }
     pub fn in_features(&self) -> usize {
         self.weight.shape()[1]
@@ -42,8 +48,8 @@ impl Linear {
         }
         let rows: usize = lead.iter().product();
         let (x, wt) = (x.reshape(&[rows, i])?, self.weight.transpose(0, 1)?);
-        // Without a graph (inference) the weights' tile packing is kept between calls.
-        let y = x.matmul_weights(&wt, self.bias.as_ref())?;
+        // Without a graph (inference) a prepared layer keeps W's tile packing between calls.
+        let y = x.matmul_weights(&wt, self.bias.as_ref(), Some(&self.prepared))?;
         let mut shape = lead.to_vec();
         shape.push(o);
         y.reshape(&shape)
@@ -56,5 +62,6 @@ impl Module for Linear {
         if let Some(b) = &self.bias {
             v.param("bias", b);
         }
+        v.prepared(&self.prepared);
     }
 }

@@ -23,6 +23,8 @@ pub enum Entry<'a> {
     Buffer(&'a Var),
     /// The layer's train/eval flag (only layers that behave differently have one).
     Mode(&'a Mode),
+    /// Work kept from the layer's weights for inference (`humain_tensor::prepared`).
+    Prepared(&'a humain_tensor::Prepared),
 }
 
 /// Train (default, as in PyTorch) or eval mode of one layer.
@@ -75,6 +77,10 @@ impl<'a> Visitor<'a> {
     pub fn mode(&mut self, m: &Mode) {
         let n = self.prefix.clone();
         (self.f)(&n, Entry::Mode(m));
+    }
+    pub fn prepared(&mut self, p: &humain_tensor::Prepared) {
+        let n = self.prefix.clone();
+        (self.f)(&n, Entry::Prepared(p));
     }
     /// Visits a child under `name` (which may itself be dotted: `attention.output.dense`).
     pub fn child(&mut self, name: &str, m: &dyn Module) {
@@ -140,7 +146,7 @@ pub trait ModuleExt: Module {
         let mut f = |n: &str, e: Entry<'_>| match e {
             Entry::Param(v) => out.push((n.to_string(), v.clone(), true)),
             Entry::Buffer(v) => out.push((n.to_string(), v.clone(), false)),
-            Entry::Mode(_) => {}
+            Entry::Mode(_) | Entry::Prepared(_) => {}
         };
         self.visit(&mut Visitor::new(&mut f));
         out
@@ -199,6 +205,39 @@ pub trait ModuleExt: Module {
     }
     fn eval(&self) {
         self.set_training(false)
+    }
+    /// Readies the model for inference: eval mode, and every layer keeping the work it
+    /// derives from its weights (their bf16 tile packings) between calls, so that a
+    /// planner does not redo it on every frame. Call it on a model whose weights will not
+    /// change (a model being trained would copy its weights at each step instead of
+    /// updating them in place); [`ModuleExt::unprepare`] undoes it.
+    fn prepare(&self) {
+        self.eval();
+        self.set_prepared(true);
+    }
+    /// Drops what [`ModuleExt::prepare`] kept and keeps nothing more (eval mode stays).
+    fn unprepare(&self) {
+        self.set_prepared(false);
+    }
+    fn set_prepared(&self, on: bool) {
+        let mut f = |_: &str, e: Entry<'_>| {
+            if let Entry::Prepared(p) = e {
+                p.set_on(on)
+            }
+        };
+        self.visit(&mut Visitor::new(&mut f));
+    }
+    /// How many packings the model's layers keep now (0 unless prepared, and on a CPU or
+    /// precision that packs nothing).
+    fn prepared_len(&self) -> usize {
+        let mut n = 0;
+        let mut f = |_: &str, e: Entry<'_>| {
+            if let Entry::Prepared(p) = e {
+                n += p.len()
+            }
+        };
+        self.visit(&mut Visitor::new(&mut f));
+        n
     }
     /// Freezes every parameter: no gradient, and no backward work for branches that only
     /// lead to them. (Buffers never get gradients.)

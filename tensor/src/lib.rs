@@ -8,6 +8,7 @@ pub mod dtype;
 pub mod error;
 pub mod layout;
 pub mod ops;
+pub mod prepared;
 pub mod rng;
 pub mod tensor;
 
@@ -17,5 +18,6 @@ pub use layout::Layout;
 pub use ops::conv::{Conv2dParams, ConvEpilogue};
 pub use ops::elementwise::{Binary, Unary};
 pub use ops::pool::Pool2d;
+pub use prepared::Prepared;
 pub use rng::Rng;
 pub use tensor::Tensor;

@@ -117,6 +117,7 @@ impl Tensor {
         Ok(self.shape()[axis("dim", a, self.rank())?])
     }
     /// Whether some other tensor (a view, a clone) holds this one's storage too.
+    #[cfg(test)]
     pub(crate) fn storage_held_elsewhere(&self) -> bool {
         Arc::strong_count(&self.storage) > 1
     }

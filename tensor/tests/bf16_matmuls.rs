@@ -5,7 +5,7 @@
 
 use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};
 use humain_tensor::ops::conv::{conv2d_input_grad, conv2d_weight_grad};
-use humain_tensor::{Conv2dParams, ConvEpilogue, DType, Rng, Tensor};
+use humain_tensor::{Conv2dParams, ConvEpilogue, DType, Prepared, Rng, Tensor};
 
 fn rand(shape: &[usize], seed: u64, dt: DType) -> Tensor {
     Rng::new(seed).uniform_tensor(shape, -1.0, 1.0, dt)
@@ -94,28 +94,38 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             "{name}: bf16 gave exactly the f32 result: the tiles were not used"
         );
     }
-    // The weights' tile packing kept between calls on few images (`ops/conv/packed.rs`)
-    // follows the weight tensor: the same weights again give the same result to the bit,
-    // and each new tensor of the same shape its own result. (Were an entry not to hold its
-    // tensor, the dropped tensor's memory came back at the same address for the next one,
-    // and this failed.) At least one image per pool thread and under 16: the direct tile
-    // path, which is where packings are kept.
+    // A layer's `Prepared` tile packing follows its weight tensor: kept packings give the
+    // unprepared result to the bit, and each new tensor of the same shape (a load, an
+    // update) its own result, not the kept one's. At least one image per pool thread: the
+    // direct tile path, which is where convolutions' packings are kept.
     let few = humain_kernels::gemm::available_threads().clamp(2, 15);
     let x = rand(&[few, 16, 13, 11], 1, dt);
     set_matmul_precision(MatmulPrecision::Bf16);
-    let first = x.conv2d(&w3, &same).unwrap().to_vec_f64();
-    let again = x.conv2d(&w3, &same).unwrap().to_vec_f64();
-    assert_eq!(first, again, "same weights, another result");
+    let prepared = Prepared::new();
+    prepared.set_on(true);
+    let bits = |t: Tensor| {
+        t.to_vec_f32()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
     for seed in 20..26 {
         let w = rand(&[24, 16, 3, 3], seed, dt);
-        // The first bf16 call packs the weights and keeps them; the second finds them.
+        let plain = bits(x.conv2d(&w, &same).unwrap());
+        // The first call packs the weights and keeps them; the second finds them.
         for call in ["first", "second"] {
-            let (rel, differed) = compare(|| x.conv2d(&w, &same).unwrap());
+            let got = bits(x.conv2d_prepared(&w, &same, Some(&prepared)).unwrap());
             assert!(
-                rel < 2e-2 && differed,
-                "new weights (seed {seed}), {call} call: {rel:e} from f32"
+                got == plain,
+                "weights of seed {seed}, {call} call: not conv2d's result"
             );
+            assert_eq!(prepared.len(), 1, "seed {seed}: not one packing kept");
         }
+        let (rel, differed) = compare(|| x.conv2d(&w, &same).unwrap());
+        assert!(
+            rel < 2e-2 && differed,
+            "new weights (seed {seed}): {rel:e} from f32"
+        );
     }
     // The epilogue fused on the tiles (applied as the output is written back) equals the
     // convolution followed by the same arithmetic, bit for bit, on both strides.
@@ -131,7 +141,7 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             residual: Some(&residual),
             relu: true,
         };
-        let fused = x.conv2d_then(&w3, p, &epi).unwrap().to_vec_f32();
+        let fused = x.conv2d_then(&w3, p, &epi, None).unwrap().to_vec_f32();
         let ohw = plain.shape()[2] * plain.shape()[3];
         for (i, (&v, &f)) in plain.to_vec_f32().iter().zip(&fused).enumerate() {
             let o = (i / ohw) % 24;
@@ -140,12 +150,14 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
             assert_eq!(f.to_bits(), want.to_bits(), "{label}: element {i}");
         }
     }
-    // A product by a model's weights (`matmul_weights`, a Linear's W^T view of W [N, K])
+    // A product by a layer's weights (`matmul_weights`, a Linear's W^T view of W [N, K])
     // equals `matmul_bias` bit for bit, on the first call (which packs and keeps W) and
     // later ones (which read the kept packing), batch axes included; and like the
     // convolutions' packings it follows the weight tensor: each new W of the same shape
-    // gets its own result, not a dropped one's at the same address.
+    // gets its own result, not the kept one's.
     set_matmul_precision(MatmulPrecision::Bf16);
+    let prepared = Prepared::new();
+    prepared.set_on(true);
     let tokens = rand(&[2, 40, 64], 40, dt);
     let bias = rand(&[48], 41, dt);
     for seed in 42..48 {
@@ -154,7 +166,7 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
         let plain = tokens.matmul_bias(&wt, &bias).unwrap().to_vec_f32();
         for call in ["first", "second"] {
             let kept = tokens
-                .matmul_weights(&wt, Some(&bias))
+                .matmul_weights(&wt, Some(&bias), Some(&prepared))
                 .unwrap()
                 .to_vec_f32();
             let same = plain
@@ -166,7 +178,8 @@ fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
                 "weights of seed {seed}, {call} call: not matmul_bias's result"
             );
         }
-        let (rel, differed) = compare(|| tokens.matmul_weights(&wt, None).unwrap());
+        assert_eq!(prepared.len(), 1, "seed {seed}: not one packing kept");
+        let (rel, differed) = compare(|| tokens.matmul_weights(&wt, None, None).unwrap());
         assert!(
             rel < 2e-2 && differed,
             "matmul_weights without a bias: {rel:e}"

@@ -727,7 +727,7 @@ fn conv2d_then_checks_its_epilogue_and_applies_it() {
             relu: true,
         },
     ] {
-        let e = x.conv2d_then(&w, &p, &bad).unwrap_err().to_string();
+        let e = x.conv2d_then(&w, &p, &bad, None).unwrap_err().to_string();
         assert!(e.contains("conv2d_then"), "{e}");
     }
     let x64 = rand(&[1, 2, 5, 5], 1, DType::F64);
@@ -738,9 +738,9 @@ fn conv2d_then_checks_its_epilogue_and_applies_it() {
         residual: Some(&res),
         relu: true,
     };
-    assert!(x64.conv2d_then(&w64, &p, &ok).is_err());
+    assert!(x64.conv2d_then(&w64, &p, &ok, None).is_err());
     let y = x.conv2d(&w, &p).unwrap().to_vec_f32();
-    let got = x.conv2d_then(&w, &p, &ok).unwrap().to_vec_f32();
+    let got = x.conv2d_then(&w, &p, &ok, None).unwrap().to_vec_f32();
     for (i, (&g, &v)) in got.iter().zip(&y).enumerate() {
         let o = i / 25;
         let want = ((v * scale[o] + shift[o]) + res[i]).max(0.0);

@@ -8,8 +8,27 @@ use humain_tensor::{Conv2dParams, Error, Result};
 impl Var {
     /// x [B, C, H, W] * w [O, C/G, KH, KW] (+ bias [O]) -> [B, O, OH, OW].
     pub fn conv2d(&self, w: &Var, bias: Option<&Var>, p: &Conv2dParams) -> Result<Var> {
+        self.conv2d_prepared(w, bias, p, None)
+    }
+
+    /// `conv2d` by a layer's weights, whose tile packing is found in or kept in the
+    /// layer's `prepared` (`humain_tensor::prepared`). The same values and gradients.
+    pub fn conv2d_prepared(
+        &self,
+        w: &Var,
+        bias: Option<&Var>,
+        p: &Conv2dParams,
+        prepared: Option<&humain_tensor::Prepared>,
+    ) -> Result<Var> {
         let (x, wv) = (self.value(), w.value());
-        let mut y = x.conv2d(&wv, p)?;
+        // Only a call that records no graph (inference, a frozen teacher) may find or keep
+        // a packing, as in `matmul_weights`.
+        let records = crate::graph::is_grad_enabled()
+            && (self.requires_grad()
+                || w.requires_grad()
+                || bias.is_some_and(|b| b.requires_grad()));
+        let prepared = prepared.filter(|_| !records);
+        let mut y = x.conv2d_prepared(&wv, p, prepared)?;
         if let Some(b) = bias {
             if b.shape() != [wv.shape()[0]] {
                 return Err(Error::shape(

@@ -41,11 +41,17 @@ impl Var {
         ))
     }
 
-    /// `self.matmul(weights)` (+ `bias`) for a model's weights [K, N] (a Linear's W^T).
+    /// `self.matmul(weights)` (+ `bias`) for a layer's weights [K, N] (a Linear's W^T).
     /// While a graph is recorded it is exactly `matmul` / `matmul_bias`; without one (no
-    /// grad, as at inference) it goes to `Tensor::matmul_weights`, which keeps the
-    /// weights' tile packing between calls. The values are the same either way.
-    pub fn matmul_weights(&self, weights: &Var, bias: Option<&Var>) -> Result<Var> {
+    /// grad, as at inference) it goes to `Tensor::matmul_weights`, which finds or keeps
+    /// the weights' tile packing in the layer's `prepared`. The values are the same
+    /// either way.
+    pub fn matmul_weights(
+        &self,
+        weights: &Var,
+        bias: Option<&Var>,
+        prepared: Option<&humain_tensor::Prepared>,
+    ) -> Result<Var> {
         let records = crate::graph::is_grad_enabled()
             && (self.requires_grad()
                 || weights.requires_grad()
@@ -53,7 +59,9 @@ impl Var {
         match bias {
             _ if !records => {
                 let b = bias.map(|b| b.value());
-                let y = self.value().matmul_weights(&weights.value(), b.as_ref())?;
+                let y = self
+                    .value()
+                    .matmul_weights(&weights.value(), b.as_ref(), prepared)?;
                 Ok(Var::constant(y))
             }
             Some(b) => self.matmul_bias(weights, b),

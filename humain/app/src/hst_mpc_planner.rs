@@ -65,7 +65,7 @@ impl HstMpcPlanner {
                 "the rate {rate_hz} Hz is not in (0, 1000]"
             )));
         }
-        hst.eval();
+        hst.prepare();
         Ok(HstMpcPlanner {
             hst,
             rate_hz,

@@ -51,7 +51,7 @@ pub struct Planner {
 
 impl Planner {
     pub fn new(student: Student) -> Planner {
-        student_eval(&student);
+        student_prepare(&student);
         Planner {
             model: Model::Student(student),
             ring: VecDeque::new(),
@@ -61,7 +61,7 @@ impl Planner {
     /// the same frames.
     pub fn with_baseline(baseline: Baseline, seed: u64) -> Planner {
         use humain_nn::ModuleExt;
-        baseline.eval();
+        baseline.prepare();
         Planner {
             model: Model::Baseline(baseline, seed),
             ring: VecDeque::new(),
@@ -265,9 +265,10 @@ fn finite_waypoints(v: Vec<f32>, who: &str) -> Result<Vec<[f32; 2]>> {
     Ok(v.chunks(2).map(|c| [c[0], c[1]]).collect())
 }
 
-fn student_eval(s: &Student) {
+/// Eval mode, and the layers keep their weights' packings (`ModuleExt::prepare`).
+fn student_prepare(s: &Student) {
     use humain_nn::ModuleExt;
-    s.eval();
+    s.prepare();
 }
 
 #[cfg(test)]

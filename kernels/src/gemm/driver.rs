@@ -7,7 +7,6 @@
 
 use super::blocking::{cache_sizes, Blocking};
 use super::pack::PackFn;
-use std::cell::RefCell;
 
 /// A microkernel: computes an m x n (<= MR x NR) tile from a packed A panel (first filled
 /// from `a_src`, A itself with unit M stride and K stride `lda`, when `lda != 0`: only for
@@ -163,18 +162,6 @@ impl AOperand {
     }
 }
 
-/// Packing buffers, 64-byte aligned, reused across calls on the same thread (a 64^3 GEMM
-/// must not pay an allocation).
-#[derive(Default)]
-struct Buffers {
-    a: Vec<f32>,
-    b: Vec<f32>,
-}
-
-thread_local! {
-    static BUFFERS: RefCell<Buffers> = const { RefCell::new(Buffers { a: Vec::new(), b: Vec::new() }) };
-}
-
 /// A 64-byte aligned pointer to at least `len` floats inside `v` (grown if needed).
 fn aligned(v: &mut Vec<f32>, len: usize) -> *mut f32 {
     if v.len() < len + 16 {
@@ -250,7 +237,8 @@ unsafe fn gemm_seq_a(
     beta: f32,
     c: Dst,
 ) {
-    crate::scratch::with(&BUFFERS, |bufs| {
+    // The thread's packing buffers (`scratch.rs`): a 64^3 GEMM must not pay an allocation.
+    crate::scratch::with(&crate::scratch::GEMM_PANELS, |bufs| {
         // SAFETY: this function's contract, passed on.
         unsafe { gemm_seq_in(kern, m, n, k, alpha, a, b, beta, c, bufs) }
     })
@@ -271,7 +259,7 @@ unsafe fn gemm_seq_in(
     b: Src,
     beta: f32,
     c: Dst,
-    bufs: &mut Buffers,
+    bufs: &mut crate::scratch::GemmPanels,
 ) {
     let (mr, nr) = (kern.mr, kern.nr);
     let kc_max = kern.blocking.kc_for(k);

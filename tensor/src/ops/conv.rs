@@ -276,20 +276,38 @@ fn conv2d_t<T: Elem>(x: &Tensor, w: &Tensor, s: &ConvShape) -> Result<Tensor> {
 impl Tensor {
     /// 2-D convolution (cross-correlation, as in PyTorch), without bias.
     pub fn conv2d(&self, w: &Tensor, p: &Conv2dParams) -> Result<Tensor> {
+        self.conv2d_prepared(w, p, None)
+    }
+
+    /// `conv2d` by a layer's weights `w`, whose tile packing (with bf16 products on the
+    /// tiles) is kept in or found in `prepared` (see `prepared.rs`). The same values.
+    pub fn conv2d_prepared(
+        &self,
+        w: &Tensor,
+        p: &Conv2dParams,
+        prepared: Option<&crate::Prepared>,
+    ) -> Result<Tensor> {
         let dt = check_same_dtype("conv2d", self, w)?;
         let s = ConvShape::new(self.shape(), w.shape(), p)?;
         if depthwise::applies(&s) {
             return with_real!(dt, "conv2d", T => depthwise::forward::<T>(self, w, &s));
         }
         if dt == crate::DType::F32 && implicit::applies(&s) {
-            return implicit::conv2d(self, w, &s, None);
+            return implicit::conv2d(self, w, &s, None, prepared);
         }
         with_real!(dt, "conv2d", T => conv2d_t::<T>(self, w, &s))
     }
 
     /// f32 `conv2d` with `epi` applied to each output value as it is written (see
     /// [`ConvEpilogue`]): on the implicit path in the same pass, on the others after.
-    pub fn conv2d_then(&self, w: &Tensor, p: &Conv2dParams, epi: &ConvEpilogue) -> Result<Tensor> {
+    /// `prepared` as for [`Tensor::conv2d_prepared`].
+    pub fn conv2d_then(
+        &self,
+        w: &Tensor,
+        p: &Conv2dParams,
+        epi: &ConvEpilogue,
+        prepared: Option<&crate::Prepared>,
+    ) -> Result<Tensor> {
         let dt = check_same_dtype("conv2d_then", self, w)?;
         if dt != crate::DType::F32 {
             return Err(Error::shape(
@@ -304,7 +322,7 @@ impl Tensor {
             return epi.apply_to(&depthwise::forward::<f32>(self, w, &s)?);
         }
         if implicit::applies(&s) {
-            return implicit::conv2d(self, w, &s, Some(epi));
+            return implicit::conv2d(self, w, &s, Some(epi), prepared);
         }
         epi.apply_to(&conv2d_t::<f32>(self, w, &s)?)
     }

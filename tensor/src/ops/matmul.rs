@@ -9,19 +9,12 @@
 
 use crate::dtype::Elem;
 use crate::layout::{broadcast_shapes, for_each_indices, numel, Layout};
-use crate::ops::kept::KeptFor;
 use crate::tensor::check_same_dtype;
-use crate::{with_real, Error, Result, Tensor};
+use crate::{with_real, Error, Prepared, Result, Tensor};
 use humain_kernels::gemm::KeptOperand;
 use humain_kernels::par::{collect_filled_pieces, collect_pieces, MIN_PIECE};
 use humain_kernels::{MatMut, MatRef};
 use std::sync::Arc;
-
-/// Products by a model's weights keep this many packings (`matmul_weights`): the base
-/// teacher's and student's Linear layers and the backbone's, with room.
-const KEPT_CAPACITY: usize = 512;
-
-static KEPT: KeptFor<Arc<KeptOperand>> = KeptFor::new(KEPT_CAPACITY);
 
 #[allow(clippy::too_many_arguments)]
 fn matmul_t<T: Elem>(
@@ -87,8 +80,8 @@ fn matmul_t<T: Elem>(
             let am = MatRef::new(&sa[la.offset()..], m, k, a_rs, a_cs);
             let bm = MatRef::new(&sb[lb.offset()..], k, n, b_rs, b_cs);
             let cm = MatMut::row_major(&mut out, m, n);
-            // SAFETY: a `kept` was made from this b (`matmul_weights`: the cache entry holds
-            // b's storage, which no op changes once made).
+            // SAFETY: a `kept` was made from this b (`matmul_weights`: the `Prepared` entry
+            // holds b's storage, which nothing changes while it is shared).
             unsafe { T::gemm_batched_kept(nb, T::one(), am, bsa, bm, bsb, beta, cm, m * n, kept) }
         }
         let mut shape = batch.to_vec();
@@ -135,30 +128,36 @@ impl Tensor {
     }
 
     /// `self.matmul(weights)`, plus `bias` [N] if given, where `weights` [K, N] are a
-    /// model's (the same tensor on every call, as at inference: a Linear's W^T). With bf16
-    /// products on the tiles, their tile packing is made once and kept for later calls
-    /// (`kept.rs`; about 9% of the base teacher's batch-1 forward went to repacking). The
-    /// result equals that of `matmul` / `matmul_bias` bit for bit.
-    pub fn matmul_weights(&self, weights: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+    /// layer's (a Linear's W^T). With bf16 products on the tiles, their tile packing is
+    /// made here, or found in `prepared` (the layer's, kept between inference calls: see
+    /// `prepared.rs`). The result equals that of `matmul` / `matmul_bias` bit for bit.
+    pub fn matmul_weights(
+        &self,
+        weights: &Tensor,
+        bias: Option<&Tensor>,
+        prepared: Option<&Prepared>,
+    ) -> Result<Tensor> {
         if let Some(b) = bias {
             self.check_bias(weights, b)?;
         }
-        let keeps = weights.rank() == 2
+        let packs = weights.rank() == 2
             && weights.dtype() == crate::DType::F32
             && humain_kernels::precision::bf16_matmul_active();
-        if !keeps {
+        if !packs {
             return self.matmul_impl(weights, bias);
         }
-        let kept = KEPT.get(weights, &[]).or_else(|| {
+        let make = || {
             // The storage itself, where the product will read B (a view of it, as a
             // transposed weight is): the packing is recognised by that address.
             let values = <f32 as Elem>::slice(weights.storage())?;
             let (l, (k, n)) = (weights.layout(), (weights.shape()[0], weights.shape()[1]));
             let view = MatRef::new(&values[l.offset()..], k, n, l.strides()[0], l.strides()[1]);
-            let kp = Arc::new(KeptOperand::new(view)?);
-            KEPT.insert(weights, &[], kp.clone());
-            Some(kp)
-        });
+            Some(Arc::new(KeptOperand::new(view)?))
+        };
+        let kept = match prepared {
+            Some(p) => p.matmul_packing(weights, make),
+            None => make(),
+        };
         self.matmul_with(weights, bias, kept.as_deref())
     }
 

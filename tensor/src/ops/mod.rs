@@ -4,7 +4,6 @@
 pub mod conv;
 pub mod elementwise;
 pub mod index;
-mod kept;
 pub mod matmul;
 pub mod pool;
 pub mod reduce;

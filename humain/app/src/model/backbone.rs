@@ -134,7 +134,9 @@ impl Backbone {
         for p in self.vit.parameters() {
             p.set_requires_grad(false)?;
         }
-        self.vit.eval();
+        // Frozen: its weights do not change while the teacher trains, so it keeps their
+        // packings (`ModuleExt::prepare`).
+        self.vit.prepare();
         Ok(())
     }
 

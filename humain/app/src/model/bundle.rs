@@ -197,11 +197,13 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             ))
         }
     };
+    // Every loaded model runs inference (a planner, an evaluation, a distilling teacher):
+    // eval mode, and its layers keep their weights' packings (`ModuleExt::prepare`).
     match &model {
-        LoadedModel::Teacher(t) => t.eval(),
-        LoadedModel::Student(s) => s.eval(),
-        LoadedModel::Baseline(b) => b.eval(),
-        LoadedModel::Hst(h) => h.eval(),
+        LoadedModel::Teacher(t) => t.prepare(),
+        LoadedModel::Student(s) => s.prepare(),
+        LoadedModel::Baseline(b) => b.prepare(),
+        LoadedModel::Hst(h) => h.prepare(),
     }
     Ok(model)
 }

@@ -205,7 +205,7 @@ impl ConvTiles {
     ) -> R {
         let pairs_per_block = self.padded * self.plane;
         let len = self.blocks.len() * pairs_per_block + 2 * MARGIN_POSITIONS;
-        crate::scratch::with(&PAIRED, |paired| {
+        crate::scratch::with(&crate::scratch::AMX_PAIRED, |paired| {
             crate::scratch::fit(paired, len, 0);
             for (u, &blk) in self.blocks.iter().enumerate() {
                 // SAFETY: u < blocks.len(): block u's pair planes start inside the `len`
@@ -466,9 +466,4 @@ unsafe fn write_cropped(
             }
         }
     }
-}
-
-thread_local! {
-    /// The channel-paired bf16 image of the source.
-    static PAIRED: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
 }

@@ -394,12 +394,6 @@ unsafe fn write_block(
     }
 }
 
-thread_local! {
-    /// The bf16 copy of an offset-run GEMM's source.
-    static SOURCE16: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
-    static PACKS: std::cell::RefCell<(Vec<u16>, Vec<u16>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
-}
-
 /// [`gemm_seq_a`] with A(i, p) = `a_base[offs[p] + i]` (see `implicit.rs`).
 ///
 /// # Safety
@@ -425,7 +419,7 @@ pub unsafe fn gemm_seq_koffs(
         .iter()
         .max()
         .map_or(0, |&o| o + m);
-    crate::scratch::with(&SOURCE16, |src| {
+    crate::scratch::with(&crate::scratch::AMX_SOURCE, |src| {
         crate::scratch::fit(src, extent, 0);
         // SAFETY: `a_base[..extent]` is readable (this function's contract) and `src` was
         // just made to hold `extent` values; `available` implies the AVX512-BF16/BW packers'
@@ -464,7 +458,7 @@ unsafe fn gemm_seq_a(
     // Released however this returns (a panic included), so the thread does not keep the
     // tile state, which makes every context switch save it.
     let _release = TileRelease;
-    crate::scratch::with(&PACKS, |packs| {
+    crate::scratch::with(&crate::scratch::AMX_PANELS, |packs| {
         let (ya, xb) = packs;
         let mut block = Block([0.0; 32 * 32]);
         for q0 in (0..m).step_by(QC) {

@@ -55,6 +55,7 @@ pub(super) fn conv2d(
     w: &Tensor,
     s: &ConvShape,
     epi: Option<&super::ConvEpilogue>,
+    prepared: Option<&crate::Prepared>,
 ) -> Result<Tensor> {
     let (xv, wv) = (x.values::<f32>("conv2d")?, w.values::<f32>("conv2d")?);
     let g = &s.geom;
@@ -88,9 +89,9 @@ pub(super) fn conv2d(
     // stride-2 convolution (a ResNet shortcut) reads one of its four.
     let used = |ri: usize, rj: usize| ri < g.kh.min(sh) && rj < g.kw.min(sw);
     let isa = humain_kernels::isa();
-    // Each group's weights, prepared once for every image (or kept from an earlier call,
-    // see `packed.rs`): B(k, o) = W_g[o, k], K-contiguous.
-    let gemms = super::packed::group_gemms(isa, w, &wv, s, plane, &taps);
+    // Each group's weights, prepared once for every image (or kept in the layer's
+    // `Prepared` from an earlier call, see `packed.rs`): B(k, o) = W_g[o, k], K-contiguous.
+    let gemms = super::packed::group_gemms(isa, w, &wv, s, plane, &taps, prepared);
     let (runs, _) = split(s.b);
     if gemms.iter().all(|gm| gm.takes_image(&geom)) {
         // On the tiles: each image group read in place, no phases and no wide output.
@@ -113,7 +114,7 @@ pub(super) fn conv2d(
         return Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow]);
     }
     let y = collect_block_ranges(s.b, s.o * ohw, runs, |first, run| {
-        humain_kernels::scratch::with(&SCRATCH, |scratch| {
+        humain_kernels::scratch::with(&humain_kernels::scratch::CONV_PHASES, |scratch| {
             let (phases, wide) = scratch;
             // The buffers are the thread's own, kept between calls (a batch-1 forward would
             // otherwise zero-fill and page-fault them in for every convolution): each image
@@ -199,11 +200,6 @@ pub(super) fn conv2d(
         })
     });
     Tensor::from_vec(y, &[s.b, s.o, s.oh, s.ow])
-}
-
-thread_local! {
-    /// The padded phases of an image and the wide output, reused across calls.
-    static SCRATCH: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
 /// Zeroes every entry of the used phase planes that no input value lands on: whole rows
@@ -312,7 +308,7 @@ mod tests {
     /// This path against the im2col one: |a - e| <= tol * C KH KW * (1 + |e|).
     fn assert_matches_im2col(x: &Tensor, w: &Tensor, p: &Conv2dParams, tol: f32, case: Case) {
         let s = ConvShape::new(x.shape(), w.shape(), p).unwrap();
-        let got = conv2d(x, w, &s, None).unwrap();
+        let got = conv2d(x, w, &s, None, None).unwrap();
         let want = conv2d_t::<f32>(x, w, &s).unwrap();
         assert_eq!(got.shape(), want.shape());
         let terms = (case.1 * case.6 * case.7) as f32;
@@ -376,7 +372,7 @@ mod tests {
             (1, 16, 20, 1, 13, 13, 3, 3, 2, 2, 2, 2),
         ];
         for case in cases {
-            let _ = conv2d(&nan, &wn, &s_nan, None).unwrap();
+            let _ = conv2d(&nan, &wn, &s_nan, None, None).unwrap();
             let (x, wt, p) = inputs(&mut rng, case);
             assert_matches_im2col(&x, &wt, &p, 1e-4, case);
         }

@@ -1,33 +1,16 @@
-//! The tile packing of recent convolutions' weights, kept for the next call on the same
-//! weight tensor.
+//! The tile packing of a convolution's weights: made per call, or kept in the layer's
+//! [`Prepared`] between inference calls.
 //!
 //! With bf16 products on the tiles, a convolution packs its weights once per call
 //! (`humain_kernels::gemm::ConvGemm`). In training a call holds a batch of images and the
 //! packing is a small part of it; in inference a call is one frame (a streamed frame) or a
 //! few, the weights never change, and repacking them each frame cost about as much as
-//! their products. So calls on few images look their weights up here first.
-//!
-//! The entries live in a [`KeptFor`] (`ops/kept.rs`: keyed by the weight tensor's storage,
-//! which an entry holds). Training batches reach 16 images per call (32 samples of 6
-//! frames in the demo), so they do not come here; a training run on fewer would keep at
-//! most `CAPACITY` past versions of its weights.
+//! their products. So a prepared layer's calls look their packing up first.
 
 use super::ConvShape;
-use crate::ops::kept::KeptFor;
-use crate::Tensor;
-use humain_kernels::gemm::{ConvGemm, PackedConv};
+use crate::{Prepared, Tensor};
+use humain_kernels::gemm::ConvGemm;
 use humain_kernels::{Isa, MatRef};
-
-/// Calls on at least this many images pack afresh and are not kept: the packing is
-/// spread over enough images there (a training batch), and new weights every step would
-/// only push the inference entries out.
-const KEEP_BELOW_IMAGES: usize = 16;
-
-/// Entries kept: a network's convolutions (the base student has 13), with room for two.
-const CAPACITY: usize = 32;
-
-/// One packing per group.
-static KEPT: KeptFor<Vec<PackedConv>> = KeptFor::new(CAPACITY);
 
 /// The GEMM of each group of a convolution with weights `w` (values `wv`, [O, C/G * T]
 /// row-major) over phases of `plane` values read through `taps`.
@@ -38,6 +21,7 @@ pub(super) fn group_gemms<'a>(
     s: &ConvShape,
     plane: usize,
     taps: &[usize],
+    prepared: Option<&Prepared>,
 ) -> Vec<ConvGemm<'a>> {
     let (cg, og, kd) = (s.cg(), s.og(), s.kdim());
     let weights = |gi: usize| MatRef::new(&wv[gi * og * kd..(gi + 1) * og * kd], kd, og, 1, kd);
@@ -46,19 +30,25 @@ pub(super) fn group_gemms<'a>(
             .map(|gi| ConvGemm::new(isa, cg, plane, taps, weights(gi)))
             .collect()
     };
-    if s.b >= KEEP_BELOW_IMAGES || !humain_kernels::precision::bf16_matmul_active() {
-        return fresh();
-    }
+    let prepared = match prepared {
+        Some(p) if p.is_on() && humain_kernels::precision::bf16_matmul_active() => p,
+        _ => return fresh(),
+    };
     // The geometry the packing depends on, beside the weights' view.
-    let extra: Vec<usize> = [s.g, plane].iter().chain(taps).copied().collect();
-    if let Some(packed) = KEPT.get(w, &extra) {
-        return (0..s.g)
+    let geometry: Vec<usize> = [s.g, plane].iter().chain(taps).copied().collect();
+    let mut made = None;
+    let packed = prepared.conv_packing(w, &geometry, || {
+        let gemms = fresh();
+        let packed = gemms.iter().map(|g| g.packed()).collect::<Option<Vec<_>>>();
+        made = Some(gemms);
+        packed
+    });
+    match (made, packed) {
+        // Made on this call: its GEMMs already hold the packing.
+        (Some(gemms), _) => gemms,
+        (None, Some(packed)) => (0..s.g)
             .map(|gi| ConvGemm::with_packed(isa, cg, plane, taps, weights(gi), &packed[gi]))
-            .collect();
+            .collect(),
+        (None, None) => fresh(),
     }
-    let gemms = fresh();
-    if let Some(packed) = gemms.iter().map(|g| g.packed()).collect::<Option<Vec<_>>>() {
-        KEPT.insert(w, &extra, packed);
-    }
-    gemms
 }

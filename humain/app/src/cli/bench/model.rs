@@ -269,7 +269,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
     let (student_ms, teacher_ms, stream_ms, baseline_ms, hst_ms) =
         pool(threads)?.install(|| {
             let student = Student::new(&c, &mut Init::f32(2))?;
-            student.eval();
+            student.prepare();
             let (w, r) = plan("student");
             let student_ms = time_ms(w, r, || {
                 no_grad(|| student.forward(&images, &x.goal, Some(&x.robot)))?;
@@ -277,7 +277,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
             })?;
 
             let teacher = Teacher::new(&c, Variant::Full, &mut Init::f32(1))?;
-            teacher.eval();
+            teacher.prepare();
             let (w, r) = plan("teacher");
             let teacher_ms = time_ms(w, r, || {
                 no_grad(|| teacher.forward(&x))?;
@@ -313,7 +313,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
                 };
                 bc.shapes = c.clone();
                 let m = Baseline::new(&bc, &mut Init::f32(3))?;
-                m.eval();
+                m.prepare();
                 let (w, r) = plan(kind.name());
                 baseline_ms.push((
                     kind.name(),
