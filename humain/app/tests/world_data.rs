@@ -820,6 +820,29 @@ fn cli_gen_check_and_show() {
     let stats: serde_json::Value = serde_json::from_str(&s).unwrap();
     assert_eq!(stats["samples"], 4);
     assert!(stats["mean_humans_within_range"].as_f64().unwrap() >= 1.0);
+    // Whether people matter, re-simulated from the manifest: over all 4 samples, shares
+    // in [0, 1]; skipped with --people-samples 0, and absent for data not generated here.
+    let pm = &stats["people_matter"];
+    assert_eq!(pm["samples"], 4, "{stats}");
+    for share in ["moved_share", "pose_lead_share"] {
+        let v = pm[share].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&v), "{share} {v}");
+    }
+    let s = run(&["data", "check", d, "--json", "--people-samples", "0"]);
+    let stats: serde_json::Value = serde_json::from_str(&s).unwrap();
+    assert!(stats["people_matter"].is_null());
+    let manifest = data.join("manifest.json");
+    let original = std::fs::read(&manifest).unwrap();
+    let mut m: serde_json::Value = serde_json::from_slice(&original).unwrap();
+    m["generator"] = serde_json::Value::Null;
+    std::fs::write(&manifest, serde_json::to_vec(&m).unwrap()).unwrap();
+    let s = run(&["data", "check", d, "--json"]);
+    let stats: serde_json::Value = serde_json::from_str(&s).unwrap();
+    assert!(
+        stats["people_matter"].is_null(),
+        "measured data it did not generate"
+    );
+    std::fs::write(&manifest, original).unwrap();
     let png = dir.join("show.png");
     run(&[
         "data",

@@ -78,6 +78,28 @@ pub fn episode_seed(seed: u64, split: Split, index: usize) -> u64 {
 
 /// Simulates one episode; None when the layout gives no usable route.
 pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
+    simulate_keeping(cfg, seed, false).map(|(ep, _)| ep)
+}
+
+/// What the simulation knows beyond the episode's labels, for replays of the expert
+/// (`people_matter.rs`).
+pub struct Inside {
+    pub route: expert::Route,
+    /// The expert and its random stream before the first simulation step of each frame.
+    pub expert: Vec<(expert::Expert, Rng)>,
+    /// The people as they moved (the second pass), at every simulation step.
+    pub crowd: CrowdTrack,
+    /// Their path headings and gait state at every simulation step.
+    pub headings: Vec<Vec<f32>>,
+    pub gait: gait::Gait,
+}
+
+/// [`simulate`], also returning [`Inside`] when `keep` is set. The episode is the same.
+pub fn simulate_keeping(
+    cfg: &GenConfig,
+    seed: u64,
+    keep: bool,
+) -> Option<(Episode, Option<Inside>)> {
     let mut rng = Rng::new(seed);
     let kind = cfg.layouts[rng.below(cfg.layouts.len())];
     let layout = Layout::build(kind, &cfg.layout, &mut rng);
@@ -101,13 +123,14 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
     // robot: the operator's anticipation), then people move again, also giving way to the
     // robot's actual path. Labels come from the second pass.
     let intended: CrowdTrack = pedestrians::simulate(&layout, people.clone(), cfg, sim_steps, None);
-    let drive: Vec<RobotState> = expert::drive(
+    let (drive, kept): (Vec<RobotState>, _) = expert::drive_keeping(
         &layout,
         &route,
         &intended,
         &cfg.robot,
         cfg.sim_dt,
         frames_max * spf,
+        if keep { spf } else { 0 },
         &mut rng,
     );
     let robot_path: Vec<V2> = (0..sim_steps)
@@ -177,7 +200,14 @@ pub fn simulate(cfg: &GenConfig, seed: u64) -> Option<Episode> {
         }
         t0 += cfg.window_stride;
     }
-    Some(ep)
+    let inside = keep.then_some(Inside {
+        route,
+        expert: kept,
+        crowd,
+        headings,
+        gait,
+    });
+    Some((ep, inside))
 }
 
 /// Whether person k is visible at frame f: the pixel under their projected pelvis shows them.

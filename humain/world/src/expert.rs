@@ -146,12 +146,126 @@ fn remove_reversals(layout: &Layout, pts: &mut Vec<V2>) {
 }
 
 /// The robot's state at one simulation step.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RobotState {
     pub pos: V2,
     pub yaw: f32,
     pub v: f32,
     pub w: f32,
+}
+
+/// What the expert carries from one step to the next: its body, its progress along the
+/// route, its last command and its operator noise. Cloned (with the random stream) at a
+/// step, it replays the drive from there, for example without the people
+/// (`people_matter.rs`).
+#[derive(Clone, Debug)]
+pub struct Expert {
+    pub st: RobotState,
+    /// Arc length reached along the route.
+    s_now: f32,
+    cmd_v: f32,
+    cmd_w: f32,
+    noise_w: f32,
+    noise_v: f32,
+}
+
+impl Expert {
+    /// At the route's start, facing along it, already rolling.
+    pub fn start(route: &Route) -> Expert {
+        let start_dir = (route.point_at(1.0) - route.pts[0]).normalized();
+        let st = RobotState {
+            pos: route.pts[0],
+            yaw: start_dir.angle(),
+            v: 0.8,
+            w: 0.0,
+        };
+        Expert {
+            st,
+            s_now: 0.0,
+            cmd_v: st.v,
+            cmd_w: 0.0,
+            noise_w: 0.0,
+            noise_v: 0.0,
+        }
+    }
+
+    /// Updates the progress along the route; true once the route's end is reached.
+    fn progress(&mut self, route: &Route) -> bool {
+        // A small forward window, so that corners and routes that pass near themselves
+        // never make the arc length jump ahead.
+        let (s, _, _) = route.project(self.st.pos, self.s_now - 0.5, self.s_now + 3.0);
+        self.s_now = self.s_now.max(s);
+        self.s_now >= route.length() - 0.5
+    }
+
+    /// Plans among `crowd` (at its step `step`), adds the operator noise and moves one step.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        layout: &Layout,
+        route: &Route,
+        crowd: &CrowdTrack,
+        cfg: &RobotConfig,
+        dt: f32,
+        step: usize,
+        rng: &mut Rng,
+    ) {
+        let horizon_steps = 12usize;
+        let h_dt = cfg.horizon_s / horizon_steps as f32;
+        let crowd_steps = crowd.pos.len();
+        let st = self.st;
+        // People who can matter within the horizon: the robot covers at most
+        // max_speed * horizon, a person (speed capped at 2.6 m/s) 2.6 * horizon, and the
+        // social cost is cut off at 5 m.
+        let reach = (cfg.max_speed + 2.6) * cfg.horizon_s + 5.0;
+        let cs_now = step.min(crowd_steps - 1);
+        let near: Vec<usize> = (0..crowd.people.len())
+            .filter(|&i| (crowd.pos[cs_now][i] - st.pos).norm() < reach)
+            .collect();
+        // Candidate commands.
+        let mut best = (f32::INFINITY, self.cmd_v, self.cmd_w);
+        for iv in 0..cfg.speed_samples {
+            let vc = cfg.max_speed * iv as f32 / (cfg.speed_samples - 1).max(1) as f32;
+            for iw in 0..cfg.turn_samples {
+                let wc = cfg.max_turn_rate
+                    * (2.0 * iw as f32 / (cfg.turn_samples - 1).max(1) as f32 - 1.0);
+                let cost = rollout_cost(
+                    layout,
+                    route,
+                    crowd,
+                    &near,
+                    cfg,
+                    st,
+                    self.s_now,
+                    vc,
+                    wc,
+                    self.cmd_v,
+                    self.cmd_w,
+                    step,
+                    dt,
+                    h_dt,
+                    horizon_steps,
+                    crowd_steps,
+                );
+                if cost < best.0 {
+                    best = (cost, vc, wc);
+                }
+            }
+        }
+        self.cmd_v = best.1;
+        self.cmd_w = best.2;
+        // Operator noise (OU, time constant 1 s).
+        self.noise_w += -self.noise_w * dt + cfg.noise_turn * (2.0 * dt).sqrt() * rng.normal();
+        self.noise_v += -self.noise_v * dt + cfg.noise_speed * (2.0 * dt).sqrt() * rng.normal();
+        let target_v = (self.cmd_v + self.noise_v).clamp(0.0, cfg.max_speed);
+        let target_w = (self.cmd_w + self.noise_w).clamp(-cfg.max_turn_rate, cfg.max_turn_rate);
+        self.st = advance(st, target_v, target_w, cfg, dt);
+        // Never drive into a wall: if the step would bring the body too close, stop there.
+        if layout.wall_distance(self.st.pos) < cfg.radius * 0.8 {
+            self.st.pos = st.pos;
+            self.st.v = 0.0;
+        }
+    }
 }
 
 /// Runs the expert along `route` for at most `steps` steps among the crowd's true
@@ -165,92 +279,71 @@ pub fn drive(
     steps: usize,
     rng: &mut Rng,
 ) -> Vec<RobotState> {
-    let start_dir = (route.point_at(1.0) - route.pts[0]).normalized();
-    let mut st = RobotState {
-        pos: route.pts[0],
-        yaw: start_dir.angle(),
-        v: 0.8,
-        w: 0.0,
-    };
+    drive_keeping(layout, route, crowd, cfg, dt, steps, 0, rng).0
+}
+
+/// [`drive`], also keeping the expert and its random stream as they were before every
+/// `every`-th step (none for 0), for replays from those steps.
+#[allow(clippy::too_many_arguments)]
+pub fn drive_keeping(
+    layout: &Layout,
+    route: &Route,
+    crowd: &CrowdTrack,
+    cfg: &RobotConfig,
+    dt: f32,
+    steps: usize,
+    every: usize,
+    rng: &mut Rng,
+) -> (Vec<RobotState>, Vec<(Expert, Rng)>) {
+    let mut e = Expert::start(route);
     let mut out = Vec::with_capacity(steps);
-    let mut s_now = 0.0f32;
+    let mut kept = Vec::new();
     let mut progress_log: Vec<f32> = Vec::with_capacity(steps);
-    let (mut noise_w, mut noise_v) = (0.0f32, 0.0f32);
-    let (mut cmd_v, mut cmd_w) = (st.v, 0.0f32);
-    let horizon_steps = 12usize;
-    let h_dt = cfg.horizon_s / horizon_steps as f32;
-    let crowd_steps = crowd.pos.len();
     for step in 0..steps {
-        out.push(st);
-        // Progress along the route: a small forward window, so that corners and routes that
-        // pass near themselves never make the arc length jump ahead.
-        let (s, _, _) = route.project(st.pos, s_now - 0.5, s_now + 3.0);
-        s_now = s_now.max(s);
-        if s_now >= route.length() - 0.5 {
+        out.push(e.st);
+        if every > 0 && step % every == 0 {
+            kept.push((e.clone(), rng.clone()));
+        }
+        if e.progress(route) {
             break;
         }
         // A robot that has made no progress for 8 s is stuck (a planner dead end): the
         // episode ends there rather than filling the data with a robot standing still.
-        progress_log.push(s_now);
+        progress_log.push(e.s_now);
         let window = (8.0 / dt) as usize;
         if progress_log.len() > window
-            && s_now - progress_log[progress_log.len() - 1 - window] < 0.5
+            && e.s_now - progress_log[progress_log.len() - 1 - window] < 0.5
         {
             out.truncate(out.len().saturating_sub(window));
             break;
         }
-        // People who can matter within the horizon: the robot covers at most
-        // max_speed * horizon, a person (speed capped at 2.6 m/s) 2.6 * horizon, and the
-        // social cost is cut off at 5 m.
-        let reach = (cfg.max_speed + 2.6) * cfg.horizon_s + 5.0;
-        let cs_now = step.min(crowd_steps - 1);
-        let near: Vec<usize> = (0..crowd.people.len())
-            .filter(|&i| (crowd.pos[cs_now][i] - st.pos).norm() < reach)
-            .collect();
-        // Candidate commands.
-        let mut best = (f32::INFINITY, cmd_v, cmd_w);
-        for iv in 0..cfg.speed_samples {
-            let vc = cfg.max_speed * iv as f32 / (cfg.speed_samples - 1).max(1) as f32;
-            for iw in 0..cfg.turn_samples {
-                let wc = cfg.max_turn_rate
-                    * (2.0 * iw as f32 / (cfg.turn_samples - 1).max(1) as f32 - 1.0);
-                let cost = rollout_cost(
-                    layout,
-                    route,
-                    crowd,
-                    &near,
-                    cfg,
-                    st,
-                    s_now,
-                    vc,
-                    wc,
-                    cmd_v,
-                    cmd_w,
-                    step,
-                    dt,
-                    h_dt,
-                    horizon_steps,
-                    crowd_steps,
-                );
-                if cost < best.0 {
-                    best = (cost, vc, wc);
-                }
-            }
+        e.step(layout, route, crowd, cfg, dt, step, rng);
+    }
+    (out, kept)
+}
+
+/// Replays the expert from `e` (as kept before step `from`) for `steps` steps among
+/// `crowd`: the state after each step. At the route's end it stays where it is.
+#[allow(clippy::too_many_arguments)]
+pub fn replay(
+    layout: &Layout,
+    route: &Route,
+    crowd: &CrowdTrack,
+    cfg: &RobotConfig,
+    dt: f32,
+    mut e: Expert,
+    from: usize,
+    steps: usize,
+    rng: &mut Rng,
+) -> Vec<RobotState> {
+    let mut out = Vec::with_capacity(steps);
+    let mut ended = false;
+    for step in from..from + steps {
+        ended = ended || e.progress(route);
+        if !ended {
+            e.step(layout, route, crowd, cfg, dt, step, rng);
         }
-        cmd_v = best.1;
-        cmd_w = best.2;
-        // Operator noise (OU, time constant 1 s).
-        noise_w += -noise_w * dt + cfg.noise_turn * (2.0 * dt).sqrt() * rng.normal();
-        noise_v += -noise_v * dt + cfg.noise_speed * (2.0 * dt).sqrt() * rng.normal();
-        let target_v = (cmd_v + noise_v).clamp(0.0, cfg.max_speed);
-        let target_w = (cmd_w + noise_w).clamp(-cfg.max_turn_rate, cfg.max_turn_rate);
-        st = advance(st, target_v, target_w, cfg, dt);
-        // Never drive into a wall: if the step would bring the body too close, stop there.
-        if layout.wall_distance(st.pos) < cfg.radius * 0.8 {
-            let prev = out.last().unwrap();
-            st.pos = prev.pos;
-            st.v = 0.0;
-        }
+        out.push(e.st);
     }
     out
 }
@@ -406,6 +499,67 @@ mod tests {
             dt,
         };
         (layout, route, crowd)
+    }
+
+    /// A replay from a kept step among the same people is the drive itself, bit for bit
+    /// (noise included); among nobody it departs from it where the person was in the way.
+    #[test]
+    fn a_replay_from_a_kept_step_is_the_drive_itself() {
+        let (layout, route, crowd) = crossing(0.0);
+        let cfg = RobotConfig::default();
+        let mut rng = Rng::new(3);
+        let (d, kept) = drive_keeping(&layout, &route, &crowd, &cfg, 0.05, 300, 5, &mut rng);
+        assert_eq!(d.len(), 300);
+        assert_eq!(kept.len(), 60);
+        assert_eq!(
+            d,
+            drive(&layout, &route, &crowd, &cfg, 0.05, 300, &mut Rng::new(3))
+        );
+        for from in [0usize, 40, 150] {
+            let (e, r) = &kept[from / 5];
+            let again = replay(
+                &layout,
+                &route,
+                &crowd,
+                &cfg,
+                0.05,
+                e.clone(),
+                from,
+                100,
+                &mut r.clone(),
+            );
+            assert_eq!(
+                &again[..],
+                &d[from + 1..from + 101],
+                "replay from step {from}"
+            );
+        }
+        let nobody = CrowdTrack {
+            people: Vec::new(),
+            pos: vec![Vec::new()],
+            vel: vec![Vec::new()],
+            stand_facing: vec![Vec::new()],
+            dt: 0.05,
+        };
+        let (e, r) = &kept[0];
+        let alone = replay(
+            &layout,
+            &route,
+            &nobody,
+            &cfg,
+            0.05,
+            e.clone(),
+            0,
+            150,
+            &mut r.clone(),
+        );
+        let apart = (0..150)
+            .map(|s| (alone[s].pos - d[s + 1].pos).norm())
+            .fold(0.0, f32::max);
+        assert!(
+            apart > 0.3,
+            "without the crossing person the drive moved by {apart} m only"
+        );
     }
 
     #[test]

@@ -132,6 +132,13 @@ pub fn integrate_gait(track: &CrowdTrack, g: &GaitConfig) -> Gait {
     }
 }
 
+/// How much earlier or later than the config's leads this person's body shows intent
+/// (people differ): uniform in [1 - lead_spread, 1 + lead_spread], from their look bits.
+pub fn lead_factor(look: u32, g: &GaitConfig) -> f32 {
+    let u = ((look >> 24) & 0xFF) as f32 / 255.0;
+    1.0 + g.lead_spread.clamp(0.0, 1.0) * (2.0 * u - 1.0)
+}
+
 /// The pose of person `i` at step `s`.
 #[allow(clippy::too_many_arguments)]
 pub fn pose(
@@ -145,9 +152,7 @@ pub fn pose(
 ) -> Pose {
     let steps = track.pos.len();
     let dt = track.dt;
-    // This person's lead factor (people differ in how early their body shows intent).
-    let u = ((track.people[i].look >> 24) & 0xFF) as f32 / 255.0;
-    let factor = 1.0 + g.lead_spread.clamp(0.0, 1.0) * (2.0 * u - 1.0);
+    let factor = lead_factor(track.people[i].look, g);
     let at = |lead: f32| headings[(s + (lead * factor / dt).round() as usize).min(steps - 1)][i];
     let h_now = headings[s][i];
     let torso_yaw = h_now + g.torso_gain * wrap(at(g.torso_lead_s) - h_now);

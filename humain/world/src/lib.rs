@@ -10,6 +10,7 @@ pub mod expert;
 pub mod gait;
 pub mod layout;
 pub mod pedestrians;
+pub mod people_matter;
 pub mod render;
 pub mod social_force;
 

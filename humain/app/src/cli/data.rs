@@ -25,6 +25,11 @@ pub struct CheckArgs {
     /// Print the statistics as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Samples on which to measure whether people move the expert and whether pose leads
+    /// path (a generated dataset's first samples, re-simulated from its manifest's
+    /// generator seed and config); 0 skips it.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    pub people_samples: u64,
 }
 
 #[derive(Args, Debug)]
@@ -76,12 +81,68 @@ pub struct Stats {
     /// motion and the turn the path makes over the next second, given the turn it made over
     /// the last quarter second. Near 0 in the control world.
     pub head_lead_correlation: f64,
+    /// Whether the people change what the expert does, and whether their pose shows it
+    /// before their path (`humain_world::people_matter`); None for imported data or with
+    /// `--people-samples 0`.
+    pub people_matter: Option<PeopleMatterStats>,
     /// Decoding every sample's images and labels on one thread.
     pub loader_samples_per_second_one_thread: f64,
     pub seconds: f64,
 }
 
-pub fn check(dir: &std::path::Path) -> Result<Stats> {
+/// `humain_world::people_matter` over a generated dataset's first samples.
+#[derive(Clone, Debug, Serialize)]
+pub struct PeopleMatterStats {
+    pub samples: usize,
+    /// Share of samples whose expert future moves by more than `moved_m` when the people
+    /// are removed (a replay of the expert from t0 with the same operator noise).
+    pub moved_share: f64,
+    pub moved_m: f32,
+    /// Among those, the share where a person near the robot showed the change in the pose
+    /// at least `pose_lead_s` before it showed in the path.
+    pub pose_lead_share: f64,
+    pub pose_lead_s: f32,
+    pub seconds: f64,
+}
+
+/// [`PeopleMatterStats`] for a dataset our generator wrote (None for any other), over its
+/// first `samples` samples.
+pub fn people_matter(
+    m: &humain_schema::format::Manifest,
+    samples: usize,
+) -> Result<Option<PeopleMatterStats>> {
+    use humain_world::people_matter as pm;
+    let Some(g) = m.generator.as_ref().filter(|g| g.name == "humain-world") else {
+        return Ok(None);
+    };
+    if samples == 0 {
+        return Ok(None);
+    }
+    let cfg: humain_world::GenConfig = serde_json::from_value(g.config.clone()).map_err(|e| {
+        Error::invalid(format!(
+            "the manifest's generator config does not parse: {e}"
+        ))
+    })?;
+    let split = humain_world::Split::parse(&m.split)
+        .ok_or_else(|| Error::invalid(format!("the manifest's split '{}' is unknown", m.split)))?;
+    let t = Instant::now();
+    let want = samples.min(m.counts.samples);
+    let mut bar = crate::report::progress::Progress::new("people matter", false).unit("samples");
+    let r = pm::measure(&cfg, split, g.seed, want, &mut |done, total| {
+        bar.update(done, total, "")
+    })?;
+    bar.finish();
+    Ok(Some(PeopleMatterStats {
+        samples: r.samples,
+        moved_share: r.moved_share(),
+        moved_m: pm::MOVED_M,
+        pose_lead_share: r.pose_lead_share(),
+        pose_lead_s: pm::POSE_LEAD_S,
+        seconds: t.elapsed().as_secs_f64(),
+    }))
+}
+
+pub fn check(dir: &std::path::Path, people_samples: usize) -> Result<Stats> {
     let start = Instant::now();
     let ds = Dataset::open(dir)?;
     let m = ds.manifest().clone();
@@ -183,6 +244,7 @@ pub fn check(dir: &std::path::Path) -> Result<Stats> {
         close_call_share: close as f64 / n,
         stationary_share: stationary as f64 / n,
         head_lead_correlation: partial_correlation(&lead_pairs),
+        people_matter: people_matter(&m, people_samples)?,
         loader_samples_per_second_one_thread: ds.len() as f64 / load_s.max(1e-9),
         seconds: start.elapsed().as_secs_f64(),
     })
@@ -277,7 +339,7 @@ fn partial_correlation(p: &[(f64, f64, f64)]) -> f64 {
 pub fn run(c: DataCommand) -> Result<()> {
     match c {
         DataCommand::Check(a) => {
-            let s = check(&a.dir)?;
+            let s = check(&a.dir, a.people_samples as usize)?;
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
@@ -313,6 +375,18 @@ pub fn run(c: DataCommand) -> Result<()> {
                     "  samples with a human within 0.5 m of the robot: {:.1}%",
                     100.0 * s.close_call_share
                 );
+                match &s.people_matter {
+                    Some(p) => println!(
+                        "  people move the expert's future by > {} m in {:.1}% of samples; pose leads path by >= {} s in {:.1}% of those (first {} samples, re-simulated in {:.1} s)",
+                        p.moved_m,
+                        100.0 * p.moved_share,
+                        p.pose_lead_s,
+                        100.0 * p.pose_lead_share,
+                        p.samples,
+                        p.seconds
+                    ),
+                    None => println!("  people matter: not measured (not generated by humain-world, or --people-samples 0)"),
+                }
                 println!(
                     "  loader: {:.0} decoded samples/s on one thread; check took {:.1} s",
                     s.loader_samples_per_second_one_thread, s.seconds

@@ -1,0 +1,264 @@
+//! Whether the people change what the expert does, and whether their pose shows it first
+//! (`shared/spec/world.md`, item 8). Without both, the paper's question ("is body language
+//! useful?") has nothing to find in the data.
+//!
+//! For each sample (a window ending at t0):
+//! - **People move the expert** when the expert, replayed from its state at t0 with the
+//!   same operator noise but with nobody in the world, ends up more than [`MOVED_M`] from
+//!   its real future at some frame of the horizon (a counterfactual).
+//! - **Pose leads path** (asked of the samples the people move) when some person near the
+//!   robot (within [`NEAR_M`] of its real or its people-free future) shows at t0, in the
+//!   pose, a change of motion that their path shows only [`POSE_LEAD_S`] or more later:
+//!   a head or torso already turned toward a heading the path takes later, a lean and
+//!   first step before walking off, or shortened steps before stopping.
+//!
+//! In the control world (every lead zero) the pose shows nothing ahead, so the second
+//! share is zero there by construction.
+
+use crate::config::{GenConfig, Split};
+use crate::episode::{self, Episode, Inside};
+use crate::expert;
+use crate::gait::lead_factor;
+use crate::pedestrians::CrowdTrack;
+use humain_schema::geom::{wrap, V2};
+use humain_schema::Result;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// A future that moves by more than this (m) without the people was moved by them.
+pub const MOVED_M: f32 = 0.3;
+/// The pose must show a change at least this long (s) before the path does.
+pub const POSE_LEAD_S: f32 = 0.5;
+/// People within this distance (m) of the robot's future are the ones it deals with.
+pub const NEAR_M: f32 = 3.0;
+/// A turn shows once the heading is this far (rad, 10 degrees) from where it was.
+const TURN_RAD: f32 = 0.175;
+/// Walking means faster than this (m/s), as in the gait model.
+const WALKING_MPS: f32 = 0.3;
+
+/// The two shares over a set of samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct PeopleMatter {
+    /// Samples measured.
+    pub samples: usize,
+    /// Of those, samples whose future the people moved.
+    pub moved: usize,
+    /// Of those moved, samples where a nearby person's pose led their path.
+    pub pose_leads: usize,
+}
+
+impl PeopleMatter {
+    /// Share of samples whose future the people move.
+    pub fn moved_share(&self) -> f64 {
+        self.moved as f64 / self.samples.max(1) as f64
+    }
+    /// Share of the moved samples where pose leads path.
+    pub fn pose_lead_share(&self) -> f64 {
+        self.pose_leads as f64 / self.moved.max(1) as f64
+    }
+    fn add(self, o: PeopleMatter) -> PeopleMatter {
+        PeopleMatter {
+            samples: self.samples + o.samples,
+            moved: self.moved + o.moved,
+            pose_leads: self.pose_leads + o.pose_leads,
+        }
+    }
+}
+
+/// One sample's answers: (the people moved the future, a nearby pose led its path).
+pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> (bool, bool) {
+    let spf = cfg.steps_per_frame();
+    let s0 = t0 * spf;
+    let nobody = CrowdTrack {
+        people: Vec::new(),
+        pos: vec![Vec::new()],
+        vel: vec![Vec::new()],
+        stand_facing: vec![Vec::new()],
+        dt: cfg.sim_dt,
+    };
+    let (e, rng) = &inside.expert[t0];
+    let alone = expert::replay(
+        &ep.layout,
+        &inside.route,
+        &nobody,
+        &cfg.robot,
+        cfg.sim_dt,
+        e.clone(),
+        s0,
+        cfg.t_pred * spf,
+        &mut rng.clone(),
+    );
+    // The people-free robot at frame t0 + j (j = 1..=t_pred).
+    let alone_at = |j: usize| alone[j * spf - 1].pos;
+    let real_at = |j: usize| {
+        let r = ep.robot[t0 + j];
+        V2 { x: r[0], y: r[1] }
+    };
+    let moved = (1..=cfg.t_pred).any(|j| (alone_at(j) - real_at(j)).norm() > MOVED_M);
+    if !moved {
+        return (false, false);
+    }
+    let crowd = &inside.crowd;
+    let near = |i: usize| {
+        (1..=cfg.t_pred).any(|j| {
+            let p = crowd.pos[((t0 + j) * spf).min(crowd.pos.len() - 1)][i];
+            (p - alone_at(j)).norm() < NEAR_M || (p - real_at(j)).norm() < NEAR_M
+        })
+    };
+    let leads = (0..crowd.people.len()).any(|i| near(i) && pose_leads(cfg, inside, s0, i));
+    (true, leads)
+}
+
+/// Whether person `i`'s pose at step `s0` shows a change their path shows only
+/// [`POSE_LEAD_S`] or more later.
+fn pose_leads(cfg: &GenConfig, inside: &Inside, s0: usize, i: usize) -> bool {
+    let (crowd, h, gait, g) = (&inside.crowd, &inside.headings, &inside.gait, &cfg.gait);
+    let steps = crowd.pos.len();
+    let dt = crowd.dt;
+    let lead_steps = (POSE_LEAD_S / dt).round() as usize;
+    let speed = |s: usize| crowd.vel[s.min(steps - 1)][i].norm();
+    // The first step after s0 at which `shows` holds, if any within the leads' reach.
+    let reach = ((g
+        .head_lead_s
+        .max(g.torso_lead_s)
+        .max(g.start_lead_s)
+        .max(g.stop_lead_s)
+        * (1.0 + g.lead_spread.clamp(0.0, 1.0)))
+        / dt)
+        .ceil() as usize
+        + 1;
+    let first =
+        |shows: &dyn Fn(usize) -> bool| (s0 + 1..(s0 + reach).min(steps)).find(|&s| shows(s));
+    let late_enough = |s: Option<usize>| s.is_none_or(|s| s >= s0 + lead_steps);
+    // A turn: the head or torso points where the path heads later, as the gait model
+    // turns them (`gait::pose`, without the glances, which carry no intent).
+    let factor = lead_factor(crowd.people[i].look, g);
+    let ahead = |lead: f32| h[(s0 + (lead * factor / dt).round() as usize).min(steps - 1)][i];
+    let now = h[s0][i];
+    let head = g.head_gain * wrap(ahead(g.head_lead_s) - now).abs();
+    let torso = g.torso_gain * wrap(ahead(g.torso_lead_s) - now).abs();
+    if head.max(torso) > TURN_RAD && late_enough(first(&|s| wrap(h[s][i] - now).abs() > TURN_RAD)) {
+        return true;
+    }
+    // Walking off: the lean and first step of a standing person.
+    if speed(s0) <= WALKING_MPS
+        && gait.prestep[s0][i] > 0.3
+        && late_enough(first(&|s| speed(s) > WALKING_MPS))
+    {
+        return true;
+    }
+    // Stopping: steps shortened by over a third of what a full stop shortens them, before
+    // the speed has dropped by 30%.
+    let v0 = speed(s0);
+    v0 > WALKING_MPS
+        && g.stop_shortening > 0.0
+        && 1.0 - gait.amp[s0][i] > g.stop_shortening / 3.0
+        && late_enough(first(&|s| speed(s) < 0.7 * v0))
+}
+
+/// The shares over the first `max_samples` samples of the split that [`crate::generate`]
+/// makes from `cfg` and `seed` (the same episodes, in the same order), measured on the
+/// pool's threads. `progress` gets (samples measured, samples wanted).
+pub fn measure(
+    cfg: &GenConfig,
+    split: Split,
+    seed: u64,
+    max_samples: usize,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<PeopleMatter> {
+    cfg.validate()?;
+    let threads = rayon::current_num_threads().max(1);
+    let max_attempts = 50 + max_samples * 4;
+    let (mut total, mut next) = (PeopleMatter::default(), 0usize);
+    while total.samples < max_samples && next < max_attempts {
+        let seeds: Vec<usize> = (next..next + 2 * threads).collect();
+        next += seeds.len();
+        let found: Vec<Option<(Episode, Option<Inside>)>> = seeds
+            .par_iter()
+            .map(|&i| episode::simulate_keeping(cfg, episode::episode_seed(seed, split, i), true))
+            .collect();
+        // In seed order, as `generate` keeps them; each episode's samples in parallel.
+        for (ep, inside) in found.into_iter().flatten() {
+            let (Some(inside), false) = (inside, ep.samples.is_empty()) else {
+                continue;
+            };
+            let take = ep.samples.len().min(max_samples - total.samples);
+            let part = ep.samples[..take]
+                .par_iter()
+                .map(|&(t0, _)| {
+                    let (moved, leads) = sample(cfg, &ep, &inside, t0);
+                    PeopleMatter {
+                        samples: 1,
+                        moved: moved as usize,
+                        pose_leads: (moved && leads) as usize,
+                    }
+                })
+                .reduce(PeopleMatter::default, PeopleMatter::add);
+            total = total.add(part);
+            progress(total.samples, max_samples);
+            if total.samples >= max_samples {
+                break;
+            }
+        }
+    }
+    Ok(total)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::GaitConfig;
+
+    fn small() -> GenConfig {
+        GenConfig {
+            episode_seconds: 40.0,
+            ..GenConfig::default()
+        }
+    }
+
+    /// The episode `simulate_keeping` returns is `simulate`'s, and its kept expert
+    /// replays its drive among the people it planned on.
+    #[test]
+    fn keeping_the_inside_changes_no_episode() {
+        let cfg = small();
+        let seed = episode::episode_seed(7, Split::Train, 0);
+        let plain = episode::simulate(&cfg, seed).expect("an episode");
+        let (kept, inside) = episode::simulate_keeping(&cfg, seed, true).unwrap();
+        assert_eq!(plain.robot, kept.robot);
+        assert_eq!(plain.samples, kept.samples);
+        let inside = inside.unwrap();
+        assert_eq!(inside.expert.len(), plain.frames);
+        assert!(episode::simulate_keeping(&cfg, seed, false)
+            .unwrap()
+            .1
+            .is_none());
+    }
+
+    /// People move the expert in both worlds (the control keeps the same paths), but only
+    /// the cue world's poses lead their paths.
+    #[test]
+    fn pose_leads_path_in_the_cue_world_and_never_in_the_control() {
+        let cue = small();
+        let mut control = small();
+        control.gait = GaitConfig::control();
+        let mut ticks = 0;
+        let a = measure(&cue, Split::Train, 11, 60, &mut |_, _| ticks += 1).unwrap();
+        let b = measure(&control, Split::Train, 11, 60, &mut |_, _| {}).unwrap();
+        assert!(ticks > 0);
+        assert_eq!((a.samples, b.samples), (60, 60));
+        assert_eq!(
+            a.moved, b.moved,
+            "the control world's expert drove elsewhere"
+        );
+        assert!(a.moved > 0, "the people never moved the expert: {a:?}");
+        assert!(
+            a.pose_leads > 0,
+            "no pose ever led its path in the cue world: {a:?}"
+        );
+        assert_eq!(
+            b.pose_leads, 0,
+            "a pose led its path in the control world: {b:?}"
+        );
+        assert!(a.pose_lead_share() <= 1.0 && a.moved_share() <= 1.0);
+    }
+}
