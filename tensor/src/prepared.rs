@@ -214,15 +214,19 @@ mod tests {
         let p = super::Prepared::new();
         let w = weights(1.0);
         let mut made = 0;
-        // Off (a model in training): every call makes its own, nothing is held.
-        for _ in 0..3 {
-            assert!(p
-                .conv_packing(&w, &[1], || {
+        // Three calls, counting how many made a packing.
+        let mut three_calls = |p: &super::Prepared| {
+            for _ in 0..3 {
+                let packing = p.conv_packing(&w, &[1], || {
                     made += 1;
                     Some(Vec::new())
-                })
-                .is_some());
-        }
+                });
+                assert!(packing.is_some());
+            }
+            made
+        };
+        // Off (a model in training): every call makes its own, nothing is held.
+        let made = three_calls(&p);
         assert_eq!((made, p.len()), (3, 0));
         assert!(
             !w.storage_held_elsewhere(),
@@ -230,14 +234,7 @@ mod tests {
         );
         // On: made once, then found.
         p.set_on(true);
-        for _ in 0..3 {
-            assert!(p
-                .conv_packing(&w, &[1], || {
-                    made += 1;
-                    Some(Vec::new())
-                })
-                .is_some());
-        }
+        let made = three_calls(&p);
         assert_eq!((made, p.len()), (4, 1));
         assert!(w.storage_held_elsewhere());
         // Nothing to make (f32 products): nothing kept.

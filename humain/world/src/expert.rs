@@ -534,13 +534,7 @@ mod tests {
                 "replay from step {from}"
             );
         }
-        let nobody = CrowdTrack {
-            people: Vec::new(),
-            pos: vec![Vec::new()],
-            vel: vec![Vec::new()],
-            stand_facing: vec![Vec::new()],
-            dt: 0.05,
-        };
+        let nobody = CrowdTrack::empty(0.05);
         let (e, r) = &kept[0];
         let alone = replay(
             &layout,

@@ -43,6 +43,19 @@ pub struct CrowdTrack {
     pub dt: f32,
 }
 
+impl CrowdTrack {
+    /// A world with nobody in it (for replays of the expert without the people).
+    pub fn empty(dt: f32) -> CrowdTrack {
+        CrowdTrack {
+            people: Vec::new(),
+            pos: vec![Vec::new()],
+            vel: vec![Vec::new()],
+            stand_facing: vec![Vec::new()],
+            dt,
+        }
+    }
+}
+
 /// Spawns the crowd for a layout.
 pub fn spawn(layout: &Layout, cfg: &GenConfig, rng: &mut Rng) -> Vec<Person> {
     let c = &cfg.crowd;

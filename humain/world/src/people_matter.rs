@@ -69,13 +69,7 @@ impl PeopleMatter {
 pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> (bool, bool) {
     let spf = cfg.steps_per_frame();
     let s0 = t0 * spf;
-    let nobody = CrowdTrack {
-        people: Vec::new(),
-        pos: vec![Vec::new()],
-        vel: vec![Vec::new()],
-        stand_facing: vec![Vec::new()],
-        dt: cfg.sim_dt,
-    };
+    let nobody = CrowdTrack::empty(cfg.sim_dt);
     let (e, rng) = &inside.expert[t0];
     let alone = expert::replay(
         &ep.layout,
