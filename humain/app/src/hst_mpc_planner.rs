@@ -60,9 +60,10 @@ impl HstMpcPlanner {
     /// `rate_hz`: the rate of the observed steps and of the plan's waypoints (the rate of
     /// the data HST was trained on).
     pub fn new(hst: Hst, rate_hz: f64) -> Result<HstMpcPlanner> {
-        if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
+        use humain_schema::limits::{MAX_STEP_RATE_HZ, MIN_STEP_RATE_HZ};
+        if !(rate_hz.is_finite() && (MIN_STEP_RATE_HZ..=MAX_STEP_RATE_HZ).contains(&rate_hz)) {
             return Err(Error::invalid(format!(
-                "the rate {rate_hz} Hz is not in (0, 1000]"
+                "the rate {rate_hz} Hz is not in [{MIN_STEP_RATE_HZ}, {MAX_STEP_RATE_HZ}]"
             )));
         }
         hst.prepare();

@@ -1067,14 +1067,13 @@ fn numbers(c: &mut Corpus, fx: &Fixture) {
     const BATCH: &[&str] = &["4294967296", "18446744073709551615"];
     let train_opts = |extra: Option<(&'static str, &'static str, &'static [&'static str])>| {
         let mut v: Vec<(&'static str, &'static str, &'static [&'static str])> = vec![
-            // DEFECT (reported): --epochs 2^64-1 overflows the step count (panic at
-            // train/fit.rs:280), and 2^32 trains for ever: no limit on epochs.
+            // At most `limits::MAX_EPOCHS` (2^64-1 overflowed the step count, 2^32 trained
+            // for ever): refused as clap parses it.
             ("--epochs", "1", &[]),
             ("--batch-size", "2", BATCH),
             ("--lr", "0.001", &["1e-320"]),
             ("--seed", "0", SEEDS),
-            // DEFECT (reported): --threads 2^32 or 2^64-1 spawns threads for a minute or more
-            // (`with_threads` has no limit; `bench gemm` has 1024).
+            // At most `limits::MAX_THREADS` (2^32 spawned threads for a minute or more).
             ("--threads", "1", &["0"]),
         ];
         v.extend(extra);
@@ -1094,8 +1093,7 @@ fn numbers(c: &mut Corpus, fx: &Fixture) {
     let commands: Vec<Numeric> = vec![
         Numeric {
             prefix: |fx, d| args!["gen", "--out", d.join("o"), "--config", fx.gen_config],
-            // DEFECT (reported): --samples 2^64-1 overflows (panic at world/src/lib.rs:81), 2^32
-            // generates for ever: no limit on samples.
+            // At most `limits::MAX_GEN_SAMPLES` (2^64-1 overflowed, 2^32 generated for ever).
             options: vec![("--samples", "2", &[]), ("--seed", "1", SEEDS)],
             inputs: |fx| vec![fx.gen_config.clone()],
             writes_dataset: true,
@@ -1223,8 +1221,7 @@ fn numbers(c: &mut Corpus, fx: &Fixture) {
                 ]
             },
             // HST plans at the rate it is told (`HstMpcPlanner::new`).
-            // DEFECT (reported): --rate-hz 1e-320 is accepted (positive, but no limit such as the
-            // data's (0, 100] Hz).
+            // In `limits::MIN_STEP_RATE_HZ ..= MAX_STEP_RATE_HZ`: 1e-320 is refused.
             options: vec![("--rate-hz", "4", &["1.5"])],
             inputs: |fx| vec![fx.hst.clone(), fx.people.clone()],
             writes_dataset: false,
@@ -1255,7 +1252,8 @@ fn numbers(c: &mut Corpus, fx: &Fixture) {
                     d.join("o")
                 ]
             },
-            // DEFECT (reported): tracks --rate 1e-320 allocates 3 GiB and aborts.
+            // In `limits::MIN_STEP_RATE_HZ ..= MAX_STEP_RATE_HZ`: 1e-320 (which allocated
+            // 3 GiB) is refused.
             // 1.5 Hz rows are 0.67 s apart: a gap the reader may refuse, or not.
             options: writer_opts(true),
             inputs: |fx| vec![fx.eth.clone()],
@@ -1266,7 +1264,7 @@ fn numbers(c: &mut Corpus, fx: &Fixture) {
             options: vec![
                 ("--shape", "8x8x8", &[]),
                 ("--threads", "1", &[]),
-                // DEFECT (reported): --samples 2^32 or 2^64-1 runs for ever.
+                // At most `limits::MAX_BENCH_RUNS` (2^32 ran for ever).
                 ("--samples", "1", &["0"]),
             ],
             inputs: |_| vec![],
@@ -1277,9 +1275,8 @@ fn numbers(c: &mut Corpus, fx: &Fixture) {
                 args!["bench", "infer", "--json", "--config", "tiny", "--only", "student"]
             },
             options: vec![
-                // DEFECT (reported): --runs, --warmup or --batch of 2^32 abort on allocation, of
-                // 2^64-1 overflow (panics at cli/bench/model.rs:265 and in a shape product); --threads
-                // 2^32 or 2^64-1 spawns threads for ever (no limit, unlike `bench gemm`).
+                // `limits::MAX_BENCH_RUNS`, `MAX_BENCH_BATCH` and `MAX_THREADS` (2^32 aborted on
+                // allocation or spawned threads for ever, 2^64-1 overflowed).
                 ("--runs", "1", &[]),
                 ("--warmup", "0", &["0"]),
                 ("--batch", "1", &[]),
@@ -1494,9 +1491,8 @@ fn strings(c: &mut Corpus, fx: &Fixture) {
         "18446744073709551615x1x1",
         "4294967296x4294967296x1",
         "65536x65536x1",
-        // DEFECT (reported): aborts on allocation under the 4 GiB limit.
-        // Each of A, B and C is 2^28 elements, within the per-matrix limit: 4 GiB in all
-        // (faer's C too), beyond the address space every case gets.
+        // Each of A, B and C is 2^28 elements: 4 GiB in all (faer's C too), beyond the
+        // address space every case gets, and beyond `limits::MAX_GEMM_ELEMENTS` together.
         "16384x16384x16384",
     ] {
         c.add(
@@ -1593,8 +1589,8 @@ fn gen_configs(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         "{\"crowd\": 5}",
         "{\"max_peeple\": 3}",
     ] {
-        // DEFECT (reported): `[]` replaces the whole configuration and deserialises as the
-        // defaults (not the split's preset): a top-level non-object must be refused.
+        // `[]` deserialised as the defaults (not the split's preset): a top-level
+        // non-object is refused.
         add(c, format!("document {text:?}"), text.into(), Refuse);
     }
     add(c, "100,000-deep nesting".into(), deep_json(100_000), Refuse);
@@ -1616,8 +1612,8 @@ fn gen_configs(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         ("sim_dt", json!(0)),
         ("sim_dt", json!(-0.05)),
         ("sim_dt", json!(1e308)),
-        // DEFECT (reported): aborts allocating 408 GB.
-        // 2.4e10 social-force steps for a 12 s episode: a limit, or it never ends.
+        // 2.4e10 social-force steps for a 12 s episode (it aborted allocating 408 GB):
+        // below `limits::MIN_SIM_DT`.
         ("sim_dt", json!(1e-9)),
         ("t_obs", json!(0)),
         ("t_obs", json!(65)),
@@ -1635,13 +1631,11 @@ fn gen_configs(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         ("crowd.min_people", json!(5)),
         ("crowd.max_people", json!(1001)),
         ("crowd.max_people", json!(u64::MAX)),
-        // DEFECT (reported): a negative goal distance is accepted.
         ("goal_distance_m", json!(-1)),
         ("goal_distance_m", json!(1e308)),
         ("layouts", json!([])),
         ("layouts", json!(["nowhere"])),
-        // DEFECT (reported): 0 speed samples is accepted; 1e12 speed or 2^32 turn samples
-        // hang (no limit).
+        // No expert at all, or one that never ends: in 1..=`limits::MAX_EXPERT_SAMPLES`.
         ("robot.speed_samples", json!(0)),
         ("robot.speed_samples", json!(1_000_000_000_000u64)),
         ("robot.turn_samples", json!(4294967296u64)),

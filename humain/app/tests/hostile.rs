@@ -143,6 +143,127 @@ fn a_mutated_index_is_refused_or_opens_never_panics() {
     hostile_dataset_file("index.json", 200);
 }
 
+/// Counts and rates of the command line beyond their limits (`humain_schema::limits`) are
+/// refused as clap parses them, naming the flag and the range: 2^32 epochs trained for
+/// ever, 2^64 - 1 overflowed a step count, 1e-320 Hz made a 3 GiB resampling.
+#[test]
+fn command_line_numbers_past_their_limits_are_refused_naming_the_flag() {
+    use clap::Parser;
+    let train = ["train", "teacher", "--data", "d", "--out", "m.safetensors"];
+    let commands: [(&[&str], &[&str], &[&str]); 7] = [
+        (
+            &train,
+            &["--epochs"],
+            &["0", "4294967296", "18446744073709551615"],
+        ),
+        (
+            &train,
+            &["--threads"],
+            &["4294967296", "18446744073709551615"],
+        ),
+        (
+            &["gen", "--out", "o"],
+            &["--samples"],
+            &["0", "4294967296", "18446744073709551615"],
+        ),
+        (
+            &["bench", "gemm"],
+            &["--samples", "--threads"],
+            &["4294967296", "18446744073709551615"],
+        ),
+        (
+            &["bench", "infer"],
+            &["--runs", "--warmup", "--batch", "--threads"],
+            &["4294967296", "18446744073709551615"],
+        ),
+        (
+            &["infer", "--model", "m.safetensors"],
+            &["--rate-hz"],
+            &["1e-320", "0", "inf", "nan", "1e30"],
+        ),
+        (
+            &[
+                "import", "tracks", "t.txt", "--format", "eth-ucy", "--out", "o",
+            ],
+            &["--rate"],
+            &["1e-320", "0", "inf", "nan", "1e30"],
+        ),
+    ];
+    for (prefix, flags, values) in commands {
+        for flag in flags {
+            for v in values {
+                let mut argv = vec!["humain"];
+                argv.extend(prefix);
+                let arg = format!("{flag}={v}");
+                argv.push(&arg);
+                let e = humain::cli::Cli::try_parse_from(&argv)
+                    .expect_err(&arg)
+                    .to_string();
+                let first = e.lines().next().unwrap_or_default();
+                assert!(
+                    first.contains(flag) && first.contains("is not in"),
+                    "{arg}: {first}"
+                );
+            }
+        }
+    }
+    // The limits themselves are accepted.
+    for argv in [
+        vec![
+            "humain",
+            "train",
+            "teacher",
+            "--data",
+            "d",
+            "--out",
+            "m",
+            "--epochs=100000",
+        ],
+        vec!["humain", "infer", "--model", "m", "--rate-hz=0.1"],
+        vec![
+            "humain",
+            "bench",
+            "infer",
+            "--runs=1000",
+            "--batch=256",
+            "--threads=1024",
+        ],
+    ] {
+        humain::cli::Cli::try_parse_from(&argv).unwrap();
+    }
+}
+
+/// A generator config that is not an object where the configuration has one (`[]`, which
+/// serde read as the defaults in place of the split's preset) is refused, naming where.
+#[test]
+fn a_generator_config_that_is_not_an_object_is_refused() {
+    let dir = scratch("gen-shape");
+    let p = dir.join("gen.json");
+    let base = GenConfig::for_split(Split::Test);
+    for (text, want) in [
+        ("[]", "must be a JSON object of settings, not an array"),
+        ("null", "must be a JSON object of settings, not null"),
+        (
+            "{\"camera\": []}",
+            "\"camera\" must be an object of settings, not an array",
+        ),
+        (
+            "{\"robot\": 3}",
+            "\"robot\" must be an object of settings, not a number",
+        ),
+    ] {
+        std::fs::write(&p, text).unwrap();
+        let e = humain::cli::gen::load_config(&p, &base)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(want), "{text}: {e}");
+    }
+    // An empty object overrides nothing.
+    std::fs::write(&p, "{}").unwrap();
+    assert_eq!(humain::cli::gen::load_config(&p, &base).unwrap(), base);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A config file mutated from a good one: `load` gives a value or an error, never panics.
 fn hostile_config<T>(name: &str, good: &T, cases: u32, load: impl Fn(&Path) -> Result<(), String>)
 where

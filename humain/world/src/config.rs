@@ -483,10 +483,41 @@ impl GenConfig {
                 self.sim_dt
             ));
         }
+        use humain_schema::limits as lim;
+        // The episode is simulated step by step: a tiny step is an endless (and, for the
+        // arrays of every step, unbounded) simulation.
+        if self.sim_dt < lim::MIN_SIM_DT {
+            return Err(format!(
+                "config: `sim_dt` must be in [{}, 0.05] s, got {}",
+                lim::MIN_SIM_DT,
+                self.sim_dt
+            ));
+        }
+        // The expert rolls out every (speed, turn) pair: none is no expert, and each count
+        // multiplies its time.
+        for (n, v) in [
+            ("robot.speed_samples", self.robot.speed_samples),
+            ("robot.turn_samples", self.robot.turn_samples),
+        ] {
+            if !(1..=lim::MAX_EXPERT_SAMPLES).contains(&v) {
+                return Err(format!(
+                    "config: `{n}` must be in 1..={}, got {v}",
+                    lim::MAX_EXPERT_SAMPLES
+                ));
+            }
+        }
+        // The goal is the point this far along the robot's path: a negative distance is no
+        // goal, and one beyond the coordinate limit is never reached.
+        if !(self.goal_distance_m > 0.0 && self.goal_distance_m <= lim::MAX_COORDINATE) {
+            return Err(format!(
+                "config: `goal_distance_m` must be in (0, {}] m, got {}",
+                lim::MAX_COORDINATE,
+                self.goal_distance_m
+            ));
+        }
         if self.t_obs < 1 || self.t_pred < 1 || self.max_humans < 1 {
             return Err("config: `t_obs`, `t_pred` and `max_humans` must be at least 1".into());
         }
-        use humain_schema::limits as lim;
         for (n, v, max) in [
             ("t_obs", self.t_obs, lim::MAX_FRAMES),
             ("t_pred", self.t_pred, lim::MAX_HORIZON),
@@ -568,7 +599,7 @@ mod tests {
         let ok = GenConfig::default();
         ok.validate().unwrap();
         type Edit = fn(&mut GenConfig);
-        let cases: [(&str, Edit); 6] = [
+        let cases: [(&str, Edit); 12] = [
             ("`t_obs` 18446744073709551615 is above", |c| {
                 c.t_obs = usize::MAX
             }),
@@ -585,6 +616,24 @@ mod tests {
             }),
             ("`camera.width` 100000 is above", |c| {
                 c.camera.width = 100_000
+            }),
+            // 2.4e10 simulation steps of a 12 s episode.
+            ("`sim_dt` must be in [0.001, 0.05] s", |c| c.sim_dt = 1e-9),
+            // No candidate for the expert; a trillion of them.
+            ("`robot.speed_samples` must be in 1..=64, got 0", |c| {
+                c.robot.speed_samples = 0
+            }),
+            ("`robot.speed_samples` must be in 1..=64", |c| {
+                c.robot.speed_samples = 1_000_000_000_000
+            }),
+            ("`robot.turn_samples` must be in 1..=64", |c| {
+                c.robot.turn_samples = 1 << 32
+            }),
+            ("`goal_distance_m` must be in (0, 100000] m, got -1", |c| {
+                c.goal_distance_m = -1.0
+            }),
+            ("`goal_distance_m` must be in", |c| {
+                c.goal_distance_m = f32::NAN
             }),
         ];
         for (want, edit) in cases {

@@ -67,8 +67,12 @@ pub fn generate(
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Summary> {
     cfg.validate()?;
-    if samples == 0 {
-        return Err(Error::invalid("--samples must be at least 1"));
+    // Bounded before the attempt budget (`50 + samples * 4`) is computed from it.
+    let max = humain_schema::limits::MAX_GEN_SAMPLES;
+    if !(1..=max).contains(&samples) {
+        return Err(Error::invalid(format!(
+            "--samples {samples} is not in 1..={max}"
+        )));
     }
     create_dataset_dir(out)?;
     let start = Instant::now();

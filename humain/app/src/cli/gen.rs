@@ -3,6 +3,7 @@
 use crate::report::progress::Progress;
 use crate::{Error, Result};
 use clap::Args;
+use humain_schema::limits::MAX_GEN_SAMPLES;
 use humain_world::{self as world, GenConfig, Split};
 use std::path::PathBuf;
 
@@ -15,7 +16,7 @@ pub struct GenArgs {
     #[arg(long, default_value = "train")]
     pub split: String,
     /// Number of samples to generate.
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = crate::cli::count_in(1..=MAX_GEN_SAMPLES))]
     pub samples: usize,
     /// Generator seed.
     #[arg(long, default_value_t = 0)]
@@ -40,24 +41,21 @@ pub fn load_config(path: &std::path::Path, base: &GenConfig) -> Result<GenConfig
     let over: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;
     let mut v = serde_json::to_value(base)?;
-    merge(&mut v, over, "").map_err(|key| {
-        Error::format(
-            path,
-            format!("unknown key \"{key}\" (the generator config has no such setting)"),
-        )
-    })?;
+    merge(&mut v, over, "").map_err(|e| Error::format(path, e))?;
     serde_json::from_value(v).map_err(|e| Error::format(path, format!("bad generator config: {e}")))
 }
 
-/// Overrides `base` with `over`, key by key; the first key `base` does not have is the
-/// error (its dotted path).
+/// Overrides `base` with `over`, key by key. The first key `base` does not have is the
+/// error (its dotted path), and so is anything but an object where `base` has a section:
+/// serde reads `[]` as a struct of defaults, which would replace the split's preset.
 fn merge(
     base: &mut serde_json::Value,
     over: serde_json::Value,
     at: &str,
 ) -> std::result::Result<(), String> {
+    use serde_json::Value;
     match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+        (Value::Object(b), Value::Object(o)) => {
             for (k, v) in o {
                 let path = if at.is_empty() {
                     k.clone()
@@ -66,10 +64,28 @@ fn merge(
                 };
                 match b.get_mut(&k) {
                     Some(slot) => merge(slot, v, &path)?,
-                    None => return Err(path),
+                    None => {
+                        return Err(format!(
+                            "unknown key \"{path}\" (the generator config has no such setting)"
+                        ))
+                    }
                 }
             }
             Ok(())
+        }
+        (Value::Object(_), o) => {
+            let kind = match o {
+                Value::Null => "null",
+                Value::Bool(_) => "a boolean",
+                Value::Number(_) => "a number",
+                Value::String(_) => "a string",
+                _ => "an array",
+            };
+            Err(if at.is_empty() {
+                format!("the generator config must be a JSON object of settings, not {kind}")
+            } else {
+                format!("\"{at}\" must be an object of settings, not {kind}")
+            })
         }
         (slot, v) => {
             *slot = v;

@@ -90,7 +90,7 @@ pub struct TracksArgs {
     #[arg(long, default_value = "all")]
     pub ego: String,
     /// Rate of the rows in Hz (the frame-id step is inferred).
-    #[arg(long, default_value_t = 2.5)]
+    #[arg(long, default_value_t = 2.5, value_parser = crate::cli::step_rate_hz)]
     pub rate: f64,
     #[command(flatten)]
     pub output: Output,

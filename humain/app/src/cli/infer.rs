@@ -36,7 +36,7 @@ pub struct InferArgs {
     #[arg(long)]
     pub people: Option<PathBuf>,
     /// For HST: the rate (Hz) of the observed steps and of the plan (the training data's).
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 4.0, value_parser = crate::cli::step_rate_hz)]
     pub rate_hz: f64,
     /// Resize frames (and the goal image) of another size to the model's instead of
     /// refusing them.

@@ -32,6 +32,29 @@ pub struct Cli {
     pub matmul_precision: Option<String>,
 }
 
+/// A clap parser of a whole number in `range` (one of `humain_schema::limits`): clap's
+/// error names the flag, the value and the range, before any work starts.
+pub(crate) fn count_in(
+    range: std::ops::RangeInclusive<usize>,
+) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new()
+        .range(*range.start() as u64..=*range.end() as u64)
+}
+
+/// A clap parser of a step rate in Hz, finite in `limits::MIN_STEP_RATE_HZ ..=
+/// limits::MAX_STEP_RATE_HZ`: a tiny rate is a huge step, which a command would fill.
+pub(crate) fn step_rate_hz(s: &str) -> std::result::Result<f64, String> {
+    use humain_schema::limits::{MAX_STEP_RATE_HZ, MIN_STEP_RATE_HZ};
+    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() && (MIN_STEP_RATE_HZ..=MAX_STEP_RATE_HZ).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{s} Hz is not in [{MIN_STEP_RATE_HZ}, {MAX_STEP_RATE_HZ}]"
+        ))
+    }
+}
+
 /// Applies `--matmul-precision`: bf16 on a CPU without AMX is an error, not a silent f32.
 fn apply_precision(p: Option<&str>) -> Result<()> {
     use humain_kernels::precision::{bf16_matmul_supported, set_matmul_precision, MatmulPrecision};

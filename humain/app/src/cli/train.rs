@@ -14,6 +14,7 @@ use crate::train::teacher::TeacherTask;
 use crate::{Error, Result};
 use clap::{Args, Subcommand};
 use humain_data::Dataset;
+use humain_schema::limits::{MAX_EPOCHS, MAX_THREADS};
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand, Debug)]
@@ -66,7 +67,7 @@ pub struct Common {
     /// the loss log and its plot.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::cli::count_in(1..=MAX_EPOCHS))]
     pub epochs: usize,
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
@@ -77,8 +78,8 @@ pub struct Common {
     /// Continue from the last checkpoint beside --out.
     #[arg(long)]
     pub resume: bool,
-    /// Threads for training (default: all cores).
-    #[arg(long)]
+    /// Threads for training (default: all cores; 0 is one).
+    #[arg(long, value_parser = crate::cli::count_in(0..=MAX_THREADS))]
     pub threads: Option<usize>,
     /// Write over --out (and its siblings) even if they are not checkpoints (or a PNG).
     #[arg(long)]

@@ -322,10 +322,16 @@ fn build(rows: Vec<Row>, scenes: Vec<Scene>, opts: &TrackOptions) -> Result<Trac
             (1.0 / fps, None)
         }
         TimeBase::InferStep { sample_hz } => {
-            if !(sample_hz.is_finite() && sample_hz > 0.0) {
+            // A tiny rate is a huge step between rows, which resampling fills with frames.
+            use humain_schema::limits::{MAX_STEP_RATE_HZ, MIN_STEP_RATE_HZ};
+            if !(sample_hz.is_finite()
+                && (MIN_STEP_RATE_HZ..=MAX_STEP_RATE_HZ).contains(&sample_hz))
+            {
                 return Err(TrackError {
                     line: None,
-                    message: format!("sample rate {sample_hz} must be positive"),
+                    message: format!(
+                        "sample rate {sample_hz} Hz is not in [{MIN_STEP_RATE_HZ}, {MAX_STEP_RATE_HZ}]"
+                    ),
                 });
             }
             let mut step = 0i64;

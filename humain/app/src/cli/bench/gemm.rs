@@ -7,6 +7,7 @@
 use crate::{Error, Result};
 use clap::Args;
 use humain_kernels::gemm::{gemm_f32, MatMut, MatRef};
+use humain_schema::limits::{MAX_BENCH_RUNS, MAX_GEMM_ELEMENTS, MAX_THREADS};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
@@ -16,10 +17,10 @@ pub struct GemmArgs {
     #[arg(long)]
     pub json: bool,
     /// Only this thread count (default: 1 and 2).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::count_in(1..=MAX_THREADS))]
     pub threads: Option<usize>,
-    /// Samples per implementation per configuration (the median is reported).
-    #[arg(long, default_value_t = 21)]
+    /// Samples per implementation per configuration (the median is reported; 0 is one).
+    #[arg(long, default_value_t = 21, value_parser = crate::cli::count_in(0..=MAX_BENCH_RUNS))]
     pub samples: usize,
     /// Print every sample's GFLOP/s to stderr.
     #[arg(long)]
@@ -48,20 +49,20 @@ fn parse_shape(s: &str) -> Result<(usize, usize, usize)> {
             )))
         }
     };
-    // Each of A, B, C (and faer's copies) is allocated: bounded before any is.
-    let fits = |a: usize, b: usize| a.checked_mul(b).is_some_and(|e| e <= MAX_MATRIX_ELEMENTS);
-    if !(fits(m, k) && fits(k, n) && fits(m, n)) {
+    // A, B and C (and faer's copy of C) are all allocated: their sum is bounded before any
+    // is, without overflow.
+    let elements = m
+        .checked_mul(k)
+        .zip(k.checked_mul(n))
+        .zip(m.checked_mul(n))
+        .and_then(|((a, b), c)| a.checked_add(b)?.checked_add(c));
+    if elements.is_none_or(|e| e > MAX_GEMM_ELEMENTS) {
         return Err(Error::invalid(format!(
-            "--shape {s}: a matrix of more than {MAX_MATRIX_ELEMENTS} elements (1 GiB of f32) is beyond this benchmark"
+            "--shape {s}: A, B and C of more than {MAX_GEMM_ELEMENTS} elements together (1 GiB of f32) are beyond this benchmark"
         )));
     }
     Ok((m, n, k))
 }
-
-/// The largest matrix `--shape` may ask for: 2^28 elements, 1 GiB of f32.
-const MAX_MATRIX_ELEMENTS: usize = 1 << 28;
-/// The most threads `--threads` may ask for.
-const MAX_THREADS: usize = 1024;
 
 /// The shapes (M, N, K) of the issue: square sizes and the transformer / conv-like ones.
 const SHAPES: [(usize, usize, usize); 11] = [
@@ -270,12 +271,6 @@ fn measure(
 
 pub fn run(args: GemmArgs) -> Result<()> {
     let thread_counts = match args.threads {
-        Some(0) => return Err(Error::invalid("--threads must be at least 1")),
-        Some(t) if t > MAX_THREADS => {
-            return Err(Error::invalid(format!(
-                "--threads {t}: at most {MAX_THREADS}"
-            )))
-        }
         Some(t) => vec![t],
         None => vec![1, 2],
     };
@@ -340,18 +335,23 @@ mod tests {
             "18446744073709551615x2x2",
             "0x4x4",
             "4x4",
+            // Each matrix within 2^28 elements, the three together beyond.
+            "16384x16384x16384",
         ] {
             assert!(parse_shape(bad).is_err(), "{bad}");
         }
-        let e = parse_shape("100000x100000x100000").unwrap_err().to_string();
+        let e = parse_shape("16384x16384x16384").unwrap_err().to_string();
         assert!(e.contains("1 GiB"), "{e}");
-        let args = GemmArgs {
-            json: false,
-            threads: Some(100_000),
-            samples: 1,
-            print_samples: false,
-            shape: Some("8x8x8".into()),
-        };
-        assert!(run(args).unwrap_err().to_string().contains("at most 1024"));
+        use clap::Parser;
+        for (flag, v) in [
+            ("--threads", "0"),
+            ("--threads", "100000"),
+            ("--samples", "4294967296"),
+        ] {
+            let e = crate::cli::Cli::try_parse_from(["humain", "bench", "gemm", flag, v])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(flag) && e.contains("is not in"), "{e}");
+        }
     }
 }

@@ -11,6 +11,7 @@
 use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_nn::{BlockConfig, Init, ModuleExt, ResNet, TransformerBlock};
+use humain_schema::limits::{MAX_BENCH_BATCH, MAX_BENCH_RUNS};
 use humain_tensor::{DType, Rng};
 use serde_json::json;
 use std::time::Instant;
@@ -21,13 +22,13 @@ pub struct LayersArgs {
     #[arg(long)]
     pub json: bool,
     /// Timed runs per case (the median is reported).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = crate::cli::count_in(1..=MAX_BENCH_RUNS))]
     pub runs: usize,
     /// Untimed warm-up runs per case.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::cli::count_in(0..=MAX_BENCH_RUNS))]
     pub warmup: usize,
     /// Samples per batch (the spec's batch 32); sequences = samples x 11, images = samples x 6.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 32, value_parser = crate::cli::count_in(1..=MAX_BENCH_BATCH))]
     pub batch: usize,
     /// Run only "attention" or "resnet".
     #[arg(long)]

@@ -31,6 +31,7 @@ use crate::plan::Planner;
 use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
 use humain_nn::{AdamW, AdamWConfig, Init, ModuleExt, Optimizer};
+use humain_schema::limits::{MAX_BENCH_BATCH, MAX_BENCH_RUNS, MAX_THREADS};
 use humain_tensor::{DType, Rng, Tensor};
 use serde_json::{json, Value};
 use std::time::Instant;
@@ -41,16 +42,16 @@ pub struct ModelBenchArgs {
     #[arg(long)]
     pub json: bool,
     /// Timed runs per case (the median is reported).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::count_in(1..=MAX_BENCH_RUNS))]
     pub runs: Option<usize>,
     /// Untimed warm-up runs per case.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli::count_in(0..=MAX_BENCH_RUNS))]
     pub warmup: usize,
     /// Samples per batch (train-step: 32, infer: 1).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::count_in(1..=MAX_BENCH_BATCH))]
     pub batch: Option<usize>,
     /// Threads (train-step: 2, infer: 1).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::count_in(1..=MAX_THREADS))]
     pub threads: Option<usize>,
     /// Configuration: `base` (the spec), `tiny`, or a JSON file.
     #[arg(long, default_value = "base")]
