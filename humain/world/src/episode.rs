@@ -89,6 +89,8 @@ pub struct Inside {
     pub expert: Vec<(expert::Expert, Rng)>,
     /// The people as they moved (the second pass), at every simulation step.
     pub crowd: CrowdTrack,
+    /// The futures the expert planned on (the first pass: the people without the robot).
+    pub intended: CrowdTrack,
     /// Their path headings and gait state at every simulation step.
     pub headings: Vec<Vec<f32>>,
     pub gait: gait::Gait,
@@ -204,6 +206,7 @@ pub fn simulate_keeping(
         route,
         expert: kept,
         crowd,
+        intended,
         headings,
         gait,
     });

@@ -12,8 +12,13 @@
 //!   a head or torso already turned toward a heading the path takes later, a lean and
 //!   first step before walking off, or shortened steps before stopping.
 //!
-//! In the control world (every lead zero) the pose shows nothing ahead, so the second
-//! share is zero there by construction.
+//! - **Intent moves the expert** (asked of the same samples) when the expert, replayed
+//!   from t0 foreseeing each person only by their constant-velocity extrapolation from t0
+//!   (all that the path so far tells), ends up more than [`MOVED_M`] from its real future.
+//!   Only there can anything beyond the path, body language included, change the plan.
+//!
+//! In the control world (every lead zero) the pose shows nothing ahead, so the pose share
+//! is zero there by construction.
 
 use crate::config::{GenConfig, Split};
 use crate::episode::{self, Episode, Inside};
@@ -45,6 +50,12 @@ pub struct PeopleMatter {
     pub moved: usize,
     /// Of those moved, samples where a nearby person's pose led their path.
     pub pose_leads: usize,
+    /// Of those moved, samples whose future also moves when the expert foresees the people
+    /// only at constant velocity from t0.
+    pub intent_moves: usize,
+    /// Sums over the samples of [`SampleAnswer::people_ade_m`] and `intent_ade_m`.
+    pub people_ade_sum: f64,
+    pub intent_ade_sum: f64,
 }
 
 impl PeopleMatter {
@@ -56,42 +67,115 @@ impl PeopleMatter {
     pub fn pose_lead_share(&self) -> f64 {
         self.pose_leads as f64 / self.moved.max(1) as f64
     }
+    /// Share of the moved samples where the people's intent beyond constant velocity moves
+    /// the expert.
+    pub fn intent_share(&self) -> f64 {
+        self.intent_moves as f64 / self.moved.max(1) as f64
+    }
+    /// Mean of [`SampleAnswer::people_ade_m`]: the ADE (m) lost by ignoring the people.
+    pub fn people_ade_m(&self) -> f64 {
+        self.people_ade_sum / self.samples.max(1) as f64
+    }
+    /// Mean of [`SampleAnswer::intent_ade_m`]: the ADE (m) lost by foreseeing the people
+    /// at constant velocity.
+    pub fn intent_ade_m(&self) -> f64 {
+        self.intent_ade_sum / self.samples.max(1) as f64
+    }
     fn add(self, o: PeopleMatter) -> PeopleMatter {
         PeopleMatter {
             samples: self.samples + o.samples,
             moved: self.moved + o.moved,
             pose_leads: self.pose_leads + o.pose_leads,
+            intent_moves: self.intent_moves + o.intent_moves,
+            people_ade_sum: self.people_ade_sum + o.people_ade_sum,
+            intent_ade_sum: self.intent_ade_sum + o.intent_ade_sum,
         }
     }
 }
 
-/// One sample's answers: (the people moved the future, a nearby pose led its path).
-pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> (bool, bool) {
+/// One sample's answers.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SampleAnswer {
+    /// The people moved the expert's future.
+    pub moved: bool,
+    /// A nearby person's pose led their path (only asked when moved).
+    pub pose_leads: bool,
+    /// Foreseeing the people at constant velocity also moved it (only asked when moved).
+    pub intent_moves: bool,
+    /// Mean distance (m) over the horizon from the real future to the people-free one,
+    /// and to the one foreseeing the people at constant velocity: the ADE a planner would
+    /// lose by ignoring the people, and by reading nothing of them but their paths' last
+    /// velocity.
+    pub people_ade_m: f32,
+    pub intent_ade_m: f32,
+}
+
+/// The people as the expert would foresee them from their paths alone: from step `s0` on,
+/// each keeps their position and velocity of `s0`.
+fn constant_velocity_from(track: &CrowdTrack, s0: usize) -> CrowdTrack {
+    let mut cv = CrowdTrack {
+        people: track.people.clone(),
+        pos: track.pos.clone(),
+        vel: track.vel.clone(),
+        stand_facing: track.stand_facing.clone(),
+        dt: track.dt,
+    };
+    let s0 = s0.min(track.pos.len() - 1);
+    for s in s0 + 1..cv.pos.len() {
+        let t = (s - s0) as f32 * track.dt;
+        for i in 0..cv.people.len() {
+            cv.pos[s][i] = track.pos[s0][i] + track.vel[s0][i] * t;
+            cv.vel[s][i] = track.vel[s0][i];
+            cv.stand_facing[s][i] = track.stand_facing[s0][i];
+        }
+    }
+    cv
+}
+
+/// One sample's answers.
+pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> SampleAnswer {
     let spf = cfg.steps_per_frame();
     let s0 = t0 * spf;
     let nobody = CrowdTrack::empty(cfg.sim_dt);
     let (e, rng) = &inside.expert[t0];
-    let alone = expert::replay(
-        &ep.layout,
-        &inside.route,
-        &nobody,
-        &cfg.robot,
-        cfg.sim_dt,
-        e.clone(),
-        s0,
-        cfg.t_pred * spf,
-        &mut rng.clone(),
-    );
+    let replay = |crowd: &CrowdTrack| {
+        expert::replay(
+            &ep.layout,
+            &inside.route,
+            crowd,
+            &cfg.robot,
+            cfg.sim_dt,
+            e.clone(),
+            s0,
+            cfg.t_pred * spf,
+            &mut rng.clone(),
+        )
+    };
+    let alone = replay(&nobody);
     // The people-free robot at frame t0 + j (j = 1..=t_pred).
     let alone_at = |j: usize| alone[j * spf - 1].pos;
     let real_at = |j: usize| {
         let r = ep.robot[t0 + j];
         V2 { x: r[0], y: r[1] }
     };
+    let foreseen = replay(&constant_velocity_from(&inside.intended, s0));
+    let foreseen_at = |j: usize| foreseen[j * spf - 1].pos;
+    let ade = |at: &dyn Fn(usize) -> V2| {
+        (1..=cfg.t_pred)
+            .map(|j| (at(j) - real_at(j)).norm())
+            .sum::<f32>()
+            / cfg.t_pred as f32
+    };
+    let (people_ade_m, intent_ade_m) = (ade(&alone_at), ade(&foreseen_at));
     let moved = (1..=cfg.t_pred).any(|j| (alone_at(j) - real_at(j)).norm() > MOVED_M);
     if !moved {
-        return (false, false);
+        return SampleAnswer {
+            people_ade_m,
+            intent_ade_m,
+            ..SampleAnswer::default()
+        };
     }
+    let intent_moves = (1..=cfg.t_pred).any(|j| (foreseen_at(j) - real_at(j)).norm() > MOVED_M);
     let crowd = &inside.crowd;
     let near = |i: usize| {
         (1..=cfg.t_pred).any(|j| {
@@ -100,7 +184,13 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> (boo
         })
     };
     let leads = (0..crowd.people.len()).any(|i| near(i) && pose_leads(cfg, inside, s0, i));
-    (true, leads)
+    SampleAnswer {
+        moved: true,
+        pose_leads: leads,
+        intent_moves,
+        people_ade_m,
+        intent_ade_m,
+    }
 }
 
 /// Whether person `i`'s pose at step `s0` shows a change their path shows only
@@ -180,11 +270,14 @@ pub fn measure(
             let part = ep.samples[..take]
                 .par_iter()
                 .map(|&(t0, _)| {
-                    let (moved, leads) = sample(cfg, &ep, &inside, t0);
+                    let a = sample(cfg, &ep, &inside, t0);
                     PeopleMatter {
                         samples: 1,
-                        moved: moved as usize,
-                        pose_leads: (moved && leads) as usize,
+                        moved: a.moved as usize,
+                        pose_leads: a.pose_leads as usize,
+                        intent_moves: a.intent_moves as usize,
+                        people_ade_sum: a.people_ade_m as f64,
+                        intent_ade_sum: a.intent_ade_m as f64,
                     }
                 })
                 .reduce(PeopleMatter::default, PeopleMatter::add);
@@ -222,6 +315,28 @@ mod tests {
         assert_eq!(plain.samples, kept.samples);
         let inside = inside.unwrap();
         assert_eq!(inside.expert.len(), plain.frames);
+        // Replayed from any sample's t0 among the people it planned on, the expert drives
+        // its real future to the bit: the counterfactuals differ from it only by the people.
+        let spf = cfg.steps_per_frame();
+        assert!(!kept.samples.is_empty());
+        for &(t0, _) in &kept.samples {
+            let (e, rng) = &inside.expert[t0];
+            let again = expert::replay(
+                &kept.layout,
+                &inside.route,
+                &inside.intended,
+                &cfg.robot,
+                cfg.sim_dt,
+                e.clone(),
+                t0 * spf,
+                cfg.t_pred * spf,
+                &mut rng.clone(),
+            );
+            for j in 1..=cfg.t_pred {
+                let (p, r) = (again[j * spf - 1], kept.robot[t0 + j]);
+                assert_eq!([p.pos.x, p.pos.y, p.yaw], r, "sample at t0 {t0}, frame +{j}");
+            }
+        }
         assert!(episode::simulate_keeping(&cfg, seed, false)
             .unwrap()
             .1
@@ -245,6 +360,11 @@ mod tests {
             "the control world's expert drove elsewhere"
         );
         assert!(a.moved > 0, "the people never moved the expert: {a:?}");
+        assert_eq!(
+            a.intent_moves, b.intent_moves,
+            "the control world's people moved elsewhere"
+        );
+        assert!(a.intent_moves <= a.moved);
         assert!(
             a.pose_leads > 0,
             "no pose ever led its path in the cue world: {a:?}"
