@@ -334,7 +334,11 @@ mod tests {
             );
             for j in 1..=cfg.t_pred {
                 let (p, r) = (again[j * spf - 1], kept.robot[t0 + j]);
-                assert_eq!([p.pos.x, p.pos.y, p.yaw], r, "sample at t0 {t0}, frame +{j}");
+                assert_eq!(
+                    [p.pos.x, p.pos.y, p.yaw],
+                    r,
+                    "sample at t0 {t0}, frame +{j}"
+                );
             }
         }
         assert!(episode::simulate_keeping(&cfg, seed, false)
