@@ -432,7 +432,13 @@ mod tests {
             .unwrap();
             run(cli).unwrap();
         }
-        let bad = Cli::try_parse_from(["humain", "bench", "infer", "--threads", "0"]).unwrap();
-        assert!(run(bad).is_err());
+        // Refused as clap parses it, naming the flag and the range (`limits::MAX_THREADS`).
+        let e = Cli::try_parse_from(["humain", "bench", "infer", "--threads", "0"])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--threads") && e.contains("0 is not in 1..=1024"),
+            "{e}"
+        );
     }
 }
