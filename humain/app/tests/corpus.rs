@@ -1710,8 +1710,7 @@ fn model_configs(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             ("100,000-deep nesting".into(), deep_json(100_000), Refuse),
         ];
         let mut unknown = doc.clone();
-        // DEFECT (reported): the model, baseline and HST configs ignore an unknown key (a
-        // typo), where the generator and MPC configs refuse it.
+        // A typo: every config refuses an unknown key, naming it.
         unknown["unexpected_key"] = json!(1);
         variants.push(("an unknown key".into(), unknown.to_string(), Refuse));
         for _ in 0..n {

@@ -264,6 +264,93 @@ fn a_generator_config_that_is_not_an_object_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The model, baseline and HST configs refuse an unknown key (a typo), at the top or in a
+/// section, naming it, from a file and from a checkpoint's metadata; what the current code
+/// writes still loads.
+#[test]
+fn model_baseline_and_hst_configs_refuse_an_unknown_key_naming_it() {
+    use humain::model::bundle::{hst_metadata, load_model, student_metadata};
+    use humain_nn::{save_checkpoint, Init, SaveOptions};
+    let dir = scratch("unknown-key");
+    let p = dir.join("c.json");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let docs = [
+        ("model", serde_json::to_value(ModelConfig::tiny()).unwrap()),
+        (
+            "baseline",
+            serde_json::to_value(BaselineConfig::tiny(BaselineKind::Nomad)).unwrap(),
+        ),
+        ("hst", serde_json::to_value(HstConfig::tiny()).unwrap()),
+    ];
+    for (kind, doc) in docs {
+        let resolve = |p: &Path| match kind {
+            "model" => ModelConfig::resolve(&s(p)).map(|_| ()),
+            "baseline" => BaselineConfig::resolve(BaselineKind::Nomad, &s(p)).map(|_| ()),
+            _ => HstConfig::resolve(&s(p)).map(|_| ()),
+        };
+        std::fs::write(&p, doc.to_string()).unwrap();
+        resolve(&p).unwrap_or_else(|e| panic!("the good {kind} config: {e}"));
+        // The top level and every section (object) of the document, in arrays too.
+        let mut all = Vec::new();
+        paths(&doc, Vec::new(), &mut all);
+        let sections: Vec<Vec<String>> = all
+            .into_iter()
+            .filter(|at| matches!(slot(&mut doc.clone(), at), Some(Value::Object(_))))
+            .collect();
+        for at in sections {
+            let mut m = doc.clone();
+            let Some(Value::Object(o)) = slot(&mut m, &at) else {
+                unreachable!("a section")
+            };
+            o.insert("max_peeple".into(), Value::from(3));
+            std::fs::write(&p, m.to_string()).unwrap();
+            let e = resolve(&p)
+                .expect_err(&format!("{kind} {at:?}"))
+                .to_string();
+            assert!(
+                e.contains("unknown field `max_peeple`"),
+                "{kind} {at:?}: {e}"
+            );
+        }
+    }
+    // A checkpoint's config metadata: as written, it loads; with an unknown key, refused.
+    let path = dir.join("m.safetensors");
+    let c = ModelConfig::tiny();
+    let student = humain::model::Student::new(&c, &mut Init::f32(0)).unwrap();
+    let hc = HstConfig::tiny();
+    let hst = humain::model::hst::Hst::new(&hc, &mut Init::f32(0)).unwrap();
+    let cases: [(
+        &dyn humain_nn::Module,
+        std::collections::BTreeMap<String, String>,
+        &str,
+    ); 2] = [
+        (&student, student_metadata(&c, 1.0), "config"),
+        (&hst, hst_metadata(&hc), "hst"),
+    ];
+    for (module, meta, key) in cases {
+        let save = |metadata| {
+            let opts = SaveOptions {
+                metadata,
+                ..Default::default()
+            };
+            save_checkpoint(&path, module, &opts).unwrap();
+        };
+        save(meta.clone());
+        load_model(&path).unwrap_or_else(|e| panic!("{key} as written: {e}"));
+        let mut doc: Value = serde_json::from_str(&meta[key]).unwrap();
+        doc["unexpected_key"] = Value::from(1);
+        let mut m = meta.clone();
+        m.insert(key.into(), doc.to_string());
+        save(m);
+        let Err(e) = load_model(&path) else {
+            panic!("{key} with an unknown key loaded")
+        };
+        let e = e.to_string();
+        assert!(e.contains("unknown field `unexpected_key`"), "{key}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A config file mutated from a good one: `load` gives a value or an error, never panics.
 fn hostile_config<T>(name: &str, good: &T, cases: u32, load: impl Fn(&Path) -> Result<(), String>)
 where

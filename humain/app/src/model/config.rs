@@ -40,6 +40,7 @@ impl Variant {
 
 /// The frozen DINOv2-layout ViT that turns each frame into visual tokens.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BackboneConfig {
     pub patch: usize,
     pub width: usize,
@@ -49,6 +50,7 @@ pub struct BackboneConfig {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TeacherConfig {
     /// D
     pub dim: usize,
@@ -68,6 +70,7 @@ pub struct TeacherConfig {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct StudentConfig {
     /// D_s
     pub dim: usize,
@@ -96,6 +99,9 @@ pub struct StudentConfig {
 /// are left as they are. Losses are computed in metres. A config without the field (older
 /// checkpoints) gets 1.0: no scaling.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+// An unknown key, here or in a section, is a typo: refused naming it, never ignored. A
+// checkpoint's metadata holds exactly these fields, so it still parses.
+#[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     pub name: String,
     /// T

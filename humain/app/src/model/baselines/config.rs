@@ -46,6 +46,7 @@ impl BaselineKind {
 
 /// One inverted residual block: output width, depthwise kernel, stride, expand ratio.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BlockSpec {
     pub out: usize,
     pub kernel: usize,
@@ -55,6 +56,7 @@ pub struct BlockSpec {
 
 /// A MobileNetV2 (GNM) or EfficientNet (ViNT, NoMaD) encoder.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EncoderSpec {
     pub stem: usize,
     pub blocks: Vec<BlockSpec>,
@@ -99,6 +101,7 @@ impl EncoderSpec {
 
 /// NoMaD's diffusion policy: the 1-D conditional U-Net and its DDPM schedule.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DiffusionSpec {
     /// The U-Net's widths per resolution (the sequence halves after each but the last; P
     /// must divide by 2^(levels - 1)).
@@ -118,6 +121,9 @@ pub struct DiffusionSpec {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+// An unknown key, here or in a section, is a typo: refused naming it, never ignored. A
+// checkpoint's metadata holds exactly these fields, so it still parses.
+#[serde(deny_unknown_fields)]
 pub struct BaselineConfig {
     pub name: String,
     pub kind: BaselineKind,

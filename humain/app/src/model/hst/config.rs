@@ -21,6 +21,9 @@ pub enum HstLoss {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+// An unknown key, here or in a section, is a typo: refused naming it, never ignored. A
+// checkpoint's metadata holds exactly these fields, so it still parses.
+#[serde(deny_unknown_fields)]
 pub struct HstConfig {
     pub name: String,
     /// The data's shapes: t_obs, t_pred, max_humans (images are not read).
