@@ -27,6 +27,11 @@ pub trait Optimizer {
     ) -> Result<()>;
 }
 
+/// The most updates a parameter may have had, in a restored state too: AdamW's bias
+/// correction raises the betas to it as an `i32` (`powi`), and 2^64 - 1 overflowed the
+/// count itself. Some 2e9 steps, far beyond any run.
+pub const MAX_STEPS: u64 = i32::MAX as u64;
+
 struct Slot {
     name: String,
     var: Var,
@@ -50,6 +55,18 @@ fn slots(params: Vec<(String, Var)>) -> Vec<Slot> {
             b: None,
         })
         .collect()
+}
+
+/// Counts one more update of `s`: its bias-correction exponent, or an error past
+/// `MAX_STEPS` (never a wrapped or truncated count).
+fn next_step(s: &mut Slot, op: &'static str) -> Result<i32> {
+    let t = s
+        .steps
+        .checked_add(1)
+        .and_then(|n| i32::try_from(n).ok())
+        .ok_or_else(|| Error::other(op, format!("{}: more than {MAX_STEPS} updates", s.name)))?;
+    s.steps += 1;
+    Ok(t)
 }
 
 fn grad_for(grads: &Grads, s: &Slot, op: &'static str) -> Result<Option<Tensor>> {
@@ -165,8 +182,7 @@ impl Optimizer for AdamW {
                 s.a.take().unwrap_or_else(zero),
                 s.b.take().unwrap_or_else(zero),
             );
-            s.steps += 1;
-            let t = s.steps as i32;
+            let t = next_step(s, "adamw")?;
             let wd = if s.decay { c.weight_decay } else { 0.0 };
             let k = [
                 c.lr,
@@ -270,12 +286,32 @@ fn load_slots(
     let mut known = std::collections::HashSet::new();
     let mut new_state = Vec::new();
     for s in slots.iter() {
-        let steps = match meta.get(&format!("step.{}", s.name)) {
-            None => 0,
+        let step_key = format!("step.{}", s.name);
+        let steps = match meta.get(&step_key) {
+            None => {
+                // State is saved only with its step count: moments without one would
+                // restart the bias correction as if they were fresh.
+                let stored: Vec<String> = names
+                    .iter()
+                    .map(|tag| format!("{tag}.{}", s.name))
+                    .filter(|k| tensors.contains_key(k))
+                    .collect();
+                if !stored.is_empty() {
+                    problems.push(format!(
+                        "{step_key}: missing beside the stored {}",
+                        stored.join(" and ")
+                    ));
+                }
+                0
+            }
             Some(v) => match v.parse::<u64>() {
-                Ok(n) => n,
+                Ok(n) if n <= MAX_STEPS => n,
+                Ok(n) => {
+                    problems.push(format!("{step_key}: {n} updates, more than {MAX_STEPS}"));
+                    0
+                }
                 Err(_) => {
-                    problems.push(format!("step.{}: {v:?} is not a step count", s.name));
+                    problems.push(format!("{step_key}: {v:?} is not a step count"));
                     0
                 }
             },
@@ -387,7 +423,7 @@ impl Optimizer for Sgd {
             let [np, nb] =
                 with_real!(p.dtype(), "sgd", T => sgd_pass::<T>(&p, &g, s.a.as_ref(), &c))?;
             s.var.set_value(np)?;
-            s.steps += 1;
+            next_step(s, "sgd")?;
             if c.momentum != 0.0 {
                 s.a = Some(nb);
             }

@@ -1,6 +1,7 @@
 //! Optimisers against hand-computed updates; clipping; schedules.
 
 use humain_autograd::{Grads, Var};
+use humain_nn::optim::MAX_STEPS;
 use humain_nn::*;
 use humain_tensor::{DType, Tensor};
 
@@ -200,4 +201,53 @@ fn adamw_in_place_step_leaves_shared_values_alone() {
     // Both took the same three steps, one in place and one copied.
     assert_eq!(shared.value().to_vec_f64(), alone.value().to_vec_f64());
     assert_ne!(alone.value().to_vec_f64(), vec![1.0, -2.0]);
+}
+
+#[test]
+fn a_restored_state_with_a_bad_step_count_is_refused() {
+    let p = Var::parameter(t(&[1.0, -2.0]));
+    let cfg = AdamWConfig {
+        lr: 0.1,
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-8,
+        weight_decay: 0.0,
+    };
+    let mut opt = AdamW::new(vec![("p".into(), p.clone())], cfg);
+    opt.step(&grads_of(&p, &[0.5, -1.0])).unwrap();
+    let (tensors, meta) = opt.state();
+    assert_eq!(meta["step.p"], "1");
+    let restored = |meta: &std::collections::BTreeMap<String, String>| {
+        let mut fresh = AdamW::new(vec![("p".into(), p.clone())], cfg);
+        fresh.load_state(&tensors, meta).map(|()| fresh)
+    };
+    // As saved, it restores and steps on.
+    restored(&meta)
+        .unwrap()
+        .step(&grads_of(&p, &[0.5, -1.0]))
+        .unwrap();
+    // 2^64 - 1 updates overflowed the count (a panic); past MAX_STEPS is refused on load.
+    for n in [u64::MAX.to_string(), (MAX_STEPS + 1).to_string()] {
+        let mut m = meta.clone();
+        m.insert("step.p".into(), n.clone());
+        let e = restored(&m).err().expect(&n).to_string();
+        assert!(e.contains("step.p") && e.contains("more than"), "{n}: {e}");
+    }
+    // Its moments without a step count would restart the bias correction.
+    let mut m = meta.clone();
+    m.remove("step.p");
+    let e = restored(&m).err().expect("no step").to_string();
+    assert!(
+        e.contains("step.p: missing beside the stored exp_avg.p and exp_avg_sq.p"),
+        "{e}"
+    );
+    // At the limit, the next update is an error, never a wrapped count.
+    let mut m = meta.clone();
+    m.insert("step.p".into(), MAX_STEPS.to_string());
+    let mut at_limit = restored(&m).unwrap();
+    let e = at_limit
+        .step(&grads_of(&p, &[0.5, -1.0]))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("more than"), "{e}");
 }

@@ -2793,7 +2793,6 @@ fn resume(c: &mut Corpus, fx: &Fixture) {
             Some(with(&[("best_val", None)])),
             MayAccept,
         ),
-        // DEFECT (reported): -inf is accepted (the resumed run never saves its best again).
         // A best no loss can beat: the run would never save its best model again.
         (
             "best_val = -inf".into(),
@@ -2811,7 +2810,7 @@ fn resume(c: &mut Corpus, fx: &Fixture) {
             Refuse,
         ),
         (
-            // DEFECT (reported): overflows in AdamW (panic at nn/src/optim.rs:168).
+            // Past `optim::MAX_STEPS` (it overflowed in AdamW, a panic).
             format!("{step_key} = 2^64-1"),
             Some(with(&[(sk, Some(max))])),
             Refuse,
@@ -2822,8 +2821,7 @@ fn resume(c: &mut Corpus, fx: &Fixture) {
             Refuse,
         ),
         (
-            // DEFECT (reported): a parameter's step count missing is accepted (its bias
-            // correction restarts).
+            // Moments without their step count (the bias correction would restart).
             format!("{step_key} removed"),
             Some(with(&[(sk, None)])),
             Refuse,

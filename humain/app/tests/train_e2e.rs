@@ -579,6 +579,21 @@ fn a_resume_state_that_does_not_fit_the_run_is_refused() {
             "{e}"
         );
     }
+    // A best no loss can beat (the resumed run would never save its best model again) is
+    // refused, and the file left as it was.
+    let last = sibling(&out, "last.safetensors");
+    let (sd, meta) = humain_nn::StateDict::load(&last).unwrap();
+    let mut m = meta.clone();
+    m.insert("best_val".into(), "-inf".into());
+    sd.save(&last, &m).unwrap();
+    let mut again = opts(&out, 3);
+    again.resume = true;
+    let e = match fit(&mut teacher(Variant::Full), &ds, &again) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("resumed with best_val = -inf"),
+    };
+    assert!(e.contains("'best_val' is -inf"), "{e}");
+    sd.save(&last, &meta).unwrap();
     // The run's own settings resume.
     let mut again = opts(&out, 3);
     again.resume = true;

@@ -335,12 +335,20 @@ fn fit_here(
                 ),
             ));
         }
-        // A NaN or missing best would never be beaten: then any finite loss is better.
+        // A NaN or unreadable best would never be beaten: then any finite loss is better.
+        // A best of -inf is no loss this run could have had, and no loss would ever beat
+        // it (the best model never saved again): refused.
         best_val = get("best_val")?
             .parse::<f64>()
             .ok()
             .filter(|v| !v.is_nan())
             .unwrap_or(f64::INFINITY);
+        if best_val == f64::NEG_INFINITY {
+            return Err(Error::checkpoint(
+                &last_path,
+                "--resume: 'best_val' is -inf, below any validation loss (a loss this run could not have had)",
+            ));
+        }
         logs = read_log(&log_path)
             .into_iter()
             .filter(|r| r.epoch <= start_epoch)
