@@ -586,7 +586,34 @@ impl GenConfig {
                 return Err(format!("config: `{n}` must be in [0, 5] s, got {v}"));
             }
         }
+        // Every other number: a value beyond f32 (1e308) reads as infinity, which the
+        // dataset's manifest would store as null, a config nothing reads back.
+        let all = serde_json::to_value(self).map_err(|e| e.to_string())?;
+        if let Some(key) = non_finite(&all, "") {
+            return Err(format!("config: `{key}` must be a finite number"));
+        }
         Ok(())
+    }
+}
+
+/// The dotted path of the first number of `v` that JSON cannot hold (serde_json writes a
+/// non-finite float as null; the config has no null of its own).
+fn non_finite(v: &serde_json::Value, at: &str) -> Option<String> {
+    match v {
+        serde_json::Value::Null => Some(at.to_string()),
+        serde_json::Value::Object(m) => m.iter().find_map(|(k, c)| {
+            let path = if at.is_empty() {
+                k.clone()
+            } else {
+                format!("{at}.{k}")
+            };
+            non_finite(c, &path)
+        }),
+        serde_json::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, c)| non_finite(c, &format!("{at}.{i}"))),
+        _ => None,
     }
 }
 
@@ -599,7 +626,7 @@ mod tests {
         let ok = GenConfig::default();
         ok.validate().unwrap();
         type Edit = fn(&mut GenConfig);
-        let cases: [(&str, Edit); 12] = [
+        let cases: [(&str, Edit); 13] = [
             ("`t_obs` 18446744073709551615 is above", |c| {
                 c.t_obs = usize::MAX
             }),
@@ -634,6 +661,10 @@ mod tests {
             }),
             ("`goal_distance_m` must be in", |c| {
                 c.goal_distance_m = f32::NAN
+            }),
+            // 1e308 in a file reads as infinity.
+            ("`crowd.density_per_100m2` must be a finite number", |c| {
+                c.crowd.density_per_100m2 = f32::INFINITY
             }),
         ];
         for (want, edit) in cases {
