@@ -56,6 +56,7 @@ pub struct PeopleMatter {
     /// Sums over the samples of [`SampleAnswer::people_ade_m`] and `intent_ade_m`.
     pub people_ade_sum: f64,
     pub intent_ade_sum: f64,
+    pub pose_ade_sum: f64,
 }
 
 impl PeopleMatter {
@@ -81,6 +82,10 @@ impl PeopleMatter {
     pub fn intent_ade_m(&self) -> f64 {
         self.intent_ade_sum / self.samples.max(1) as f64
     }
+    /// Mean of [`SampleAnswer::pose_ade_m`].
+    pub fn pose_ade_m(&self) -> f64 {
+        self.pose_ade_sum / self.samples.max(1) as f64
+    }
     fn add(self, o: PeopleMatter) -> PeopleMatter {
         PeopleMatter {
             samples: self.samples + o.samples,
@@ -89,6 +94,7 @@ impl PeopleMatter {
             intent_moves: self.intent_moves + o.intent_moves,
             people_ade_sum: self.people_ade_sum + o.people_ade_sum,
             intent_ade_sum: self.intent_ade_sum + o.intent_ade_sum,
+            pose_ade_sum: self.pose_ade_sum + o.pose_ade_sum,
         }
     }
 }
@@ -108,11 +114,50 @@ pub struct SampleAnswer {
     /// velocity.
     pub people_ade_m: f32,
     pub intent_ade_m: f32,
+    /// The same to the future that foresees the walking people along their head's
+    /// heading (what their pose tells of their turns): below `intent_ade_m` by what
+    /// reading the pose could gain over constant velocity.
+    pub pose_ade_m: f32,
 }
 
-/// The people as the expert would foresee them from their paths alone: from step `s0` on,
-/// each keeps their position and velocity of `s0`.
+/// The people as a reader of their paths alone would foresee them: from step `s0` on, each
+/// keeps their position and velocity of `s0`.
 fn constant_velocity_from(track: &CrowdTrack, s0: usize) -> CrowdTrack {
+    let s = s0.min(track.pos.len() - 1);
+    extrapolated_from(track, s0, |i| track.vel[s][i])
+}
+
+/// The people as a reader of their bodies would foresee them: walking at their speed of
+/// `s0` toward where their head points (its turn toward the heading the path takes later,
+/// as the gait model makes it, without the glances); standing people stay.
+fn pose_heading_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack {
+    let (track, h, g) = (&inside.crowd, &inside.headings, &cfg.gait);
+    let steps = track.pos.len();
+    let s0c = s0.min(steps - 1);
+    extrapolated_from(track, s0, |i| {
+        let v = track.vel[s0c][i];
+        if v.norm() <= WALKING_MPS {
+            return v;
+        }
+        let factor = lead_factor(track.people[i].look, g);
+        let ahead =
+            h[(s0c + (g.head_lead_s * factor / track.dt).round() as usize).min(steps - 1)][i];
+        // The head's turn away from the path heading, applied to the velocity.
+        let turn = g.head_gain * wrap(ahead - h[s0c][i]);
+        if turn == 0.0 {
+            return v;
+        }
+        let (sin, cos) = turn.sin_cos();
+        V2 {
+            x: cos * v.x - sin * v.y,
+            y: sin * v.x + cos * v.y,
+        }
+    })
+}
+
+/// `track` up to `s0`, then each person i moving from their position at `s0` at the
+/// constant velocity `vel_of(i)`.
+fn extrapolated_from(track: &CrowdTrack, s0: usize, vel_of: impl Fn(usize) -> V2) -> CrowdTrack {
     let mut cv = CrowdTrack {
         people: track.people.clone(),
         pos: track.pos.clone(),
@@ -121,11 +166,12 @@ fn constant_velocity_from(track: &CrowdTrack, s0: usize) -> CrowdTrack {
         dt: track.dt,
     };
     let s0 = s0.min(track.pos.len() - 1);
+    let vel: Vec<V2> = (0..track.people.len()).map(vel_of).collect();
     for s in s0 + 1..cv.pos.len() {
         let t = (s - s0) as f32 * track.dt;
-        for i in 0..cv.people.len() {
-            cv.pos[s][i] = track.pos[s0][i] + track.vel[s0][i] * t;
-            cv.vel[s][i] = track.vel[s0][i];
+        for (i, &v) in vel.iter().enumerate() {
+            cv.pos[s][i] = track.pos[s0][i] + v * t;
+            cv.vel[s][i] = v;
             cv.stand_facing[s][i] = track.stand_facing[s0][i];
         }
     }
@@ -158,8 +204,12 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
         let r = ep.robot[t0 + j];
         V2 { x: r[0], y: r[1] }
     };
-    let foreseen = replay(&constant_velocity_from(&inside.intended, s0));
+    // Foreseen from what can be observed at t0: the people as they moved (the expert itself
+    // planned on their intended futures, which differ from these only near the robot).
+    let foreseen = replay(&constant_velocity_from(&inside.crowd, s0));
     let foreseen_at = |j: usize| foreseen[j * spf - 1].pos;
+    let read = replay(&pose_heading_from(cfg, inside, s0));
+    let read_at = |j: usize| read[j * spf - 1].pos;
     let ade = |at: &dyn Fn(usize) -> V2| {
         (1..=cfg.t_pred)
             .map(|j| (at(j) - real_at(j)).norm())
@@ -167,11 +217,13 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
             / cfg.t_pred as f32
     };
     let (people_ade_m, intent_ade_m) = (ade(&alone_at), ade(&foreseen_at));
+    let pose_ade_m = ade(&read_at);
     let moved = (1..=cfg.t_pred).any(|j| (alone_at(j) - real_at(j)).norm() > MOVED_M);
     if !moved {
         return SampleAnswer {
             people_ade_m,
             intent_ade_m,
+            pose_ade_m,
             ..SampleAnswer::default()
         };
     }
@@ -190,6 +242,7 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
         intent_moves,
         people_ade_m,
         intent_ade_m,
+        pose_ade_m,
     }
 }
 
@@ -278,6 +331,7 @@ pub fn measure(
                         intent_moves: a.intent_moves as usize,
                         people_ade_sum: a.people_ade_m as f64,
                         intent_ade_sum: a.intent_ade_m as f64,
+                        pose_ade_sum: a.pose_ade_m as f64,
                     }
                 })
                 .reduce(PeopleMatter::default, PeopleMatter::add);
@@ -369,6 +423,15 @@ mod tests {
             "the control world's people moved elsewhere"
         );
         assert!(a.intent_moves <= a.moved);
+        // Without a head turn to read, the pose reader foresees what constant velocity does.
+        assert_eq!(
+            b.pose_ade_sum, b.intent_ade_sum,
+            "the control's poses told something"
+        );
+        assert_ne!(
+            a.pose_ade_sum, a.intent_ade_sum,
+            "the cue world's poses told nothing"
+        );
         assert!(
             a.pose_leads > 0,
             "no pose ever led its path in the cue world: {a:?}"
