@@ -57,6 +57,7 @@ pub struct PeopleMatter {
     pub people_ade_sum: f64,
     pub intent_ade_sum: f64,
     pub pose_ade_sum: f64,
+    pub lead_known_ade_sum: f64,
 }
 
 impl PeopleMatter {
@@ -86,6 +87,10 @@ impl PeopleMatter {
     pub fn pose_ade_m(&self) -> f64 {
         self.pose_ade_sum / self.samples.max(1) as f64
     }
+    /// Mean of [`SampleAnswer::lead_known_ade_m`].
+    pub fn lead_known_ade_m(&self) -> f64 {
+        self.lead_known_ade_sum / self.samples.max(1) as f64
+    }
     fn add(self, o: PeopleMatter) -> PeopleMatter {
         PeopleMatter {
             samples: self.samples + o.samples,
@@ -95,6 +100,7 @@ impl PeopleMatter {
             people_ade_sum: self.people_ade_sum + o.people_ade_sum,
             intent_ade_sum: self.intent_ade_sum + o.intent_ade_sum,
             pose_ade_sum: self.pose_ade_sum + o.pose_ade_sum,
+            lead_known_ade_sum: self.lead_known_ade_sum + o.lead_known_ade_sum,
         }
     }
 }
@@ -118,13 +124,34 @@ pub struct SampleAnswer {
     /// heading (what their pose tells of their turns): below `intent_ade_m` by what
     /// reading the pose could gain over constant velocity.
     pub pose_ade_m: f32,
+    /// The same to the future that knows each person's true path for as long as their
+    /// head leads it: below `intent_ade_m` by the most any reading of the head could gain.
+    pub lead_known_ade_m: f32,
 }
 
 /// The people as a reader of their paths alone would foresee them: from step `s0` on, each
 /// keeps their position and velocity of `s0`.
 fn constant_velocity_from(track: &CrowdTrack, s0: usize) -> CrowdTrack {
     let s = s0.min(track.pos.len() - 1);
-    extrapolated_from(track, s0, |i| track.vel[s][i])
+    extrapolated(track, |i| (s, track.vel[s][i]))
+}
+
+/// The people as the best reader of their heads could foresee them: each person's true
+/// path for as long as their head leads it (`head_lead_s`, scaled by their lead factor;
+/// none where the head shows nothing), then constant velocity from there. An upper bound
+/// on what the head tells of the future, whatever the reader.
+fn head_lead_known_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack {
+    let (track, g) = (&inside.crowd, &cfg.gait);
+    let last = track.pos.len() - 1;
+    extrapolated(track, |i| {
+        let lead = if g.head_gain > 0.0 {
+            g.head_lead_s * lead_factor(track.people[i].look, g)
+        } else {
+            0.0
+        };
+        let from = (s0 + (lead / track.dt).round() as usize).min(last);
+        (from, track.vel[from][i])
+    })
 }
 
 /// The people as a reader of their bodies would foresee them: walking at their speed of
@@ -134,10 +161,10 @@ fn pose_heading_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack 
     let (track, h, g) = (&inside.crowd, &inside.headings, &cfg.gait);
     let steps = track.pos.len();
     let s0c = s0.min(steps - 1);
-    extrapolated_from(track, s0, |i| {
+    extrapolated(track, |i| {
         let v = track.vel[s0c][i];
         if v.norm() <= WALKING_MPS {
-            return v;
+            return (s0c, v);
         }
         let factor = lead_factor(track.people[i].look, g);
         let ahead =
@@ -145,19 +172,20 @@ fn pose_heading_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack 
         // The head's turn away from the path heading, applied to the velocity.
         let turn = g.head_gain * wrap(ahead - h[s0c][i]);
         if turn == 0.0 {
-            return v;
+            return (s0c, v);
         }
         let (sin, cos) = turn.sin_cos();
-        V2 {
+        let turned = V2 {
             x: cos * v.x - sin * v.y,
             y: sin * v.x + cos * v.y,
-        }
+        };
+        (s0c, turned)
     })
 }
 
-/// `track` up to `s0`, then each person i moving from their position at `s0` at the
-/// constant velocity `vel_of(i)`.
-fn extrapolated_from(track: &CrowdTrack, s0: usize, vel_of: impl Fn(usize) -> V2) -> CrowdTrack {
+/// `track`, except that each person i, with `(from, v) = plan(i)`, moves after step `from`
+/// from their position there at the constant velocity v.
+fn extrapolated(track: &CrowdTrack, plan: impl Fn(usize) -> (usize, V2)) -> CrowdTrack {
     let mut cv = CrowdTrack {
         people: track.people.clone(),
         pos: track.pos.clone(),
@@ -165,14 +193,13 @@ fn extrapolated_from(track: &CrowdTrack, s0: usize, vel_of: impl Fn(usize) -> V2
         stand_facing: track.stand_facing.clone(),
         dt: track.dt,
     };
-    let s0 = s0.min(track.pos.len() - 1);
-    let vel: Vec<V2> = (0..track.people.len()).map(vel_of).collect();
-    for s in s0 + 1..cv.pos.len() {
-        let t = (s - s0) as f32 * track.dt;
-        for (i, &v) in vel.iter().enumerate() {
-            cv.pos[s][i] = track.pos[s0][i] + v * t;
+    for i in 0..track.people.len() {
+        let (from, v) = plan(i);
+        for s in from + 1..cv.pos.len() {
+            let t = (s - from) as f32 * track.dt;
+            cv.pos[s][i] = track.pos[from][i] + v * t;
             cv.vel[s][i] = v;
-            cv.stand_facing[s][i] = track.stand_facing[s0][i];
+            cv.stand_facing[s][i] = track.stand_facing[from][i];
         }
     }
     cv
@@ -210,6 +237,8 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
     let foreseen_at = |j: usize| foreseen[j * spf - 1].pos;
     let read = replay(&pose_heading_from(cfg, inside, s0));
     let read_at = |j: usize| read[j * spf - 1].pos;
+    let known = replay(&head_lead_known_from(cfg, inside, s0));
+    let known_at = |j: usize| known[j * spf - 1].pos;
     let ade = |at: &dyn Fn(usize) -> V2| {
         (1..=cfg.t_pred)
             .map(|j| (at(j) - real_at(j)).norm())
@@ -217,13 +246,14 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
             / cfg.t_pred as f32
     };
     let (people_ade_m, intent_ade_m) = (ade(&alone_at), ade(&foreseen_at));
-    let pose_ade_m = ade(&read_at);
+    let (pose_ade_m, lead_known_ade_m) = (ade(&read_at), ade(&known_at));
     let moved = (1..=cfg.t_pred).any(|j| (alone_at(j) - real_at(j)).norm() > MOVED_M);
     if !moved {
         return SampleAnswer {
             people_ade_m,
             intent_ade_m,
             pose_ade_m,
+            lead_known_ade_m,
             ..SampleAnswer::default()
         };
     }
@@ -243,6 +273,7 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
         people_ade_m,
         intent_ade_m,
         pose_ade_m,
+        lead_known_ade_m,
     }
 }
 
@@ -332,6 +363,7 @@ pub fn measure(
                         people_ade_sum: a.people_ade_m as f64,
                         intent_ade_sum: a.intent_ade_m as f64,
                         pose_ade_sum: a.pose_ade_m as f64,
+                        lead_known_ade_sum: a.lead_known_ade_m as f64,
                     }
                 })
                 .reduce(PeopleMatter::default, PeopleMatter::add);
@@ -427,6 +459,14 @@ mod tests {
         assert_eq!(
             b.pose_ade_sum, b.intent_ade_sum,
             "the control's poses told something"
+        );
+        assert_eq!(
+            b.lead_known_ade_sum, b.intent_ade_sum,
+            "the control's heads led something"
+        );
+        assert_ne!(
+            a.lead_known_ade_sum, a.intent_ade_sum,
+            "the cue world's heads led nothing"
         );
         assert_ne!(
             a.pose_ade_sum, a.intent_ade_sum,
