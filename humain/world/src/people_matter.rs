@@ -11,11 +11,15 @@
 //!   pose, a change of motion that their path shows only [`POSE_LEAD_S`] or more later:
 //!   a head or torso already turned toward a heading the path takes later, a lean and
 //!   first step before walking off, or shortened steps before stopping.
-//!
 //! - **Intent moves the expert** (asked of the same samples) when the expert, replayed
 //!   from t0 foreseeing each person only by their constant-velocity extrapolation from t0
-//!   (all that the path so far tells), ends up more than [`MOVED_M`] from its real future.
-//!   Only there can anything beyond the path, body language included, change the plan.
+//!   (all that their last velocity tells), ends up more than [`MOVED_M`] from its real
+//!   future. Only there can anything beyond the path, body language included, change the
+//!   plan.
+//! - **What is at stake**, as ADEs from the real future to replays that foresee the people
+//!   less well (nobody, constant velocity, along their heads' heading, their true path as
+//!   far as their heads lead): what ignoring them, reading their velocity, or reading
+//!   their heads crudely or perfectly would cost a planner.
 //!
 //! In the control world (every lead zero) the pose shows nothing ahead, so the pose share
 //! is zero there by construction.
@@ -41,7 +45,7 @@ const TURN_RAD: f32 = 0.175;
 /// Walking means faster than this (m/s), as in the gait model.
 const WALKING_MPS: f32 = 0.3;
 
-/// The two shares over a set of samples.
+/// The counts and ADE sums over a set of samples.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct PeopleMatter {
     /// Samples measured.
@@ -53,7 +57,8 @@ pub struct PeopleMatter {
     /// Of those moved, samples whose future also moves when the expert foresees the people
     /// only at constant velocity from t0.
     pub intent_moves: usize,
-    /// Sums over the samples of [`SampleAnswer::people_ade_m`] and `intent_ade_m`.
+    /// Sums over the samples of [`SampleAnswer::people_ade_m`], `intent_ade_m`,
+    /// `pose_ade_m` and `lead_known_ade_m`.
     pub people_ade_sum: f64,
     pub intent_ade_sum: f64,
     pub pose_ade_sum: f64,
