@@ -4917,9 +4917,7 @@ fn outputs(c: &mut Corpus, fx: &Fixture) {
         ("the manifest", |s, _| s.ds.join("manifest.json")),
         ("the dataset directory", |s, _| s.ds.clone()),
         // A PNG over a PNG passes the kind check: but this one is a frame of the dataset
-        // being read.
-        // DEFECT (reported): written over (a PNG over a PNG passes the kind check), and
-        // through a symlink to it too (not an atomic write).
+        // being read, which `data show` refuses.
         ("a frame of the dataset it shows", |s, fx| {
             s.ds.join(&fx.frame_rel)
         }),
@@ -4954,7 +4952,7 @@ fn outputs(c: &mut Corpus, fx: &Fixture) {
         "data show --out a symlink to a frame of the dataset",
         show(&s, &out),
         vec![s.ds.clone()],
-        MayAccept,
+        Refuse,
     );
     let eval = |s: &Scratch, per: &Path| {
         args![

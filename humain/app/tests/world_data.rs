@@ -30,6 +30,24 @@ fn gen(cfg: &GenConfig, split: Split, n: usize, seed: u64, dir: &Path) -> world:
     world::generate(cfg, split, n, seed, dir, &mut |_| {}).expect("generate")
 }
 
+/// Every PNG under `dir`, sorted.
+fn walk_pngs(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+            } else if p.extension().is_some_and(|x| x == "png") {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
 /// All files under dir, relative path -> bytes.
 fn files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     let mut out = std::collections::BTreeMap::new();
@@ -855,5 +873,35 @@ fn cli_gen_check_and_show() {
     ]);
     let img = image::open(&png).unwrap();
     assert!(img.width() > 400 && img.height() > 200);
+    // Never over a file of the dataset it shows (a frame is a PNG too), directly or
+    // through a symlink; the frame stays as it was.
+    let frame = walk_pngs(&data).into_iter().next().expect("a stored frame");
+    let before = std::fs::read(&frame).unwrap();
+    let link = dir.join("link.png");
+    std::os::unix::fs::symlink(&frame, &link).unwrap();
+    for out in [&frame, &link] {
+        let o = std::process::Command::new(bin)
+            .args([
+                "data",
+                "show",
+                d,
+                "--sample",
+                "0",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("is a file of the dataset"),
+            "{err}"
+        );
+    }
+    assert_eq!(
+        std::fs::read(&frame).unwrap(),
+        before,
+        "a frame was written over"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -429,6 +429,18 @@ pub fn run(c: DataCommand) -> Result<()> {
                 a.force,
                 "--out",
             )?;
+            // A frame of the dataset is a PNG, so the kind check lets it through: refuse
+            // any existing file of the dataset (directly or through a symlink).
+            if let (Ok(dir), Ok(out)) = (a.dir.canonicalize(), a.out.canonicalize()) {
+                if out.starts_with(&dir) {
+                    return Err(Error::invalid(format!(
+                        "--out {}: {} is a file of the dataset {} being shown; write the sheet elsewhere",
+                        a.out.display(),
+                        out.display(),
+                        a.dir.display()
+                    )));
+                }
+            }
             let ds = Dataset::open(&a.dir)?;
             if a.sample >= ds.len() {
                 return Err(Error::invalid(format!(

@@ -133,10 +133,14 @@ impl Canvas {
             }
         }
     }
+    /// Writes the PNG atomically (a temporary file renamed over `path`): a crash leaves the
+    /// old file or the new one, and a symlink at `path` is replaced, not written through.
     pub fn save_png(&self, path: &Path) -> Result<()> {
-        self.img.save(path).map_err(|e| match e {
-            image::ImageError::IoError(io) => Error::io(path, io),
-            e => Error::format(path, format!("cannot encode the PNG: {e}")),
-        })
+        let mut png = std::io::Cursor::new(Vec::new());
+        self.img
+            .write_to(&mut png, image::ImageFormat::Png)
+            .map_err(|e| Error::format(path, format!("cannot encode the PNG: {e}")))?;
+        humain_nn::safetensors::write_atomic(path, png.get_ref())?;
+        Ok(())
     }
 }
