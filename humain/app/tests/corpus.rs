@@ -4438,9 +4438,8 @@ fn infer_inputs(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         ("nan,0", Refuse),
         ("inf,0", Refuse),
         ("1e39,0", Refuse),
-        // DEFECT (reported; a judgment): accepted, for HST + MPC too.
-        // A goal a billion billion billion metres away: no dataset holds a coordinate
-        // beyond 1e5 m (limits::MAX_COORDINATE).
+        // A goal a billion billion billion metres away: refused, as no dataset holds a
+        // coordinate beyond 1e5 m (limits::MAX_COORDINATE); for HST + MPC too.
         ("1e30,0", Refuse),
         ("1,2,3", Refuse),
         ("", Refuse),

@@ -59,8 +59,7 @@ fn run_hst(a: &InferArgs, hst: Hst) -> Result<()> {
             "{name} is HST: give --goal X,Y and --odometry with the observed poses (and --people FILE)"
         )));
     };
-    let goal = numbers::<2>(goal)
-        .ok_or_else(|| Error::invalid(format!("--goal must be X,Y in metres, got '{goal}'")))?;
+    let goal = parse_goal(goal)?;
     let poses = parse_poses(odometry)?;
     let people: Vec<TrackedPerson> = match &a.people {
         Some(p) => {
@@ -130,25 +129,22 @@ pub fn run(a: InferArgs) -> Result<()> {
             )))
         }
     };
-    let goal =
-        match (&a.goal, &a.goal_image, planner.takes_goal_image()) {
-            (Some(g), None, false) => Goal::Point(numbers::<2>(g).ok_or_else(|| {
-                Error::invalid(format!("--goal must be X,Y in metres, got '{g}'"))
-            })?),
-            (None, Some(p), true) => Goal::Image(p.clone()),
-            (_, _, true) => {
-                return Err(Error::invalid(format!(
+    let goal = match (&a.goal, &a.goal_image, planner.takes_goal_image()) {
+        (Some(g), None, false) => Goal::Point(parse_goal(g)?),
+        (None, Some(p), true) => Goal::Image(p.clone()),
+        (_, _, true) => {
+            return Err(Error::invalid(format!(
             "{} is a baseline told its goal by an image: give --goal-image FILE (and no --goal)",
             a.model.display()
         )))
-            }
-            (_, _, false) => {
-                return Err(Error::invalid(format!(
+        }
+        (_, _, false) => {
+            return Err(Error::invalid(format!(
             "{} is a student told its goal by coordinates: give --goal X,Y (and no --goal-image)",
             a.model.display()
         )))
-            }
-        };
+        }
+    };
     if a.frames.len() != planner.frames_needed() {
         return Err(Error::invalid(format!(
             "--frames needs {} files, got {}",
@@ -215,6 +211,21 @@ fn read_frame(f: &std::path::Path, s: u32, what: &str, resize: bool) -> Result<i
 }
 
 /// "a,b,..." -> exactly N numbers, or None.
+/// "X,Y" in metres, each finite and within `limits::MAX_COORDINATE` of the robot (no
+/// dataset holds a coordinate beyond it, so no model was ever told of such a goal).
+fn parse_goal(text: &str) -> Result<[f32; 2]> {
+    let max = humain_schema::limits::MAX_COORDINATE;
+    match numbers::<2>(text) {
+        Some(g) if g.iter().all(|v| v.is_finite() && v.abs() <= max) => Ok(g),
+        Some(_) => Err(Error::invalid(format!(
+            "--goal {text}: each of X and Y must be within {max} m of the robot"
+        ))),
+        None => Err(Error::invalid(format!(
+            "--goal must be X,Y in metres, got '{text}'"
+        ))),
+    }
+}
+
 fn numbers<const N: usize>(text: &str) -> Option<[f32; N]> {
     let v: Vec<f32> = text
         .split(',')
@@ -236,7 +247,7 @@ fn parse_poses(text: &str) -> Result<Vec<[f32; 3]>> {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_poses;
+    use super::{parse_goal, parse_poses};
 
     #[test]
     fn odometry_poses_parse_and_bad_ones_are_named() {
@@ -252,5 +263,20 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("'1,2,x'"));
+    }
+
+    #[test]
+    fn a_goal_is_two_finite_numbers_within_the_coordinate_limit() {
+        assert_eq!(parse_goal("8,1.5").unwrap(), [8.0, 1.5]);
+        assert_eq!(parse_goal(" -8 , 1.5 ").unwrap(), [-8.0, 1.5]);
+        assert_eq!(parse_goal("1e5,-1e5").unwrap(), [1e5, -1e5]);
+        for far in ["1e30,0", "0,-2e5", "inf,0", "nan,0"] {
+            let e = parse_goal(far).unwrap_err().to_string();
+            assert!(e.contains("within 100000 m"), "{far}: {e}");
+        }
+        for bad in ["1,2,3", "8", "", ",", "0x1,2"] {
+            let e = parse_goal(bad).unwrap_err().to_string();
+            assert!(e.contains("must be X,Y"), "{bad}: {e}");
+        }
     }
 }
