@@ -3648,8 +3648,7 @@ fn vint(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
     vint_case(
         c,
         fx,
-        // DEFECT (reported): a sidecar that is not a regular file is taken for no sidecar
-        // (`p.is_file()`), silently: nobody in the trajectory.
+        // A sidecar that is not a regular file is refused, not taken for no sidecar.
         "sidecar is a symlink to /dev/zero".into(),
         Refuse,
         true,

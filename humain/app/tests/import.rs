@@ -232,6 +232,20 @@ fn vint_refuses_bad_input_naming_the_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("no trajectory"), "{e}");
+    // A human sidecar that is not a regular file (a symlink to a device) is refused by
+    // name, not taken for a trajectory with nobody in it.
+    write_traj(&src, "a", 30, false);
+    let hum = root.join("humans");
+    std::fs::create_dir_all(&hum).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", hum.join("a.json")).unwrap();
+    let with_humans = vint::VintOptions {
+        humans: Some(hum.clone()),
+        ..Default::default()
+    };
+    let e = vint::import(&src, &root.join("o6b"), &with_humans)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("a.json"), "{e}");
     // Options that would write gigabytes, or a dataset the loader rejects, or never end:
     // refused before anything is written.
     write_traj(&src, "a", 30, false);

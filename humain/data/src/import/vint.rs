@@ -400,7 +400,10 @@ pub fn import_with_progress(
         let humans = match &opts.humans {
             Some(hd) => {
                 let p = hd.join(format!("{name}.json"));
-                if p.is_file() {
+                // Anything at that name is read (and a device, a pipe or a directory
+                // refused there); only no entry at all, not even a dangling symlink,
+                // means nobody was tracked.
+                if p.symlink_metadata().is_ok() {
                     read_sidecar(&p, tr.pose.len(), &src)?
                 } else {
                     // A trajectory without a sidecar file: nobody tracked there.
