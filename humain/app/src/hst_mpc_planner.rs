@@ -300,4 +300,26 @@ mod tests {
             .to_string();
         assert!(e.contains("poses"), "{e}");
     }
+
+    /// An HST whose weights are NaN forecasts NaN people: an error of kind NonFinite, never
+    /// a plan made around people the MPC cannot see.
+    #[test]
+    fn nan_forecasts_are_an_error_not_a_plan() {
+        use humain_nn::ModuleExt;
+        let hst = Hst::new(&HstConfig::tiny(), &mut Init::f32(2)).unwrap();
+        for (_, v) in hst.named_parameters() {
+            let nan = v.value().mul_scalar(f64::NAN).unwrap();
+            v.set_value(nan).unwrap();
+        }
+        let mut planner = HstMpcPlanner::new(hst, 4.0).unwrap();
+        let t = planner.steps_needed();
+        let odometry: Vec<[f32; 3]> = (0..t).map(|k| [0.3 * k as f32, 0.0, 0.0]).collect();
+        // Nobody to forecast: a plan.
+        assert!(planner.plan([10.0, 0.0], &odometry, &[]).is_ok());
+        let e = planner
+            .plan([10.0, 0.0], &odometry, &[person([3.0, 1.0], t)])
+            .unwrap_err();
+        assert!(matches!(e, crate::Error::NonFinite(_)), "{e}");
+        assert!(e.to_string().contains("HST forecast a non-finite"), "{e}");
+    }
 }

@@ -2448,8 +2448,8 @@ fn checkpoints(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             .filter(|n| st.header[n.as_str()]["dtype"] == "F32")
             .cloned()
             .collect();
-        // DEFECT (reported): HST with NaN or infinite weights forecasts NaN, and the MPC
-        // plans (finitely) around NaN people: exit 0.
+        // HST with NaN or infinite weights forecasts NaN: refused (`forecast_batch`), never
+        // planned around.
         for (what, x) in [("NaN", f32::NAN), ("inf", f32::INFINITY)] {
             variants.push((
                 format!("every weight {what}"),
@@ -2463,8 +2463,7 @@ fn checkpoints(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         }
         // Huge but finite weights: the plan may still be finite (or is refused).
         variants.push((
-            // DEFECT (reported): HST's forecasts come out NaN (printed as null) and the plan is
-            // made around them: exit 0.
+            // HST's forecasts come out NaN: refused, as for NaN weights.
             "every weight 1e30".into(),
             edit(&|m| {
                 for n in &f32s {
@@ -4382,8 +4381,8 @@ fn infer_inputs(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             MayAccept,
         ),
         (
-            // DEFECT (reported): finite poses whose differences overflow make NaN forecasts
-            // (printed as null), planned around: exit 0. Odometry has no coordinate limit.
+            // Finite poses whose differences overflow make NaN forecasts: refused, never
+            // planned around.
             "3e38,0,0;-3e38,0,0;3e38,0,0;-3e38,0,0;3e38,0,0;-3e38,0,0",
             MayAccept,
         ),
