@@ -269,8 +269,8 @@ fn a_generator_config_that_is_not_an_object_is_refused() {
 /// writes still loads.
 #[test]
 fn model_baseline_and_hst_configs_refuse_an_unknown_key_naming_it() {
-    use humain::model::bundle::{hst_metadata, load_model, student_metadata};
-    use humain_nn::{save_checkpoint, Init, SaveOptions};
+    use humain::model::bundle::load_model;
+    use humain_nn::{save_checkpoint, SaveOptions};
     let dir = scratch("unknown-key");
     let p = dir.join("c.json");
     let s = |p: &Path| p.to_str().unwrap().to_string();
@@ -315,19 +315,8 @@ fn model_baseline_and_hst_configs_refuse_an_unknown_key_naming_it() {
     }
     // A checkpoint's config metadata: as written, it loads; with an unknown key, refused.
     let path = dir.join("m.safetensors");
-    let c = ModelConfig::tiny();
-    let student = humain::model::Student::new(&c, &mut Init::f32(0)).unwrap();
-    let hc = HstConfig::tiny();
-    let hst = humain::model::hst::Hst::new(&hc, &mut Init::f32(0)).unwrap();
-    let cases: [(
-        &dyn humain_nn::Module,
-        std::collections::BTreeMap<String, String>,
-        &str,
-    ); 2] = [
-        (&student, student_metadata(&c, 1.0), "config"),
-        (&hst, hst_metadata(&hc), "hst"),
-    ];
-    for (module, meta, key) in cases {
+    let (student, hst) = tiny_student_and_hst();
+    for (module, meta, key) in checkpoint_cases(&student, &hst) {
         let save = |metadata| {
             let opts = SaveOptions {
                 metadata,
@@ -411,25 +400,38 @@ fn mutated_configs_are_refused_or_accepted_never_panic() {
     });
 }
 
+/// A tiny student and HST, whose checkpoints carry config metadata under "config" and "hst".
+fn tiny_student_and_hst() -> (humain::model::Student, humain::model::hst::Hst) {
+    use humain_nn::Init;
+    let student = humain::model::Student::new(&ModelConfig::tiny(), &mut Init::f32(0)).unwrap();
+    let hst = humain::model::hst::Hst::new(&HstConfig::tiny(), &mut Init::f32(0)).unwrap();
+    (student, hst)
+}
+
+/// (module, its checkpoint metadata as written, the key holding its config).
+fn checkpoint_cases<'a>(
+    student: &'a humain::model::Student,
+    hst: &'a humain::model::hst::Hst,
+) -> [(
+    &'a dyn humain_nn::Module,
+    std::collections::BTreeMap<String, String>,
+    &'static str,
+); 2] {
+    use humain::model::bundle::{hst_metadata, student_metadata};
+    [
+        (student, student_metadata(&student.config, 1.0), "config"),
+        (hst, hst_metadata(&hst.config), "hst"),
+    ]
+}
+
 #[test]
 fn a_checkpoint_with_mutated_config_metadata_is_refused_or_loads_never_panics() {
-    use humain::model::bundle::{hst_metadata, load_model, student_metadata};
-    use humain_nn::{save_checkpoint, Init, SaveOptions};
+    use humain::model::bundle::load_model;
+    use humain_nn::{save_checkpoint, SaveOptions};
     let dir = scratch("ckpt");
     let path = dir.join("m.safetensors");
-    let c = ModelConfig::tiny();
-    let student = humain::model::Student::new(&c, &mut Init::f32(0)).unwrap();
-    let hc = HstConfig::tiny();
-    let hst = humain::model::hst::Hst::new(&hc, &mut Init::f32(0)).unwrap();
-    let cases: [(
-        &dyn humain_nn::Module,
-        std::collections::BTreeMap<String, String>,
-        &str,
-    ); 2] = [
-        (&student, student_metadata(&c, 1.0), "config"),
-        (&hst, hst_metadata(&hc), "hst"),
-    ];
-    for (module, meta, key) in cases {
+    let (student, hst) = tiny_student_and_hst();
+    for (module, meta, key) in checkpoint_cases(&student, &hst) {
         let original: Value = serde_json::from_str(&meta[key]).unwrap();
         let refused = std::cell::Cell::new(0);
         runner(64)
