@@ -154,6 +154,17 @@ pub struct RobotState {
     pub w: f32,
 }
 
+/// Points of the planner's rollout over its horizon.
+const HORIZON_STEPS: usize = 12;
+
+/// How far past its current step (in crowd steps) the planner reads the crowd: the end
+/// of its horizon, as `rollout_cost` samples it. A replay of `steps` steps from `from`
+/// reads the crowd up to step `from + steps - 1 + crowd_lookahead(..)` and no further.
+pub fn crowd_lookahead(cfg: &RobotConfig, dt: f32) -> usize {
+    let h_dt = cfg.horizon_s / HORIZON_STEPS as f32;
+    HORIZON_STEPS * ((h_dt / dt).round() as usize).max(1)
+}
+
 /// What the expert carries from one step to the next: its body, its progress along the
 /// route, its last command and its operator noise. Cloned (with the random stream) at a
 /// step, it replays the drive from there, for example without the people
@@ -210,7 +221,7 @@ impl Expert {
         step: usize,
         rng: &mut Rng,
     ) {
-        let horizon_steps = 12usize;
+        let horizon_steps = HORIZON_STEPS;
         let h_dt = cfg.horizon_s / horizon_steps as f32;
         let crowd_steps = crowd.pos.len();
         let st = self.st;
@@ -323,7 +334,9 @@ pub fn drive_keeping(
 }
 
 /// Replays the expert from `e` (as kept before step `from`) for `steps` steps among
-/// `crowd`: the state after each step. At the route's end it stays where it is.
+/// `crowd`: the state after each step. At the route's end it stays where it is. `from`
+/// only says which of `crowd`'s steps is now: a window of a crowd starting there replays
+/// with `from` 0 (see [`crowd_lookahead`] for how far it must reach).
 #[allow(clippy::too_many_arguments)]
 pub fn replay(
     layout: &Layout,

@@ -136,19 +136,19 @@ pub struct SampleAnswer {
 
 /// The people as a reader of their paths alone would foresee them: from step `s0` on, each
 /// keeps their position and velocity of `s0`.
-fn constant_velocity_from(track: &CrowdTrack, s0: usize) -> CrowdTrack {
+fn constant_velocity_from(track: &CrowdTrack, s0: usize, len: usize) -> CrowdTrack {
     let s = s0.min(track.pos.len() - 1);
-    extrapolated(track, |i| (s, track.vel[s][i]))
+    extrapolated(track, s0, len, |i| (s, track.vel[s][i]))
 }
 
 /// The people as the best reader of their heads could foresee them: each person's true
 /// path for as long as their head leads it (`head_lead_s`, scaled by their lead factor;
 /// none where the head shows nothing), then constant velocity from there. An upper bound
 /// on what the head tells of the future, whatever the reader.
-fn head_lead_known_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack {
+fn head_lead_known_from(cfg: &GenConfig, inside: &Inside, s0: usize, len: usize) -> CrowdTrack {
     let (track, g) = (&inside.crowd, &cfg.gait);
     let last = track.pos.len() - 1;
-    extrapolated(track, |i| {
+    extrapolated(track, s0, len, |i| {
         let lead = if g.head_gain > 0.0 {
             g.head_lead_s * lead_factor(track.people[i].look, g)
         } else {
@@ -162,11 +162,11 @@ fn head_lead_known_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTra
 /// The people as a reader of their bodies would foresee them: walking at their speed of
 /// `s0` toward where their head points (its turn toward the heading the path takes later,
 /// as the gait model makes it, without the glances); standing people stay.
-fn pose_heading_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack {
+fn pose_heading_from(cfg: &GenConfig, inside: &Inside, s0: usize, len: usize) -> CrowdTrack {
     let (track, h, g) = (&inside.crowd, &inside.headings, &cfg.gait);
     let steps = track.pos.len();
     let s0c = s0.min(steps - 1);
-    extrapolated(track, |i| {
+    extrapolated(track, s0, len, |i| {
         let v = track.vel[s0c][i];
         if v.norm() <= WALKING_MPS {
             return (s0c, v);
@@ -188,23 +188,33 @@ fn pose_heading_from(cfg: &GenConfig, inside: &Inside, s0: usize) -> CrowdTrack 
     })
 }
 
-/// `track`, except that each person i, with `(from, v) = plan(i)`, moves after step `from`
-/// from their position there at the constant velocity v.
-fn extrapolated(track: &CrowdTrack, plan: impl Fn(usize) -> (usize, V2)) -> CrowdTrack {
+/// Steps `s0 ..= s0 + len` of `track` (fewer at its end; step `s0` is the window's 0),
+/// except that each person i, with `(from, v) = plan(i)` (`from` >= `s0`, in the track's
+/// steps), moves after step `from` from their position there at the constant velocity v.
+/// A replay reads only that far ahead, so it copies no more of the track than that.
+fn extrapolated(
+    track: &CrowdTrack,
+    s0: usize,
+    len: usize,
+    plan: impl Fn(usize) -> (usize, V2),
+) -> CrowdTrack {
+    let last = track.pos.len() - 1;
+    let window = s0.min(last)..=(s0 + len).min(last);
     let mut cv = CrowdTrack {
         people: track.people.clone(),
-        pos: track.pos.clone(),
-        vel: track.vel.clone(),
-        stand_facing: track.stand_facing.clone(),
+        pos: track.pos[window.clone()].to_vec(),
+        vel: track.vel[window.clone()].to_vec(),
+        stand_facing: track.stand_facing[window].to_vec(),
         dt: track.dt,
     };
+    let first = s0.min(last);
     for i in 0..track.people.len() {
         let (from, v) = plan(i);
-        for s in from + 1..cv.pos.len() {
-            let t = (s - from) as f32 * track.dt;
-            cv.pos[s][i] = track.pos[from][i] + v * t;
-            cv.vel[s][i] = v;
-            cv.stand_facing[s][i] = track.stand_facing[from][i];
+        for w in (from + 1).saturating_sub(first)..cv.pos.len() {
+            let t = (w + first - from) as f32 * track.dt;
+            cv.pos[w][i] = track.pos[from][i] + v * t;
+            cv.vel[w][i] = v;
+            cv.stand_facing[w][i] = track.stand_facing[from][i];
         }
     }
     cv
@@ -216,6 +226,9 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
     let s0 = t0 * spf;
     let nobody = CrowdTrack::empty(cfg.sim_dt);
     let (e, rng) = &inside.expert[t0];
+    let steps = cfg.t_pred * spf;
+    // The foreseen crowds are windows from s0 (their step 0) as far as the replay reads.
+    let len = steps + expert::crowd_lookahead(&cfg.robot, cfg.sim_dt);
     let replay = |crowd: &CrowdTrack| {
         expert::replay(
             &ep.layout,
@@ -224,8 +237,8 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
             &cfg.robot,
             cfg.sim_dt,
             e.clone(),
-            s0,
-            cfg.t_pred * spf,
+            0,
+            steps,
             &mut rng.clone(),
         )
     };
@@ -238,11 +251,11 @@ pub fn sample(cfg: &GenConfig, ep: &Episode, inside: &Inside, t0: usize) -> Samp
     };
     // Foreseen from what can be observed at t0: the people as they moved (the expert itself
     // planned on their intended futures, which differ from these only near the robot).
-    let foreseen = replay(&constant_velocity_from(&inside.crowd, s0));
+    let foreseen = replay(&constant_velocity_from(&inside.crowd, s0, len));
     let foreseen_at = |j: usize| foreseen[j * spf - 1].pos;
-    let read = replay(&pose_heading_from(cfg, inside, s0));
+    let read = replay(&pose_heading_from(cfg, inside, s0, len));
     let read_at = |j: usize| read[j * spf - 1].pos;
-    let known = replay(&head_lead_known_from(cfg, inside, s0));
+    let known = replay(&head_lead_known_from(cfg, inside, s0, len));
     let known_at = |j: usize| known[j * spf - 1].pos;
     let ade = |at: &dyn Fn(usize) -> V2| {
         (1..=cfg.t_pred)
