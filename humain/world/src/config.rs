@@ -190,6 +190,15 @@ pub struct RobotConfig {
     pub max_turn_accel: f32,
     /// Planner horizon (s) and candidate counts over speed and turn rate.
     pub horizon_s: f32,
+    /// How far (s) the expert foresees each person's true path; beyond it, it extrapolates
+    /// their velocity at that point. A human operator anticipates what a person's body
+    /// shows, not their whole future: with this at the head's lead (`gait.head_lead_s`,
+    /// about 1 s), what moves the expert can be read from pose and path at the time.
+    /// The whole horizon (3 s) makes the expert know what nobody could see coming, which
+    /// no model can learn (docs/dataset.md, "Do the people matter?"). A robot setting, not
+    /// a gait one: the control world, whose leads are zero, keeps the same paths.
+    #[serde(default = "foresight_before_it_existed")]
+    pub foresight_s: f32,
     pub speed_samples: usize,
     pub turn_samples: usize,
     /// Personal space (Gaussian sigma, m) in front of, behind and beside a person; the
@@ -302,13 +311,16 @@ impl Default for LayoutConfig {
 impl Default for CrowdConfig {
     fn default() -> Self {
         CrowdConfig {
-            density_per_100m2: 3.0,
+            // A crowded campus (SCAND), set with the stops and standing groups below so
+            // that people move the expert in half of the samples and their pose leads
+            // their path in most of those (docs/dataset.md, "Do the people matter?").
+            density_per_100m2: 4.5,
             min_people: 6,
             max_people: 40,
             group_prob: 0.3,
-            stop_prob: 0.2,
+            stop_prob: 0.4,
             stop_seconds: [1.5, 5.0],
-            standing_share: 0.15,
+            standing_share: 0.25,
             speed_mean: 1.3,
             speed_std: 0.2,
             tau: 0.5,
@@ -338,6 +350,11 @@ impl Default for GaitConfig {
     }
 }
 
+/// A manifest written before `foresight_s` existed: the expert foresaw its whole horizon.
+fn foresight_before_it_existed() -> f32 {
+    RobotConfig::default().horizon_s
+}
+
 impl Default for RobotConfig {
     fn default() -> Self {
         RobotConfig {
@@ -346,6 +363,7 @@ impl Default for RobotConfig {
             max_accel: 1.0,
             max_turn_accel: 3.0,
             horizon_s: 3.0,
+            foresight_s: 1.0,
             speed_samples: 7,
             turn_samples: 11,
             space_front: 1.0,
@@ -581,6 +599,7 @@ impl GenConfig {
             ("gait.torso_lead_s", self.gait.torso_lead_s),
             ("gait.start_lead_s", self.gait.start_lead_s),
             ("gait.stop_lead_s", self.gait.stop_lead_s),
+            ("robot.foresight_s", self.robot.foresight_s),
         ] {
             if !(v.is_finite() && (0.0..=5.0).contains(&v)) {
                 return Err(format!("config: `{n}` must be in [0, 5] s, got {v}"));
@@ -626,7 +645,7 @@ mod tests {
         let ok = GenConfig::default();
         ok.validate().unwrap();
         type Edit = fn(&mut GenConfig);
-        let cases: [(&str, Edit); 13] = [
+        let cases: [(&str, Edit); 15] = [
             ("`t_obs` 18446744073709551615 is above", |c| {
                 c.t_obs = usize::MAX
             }),
@@ -666,6 +685,12 @@ mod tests {
             ("`crowd.density_per_100m2` must be a finite number", |c| {
                 c.crowd.density_per_100m2 = f32::INFINITY
             }),
+            ("`robot.foresight_s` must be in [0, 5] s, got 9", |c| {
+                c.robot.foresight_s = 9.0
+            }),
+            ("`robot.foresight_s` must be in [0, 5] s, got NaN", |c| {
+                c.robot.foresight_s = f32::NAN
+            }),
         ];
         for (want, edit) in cases {
             let mut c = ok.clone();
@@ -673,5 +698,16 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains(want), "{want} not in: {e}");
         }
+    }
+
+    /// A manifest written before the foresight existed reads as what made it: an expert
+    /// that foresaw the people over its whole horizon.
+    #[test]
+    fn a_config_without_a_foresight_is_the_old_whole_horizon_one() {
+        let mut v = serde_json::to_value(GenConfig::default()).unwrap();
+        v["robot"].as_object_mut().unwrap().remove("foresight_s");
+        let old: GenConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(old.robot.foresight_s, old.robot.horizon_s);
+        assert_eq!(GenConfig::default().robot.foresight_s, 1.0);
     }
 }

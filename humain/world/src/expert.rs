@@ -398,6 +398,7 @@ fn rollout_cost(
     let mut track = 0.0f32;
     let sub = ((h_dt / dt).round() as usize).max(1);
     let sub_dt = h_dt / sub as f32;
+    let foresight = (cfg.foresight_s / dt).round() as usize;
     for k in 1..=horizon_steps {
         for _ in 0..sub {
             st = advance(st, vc, wc, cfg, sub_dt);
@@ -410,17 +411,20 @@ fn rollout_cost(
         } else {
             wall += (-(wd - cfg.radius) / 0.25).exp();
         }
-        // People at the matching future time.
-        let cs = (step + k * sub).min(crowd_steps - 1);
+        // People at the matching future time: as they will be, up to the foresight, and
+        // beyond it extrapolated from there at their velocity then.
+        let ahead = k * sub;
+        let cs = (step + ahead.min(foresight)).min(crowd_steps - 1);
+        let beyond = (step + ahead).min(crowd_steps - 1) - cs;
         let disc = 1.0 - 0.5 * k as f32 / horizon_steps as f32;
         for &i in near {
-            let p = crowd.pos[cs][i];
+            let v = crowd.vel[cs][i];
+            let p = crowd.pos[cs][i] + v * (beyond as f32 * dt);
             let d = st.pos - p;
             let dist2 = d.dot(d);
             if dist2 > 25.0 {
                 continue;
             }
-            let v = crowd.vel[cs][i];
             let sp = v.norm();
             let fwd = if sp > 0.2 {
                 v * (1.0 / sp)
@@ -603,5 +607,49 @@ mod tests {
                 d.last().unwrap().pos
             );
         }
+    }
+
+    /// The expert foresees a person's true path only `foresight_s` ahead and extrapolates
+    /// their velocity beyond. For a person at constant velocity that is the truth, so the
+    /// foresight changes nothing; for one who stops short of the route, an expert that
+    /// cannot foresee the stop gives way to where they would have been.
+    #[test]
+    fn the_foresight_limits_what_the_expert_knows_of_a_persons_future() {
+        let quiet = |foresight_s| RobotConfig {
+            noise_turn: 0.0,
+            noise_speed: 0.0,
+            foresight_s,
+            ..RobotConfig::default()
+        };
+        let apart = |a: &[RobotState], b: &[RobotState]| {
+            a.iter()
+                .zip(b)
+                .map(|(p, q)| (p.pos - q.pos).norm())
+                .fold(0.0f32, f32::max)
+        };
+        let (layout, route, crowd) = crossing(0.0);
+        let run =
+            |c: &CrowdTrack, f| drive(&layout, &route, c, &quiet(f), 0.05, 400, &mut Rng::new(1));
+        let steady = apart(&run(&crowd, 0.0), &run(&crowd, 3.0));
+        assert!(
+            steady < 0.05,
+            "constant velocity: foresight moved the drive by {steady} m"
+        );
+
+        // The same person stops 2 m short of the route, at 3.1 s.
+        let mut stopper = crowd.clone();
+        for s in 0..stopper.pos.len() {
+            if stopper.pos[s][0].y > 13.0 {
+                stopper.pos[s][0].y = 13.0;
+                stopper.vel[s][0] = v2(0.0, 0.0);
+            }
+        }
+        let knows = run(&stopper, 3.0);
+        let guesses = run(&stopper, 0.25);
+        let gap = apart(&knows, &guesses);
+        assert!(
+            gap > 0.1,
+            "foreseeing the stop or not moved the drive by {gap} m only"
+        );
     }
 }
