@@ -3,7 +3,8 @@
 //! Data flows one way: the world (`humain-world`) writes a dataset in the contract of
 //! `humain-schema`; `humain-data` reads it into batches; here, `model` maps batches to
 //! plans; `train` and `eval` drive models over batches; `plan` streams a model on a robot;
-//! `report` draws; `cli` wires them.
+//! `paper` runs the paper's experiments over both worlds and seeds; `report` draws; `cli`
+//! wires them.
 
 pub mod alloc_tuning;
 pub mod cli;
@@ -12,6 +13,7 @@ pub mod eval;
 pub mod hst_mpc_planner;
 pub mod model;
 pub mod mpc;
+pub mod paper;
 pub mod plan;
 pub mod report;
 pub mod train;

@@ -8,6 +8,7 @@ pub mod import;
 pub mod infer;
 pub mod lanes;
 pub mod overwrite;
+pub mod paper;
 pub mod train;
 
 #[cfg(feature = "bench")]
@@ -72,6 +73,8 @@ fn apply_precision(p: Option<&str>) -> Result<()> {
 pub enum Command {
     /// The whole pipeline on embedded defaults: data, teacher, student, evaluation, report.
     Demo(demo::DemoArgs),
+    /// The paper's Tables I and II and its figure, in the cue world and its control.
+    Paper(paper::PaperArgs),
     /// Train the teacher or the student.
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -101,6 +104,7 @@ pub fn run(cli: Cli) -> Result<()> {
     apply_precision(cli.matmul_precision.as_deref())?;
     match cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Paper(a) => paper::run(a),
         Command::Train(t) => train::run(t),
         Command::Eval(a) => eval::run(a),
         Command::Infer(a) => infer::run(a),

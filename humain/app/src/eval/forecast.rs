@@ -6,9 +6,9 @@
 
 use super::hst_mpc::BatchForecast;
 use crate::model::batch::ModelBatch;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct ForecastSummary {
     pub humans: usize,
     pub ade: f64,
