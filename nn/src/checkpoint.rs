@@ -127,9 +127,94 @@ pub struct Checkpoint {
     pub metadata: BTreeMap<String, String>,
 }
 
+/// A checkpoint file of which only the header is read (every tensor's name, dtype and
+/// shape, and the metadata): what it holds can be checked against a model before any
+/// tensor is read ([`CheckpointFile::read_for`]).
+pub struct CheckpointFile {
+    path: std::path::PathBuf,
+    reader: humain_safetensors::Reader,
+    metadata: BTreeMap<String, String>,
+}
+
+impl CheckpointFile {
+    /// The caller's metadata (without the optimiser's keys).
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        &self.metadata
+    }
+
+    /// Reads every tensor.
+    pub fn read(&self) -> Result<Checkpoint> {
+        Ok(Checkpoint::split(safetensors::read_all(
+            &self.path,
+            &self.reader,
+        )?))
+    }
+
+    /// Reads every tensor for a strict load into `model`: first, from the header alone, a
+    /// model tensor (any but the optimiser's) that `model` has not, or of another shape,
+    /// is refused, so a huge tensor the model has no use for is never read.
+    pub fn read_for<M: Module + ?Sized>(&self, model: &M) -> Result<Checkpoint> {
+        let shapes: BTreeMap<String, Vec<usize>> = model
+            .entries()
+            .into_iter()
+            .map(|(n, v, _)| (n, v.shape().to_vec()))
+            .collect();
+        let mut problems = Vec::new();
+        for (name, info) in &self.reader.header().tensors {
+            if name.starts_with(OPT) {
+                continue;
+            }
+            match shapes.get(name) {
+                None => problems.push(format!("{name}: unexpected (the model has no such tensor)")),
+                Some(s) if *s != info.shape => problems.push(format!(
+                    "{name}: shape {:?} in the file, {s:?} in the model",
+                    info.shape
+                )),
+                Some(_) => {}
+            }
+        }
+        if !problems.is_empty() {
+            const SHOWN: usize = 10;
+            let more = match problems.len().saturating_sub(SHOWN) {
+                0 => String::new(),
+                n => format!("; and {n} more"),
+            };
+            return Err(Error::other(
+                "load_state_dict",
+                format!(
+                    "{} problem(s): {}{more}",
+                    problems.len(),
+                    problems[..problems.len().min(SHOWN)].join("; ")
+                ),
+            ));
+        }
+        self.read()
+    }
+}
+
 impl Checkpoint {
+    /// Opens a checkpoint file, reading and checking its header only.
+    pub fn open(path: &Path) -> Result<CheckpointFile> {
+        let reader = safetensors::open(path)?;
+        let metadata = reader
+            .header()
+            .metadata
+            .iter()
+            .filter(|(k, _)| !k.starts_with(OPT))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        Ok(CheckpointFile {
+            path: path.to_path_buf(),
+            reader,
+            metadata,
+        })
+    }
+
     pub fn load(path: &Path) -> Result<Checkpoint> {
-        let st = safetensors::load(path)?;
+        Self::open(path)?.read()
+    }
+
+    fn split(st: safetensors::SafeTensors) -> Checkpoint {
         let mut c = Checkpoint::default();
         for (k, t) in st.tensors {
             match k.strip_prefix(OPT) {
@@ -149,7 +234,7 @@ impl Checkpoint {
                 }
             }
         }
-        Ok(c)
+        c
     }
     pub fn has_optimizer(&self) -> bool {
         !self.optimizer_meta.is_empty()

@@ -75,7 +75,7 @@ pub mod work_scope;
 pub use activation::Activation;
 pub use attention::{masked_softmax, MultiHeadAttention};
 pub use batch_norm::BatchNorm2d;
-pub use checkpoint::{save_checkpoint, Checkpoint, SaveOptions, StateDict};
+pub use checkpoint::{save_checkpoint, Checkpoint, CheckpointFile, SaveOptions, StateDict};
 pub use conv::Conv2d;
 pub use conv1d::{upsample_nearest1d, Conv1d};
 pub use dropout::Dropout;

@@ -70,6 +70,33 @@ pub fn serialize(
     format::serialize(&entries, metadata).map_err(bad)
 }
 
+/// A tensor's dtype, refused before its data is read if it is not one a checkpoint holds.
+fn check_dtype(name: &str, d: Dtype) -> Result<Option<DType>> {
+    match d {
+        Dtype::I64 if !is_int_counter(name) => Err(bad(format!(
+            "{name}: an integer (I64) tensor where a float weight belongs (only a BatchNorm's num_batches_tracked may be I64)"
+        ))),
+        Dtype::I64 => Ok(None),
+        d => DType::from_name(d.name())
+            .map(Some)
+            .ok_or_else(|| bad(format!("{name}: unsupported dtype {}", d.name()))),
+    }
+}
+
+/// One tensor from its stored bytes.
+fn to_tensor(name: &str, d: Dtype, shape: &[usize], data: &[u8]) -> Result<Tensor> {
+    let storage = match check_dtype(name, d)? {
+        None => Storage::F64(
+            data.chunks_exact(8)
+                .map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")) as f64)
+                .collect(),
+        ),
+        Some(dt) => Storage::from_le_bytes(dt, data)
+            .ok_or_else(|| bad(format!("{name}: bad byte length")))?,
+    };
+    Tensor::from_storage(storage, shape).map_err(|x| bad(format!("{name}: {x}")))
+}
+
 /// Parses a whole file's bytes.
 pub fn deserialize(bytes: &[u8]) -> Result<SafeTensors> {
     let f = format::parse(bytes).map_err(bad)?;
@@ -78,26 +105,7 @@ pub fn deserialize(bytes: &[u8]) -> Result<SafeTensors> {
         metadata: f.metadata,
     };
     for (name, v) in f.tensors {
-        let storage = match v.dtype {
-            Dtype::I64 if !name.ends_with("num_batches_tracked") => {
-                return Err(bad(format!(
-                    "{name}: an integer (I64) tensor where a float weight belongs (only a BatchNorm's num_batches_tracked may be I64)"
-                )))
-            }
-            Dtype::I64 => Storage::F64(
-                v.data
-                    .chunks_exact(8)
-                    .map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes")) as f64)
-                    .collect(),
-            ),
-            d => {
-                let dt = DType::from_name(d.name())
-                    .ok_or_else(|| bad(format!("{name}: unsupported dtype {}", d.name())))?;
-                Storage::from_le_bytes(dt, v.data)
-                    .ok_or_else(|| bad(format!("{name}: bad byte length")))?
-            }
-        };
-        let t = Tensor::from_storage(storage, &v.shape).map_err(|x| bad(format!("{name}: {x}")))?;
+        let t = to_tensor(&name, v.dtype, &v.shape, v.data)?;
         out.tensors.insert(name, t);
     }
     Ok(out)
@@ -116,11 +124,46 @@ pub fn save(
     write_atomic(path, &serialize(tensors, metadata)?)
 }
 
-pub fn load(path: &Path) -> Result<SafeTensors> {
-    let bytes = humain_safetensors::read_regular_file(path, humain_safetensors::MAX_FILE_BYTES)
-        .map_err(|e| bad(format!("cannot read {}: {e}", path.display())))?;
-    deserialize(&bytes).map_err(|e| match e {
+/// Opens a checkpoint file: a regular file of at most `MAX_FILE_BYTES` (checked before it
+/// is opened), its header read and checked, with every dtype, before any tensor is.
+pub fn open(path: &Path) -> Result<format::Reader> {
+    let r = format::Reader::open(path, format::MAX_FILE_BYTES).map_err(|e| match e {
+        format::ReadError::Io(e) => bad(format!("cannot read {}: {e}", path.display())),
+        format::ReadError::Format(why) => bad(format!("{}: {why}", path.display())),
+    })?;
+    for (name, info) in &r.header().tensors {
+        check_dtype(name, info.dtype).map_err(|e| named(path, e))?;
+    }
+    Ok(r)
+}
+
+/// An error of this module, prefixed with the file's path.
+fn named(path: &Path, e: Error) -> Error {
+    match e {
         Error::Other { why, .. } => bad(format!("{}: {why}", path.display())),
         e => e,
-    })
+    }
+}
+
+/// Reads every tensor of an opened file, one at a time: what is held is the tensors read so
+/// far, never the whole file besides them.
+pub fn read_all(path: &Path, r: &format::Reader) -> Result<SafeTensors> {
+    let h = r.header();
+    let mut out = SafeTensors {
+        tensors: BTreeMap::new(),
+        metadata: h.metadata.clone(),
+    };
+    for (name, info) in &h.tensors {
+        let bytes = r
+            .read(name)
+            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
+        let t = to_tensor(name, info.dtype, &info.shape, &bytes).map_err(|e| named(path, e))?;
+        out.tensors.insert(name.clone(), t);
+    }
+    Ok(out)
+}
+
+/// Reads a checkpoint file ([`open`], then [`read_all`]).
+pub fn load(path: &Path) -> Result<SafeTensors> {
+    read_all(path, &open(path)?)
 }

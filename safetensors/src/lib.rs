@@ -152,35 +152,59 @@ pub fn serialize(
     Ok(out)
 }
 
-/// Parses a whole file's bytes; the views borrow them.
-pub fn parse(bytes: &[u8]) -> Result<File<'_>, String> {
-    let Some(len_bytes) = bytes.get(..8) else {
-        return Err(format!(
-            "file too short for the 8-byte header length ({} bytes)",
-            bytes.len()
-        ));
-    };
-    let n = u64::from_le_bytes(len_bytes.try_into().expect("8 bytes"));
+/// Where one tensor's bytes are, as its header entry says (checked against the data).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TensorInfo {
+    pub dtype: Dtype,
+    pub shape: Vec<usize>,
+    /// Offsets of its bytes from the start of the data: [begin, end).
+    pub begin: u64,
+    pub end: u64,
+}
+
+impl TensorInfo {
+    /// Its size in bytes.
+    pub fn len(&self) -> u64 {
+        self.end - self.begin
+    }
+    pub fn is_empty(&self) -> bool {
+        self.begin == self.end
+    }
+}
+
+/// A parsed header: every tensor's place and the metadata string map.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Header {
+    pub tensors: BTreeMap<String, TensorInfo>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// The header length that the first 8 bytes give, checked against [`MAX_HEADER`] and
+/// against the `rest` bytes that follow them.
+fn header_len(len_bytes: [u8; 8], rest: u64) -> Result<u64, String> {
+    let n = u64::from_le_bytes(len_bytes);
     if n > MAX_HEADER {
         return Err(format!(
             "header length {n} exceeds the {MAX_HEADER}-byte limit"
         ));
     }
-    let rest = (bytes.len() - 8) as u64;
     if n > rest {
         return Err(format!(
             "truncated: the header claims {n} bytes, the file has {rest} after the length"
         ));
     }
-    let n = n as usize;
-    let header = &bytes[8..8 + n];
-    let data = &bytes[8 + n..];
+    Ok(n)
+}
+
+/// Parses a header (the JSON after the length) for `data_len` bytes of data: every
+/// entry's dtype, shape and offsets checked, and the tensors tiling the data exactly.
+pub fn parse_header(header: &[u8], data_len: u64) -> Result<Header, String> {
     let root = json::parse(header).map_err(|e| format!("header is not valid JSON: {e}"))?;
     let Json::Object(entries) = root else {
         return Err("header is not a JSON object".into());
     };
-    let mut out = File::default();
-    let mut spans: Vec<(u64, u64, String)> = Vec::new();
+    let mut out = Header::default();
+    let mut spans: Vec<(u64, u64, &str)> = Vec::new();
     let mut problems = Vec::new();
     for (name, v) in &entries {
         if name == "__metadata__" {
@@ -195,10 +219,10 @@ pub fn parse(bytes: &[u8]) -> Result<File<'_>, String> {
             }
             continue;
         }
-        match read_view(name, v, data) {
-            Ok((view, b, e)) => {
-                spans.push((b, e, name.clone()));
-                out.tensors.insert(name.clone(), view);
+        match read_info(name, v, data_len) {
+            Ok(info) => {
+                spans.push((info.begin, info.end, name));
+                out.tensors.insert(name.clone(), info);
             }
             Err(e) => problems.push(e),
         }
@@ -222,17 +246,50 @@ pub fn parse(bytes: &[u8]) -> Result<File<'_>, String> {
         }
         end = *e;
     }
-    if end != data.len() as u64 {
+    if end != data_len {
         return Err(format!(
             "{} bytes of data after the last tensor (expected {end})",
-            data.len() as u64 - end.min(data.len() as u64)
+            data_len - end.min(data_len)
         ));
     }
     Ok(out)
 }
 
-/// One header entry -> (view, begin, end).
-fn read_view<'a>(name: &str, v: &Json, data: &'a [u8]) -> Result<(View<'a>, u64, u64), String> {
+/// Parses a whole file's bytes; the views borrow them.
+pub fn parse(bytes: &[u8]) -> Result<File<'_>, String> {
+    let Some(len_bytes) = bytes.get(..8) else {
+        return Err(format!(
+            "file too short for the 8-byte header length ({} bytes)",
+            bytes.len()
+        ));
+    };
+    let n = header_len(
+        len_bytes.try_into().expect("8 bytes"),
+        (bytes.len() - 8) as u64,
+    )? as usize;
+    let header = &bytes[8..8 + n];
+    let data = &bytes[8 + n..];
+    let h = parse_header(header, data.len() as u64)?;
+    Ok(File {
+        tensors: h
+            .tensors
+            .into_iter()
+            .map(|(name, t)| {
+                let view = View {
+                    dtype: t.dtype,
+                    // Within the data: `parse_header` checked every end against its length.
+                    data: &data[t.begin as usize..t.end as usize],
+                    shape: t.shape,
+                };
+                (name, view)
+            })
+            .collect(),
+        metadata: h.metadata,
+    })
+}
+
+/// One header entry, checked against `data_len` bytes of data.
+fn read_info(name: &str, v: &Json, data_len: u64) -> Result<TensorInfo, String> {
     let e = |why: &str| format!("{name}: {why}");
     let dtype = v
         .get("dtype")
@@ -277,18 +334,17 @@ fn read_view<'a>(name: &str, v: &Json, data: &'a [u8]) -> Result<(View<'a>, u64,
             end - b
         )));
     }
-    if end > data.len() as u64 {
+    if end > data_len {
         return Err(e(&format!(
-            "data_offsets end {end} is past the data ({} bytes): truncated file?",
-            data.len()
+            "data_offsets end {end} is past the data ({data_len} bytes): truncated file?"
         )));
     }
-    let view = View {
+    Ok(TensorInfo {
         dtype: dt,
         shape,
-        data: &data[b as usize..end as usize],
-    };
-    Ok((view, b, end))
+        begin: b,
+        end,
+    })
 }
 
 /// Removes what killed writers of `fname` left in `dir`: `.{fname}.tmp.{pid}` files whose
@@ -357,12 +413,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
 /// project writes, so a device or an endless file is never read to exhaustion.
 pub const MAX_FILE_BYTES: u64 = 64 << 30;
 
-/// Reads a whole file that must be a regular file (not a device such as /dev/zero, a pipe
-/// or a directory) of at most `max_bytes`; at most `max_bytes` are read even if it grows
-/// meanwhile. The error says which rule failed, for the caller to prefix with the path.
-pub fn read_regular_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
-    use std::io::{Error, ErrorKind, Read};
-    let md = std::fs::metadata(path)?;
+/// Checks, from its metadata and so before it is opened (a pipe would block the open), that
+/// a file is a regular file of at most `max_bytes`.
+fn check_regular(md: &std::fs::Metadata, max_bytes: u64) -> std::io::Result<()> {
+    use std::io::{Error, ErrorKind};
     if !md.is_file() {
         return Err(Error::new(
             ErrorKind::InvalidInput,
@@ -378,10 +432,45 @@ pub fn read_regular_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>
             ),
         ));
     }
-    let mut out = Vec::with_capacity(md.len() as usize);
-    std::fs::File::open(path)?
-        .take(max_bytes + 1)
-        .read_to_end(&mut out)?;
+    Ok(())
+}
+
+/// An empty buffer with room for `n` bytes, or an error if that much memory cannot be had
+/// (never an abort).
+fn with_room(n: u64) -> std::io::Result<Vec<u8>> {
+    let fail = || {
+        std::io::Error::new(
+            std::io::ErrorKind::OutOfMemory,
+            format!("cannot allocate the {n} bytes needed to read it"),
+        )
+    };
+    let n = usize::try_from(n).map_err(|_| fail())?;
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| fail())?;
+    Ok(v)
+}
+
+/// `n` zero bytes (see [`with_room`]).
+fn zeroed(n: u64) -> std::io::Result<Vec<u8>> {
+    let mut v = with_room(n)?;
+    v.resize(n as usize, 0);
+    Ok(v)
+}
+
+/// Reads a whole file that must be a regular file (not a device such as /dev/zero, a pipe
+/// or a directory: checked before it is opened) of at most `max_bytes`; at most
+/// `max_bytes` are read even if it grows meanwhile, and memory that cannot be had is an
+/// error, not an abort. The error says which rule failed, for the caller to prefix with
+/// the path.
+pub fn read_regular_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    check_regular(&std::fs::metadata(path)?, max_bytes)?;
+    let mut f = std::fs::File::open(path)?;
+    // What was opened, in case the path was replaced since.
+    let md = f.metadata()?;
+    check_regular(&md, max_bytes)?;
+    let mut out = with_room(md.len())?;
+    (&mut f).take(max_bytes + 1).read_to_end(&mut out)?;
     if out.len() as u64 > max_bytes {
         return Err(Error::new(
             ErrorKind::InvalidData,
@@ -389,6 +478,99 @@ pub fn read_regular_file(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>
         ));
     }
     Ok(out)
+}
+
+/// Why a safetensors file could not be read: the file system (missing, not a regular file,
+/// too large, unreadable) or the format (the header, a tensor, memory for a tensor).
+#[derive(Debug)]
+pub enum ReadError {
+    Io(std::io::Error),
+    Format(String),
+}
+
+impl std::fmt::Display for ReadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReadError::Io(e) => write!(f, "{e}"),
+            ReadError::Format(s) => write!(f, "{s}"),
+        }
+    }
+}
+
+impl std::error::Error for ReadError {}
+
+impl From<std::io::Error> for ReadError {
+    fn from(e: std::io::Error) -> Self {
+        ReadError::Io(e)
+    }
+}
+
+/// A safetensors file opened for reading tensor by tensor. [`Reader::open`] checks that it
+/// is a regular file within its kind's limit (before opening it), then reads and checks
+/// its header against the file's length (bounds, overflow, tiling) before any tensor data
+/// is read; [`Reader::read`] then reads one tensor's bytes, so nothing is held but what
+/// the caller asks for, and memory that cannot be had is an error, never an abort.
+#[derive(Debug)]
+pub struct Reader {
+    file: std::fs::File,
+    data_start: u64,
+    header: Header,
+}
+
+impl Reader {
+    pub fn open(path: &Path, max_bytes: u64) -> Result<Reader, ReadError> {
+        use std::io::Read;
+        check_regular(&std::fs::metadata(path)?, max_bytes)?;
+        let mut file = std::fs::File::open(path)?;
+        let md = file.metadata()?;
+        check_regular(&md, max_bytes)?;
+        let len = md.len();
+        if len < 8 {
+            return Err(ReadError::Format(format!(
+                "file too short for the 8-byte header length ({len} bytes)"
+            )));
+        }
+        let mut len_bytes = [0u8; 8];
+        file.read_exact(&mut len_bytes)?;
+        let n = header_len(len_bytes, len - 8).map_err(ReadError::Format)?;
+        // At most MAX_HEADER, and within the file.
+        let mut header = zeroed(n)?;
+        file.read_exact(&mut header)
+            .map_err(|e| ReadError::Format(format!("truncated: the header of {n} bytes: {e}")))?;
+        let data_start = 8 + n;
+        let header = parse_header(&header, len - data_start).map_err(ReadError::Format)?;
+        Ok(Reader {
+            file,
+            data_start,
+            header,
+        })
+    }
+
+    /// Every tensor's place, and the metadata.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
+    /// The bytes of tensor `name` (little-endian, as stored).
+    pub fn read(&self, name: &str) -> Result<Vec<u8>, ReadError> {
+        let info = self
+            .header
+            .tensors
+            .get(name)
+            .ok_or_else(|| ReadError::Format(format!("no tensor \"{name}\"")))?;
+        self.read_info(name, info)
+    }
+
+    fn read_info(&self, name: &str, info: &TensorInfo) -> Result<Vec<u8>, ReadError> {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut buf = zeroed(info.len()).map_err(|e| ReadError::Format(format!("{name}: {e}")))?;
+        let mut f = &self.file;
+        f.seek(SeekFrom::Start(self.data_start + info.begin))?;
+        f.read_exact(&mut buf).map_err(|e| {
+            ReadError::Format(format!("{name}: {e} (the file shrank while it was read?)"))
+        })?;
+        Ok(buf)
+    }
 }
 
 #[cfg(test)]
@@ -474,6 +656,105 @@ mod tests {
             &m,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn the_reader_reads_what_parse_does_tensor_by_tensor() {
+        let dir = std::env::temp_dir().join(format!("st-reader-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("s.safetensors");
+        let bytes = sample();
+        std::fs::write(&p, &bytes).unwrap();
+        let whole = parse(&bytes).unwrap();
+        let r = Reader::open(&p, MAX_FILE_BYTES).unwrap();
+        assert_eq!(r.header().metadata, whole.metadata);
+        for (name, v) in &whole.tensors {
+            let info = &r.header().tensors[name];
+            assert_eq!((info.dtype, &info.shape), (v.dtype, &v.shape));
+            assert_eq!(r.read(name).unwrap(), v.data);
+        }
+        assert!(r
+            .read("missing")
+            .unwrap_err()
+            .to_string()
+            .contains("no tensor"));
+        // Within its kind's limit, checked before it is opened.
+        let e = Reader::open(&p, 10).unwrap_err().to_string();
+        assert!(e.contains("more than the 10"), "{e}");
+        let e = Reader::open(&dir, MAX_FILE_BYTES).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_huge_sparse_file_is_refused_or_listed_without_reading_its_data() {
+        let dir = std::env::temp_dir().join(format!("st-sparse-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // 5 GiB of zeros: a header length of 0, refused at once (the data never read).
+        let zeros = dir.join("zeros.safetensors");
+        std::fs::File::create(&zeros)
+            .unwrap()
+            .set_len(5 << 30)
+            .unwrap();
+        let t = std::time::Instant::now();
+        let e = Reader::open(&zeros, MAX_FILE_BYTES)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("header is not valid JSON"), "{e}");
+        // A valid header naming a 5 GiB tensor beside a small one: opened from the header
+        // alone; the small tensor reads without the huge one.
+        let mut head = sample();
+        let n = u64::from_le_bytes(head[..8].try_into().unwrap()) as usize;
+        let data = head.split_off(8 + n);
+        let text = String::from_utf8(head[8..].to_vec()).unwrap();
+        let (off, huge) = (data.len() as u64, 5u64 << 30);
+        let text = format!(
+            "{},\"huge\":{{\"dtype\":\"U8\",\"shape\":[{huge}],\"data_offsets\":[{off},{}]}}}}",
+            text.trim_end().strip_suffix('}').unwrap(),
+            off + huge
+        );
+        let mut bytes = (text.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(text.as_bytes());
+        bytes.extend_from_slice(&data);
+        let big = dir.join("big.safetensors");
+        std::fs::write(&big, &bytes).unwrap();
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&big)
+            .unwrap()
+            .set_len(bytes.len() as u64 + huge)
+            .unwrap();
+        let r = Reader::open(&big, MAX_FILE_BYTES).unwrap();
+        assert_eq!(r.header().tensors["huge"].len(), huge);
+        assert_eq!(r.read("b").unwrap(), [7, 8, 9]);
+        assert!(t.elapsed().as_secs() < 5, "{:?}", t.elapsed());
+        // Past its kind's limit: refused by its size.
+        let e = Reader::open(&big, 1 << 30).unwrap_err().to_string();
+        assert!(e.contains("more than the 1073741824"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_fifo_is_refused_without_blocking() {
+        let dir = std::env::temp_dir().join(format!("st-fifo-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("pipe.safetensors");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&p)
+            .status()
+            .is_ok_and(|s| s.success());
+        if !made {
+            eprintln!("no mkfifo here: not tested");
+            return;
+        }
+        // Opening a FIFO for reading blocks until a writer comes: the check comes first.
+        let e = Reader::open(&p, MAX_FILE_BYTES).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        let e = read_regular_file(&p, MAX_FILE_BYTES)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -504,3 +504,102 @@ fn a_frame_with_mutated_bytes_decodes_or_is_refused_never_panics() {
     assert!(refused.get() > 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A FIFO at `p` (false where `mkfifo` is missing).
+fn fifo(p: &Path) -> bool {
+    let _ = std::fs::remove_file(p);
+    std::process::Command::new("mkfifo")
+        .arg(p)
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// A sparse file of `n` bytes of zeros (no disk).
+fn sparse(p: &Path, n: u64) {
+    std::fs::File::create(p).unwrap().set_len(n).unwrap();
+}
+
+#[test]
+fn a_checkpoint_with_a_huge_tensor_or_not_a_file_is_refused_before_reading_it() {
+    use humain::model::bundle::load_model;
+    use humain_nn::{save_checkpoint, SaveOptions};
+    let dir = scratch("ckpt-huge");
+    let (student, hst) = tiny_student_and_hst();
+    let [(module, meta, _), _] = checkpoint_cases(&student, &hst);
+    let path = dir.join("m.safetensors");
+    let opts = SaveOptions {
+        metadata: meta,
+        ..Default::default()
+    };
+    save_checkpoint(&path, module, &opts).unwrap();
+    assert!(load_model(&path).is_ok());
+    // The same file plus a 5 GiB tensor (sparse: no disk), which the model has not: refused
+    // from the header, in well under the time reading 5 GiB would take, and without the
+    // memory (`.ci/run` runs this under a 4 GiB address-space limit).
+    let bytes = std::fs::read(&path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let head = std::str::from_utf8(&bytes[8..8 + n]).unwrap().trim_end();
+    let data = &bytes[8 + n..];
+    let (off, huge) = (data.len() as u64, 5u64 << 30);
+    let head = format!(
+        "{},\"huge\":{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{off},{}]}}}}",
+        head.strip_suffix('}').unwrap(),
+        huge / 4,
+        off + huge
+    );
+    let mut out = (head.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(head.as_bytes());
+    out.extend_from_slice(data);
+    let big = dir.join("big.safetensors");
+    std::fs::write(&big, &out).unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&big)
+        .unwrap()
+        .set_len(out.len() as u64 + huge)
+        .unwrap();
+    let t = std::time::Instant::now();
+    let e = load_model(&big)
+        .err()
+        .expect("a 5 GiB tensor loaded")
+        .to_string();
+    assert!(e.contains("huge: unexpected") && !e.contains('\n'), "{e}");
+    assert!(t.elapsed().as_secs() < 5, "{:?}", t.elapsed());
+    // 5 GiB of zeros, a FIFO, a directory: refused by name, the FIFO without blocking.
+    let zeros = dir.join("zeros.safetensors");
+    sparse(&zeros, 5 << 30);
+    let mut bad = vec![
+        (zeros, "header is not valid JSON"),
+        (dir.clone(), "not a regular file"),
+    ];
+    let pipe = dir.join("pipe.safetensors");
+    if fifo(&pipe) {
+        bad.push((pipe, "not a regular file"));
+    }
+    for (p, why) in bad {
+        let e = load_model(&p).err().expect("loaded").to_string();
+        assert!(e.contains(why) && e.contains(p.to_str().unwrap()), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_huge_or_special_episode_file_is_refused_without_reading_it() {
+    let dir = scratch("episode-special");
+    let ds = dir.join("d");
+    copy_dir(dataset(), &ds);
+    let m: Value =
+        serde_json::from_str(&std::fs::read_to_string(ds.join("manifest.json")).unwrap()).unwrap();
+    let ep = ds.join(m["episodes"][0]["file"].as_str().unwrap());
+    std::fs::remove_file(&ep).unwrap();
+    sparse(&ep, 5 << 30);
+    let t = std::time::Instant::now();
+    let e = Dataset::open(&ds).err().expect("opened").to_string();
+    assert!(e.contains("safetensors") && e.contains("e000000"), "{e}");
+    assert!(t.elapsed().as_secs() < 5, "{:?}", t.elapsed());
+    if fifo(&ep) {
+        let e = Dataset::open(&ds).err().expect("opened").to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -455,23 +455,23 @@ fn read_episode(
     entry: &format::EpisodeEntry,
 ) -> Result<EpisodeArrays, DataError> {
     let path = dir.join(&entry.file);
-    let bytes =
-        match humain_safetensors::read_regular_file(&path, humain_safetensors::MAX_FILE_BYTES) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return err(&path, "missing (listed in manifest.json)")
-            }
-            Err(e) => return Err(DataError::io(&path, e)),
-        };
-    let st = humain_safetensors::parse(&bytes).map_err(|e| {
-        DataError::format(
-            path.clone(),
-            format!("truncated or corrupt safetensors file: {e}"),
-        )
-    })?;
+    // The header first (checked against the file's length), then only the tensors below,
+    // each checked against the manifest's shapes before its bytes are read: an episode
+    // never costs more memory than its manifest entry says, whatever the file's size.
+    let st = match humain_safetensors::Reader::open(&path, humain_safetensors::MAX_FILE_BYTES) {
+        Ok(r) => r,
+        Err(humain_safetensors::ReadError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => {
+            return err(&path, "missing (listed in manifest.json)")
+        }
+        Err(humain_safetensors::ReadError::Io(e)) => return Err(DataError::io(&path, e)),
+        Err(humain_safetensors::ReadError::Format(e)) => {
+            return err(&path, format!("truncated or corrupt safetensors file: {e}"))
+        }
+    };
     let (f, k, j) = (entry.frames, entry.humans, m.keypoints.len());
     let get = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>, DataError> {
         let t = st
+            .header()
             .tensors
             .get(name)
             .ok_or_else(|| DataError::format(path.clone(), format!("no tensor \"{name}\"")))?;
@@ -490,7 +490,8 @@ fn read_episode(
                 format!("tensor \"{name}\" has shape {:?}, but the manifest implies {shape:?} (frames {f}, humans {k}, keypoints {j})", t.shape),
             );
         }
-        Ok(t.data.to_vec())
+        st.read(name)
+            .map_err(|e| DataError::format(path.clone(), format!("tensor {e}")))
     };
     let floats = |name: &str, shape: &[usize]| -> Result<Vec<f32>, DataError> {
         let b = get(name, Dtype::F32, shape)?;

@@ -136,10 +136,12 @@ pub fn hst_metadata(c: &HstConfig) -> BTreeMap<String, String> {
 /// Reads a checkpoint and rebuilds its model from the metadata, loading every tensor
 /// strictly (any missing, unexpected or mis-shaped tensor is reported).
 pub fn load_model(path: &Path) -> Result<LoadedModel> {
-    let ck = Checkpoint::load(path)
+    // The header first: the model is built from its metadata, and the tensors read only
+    // once the header's names and shapes fit it (`CheckpointFile::read_for`).
+    let file = Checkpoint::open(path)
         .map_err(|e| Error::checkpoint(path, format!("cannot read the model: {e}")))?;
     let meta = |k: &str| {
-        ck.metadata.get(k).cloned().ok_or_else(|| {
+        file.metadata().get(k).cloned().ok_or_else(|| {
             Error::checkpoint(
                 path,
                 format!("not a humain model checkpoint (no '{k}' in its metadata)"),
@@ -159,6 +161,11 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
     }
     let mut init = Init::new(0, DType::F32);
     let err = |e: humain_tensor::Error| Error::checkpoint(path, e.to_string());
+    let load_into = |m: &dyn Module| -> Result<()> {
+        let ck = file.read_for(m).map_err(err)?;
+        ck.load_into(m, LoadOptions::default()).map_err(err)?;
+        Ok(())
+    };
     let model = match meta("model")?.as_str() {
         "teacher" => {
             let variant = Variant::parse(&meta("variant")?)?;
@@ -166,12 +173,12 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
                 teacher: Teacher::new(&config, variant, &mut init).map_err(err)?,
                 backbone: Backbone::new_default(&config, DType::F32).map_err(err)?,
             };
-            ck.load_into(&m, LoadOptions::default()).map_err(err)?;
+            load_into(&m)?;
             LoadedModel::Teacher(m)
         }
         "student" => {
             let s = Student::new(&config, &mut init).map_err(err)?;
-            ck.load_into(&s, LoadOptions::default()).map_err(err)?;
+            load_into(&s)?;
             LoadedModel::Student(s)
         }
         "baseline" => {
@@ -179,7 +186,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             c.validate()
                 .map_err(|e| Error::checkpoint(path, e.to_string()))?;
             let b = Baseline::new(&c, &mut init).map_err(err)?;
-            ck.load_into(&b, LoadOptions::default()).map_err(err)?;
+            load_into(&b)?;
             LoadedModel::Baseline(b)
         }
         "hst" => {
@@ -187,7 +194,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel> {
             c.validate()
                 .map_err(|e| Error::checkpoint(path, e.to_string()))?;
             let h = Hst::new(&c, &mut init).map_err(err)?;
-            ck.load_into(&h, LoadOptions::default()).map_err(err)?;
+            load_into(&h)?;
             LoadedModel::Hst(h)
         }
         other => {

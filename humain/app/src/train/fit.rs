@@ -306,7 +306,9 @@ fn fit_here(
     let mut step: u64 = 0;
     let mut best_val = f64::INFINITY;
     if opts.resume {
-        let ck = Checkpoint::load(&last_path)
+        // Its header first, its tensors only once their names and shapes fit the model.
+        let ck = Checkpoint::open(&last_path)
+            .and_then(|f| f.read_for(task.module()))
             .map_err(|e| Error::checkpoint(&last_path, format!("--resume: cannot read it: {e}")))?;
         ck.load_into(task.module(), LoadOptions::default())
             .map_err(|e| Error::checkpoint(&last_path, format!("--resume: {e}")))?;
