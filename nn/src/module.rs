@@ -306,12 +306,19 @@ pub trait ModuleExt: Module {
             }
         }
         if !problems.is_empty() {
+            // One line, the first few named: a file of 80,000 wrong tensors is no
+            // 80,000-line message.
+            const SHOWN: usize = 10;
+            let more = match problems.len().saturating_sub(SHOWN) {
+                0 => String::new(),
+                n => format!("; and {n} more"),
+            };
             return Err(Error::other(
                 "load_state_dict",
                 format!(
-                    "{} problem(s):\n  {}",
+                    "{} problem(s): {}{more}",
                     problems.len(),
-                    problems.join("\n  ")
+                    problems[..problems.len().min(SHOWN)].join("; ")
                 ),
             ));
         }
