@@ -520,6 +520,31 @@ fn sparse(p: &Path, n: u64) {
 }
 
 #[test]
+fn model_and_baseline_config_files_are_read_bounded_and_only_if_regular() {
+    let dir = scratch("config-files");
+    let big = dir.join("big.json");
+    sparse(&big, 2 << 30);
+    let pipe = dir.join("pipe.json");
+    let mut files = vec![(big, "more than the 1073741824")];
+    if fifo(&pipe) {
+        files.push((pipe, "not a regular file"));
+    }
+    if Path::new("/dev/zero").exists() {
+        files.push((PathBuf::from("/dev/zero"), "not a regular file"));
+    }
+    for (f, why) in files {
+        let p = f.to_str().unwrap();
+        let e = ModelConfig::resolve(p).unwrap_err().to_string();
+        assert!(e.contains(why) && e.contains(p) && !e.contains('\n'), "{e}");
+        let e = BaselineConfig::resolve(BaselineKind::Gnm, p)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(why) && e.contains(p) && !e.contains('\n'), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_checkpoint_with_a_huge_tensor_or_not_a_file_is_refused_before_reading_it() {
     use humain::model::bundle::load_model;
     use humain_nn::{save_checkpoint, SaveOptions};

@@ -52,6 +52,14 @@ pub fn check_overwrite(path: &Path, kind: FileKind, force: bool, option: &str) -
     if force {
         return Ok(());
     }
+    // A pipe, a socket or a device is no file of any kind this writes, and opening a pipe
+    // to look at its first bytes would block until something writes to it.
+    if !md.is_file() {
+        return Err(Error::invalid(format!(
+            "{option} {} exists and is not a regular file (a device, a pipe or a socket): refusing to write over it (--force to replace it)",
+            path.display()
+        )));
+    }
     let mut head = [0u8; 16];
     let n = std::fs::File::open(path)
         .and_then(|mut f| f.read(&mut head))
@@ -98,6 +106,33 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("is a directory"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_pipe_or_a_device_is_refused_without_being_opened() {
+        let dir =
+            std::env::temp_dir().join(format!("humain-overwrite-fifo-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("m.last.safetensors");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .is_ok_and(|s| s.success());
+        let mut specials = vec![];
+        if made {
+            specials.push(fifo);
+        }
+        if Path::new("/dev/zero").exists() {
+            specials.push(Path::new("/dev/zero").to_path_buf());
+        }
+        for p in specials {
+            // Opening the FIFO to read its first bytes would block this test for ever.
+            let e = check_overwrite(&p, FileKind::Safetensors, false, "--out")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("is not a regular file"), "{e}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -228,7 +228,12 @@ impl ModelConfig {
             "tiny" => Ok(Self::tiny()),
             "base" => Ok(Self::base()),
             p => {
-                let text = std::fs::read_to_string(Path::new(p)).map_err(|e| {
+                // Bounded, and only a regular file (never /dev/zero or a pipe).
+                let text = humain_data::import::read_text(
+                    Path::new(p),
+                    humain_data::import::MAX_TEXT_BYTES,
+                )
+                .map_err(|e| {
                     Error::invalid(format!(
                         "config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
                     ))

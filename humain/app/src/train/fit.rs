@@ -207,12 +207,28 @@ fn plot_log(path: &Path, title: &str, rows: &[EpochLog]) -> Result<()> {
     chart.save_png(path, 640, 400)
 }
 
-/// Parses the loss log back (for --resume).
-fn read_log(path: &Path) -> Vec<EpochLog> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
+/// The largest loss log `--resume` reads back: a row is under 100 bytes, and a run at
+/// most 100,000 epochs (10 MB).
+pub const MAX_LOG_BYTES: u64 = 64 << 20;
+
+/// Parses the loss log back (for --resume). A missing log, or rows that do not parse, are
+/// no rows (the log is written again whole); anything but a regular file of at most
+/// [`MAX_LOG_BYTES`] at its path is an error, found before the file is opened (a pipe
+/// would block the resume for ever, a device would be read until memory runs out).
+fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
+    let bytes = match humain_data::import::read_bytes(path, MAX_LOG_BYTES) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => {
+            return Err(Error::invalid(format!(
+            "--resume: the loss log {} cannot be read back: {e} (remove it to resume without it)",
+            path.display()
+        )))
+        }
     };
-    text.lines()
+    let text = String::from_utf8_lossy(&bytes);
+    Ok(text
+        .lines()
         .skip(1)
         .filter_map(|l| {
             let f: Vec<&str> = l.split(',').collect();
@@ -225,7 +241,7 @@ fn read_log(path: &Path) -> Vec<EpochLog> {
                 seconds: f.get(5)?.parse().ok()?,
             })
         })
-        .collect()
+        .collect())
 }
 
 /// Trains `task` on `ds`. Returns the per-epoch log and where the best model is.
@@ -351,7 +367,7 @@ fn fit_here(
                 "--resume: 'best_val' is -inf, below any validation loss (a loss this run could not have had)",
             ));
         }
-        logs = read_log(&log_path)
+        logs = read_log(&log_path)?
             .into_iter()
             .filter(|r| r.epoch <= start_epoch)
             .collect();
@@ -473,4 +489,45 @@ fn fit_here(
         best_path: opts.out.clone(),
         samples_per_second: seen as f64 / started.elapsed().as_secs_f64().max(1e-9),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_loss_log_is_read_back_bounded_and_only_from_a_regular_file() {
+        let dir = std::env::temp_dir().join(format!("humain-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("m.log.csv");
+        assert!(read_log(&log).unwrap().is_empty());
+        std::fs::write(
+            &log,
+            "epoch,step,train,val,lr,s\n1,4,0.5,0.6,0.001,2.0\nx,\u{0}\n",
+        )
+        .unwrap();
+        let rows = read_log(&log).unwrap();
+        assert_eq!((rows.len(), rows[0].epoch, rows[0].step), (1, 1, 4));
+        // Garbage bytes are no rows, not an error (the log is written again whole).
+        std::fs::write(&log, [0xffu8, 0xfe, b'\n', b'1']).unwrap();
+        assert!(read_log(&log).unwrap().is_empty());
+        // Larger than any run writes: refused, never read.
+        std::fs::File::create(&log)
+            .unwrap()
+            .set_len(MAX_LOG_BYTES + 1)
+            .unwrap();
+        let e = read_log(&log).unwrap_err().to_string();
+        assert!(e.contains("m.log.csv") && e.contains("more than"), "{e}");
+        // A FIFO: refused before it is opened (the open would block).
+        std::fs::remove_file(&log).unwrap();
+        let made = std::process::Command::new("mkfifo")
+            .arg(&log)
+            .status()
+            .is_ok_and(|s| s.success());
+        if made {
+            let e = read_log(&log).unwrap_err().to_string();
+            assert!(e.contains("not a regular file"), "{e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -56,8 +56,11 @@ pub fn trajectory_names(dir: &Path) -> Result<Vec<String>> {
         return Err(Error::format(dir, "no such directory"));
     }
     let list = dir.join("traj_names.txt");
-    if list.exists() {
-        let text = std::fs::read_to_string(&list).map_err(|e| Error::io(&list, e))?;
+    // Anything at that name is read (a device, a pipe, a directory or a file past the
+    // text limit refused there, never read whole); only no entry at all means no list.
+    if list.symlink_metadata().is_ok() {
+        let text = crate::import::read_text(&list, crate::import::MAX_TEXT_BYTES)
+            .map_err(|e| Error::io(&list, e))?;
         let names: Vec<String> = text
             .lines()
             .map(|l| l.trim().to_string())

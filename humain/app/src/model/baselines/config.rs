@@ -270,7 +270,12 @@ impl BaselineConfig {
             "tiny" => Self::tiny(kind),
             "base" => Self::base(kind),
             p => {
-                let text = std::fs::read_to_string(Path::new(p)).map_err(|e| {
+                // Bounded, and only a regular file (never /dev/zero or a pipe).
+                let text = humain_data::import::read_text(
+                    Path::new(p),
+                    humain_data::import::MAX_TEXT_BYTES,
+                )
+                .map_err(|e| {
                     Error::invalid(format!(
                         "baseline config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
                     ))
