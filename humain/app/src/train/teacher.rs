@@ -124,11 +124,20 @@ impl Task for TeacherTask {
             .disk_cache
             .then(|| token_cache_path(ds, &self.model.backbone));
         let want = [c.t_obs, c.visual_tokens(), c.backbone.width];
-        if let Some(stored) = disk.as_deref().and_then(super::cache::load_rows) {
-            for (idx, t) in stored.sorted() {
-                if t.shape() == want.as_slice() {
-                    self.vis.insert(idx, t.clone());
+        if let Some(p) = disk.as_deref() {
+            use super::cache::{load_rows, CacheFile};
+            match load_rows(p, &want, ds.len())? {
+                CacheFile::Loaded(stored) => {
+                    for (idx, t) in stored.sorted() {
+                        self.vis.insert(idx, t.clone());
+                    }
                 }
+                // Computed again below, and written over it.
+                CacheFile::Unusable(why) => eprintln!(
+                    "teacher: the token cache {} is not usable ({why}): recomputing it",
+                    p.display()
+                ),
+                CacheFile::Absent => {}
             }
         }
         let missing: Vec<usize> = indices
