@@ -609,6 +609,32 @@ fn a_checkpoint_with_a_huge_tensor_or_not_a_file_is_refused_before_reading_it() 
 }
 
 #[test]
+fn a_manifest_body_part_past_the_keypoints_is_refused_without_overflow() {
+    let dir = scratch("body-parts");
+    let ds = dir.join("d");
+    copy_dir(dataset(), &ds);
+    let good: Value =
+        serde_json::from_str(&std::fs::read_to_string(dataset().join("manifest.json")).unwrap())
+            .unwrap();
+    for (field, v) in [
+        ("count", u64::MAX),
+        ("first", u64::MAX),
+        ("first", 1),
+        ("count", 0),
+    ] {
+        let mut m = good.clone();
+        m["body_parts"][0][field] = serde_json::json!(v);
+        std::fs::write(ds.join("manifest.json"), m.to_string()).unwrap();
+        let e = Dataset::open(&ds).err().expect("opened").to_string();
+        assert!(
+            e.contains("manifest.json") && e.contains("body part") && !e.contains('\n'),
+            "{field} {v}: {e}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_huge_or_special_episode_file_is_refused_without_reading_it() {
     let dir = scratch("episode-special");
     let ds = dir.join("d");

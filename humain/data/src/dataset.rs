@@ -223,6 +223,50 @@ fn check_inside(root: &Path, path: &Path) -> Result<(), DataError> {
     }
 }
 
+/// The body parts, if any, must cover the `j` keypoints once: each part's keypoints
+/// `first .. first + count` inside them (no overflow), and the parts, in order of
+/// `first`, each starting where the last ended.
+fn check_body_parts(path: &Path, parts: &[format::BodyPart], j: usize) -> Result<(), DataError> {
+    if parts.is_empty() {
+        return Ok(());
+    }
+    let mut spans = Vec::with_capacity(parts.len());
+    for b in parts {
+        match b.first.checked_add(b.count) {
+            Some(end) if end <= j => spans.push((b.first, end, &b.name)),
+            _ => {
+                return err(
+                    path,
+                    format!(
+                        "body part \"{}\": first {} and count {} reach past the {j} keypoints",
+                        b.name, b.first, b.count
+                    ),
+                )
+            }
+        }
+    }
+    spans.sort();
+    let mut at = 0;
+    for (first, end, name) in spans {
+        if first != at {
+            return err(
+                path,
+                format!(
+                    "body part \"{name}\" starts at keypoint {first}, expected {at}: the parts must cover the {j} keypoints once (no overlap, no gap)"
+                ),
+            );
+        }
+        at = end;
+    }
+    if at != j {
+        return err(
+            path,
+            format!("body parts cover {at} keypoints, but {j} are named"),
+        );
+    }
+    Ok(())
+}
+
 fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
     let path = dir.join(format::MANIFEST_FILE);
     if !dir.is_dir() {
@@ -309,16 +353,7 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
     if m.keypoints.is_empty() {
         return err(&path, "no keypoint names");
     }
-    let parts: usize = m.body_parts.iter().map(|b| b.count).sum();
-    if !m.body_parts.is_empty() && parts != m.keypoints.len() {
-        return err(
-            &path,
-            format!(
-                "body parts cover {parts} keypoints, but {} are named",
-                m.keypoints.len()
-            ),
-        );
-    }
+    check_body_parts(&path, &m.body_parts, m.keypoints.len())?;
     if m.counts.episodes != m.episodes.len() {
         return err(
             &path,
