@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{hostile_values, paths, slot, small_world};
+use common::{hostile_values, paths, pickle_traj, slot, small_world};
 use humain::model::baselines::{BaselineConfig, BaselineKind};
 use humain::model::hst::HstConfig;
 use humain::model::ModelConfig;
@@ -651,6 +651,55 @@ fn a_huge_or_special_episode_file_is_refused_without_reading_it() {
     if fifo(&ep) {
         let e = Dataset::open(&ds).err().expect("opened").to_string();
         assert!(e.contains("not a regular file"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_vint_import_refuses_coordinates_beyond_the_limit_naming_file_and_value() {
+    use humain_data::import::vint;
+    let dir = scratch("vint-limit");
+    let t = dir.join("t0");
+    std::fs::create_dir_all(&t).unwrap();
+    let pkl = t.join("traj_data.pkl");
+    let pos: Vec<[f64; 2]> = (0..8).map(|i| [i as f64, 0.0]).collect();
+    for (what, p, y) in [
+        ("position x = 1e30", 1e30, 0.0),
+        ("yaw = -1e30", 0.0, -1e30),
+    ] {
+        let mut pos = pos.clone();
+        pos[3][0] += p;
+        let mut yaw = vec![0.0; 8];
+        yaw[3] = y;
+        std::fs::write(&pkl, pickle_traj(&pos, &yaw)).unwrap();
+        let e = vint::read_trajectory(&dir, "t0")
+            .err()
+            .expect("read")
+            .to_string();
+        assert!(
+            e.contains("traj_data.pkl") && e.contains(what) && e.contains("beyond"),
+            "{e}"
+        );
+    }
+    // A sidecar position beyond it, and traj_names.txt as a device.
+    let side = dir.join("t0.json");
+    let doc = serde_json::json!({"frames": [{"frame": 1, "humans": [
+        {"id": 1, "position": [1e30, 0.0], "facing": 0.0}]}]});
+    std::fs::write(&side, doc.to_string()).unwrap();
+    let e = vint::read_sidecar(&side, 8, &[0, 1, 2])
+        .expect_err("read")
+        .to_string();
+    assert!(
+        e.contains("t0.json") && e.contains("position x = 1e30"),
+        "{e}"
+    );
+    if Path::new("/dev/zero").exists() {
+        std::os::unix::fs::symlink("/dev/zero", dir.join("traj_names.txt")).unwrap();
+        let e = vint::trajectory_names(&dir).expect_err("read").to_string();
+        assert!(
+            e.contains("traj_names.txt") && e.contains("not a regular file"),
+            "{e}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

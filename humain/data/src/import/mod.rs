@@ -39,3 +39,20 @@ pub fn read_text(path: &std::path::Path, max: u64) -> std::io::Result<String> {
     let bytes = humain_safetensors::read_regular_file(path, max)?;
     String::from_utf8(bytes).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
 }
+
+/// The largest magnitude of a coordinate (metres) or an angle (radians) an import writes:
+/// the loader's `limits::MAX_COORDINATE`, so that no import writes a dataset its own
+/// loader (and `data check`) refuses, nor hands the renderer numbers it overflows on.
+pub const MAX_COORDINATE: f64 = humain_schema::limits::MAX_COORDINATE as f64;
+
+/// Whether `v` is finite and within [`MAX_COORDINATE`].
+pub fn within_limit(v: f64) -> bool {
+    v.is_finite() && v.abs() <= MAX_COORDINATE
+}
+
+/// "NAME = VALUE is beyond the 1e5 ..." for an error naming the value.
+pub fn beyond_limit(name: &str, v: impl std::fmt::LowerExp) -> String {
+    format!(
+        "{name} = {v:e} is beyond the {MAX_COORDINATE:e} (metres or radians) a dataset may hold (limits::MAX_COORDINATE)"
+    )
+}

@@ -155,6 +155,13 @@ pub fn read_frames(path: &Path) -> Result<BagFrames> {
                     "{name}: {odom_t} message at {t:.3} s: non-finite pose"
                 )));
             }
+            let named = [("position x", p[0]), ("position y", p[1]), ("yaw", p[2])];
+            if let Some((what, v)) = named.iter().find(|(_, v)| !crate::import::within_limit(*v)) {
+                return Err(Error::invalid(format!(
+                    "{name}: {odom_t} message at {t:.3} s: {}",
+                    crate::import::beyond_limit(what, *v)
+                )));
+            }
             latest_odom = Some(p);
         }
     }

@@ -200,6 +200,11 @@ pub fn parse_eth_ucy(text: &str, opts: &TrackOptions) -> Result<TrackSet, TrackE
                 )
             }
         };
+        for (name, x) in [("x", v[2]), ("y", v[3])] {
+            if !crate::import::within_limit(x) {
+                return line_err(line, crate::import::beyond_limit(name, x));
+            }
+        }
         rows.push(Row {
             frame,
             ped,
@@ -234,7 +239,11 @@ pub fn parse_trajnet(text: &str, opts: &TrackOptions) -> Result<TrackSet, TrackE
         };
         let num = |o: &Value, k: &str, what: &str| -> Result<f64, TrackError> {
             match o.get(k).and_then(Value::as_f64) {
-                Some(n) if n.is_finite() => Ok(n),
+                Some(n) if crate::import::within_limit(n) => Ok(n),
+                Some(n) if n.is_finite() => line_err(
+                    line,
+                    format!("{what} {}", crate::import::beyond_limit(k, n)),
+                ),
                 _ => line_err(line, format!("{what} has no number \"{k}\"")),
             }
         };

@@ -193,3 +193,28 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn coordinates_beyond_the_dataset_limit_are_refused_naming_line_and_value() {
+    // Finite, but beyond limits::MAX_COORDINATE: the dataset would be refused by its own
+    // loader, and the renderer overflows on them.
+    for (x, y) in [("1e30", "0"), ("0", "-1e308"), ("100000.5", "0")] {
+        let text = format!("0 1 0 0\n10 1 {x} {y}\n");
+        let e = parse_eth_ucy(&text, &TrackOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 2") && e.contains("beyond"), "{e}");
+    }
+    // At the limit itself: accepted.
+    assert!(parse_eth_ucy("0 1 0 0\n10 1 100000 -100000\n", &TrackOptions::default()).is_ok());
+    let text = "{\"scene\": {\"id\": 0, \"p\": 1, \"s\": 0, \"e\": 10, \"fps\": 2.5}}\n\
+                {\"track\": {\"f\": 0, \"p\": 1, \"x\": 0.0, \"y\": 0.0}}\n\
+                {\"track\": {\"f\": 10, \"p\": 1, \"x\": 1e308, \"y\": 0.0}}\n";
+    let e = parse_trajnet(text, &TrackOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("line 3") && e.contains("x = 1e308") && e.contains("beyond"),
+        "{e}"
+    );
+}

@@ -154,6 +154,16 @@ pub fn read_trajectory(dir: &Path, name: &str) -> Result<Trajectory> {
             format!("entry {i} has a non-finite position or yaw"),
         ));
     }
+    for (i, p) in pose.iter().enumerate() {
+        for (k, what) in ["position x", "position y", "yaw"].iter().enumerate() {
+            if !crate::import::within_limit(p[k]) {
+                return Err(Error::format(
+                    &pkl,
+                    format!("entry {i}: {}", crate::import::beyond_limit(what, p[k])),
+                ));
+            }
+        }
+    }
     // Images: 0.jpg .. or rgb/0.jpg .. (also .png / .jpeg).
     let find = |i: usize| -> Option<PathBuf> {
         for sub in ["", "rgb"] {
@@ -322,6 +332,21 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
                     format!("frame {e}, human {}: non-finite position or facing", h.id),
                 ));
             }
+            let named = [
+                ("position x", h.position[0]),
+                ("position y", h.position[1]),
+                ("facing", h.facing),
+            ];
+            if let Some((what, v)) = named.iter().find(|(_, v)| !crate::import::within_limit(*v)) {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "frame {e}, human {}: {}",
+                        h.id,
+                        crate::import::beyond_limit(what, *v)
+                    ),
+                ));
+            }
             let kp = match &h.keypoints {
                 Some(k) => {
                     if k.len() != skeleton::J {
@@ -333,6 +358,16 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
                             return Err(Error::format(
                                 path,
                                 format!("frame {e}, human {}: non-finite keypoint {j}", h.id),
+                            ));
+                        }
+                        if let Some(v) = p.iter().find(|x| !crate::import::within_limit(**x)) {
+                            return Err(Error::format(
+                                path,
+                                format!(
+                                    "frame {e}, human {}: {}",
+                                    h.id,
+                                    crate::import::beyond_limit(&format!("keypoint {j}"), *v)
+                                ),
                             ));
                         }
                         out[j] = [p[0] as f32, p[1] as f32, p[2] as f32];

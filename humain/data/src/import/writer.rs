@@ -270,6 +270,26 @@ impl DatasetWriter {
                 ep.name
             )));
         }
+        // What the loader refuses (every importer checks its source's numbers first; this
+        // catches what is derived from them, such as keypoints around a position).
+        let arrays: [(&str, &[f32]); 4] = [
+            ("robot_pose", ep.pose.as_flattened()),
+            ("human_keypoints", &h.keypoints),
+            ("human_pos", &h.pos),
+            ("human_facing", &h.facing),
+        ];
+        for (name, v) in arrays {
+            if let Some(i) = v
+                .iter()
+                .position(|x| !crate::import::within_limit(*x as f64))
+            {
+                return Err(Error::invalid(format!(
+                    "{}: {}",
+                    ep.name,
+                    crate::import::beyond_limit(&format!("{name}[{i}]"), v[i])
+                )));
+            }
+        }
         let wins = self.windows(ep);
         if wins.is_empty() {
             self.skipped += 1;
@@ -487,6 +507,27 @@ mod tests {
         v.as_object_mut().unwrap().remove("human_labels");
         let back: format::Manifest = serde_json::from_value(v).unwrap();
         assert!(back.human_labels);
+    }
+
+    #[test]
+    fn an_episode_beyond_the_coordinate_limit_is_refused_naming_it() {
+        let dir = std::env::temp_dir().join(format!("humain-writer-limit-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut w = DatasetWriter::create(&dir, WriterOptions::default()).unwrap();
+        let mut pose = vec![[0.0f32; 3]; 40];
+        pose[7][0] = 1e30;
+        let ep = ImportEpisode {
+            name: "walk.bag#0".into(),
+            pose,
+            humans: HumanArrays::absent(40, Vec::new()),
+        };
+        let mut image = |_: usize| -> Result<Vec<u8>> { Ok(vec![0; 96 * 96 * 3]) };
+        let e = w.add_episode(&ep, &mut image).unwrap_err().to_string();
+        assert!(
+            e.contains("walk.bag#0") && e.contains("robot_pose[21] = 1e30") && e.contains("beyond"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
