@@ -1387,9 +1387,6 @@ fn strings(c: &mut Corpus, fx: &Fixture) {
             Refuse,
         );
     }
-    // DEFECT (reported): the model and baseline --config files are read whole
-    // (`std::fs::read_to_string`, no regular-file check, no bound): 2 GiB held before the
-    // refusal here, all the memory there is without the address-space limit.
     // Every configuration file a command reads, as endless or huge input: each read
     // bounded (text inputs at most 1 GiB), refused without holding gigabytes.
     let sparse = fx.root.join("sparse-2g.json");
@@ -1882,8 +1879,7 @@ fn manifests(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         ("camera.fx", json!(0)),
         ("camera.fx", json!(-1)),
         ("keypoints", json!([])),
-        // DEFECT (reported): count 2^64-1 overflows a sum (panic in data check, train and
-        // eval); first 2^64-1 is accepted.
+        // Refused: the part reaches past the keypoints (no overflowing sum).
         ("body_parts.0.count", json!(u64::MAX)),
         ("body_parts.0.first", json!(u64::MAX)),
         ("counts.samples", json!(u64::MAX)),
@@ -2188,8 +2184,8 @@ fn episodes(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             true
         });
     }
-    // DEFECT (reported): the 5 GiB sparse episode (within the 64 GiB episode limit) is
-    // read into memory whole and aborts on allocation.
+    // The 5 GiB sparse episode (within the 64 GiB episode limit) is refused at its header,
+    // never read whole; a FIFO before it is opened.
     for s in specials(&fx.data.join(&rel)) {
         dataset_cases(
             c,
@@ -2491,9 +2487,8 @@ fn checkpoints(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             }),
             Refuse,
         ));
-        // DEFECT (reported): both 5 GiB files abort on allocation (the checkpoint is read
-        // into memory whole, with no size limit).
-        // A 5 GiB tensor in a sparse file: never read into memory whole.
+        // A 5 GiB tensor in a sparse file: never read into memory whole (refused from the
+        // header: the model has no such tensor).
         variants.push(("a 5 GiB tensor (sparse)".into(), Vec::new(), Refuse));
         for (what, bytes, expect) in variants {
             let d = c.dir();
@@ -2932,7 +2927,7 @@ fn resume(c: &mut Corpus, fx: &Fixture) {
         let case = c.add(CLASS, what, cmd(&d), vec![fx.data.clone()], expect);
         case.kept_on_refusal = vec![lp, d.join("m.safetensors"), d.join("m.log.csv")];
     }
-    // DEFECT (reported): a FIFO as the last checkpoint blocks for ever.
+    // A FIFO as the last checkpoint is refused before it is opened (it would block).
     for s in specials(&m.join("teacher.last.safetensors")) {
         let d = c.dir();
         copy_run(&d);
@@ -2954,14 +2949,11 @@ fn resume(c: &mut Corpus, fx: &Fixture) {
         );
         case.kept_on_refusal = vec![lp, d.join("m.safetensors"), d.join("m.log.csv")];
     }
-    // DEFECT (reported): `read_log` reads the log whole: /dev/zero and the sparse file
-    // hold 2 GiB (and a FIFO blocks, above).
     // The loss log is read back leniently (a broken one is rewritten): but it must be
-    // read bounded.
+    // read bounded, and anything but a regular file is refused before it is opened.
     for (what, s) in [
         ("log is a symlink to /dev/zero", Some(Special::DevZero)),
         ("log is a 2 GiB sparse file", Some(Special::Sparse(2 << 30))),
-        // DEFECT (reported): a FIFO as the loss log blocks for ever (`read_log`).
         ("log is a FIFO", Some(Special::Fifo)),
         ("log is garbage", None),
     ] {
@@ -3037,9 +3029,8 @@ fn token_cache(c: &mut Corpus, fx: &Fixture) {
             },
             MayAccept,
         ),
-        // DEFECT (reported): both overflow (panics in `load_rows`, train/cache.rs:120 and a
-        // shape product).
-        // A shape whose product overflows, or whose byte count does.
+        // A shape whose product overflows, or whose byte count does: not this model's row
+        // shape, so recomputed (checked before any product is taken).
         (
             "row shape 2^32 x 2^32 x 2^32".into(),
             with_head(u64s(&[3, 1 << 32, 1 << 32, 1 << 32, 4])),
@@ -3078,8 +3069,8 @@ fn token_cache(c: &mut Corpus, fx: &Fixture) {
         .into_iter()
         .map(|(w, b, e)| (w, Some(b), None, e))
         .collect();
-    // DEFECT (reported): the cache is read whole (`std::fs::read`): a FIFO blocks for
-    // ever, /dev/zero and the sparse file hold 2 GiB.
+    // Anything but a regular file is refused before it is opened (a FIFO would block);
+    // a file larger than the dataset's tokens is never read.
     for s in [
         Special::DevZero,
         Special::Fifo,
@@ -3338,10 +3329,9 @@ fn vint(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         ("-1e308", -1e308),
     ] {
         pickles.push((
-            // DEFECT (reported): 1e30 (finite, beyond limits::MAX_COORDINATE) is written into
-            // a dataset `data check` refuses, here and for yaw, every position, a flipped bit,
-            // the sidecar's position and SCAND's odometry: the importers' writer does not apply
-            // the loader's limit.
+            // 1e30 (finite, beyond limits::MAX_COORDINATE) is refused naming the pickle and
+            // the value, here and for yaw, every position, a flipped bit, the sidecar's
+            // position and SCAND's odometry: the importers apply the loader's limit.
             format!("position[3].x = {what}"),
             with_pos(&|p, _| p[3][0] = x),
             Refuse,
@@ -3538,7 +3528,7 @@ fn vint(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
     vint_case(
         c,
         fx,
-        // DEFECT (reported): read whole (`read_to_string`, vint.rs:60): 2 GiB held.
+        // Refused as not a regular file, never read.
         "traj_names.txt is a symlink to /dev/zero".into(),
         Refuse,
         false,
@@ -3859,9 +3849,9 @@ fn bags(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
             }),
         ),
         (
-            // DEFECT (reported): written into a dataset `data check` refuses (see import vint).
+            // Refused naming the bag, the message and the value (see import vint).
             "positions 1e30 away",
-            MayAccept,
+            Refuse,
             e(|_, _, o, _| o.position[0] += 1e30),
         ),
         (
@@ -4002,8 +3992,8 @@ fn tracks(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
         ("the good file (a control)".into(), eth.clone(), MayAccept),
         ("x = nan".into(), field(6, 2, "nan"), Refuse),
         ("x = inf".into(), field(6, 2, "inf"), Refuse),
-        // DEFECT (reported): 1e30 here, -1e308 and TrajNet's 1e308 overflow in the renderer
-        // (panic at world/src/render.rs:195).
+        // 1e30 here, -1e308 and TrajNet's 1e308: refused naming the line and the value,
+        // before the renderer sees them.
         ("x = 1e30".into(), field(6, 2, "1e30"), Refuse),
         ("y = -1e308".into(), field(6, 3, "-1e308"), Refuse),
         ("x = abc".into(), field(6, 2, "abc"), Refuse),
