@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{hostile_values, paths, slot, small_world};
+use common::{hostile_values, paths, pickle_traj, slot, small_world};
 use humain::model::baselines::{BaselineConfig, BaselineKind};
 use humain::model::hst::HstConfig;
 use humain::model::ModelConfig;
@@ -502,5 +502,204 @@ fn a_frame_with_mutated_bytes_decodes_or_is_refused_never_panics() {
         .unwrap();
     eprintln!("frame PNG: 160 mutations, {} refused", refused.get());
     assert!(refused.get() > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A FIFO at `p` (false where `mkfifo` is missing).
+fn fifo(p: &Path) -> bool {
+    let _ = std::fs::remove_file(p);
+    std::process::Command::new("mkfifo")
+        .arg(p)
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// A sparse file of `n` bytes of zeros (no disk).
+fn sparse(p: &Path, n: u64) {
+    std::fs::File::create(p).unwrap().set_len(n).unwrap();
+}
+
+#[test]
+fn model_and_baseline_config_files_are_read_bounded_and_only_if_regular() {
+    let dir = scratch("config-files");
+    let big = dir.join("big.json");
+    sparse(&big, 2 << 30);
+    let pipe = dir.join("pipe.json");
+    let mut files = vec![(big, "more than the 1073741824")];
+    if fifo(&pipe) {
+        files.push((pipe, "not a regular file"));
+    }
+    if Path::new("/dev/zero").exists() {
+        files.push((PathBuf::from("/dev/zero"), "not a regular file"));
+    }
+    for (f, why) in files {
+        let p = f.to_str().unwrap();
+        let e = ModelConfig::resolve(p).unwrap_err().to_string();
+        assert!(e.contains(why) && e.contains(p) && !e.contains('\n'), "{e}");
+        let e = BaselineConfig::resolve(BaselineKind::Gnm, p)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(why) && e.contains(p) && !e.contains('\n'), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_checkpoint_with_a_huge_tensor_or_not_a_file_is_refused_before_reading_it() {
+    use humain::model::bundle::load_model;
+    use humain_nn::{save_checkpoint, SaveOptions};
+    let dir = scratch("ckpt-huge");
+    let (student, hst) = tiny_student_and_hst();
+    let [(module, meta, _), _] = checkpoint_cases(&student, &hst);
+    let path = dir.join("m.safetensors");
+    let opts = SaveOptions {
+        metadata: meta,
+        ..Default::default()
+    };
+    save_checkpoint(&path, module, &opts).unwrap();
+    assert!(load_model(&path).is_ok());
+    // The same file plus a 5 GiB tensor (sparse: no disk), which the model has not: refused
+    // from the header, in well under the time reading 5 GiB would take, and without the
+    // memory (`.ci/run` runs this under a 4 GiB address-space limit).
+    let bytes = std::fs::read(&path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let head = std::str::from_utf8(&bytes[8..8 + n]).unwrap().trim_end();
+    let data = &bytes[8 + n..];
+    let (off, huge) = (data.len() as u64, 5u64 << 30);
+    let head = format!(
+        "{},\"huge\":{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{off},{}]}}}}",
+        head.strip_suffix('}').unwrap(),
+        huge / 4,
+        off + huge
+    );
+    let mut out = (head.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(head.as_bytes());
+    out.extend_from_slice(data);
+    let big = dir.join("big.safetensors");
+    std::fs::write(&big, &out).unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&big)
+        .unwrap()
+        .set_len(out.len() as u64 + huge)
+        .unwrap();
+    let t = std::time::Instant::now();
+    let e = load_model(&big)
+        .err()
+        .expect("a 5 GiB tensor loaded")
+        .to_string();
+    assert!(e.contains("huge: unexpected") && !e.contains('\n'), "{e}");
+    assert!(t.elapsed().as_secs() < 5, "{:?}", t.elapsed());
+    // 5 GiB of zeros, a FIFO, a directory: refused by name, the FIFO without blocking.
+    let zeros = dir.join("zeros.safetensors");
+    sparse(&zeros, 5 << 30);
+    let mut bad = vec![
+        (zeros, "header is not valid JSON"),
+        (dir.clone(), "not a regular file"),
+    ];
+    let pipe = dir.join("pipe.safetensors");
+    if fifo(&pipe) {
+        bad.push((pipe, "not a regular file"));
+    }
+    for (p, why) in bad {
+        let e = load_model(&p).err().expect("loaded").to_string();
+        assert!(e.contains(why) && e.contains(p.to_str().unwrap()), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_manifest_body_part_past_the_keypoints_is_refused_without_overflow() {
+    let dir = scratch("body-parts");
+    let ds = dir.join("d");
+    copy_dir(dataset(), &ds);
+    let good: Value =
+        serde_json::from_str(&std::fs::read_to_string(dataset().join("manifest.json")).unwrap())
+            .unwrap();
+    for (field, v) in [
+        ("count", u64::MAX),
+        ("first", u64::MAX),
+        ("first", 1),
+        ("count", 0),
+    ] {
+        let mut m = good.clone();
+        m["body_parts"][0][field] = serde_json::json!(v);
+        std::fs::write(ds.join("manifest.json"), m.to_string()).unwrap();
+        let e = Dataset::open(&ds).err().expect("opened").to_string();
+        assert!(
+            e.contains("manifest.json") && e.contains("body part") && !e.contains('\n'),
+            "{field} {v}: {e}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_huge_or_special_episode_file_is_refused_without_reading_it() {
+    let dir = scratch("episode-special");
+    let ds = dir.join("d");
+    copy_dir(dataset(), &ds);
+    let m: Value =
+        serde_json::from_str(&std::fs::read_to_string(ds.join("manifest.json")).unwrap()).unwrap();
+    let ep = ds.join(m["episodes"][0]["file"].as_str().unwrap());
+    std::fs::remove_file(&ep).unwrap();
+    sparse(&ep, 5 << 30);
+    let t = std::time::Instant::now();
+    let e = Dataset::open(&ds).err().expect("opened").to_string();
+    assert!(e.contains("safetensors") && e.contains("e000000"), "{e}");
+    assert!(t.elapsed().as_secs() < 5, "{:?}", t.elapsed());
+    if fifo(&ep) {
+        let e = Dataset::open(&ds).err().expect("opened").to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_vint_import_refuses_coordinates_beyond_the_limit_naming_file_and_value() {
+    use humain_data::import::vint;
+    let dir = scratch("vint-limit");
+    let t = dir.join("t0");
+    std::fs::create_dir_all(&t).unwrap();
+    let pkl = t.join("traj_data.pkl");
+    let pos: Vec<[f64; 2]> = (0..8).map(|i| [i as f64, 0.0]).collect();
+    for (what, p, y) in [
+        ("position x = 1e30", 1e30, 0.0),
+        ("yaw = -1e30", 0.0, -1e30),
+    ] {
+        let mut pos = pos.clone();
+        pos[3][0] += p;
+        let mut yaw = vec![0.0; 8];
+        yaw[3] = y;
+        std::fs::write(&pkl, pickle_traj(&pos, &yaw)).unwrap();
+        let e = vint::read_trajectory(&dir, "t0")
+            .err()
+            .expect("read")
+            .to_string();
+        assert!(
+            e.contains("traj_data.pkl") && e.contains(what) && e.contains("beyond"),
+            "{e}"
+        );
+    }
+    // A sidecar position beyond it, and traj_names.txt as a device.
+    let side = dir.join("t0.json");
+    let doc = serde_json::json!({"frames": [{"frame": 1, "humans": [
+        {"id": 1, "position": [1e30, 0.0], "facing": 0.0}]}]});
+    std::fs::write(&side, doc.to_string()).unwrap();
+    let e = vint::read_sidecar(&side, 8, &[0, 1, 2])
+        .expect_err("read")
+        .to_string();
+    assert!(
+        e.contains("t0.json") && e.contains("position x = 1e30"),
+        "{e}"
+    );
+    if Path::new("/dev/zero").exists() {
+        std::os::unix::fs::symlink("/dev/zero", dir.join("traj_names.txt")).unwrap();
+        let e = vint::trajectory_names(&dir).expect_err("read").to_string();
+        assert!(
+            e.contains("traj_names.txt") && e.contains("not a regular file"),
+            "{e}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

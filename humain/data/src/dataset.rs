@@ -223,6 +223,50 @@ fn check_inside(root: &Path, path: &Path) -> Result<(), DataError> {
     }
 }
 
+/// The body parts, if any, must cover the `j` keypoints once: each part's keypoints
+/// `first .. first + count` inside them (no overflow), and the parts, in order of
+/// `first`, each starting where the last ended.
+fn check_body_parts(path: &Path, parts: &[format::BodyPart], j: usize) -> Result<(), DataError> {
+    if parts.is_empty() {
+        return Ok(());
+    }
+    let mut spans = Vec::with_capacity(parts.len());
+    for b in parts {
+        match b.first.checked_add(b.count) {
+            Some(end) if end <= j => spans.push((b.first, end, &b.name)),
+            _ => {
+                return err(
+                    path,
+                    format!(
+                        "body part \"{}\": first {} and count {} reach past the {j} keypoints",
+                        b.name, b.first, b.count
+                    ),
+                )
+            }
+        }
+    }
+    spans.sort();
+    let mut at = 0;
+    for (first, end, name) in spans {
+        if first != at {
+            return err(
+                path,
+                format!(
+                    "body part \"{name}\" starts at keypoint {first}, expected {at}: the parts must cover the {j} keypoints once (no overlap, no gap)"
+                ),
+            );
+        }
+        at = end;
+    }
+    if at != j {
+        return err(
+            path,
+            format!("body parts cover {at} keypoints, but {j} are named"),
+        );
+    }
+    Ok(())
+}
+
 fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
     let path = dir.join(format::MANIFEST_FILE);
     if !dir.is_dir() {
@@ -309,16 +353,7 @@ fn read_manifest(dir: &Path) -> Result<Manifest, DataError> {
     if m.keypoints.is_empty() {
         return err(&path, "no keypoint names");
     }
-    let parts: usize = m.body_parts.iter().map(|b| b.count).sum();
-    if !m.body_parts.is_empty() && parts != m.keypoints.len() {
-        return err(
-            &path,
-            format!(
-                "body parts cover {parts} keypoints, but {} are named",
-                m.keypoints.len()
-            ),
-        );
-    }
+    check_body_parts(&path, &m.body_parts, m.keypoints.len())?;
     if m.counts.episodes != m.episodes.len() {
         return err(
             &path,
@@ -455,23 +490,23 @@ fn read_episode(
     entry: &format::EpisodeEntry,
 ) -> Result<EpisodeArrays, DataError> {
     let path = dir.join(&entry.file);
-    let bytes =
-        match humain_safetensors::read_regular_file(&path, humain_safetensors::MAX_FILE_BYTES) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return err(&path, "missing (listed in manifest.json)")
-            }
-            Err(e) => return Err(DataError::io(&path, e)),
-        };
-    let st = humain_safetensors::parse(&bytes).map_err(|e| {
-        DataError::format(
-            path.clone(),
-            format!("truncated or corrupt safetensors file: {e}"),
-        )
-    })?;
+    // The header first (checked against the file's length), then only the tensors below,
+    // each checked against the manifest's shapes before its bytes are read: an episode
+    // never costs more memory than its manifest entry says, whatever the file's size.
+    let st = match humain_safetensors::Reader::open(&path, humain_safetensors::MAX_FILE_BYTES) {
+        Ok(r) => r,
+        Err(humain_safetensors::ReadError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => {
+            return err(&path, "missing (listed in manifest.json)")
+        }
+        Err(humain_safetensors::ReadError::Io(e)) => return Err(DataError::io(&path, e)),
+        Err(humain_safetensors::ReadError::Format(e)) => {
+            return err(&path, format!("truncated or corrupt safetensors file: {e}"))
+        }
+    };
     let (f, k, j) = (entry.frames, entry.humans, m.keypoints.len());
     let get = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>, DataError> {
         let t = st
+            .header()
             .tensors
             .get(name)
             .ok_or_else(|| DataError::format(path.clone(), format!("no tensor \"{name}\"")))?;
@@ -490,7 +525,8 @@ fn read_episode(
                 format!("tensor \"{name}\" has shape {:?}, but the manifest implies {shape:?} (frames {f}, humans {k}, keypoints {j})", t.shape),
             );
         }
-        Ok(t.data.to_vec())
+        st.read(name)
+            .map_err(|e| DataError::format(path.clone(), format!("tensor {e}")))
     };
     let floats = |name: &str, shape: &[usize]| -> Result<Vec<f32>, DataError> {
         let b = get(name, Dtype::F32, shape)?;

@@ -56,8 +56,11 @@ pub fn trajectory_names(dir: &Path) -> Result<Vec<String>> {
         return Err(Error::format(dir, "no such directory"));
     }
     let list = dir.join("traj_names.txt");
-    if list.exists() {
-        let text = std::fs::read_to_string(&list).map_err(|e| Error::io(&list, e))?;
+    // Anything at that name is read (a device, a pipe, a directory or a file past the
+    // text limit refused there, never read whole); only no entry at all means no list.
+    if list.symlink_metadata().is_ok() {
+        let text = crate::import::read_text(&list, crate::import::MAX_TEXT_BYTES)
+            .map_err(|e| Error::io(&list, e))?;
         let names: Vec<String> = text
             .lines()
             .map(|l| l.trim().to_string())
@@ -150,6 +153,16 @@ pub fn read_trajectory(dir: &Path, name: &str) -> Result<Trajectory> {
             &pkl,
             format!("entry {i} has a non-finite position or yaw"),
         ));
+    }
+    for (i, p) in pose.iter().enumerate() {
+        for (k, what) in ["position x", "position y", "yaw"].iter().enumerate() {
+            if !crate::import::within_limit(p[k]) {
+                return Err(Error::format(
+                    &pkl,
+                    format!("entry {i}: {}", crate::import::beyond_limit(what, p[k])),
+                ));
+            }
+        }
     }
     // Images: 0.jpg .. or rgb/0.jpg .. (also .png / .jpeg).
     let find = |i: usize| -> Option<PathBuf> {
@@ -319,6 +332,21 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
                     format!("frame {e}, human {}: non-finite position or facing", h.id),
                 ));
             }
+            let named = [
+                ("position x", h.position[0]),
+                ("position y", h.position[1]),
+                ("facing", h.facing),
+            ];
+            if let Some((what, v)) = named.iter().find(|(_, v)| !crate::import::within_limit(*v)) {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "frame {e}, human {}: {}",
+                        h.id,
+                        crate::import::beyond_limit(what, *v)
+                    ),
+                ));
+            }
             let kp = match &h.keypoints {
                 Some(k) => {
                     if k.len() != skeleton::J {
@@ -330,6 +358,16 @@ pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanA
                             return Err(Error::format(
                                 path,
                                 format!("frame {e}, human {}: non-finite keypoint {j}", h.id),
+                            ));
+                        }
+                        if let Some(v) = p.iter().find(|x| !crate::import::within_limit(**x)) {
+                            return Err(Error::format(
+                                path,
+                                format!(
+                                    "frame {e}, human {}: {}",
+                                    h.id,
+                                    crate::import::beyond_limit(&format!("keypoint {j}"), *v)
+                                ),
                             ));
                         }
                         out[j] = [p[0] as f32, p[1] as f32, p[2] as f32];
