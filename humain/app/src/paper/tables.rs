@@ -50,7 +50,7 @@ pub const TABLE_II: [Row; 7] = [
     ),
     (
         "teacher-hum",
-        "HumAIN-hum (teacher with the people's positions, no pose)",
+        "HumAIN-hum (the full teacher, also forecasting each person's future)",
     ),
     ("humain", "student from the full teacher (HumAIN)"),
     ("student-vision", "student from HumAIN-vision"),
