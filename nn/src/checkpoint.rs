@@ -174,19 +174,7 @@ impl CheckpointFile {
             }
         }
         if !problems.is_empty() {
-            const SHOWN: usize = 10;
-            let more = match problems.len().saturating_sub(SHOWN) {
-                0 => String::new(),
-                n => format!("; and {n} more"),
-            };
-            return Err(Error::other(
-                "load_state_dict",
-                format!(
-                    "{} problem(s): {}{more}",
-                    problems.len(),
-                    problems[..problems.len().min(SHOWN)].join("; ")
-                ),
-            ));
+            return Err(crate::module::load_problems(&problems));
         }
         self.read()
     }

@@ -306,21 +306,7 @@ pub trait ModuleExt: Module {
             }
         }
         if !problems.is_empty() {
-            // One line, the first few named: a file of 80,000 wrong tensors is no
-            // 80,000-line message.
-            const SHOWN: usize = 10;
-            let more = match problems.len().saturating_sub(SHOWN) {
-                0 => String::new(),
-                n => format!("; and {n} more"),
-            };
-            return Err(Error::other(
-                "load_state_dict",
-                format!(
-                    "{} problem(s): {}{more}",
-                    problems.len(),
-                    problems[..problems.len().min(SHOWN)].join("; ")
-                ),
-            ));
+            return Err(load_problems(&problems));
         }
         for (v, t) in assign {
             v.set_value(t)?;
@@ -373,4 +359,22 @@ impl<M: Module + ?Sized> Module for Box<M> {
     fn visit(&self, v: &mut Visitor<'_>) {
         (**self).visit(v)
     }
+}
+
+/// The error of a load that found `problems`: one line, the first few named, so that a file
+/// of 80,000 wrong tensors is no 80,000-line message.
+pub(crate) fn load_problems(problems: &[String]) -> Error {
+    const SHOWN: usize = 10;
+    let more = match problems.len().saturating_sub(SHOWN) {
+        0 => String::new(),
+        n => format!("; and {n} more"),
+    };
+    Error::other(
+        "load_state_dict",
+        format!(
+            "{} problem(s): {}{more}",
+            problems.len(),
+            problems[..problems.len().min(SHOWN)].join("; ")
+        ),
+    )
 }
