@@ -5421,7 +5421,7 @@ fn shorten(s: &str, root: &Path) -> String {
 // Ignored until the 94 failing cases it found are fixed (docs/security.md, issue 15): as
 // it stands it fails, and CI must stay green meanwhile. Run it with `--ignored`.
 #[test]
-#[ignore = "fails on 94 known defects (docs/security.md); run with --ignored"]
+#[ignore = "about a minute of hostile cases (docs/security.md); .ci/run runs it with --ignored"]
 fn the_hostile_corpus_is_refused_clearly_never_crashes_hangs_or_overwrites() {
     let started = Instant::now();
     let root =

@@ -586,6 +586,20 @@ impl GenConfig {
         }
         pos(self.camera.height_m, "camera.height_m")?;
         pos(self.robot.max_speed, "robot.max_speed")?;
+        // The expert's horizon sizes the crowd's simulation (it must run that far past the
+        // last frame) and its speed the route: bounded, like every size from a file.
+        if !(self.robot.horizon_s > 0.0 && self.robot.horizon_s <= 10.0) {
+            return Err(format!(
+                "config: `robot.horizon_s` must be in (0, 10] s, got {}",
+                self.robot.horizon_s
+            ));
+        }
+        if self.robot.max_speed > 10.0 {
+            return Err(format!(
+                "config: `robot.max_speed` must be at most 10 m/s, got {}",
+                self.robot.max_speed
+            ));
+        }
         pos(self.crowd.tau, "crowd.tau")?;
         let frames = (self.episode_seconds * self.rate_hz) as usize;
         if frames < self.t_obs + self.t_pred + 1 {
@@ -645,7 +659,7 @@ mod tests {
         let ok = GenConfig::default();
         ok.validate().unwrap();
         type Edit = fn(&mut GenConfig);
-        let cases: [(&str, Edit); 15] = [
+        let cases: [(&str, Edit); 17] = [
             ("`t_obs` 18446744073709551615 is above", |c| {
                 c.t_obs = usize::MAX
             }),
@@ -684,6 +698,14 @@ mod tests {
             // 1e308 in a file reads as infinity.
             ("`crowd.density_per_100m2` must be a finite number", |c| {
                 c.crowd.density_per_100m2 = f32::INFINITY
+            }),
+            // 2^32 s: a crowd simulation of 2e12 bytes.
+            (
+                "`robot.horizon_s` must be in (0, 10] s, got 4294967300",
+                |c| c.robot.horizon_s = 4294967296.0,
+            ),
+            ("`robot.max_speed` must be at most 10 m/s", |c| {
+                c.robot.max_speed = 1e9
             }),
             ("`robot.foresight_s` must be in [0, 5] s, got 9", |c| {
                 c.robot.foresight_s = 9.0
