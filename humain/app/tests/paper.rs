@@ -3,6 +3,7 @@
 //! tables; a run whose training was cut off (its done mark gone) or whose key changed is
 //! trained again, and only it.
 
+use humain::cli::demo::DemoScale;
 use humain::cli::paper::{run_at, WORLDS};
 use humain::paper::runs::{RunFiles, RUNS};
 use humain::paper::scale::PaperScale;
@@ -12,19 +13,21 @@ use std::time::SystemTime;
 fn micro() -> PaperScale {
     PaperScale {
         name: "micro",
-        config: "tiny",
-        train_samples: 40,
-        test_samples: 12,
-        ood_samples: 12,
-        window_stride: 8,
-        teacher_epochs: 1,
-        student_epochs: 1,
-        baselines: vec![("gnm", 1, 1e-3), ("vint", 1, 1e-3), ("nomad", 1, 1e-3)],
-        hst: (1, 1e-3),
-        batch_size: 16,
-        lr: 1e-3,
         seeds: 1,
-        lanes: 2,
+        sizes: DemoScale {
+            config: "tiny",
+            train_samples: 40,
+            test_samples: 12,
+            ood_samples: 12,
+            window_stride: 8,
+            teacher_epochs: 1,
+            student_epochs: 1,
+            baselines: vec![("gnm", 1, 1e-3), ("vint", 1, 1e-3), ("nomad", 1, 1e-3)],
+            hst: (1, 1e-3),
+            batch_size: 16,
+            lr: 1e-3,
+            lanes: 2,
+        },
     }
 }
 

@@ -78,7 +78,7 @@ fn gen_config(world: &str, split: Split, scale: &PaperScale, image: usize) -> Ge
     let mut cfg = GenConfig::for_split(split);
     cfg.camera.width = image;
     cfg.camera.height = image;
-    cfg.window_stride = scale.window_stride;
+    cfg.window_stride = scale.sizes.window_stride;
     if world == "control" {
         cfg.gait = GaitConfig::control();
     }
@@ -204,7 +204,7 @@ fn train_run(r: &Run, common: Common, scale: &PaperScale, dir: &Path) -> Result<
         Trained::Teacher(variant) => train_teacher(&TeacherArgs {
             common,
             variant: variant.into(),
-            config: scale.config.into(),
+            config: scale.sizes.config.into(),
             backbone: None,
             token_cache: false,
         })
@@ -213,7 +213,7 @@ fn train_run(r: &Run, common: Common, scale: &PaperScale, dir: &Path) -> Result<
             common,
             teacher: teacher.map(|t| RunFiles::new(dir, t).model),
             lambda: if teacher.is_some() { 1.0 } else { 0.0 },
-            config: teacher.is_none().then(|| scale.config.into()),
+            config: teacher.is_none().then(|| scale.sizes.config.into()),
             no_augment: false,
             odometry,
         })
@@ -221,13 +221,13 @@ fn train_run(r: &Run, common: Common, scale: &PaperScale, dir: &Path) -> Result<
         Trained::Baseline(kind) => train_baseline(&BaselineArgs {
             common,
             kind: kind.into(),
-            config: scale.config.into(),
+            config: scale.sizes.config.into(),
             no_augment: false,
         })
         .map(drop),
         Trained::Hst => train_hst(&HstArgs {
             common,
-            config: scale.config.into(),
+            config: scale.sizes.config.into(),
             mpc_config: None,
         })
         .map(drop),
@@ -347,16 +347,16 @@ pub fn run_at(scale: &PaperScale, out: &Path, command: &str) -> Result<serde_jso
     let scale = scale.clone();
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let start = Instant::now();
-    let image = crate::model::ModelConfig::resolve(scale.config)?.image_size;
+    let image = crate::model::ModelConfig::resolve(scale.sizes.config)?.image_size;
 
     // 1. Data: the same seeds in both worlds, so the control keeps the same paths.
     let mut data_keys = BTreeMap::new();
     for w in WORLDS {
         for (split, name, seed) in SPLITS {
             let samples = match split {
-                Split::Train => scale.train_samples,
-                Split::Test => scale.test_samples,
-                Split::Ood => scale.ood_samples,
+                Split::Train => scale.sizes.train_samples,
+                Split::Test => scale.sizes.test_samples,
+                Split::Ood => scale.sizes.ood_samples,
             };
             let dir = out.join("data").join(w).join(name);
             let cfg = gen_config(w, split, &scale, image);
@@ -367,7 +367,7 @@ pub fn run_at(scale: &PaperScale, out: &Path, command: &str) -> Result<serde_jso
 
     // 2. Training: every run not yet done, two lanes side by side.
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let lanes = scale.lanes.clamp(1, cores);
+    let lanes = scale.sizes.lanes.clamp(1, cores);
     let threads = (cores / lanes).max(1);
     let mut keys: BTreeMap<(&str, usize, &str), String> = BTreeMap::new();
     let mut todo: Vec<(String, &str, usize, &'static Run, PathBuf, String, State)> = Vec::new();
@@ -438,7 +438,7 @@ pub fn run_at(scale: &PaperScale, out: &Path, command: &str) -> Result<serde_jso
                 data: out.join("data").join(w).join("train"),
                 out: files.model.clone(),
                 epochs,
-                batch_size: scale.batch_size,
+                batch_size: scale.sizes.batch_size,
                 lr,
                 seed: seed as u64,
                 resume: st == State::Resume,
@@ -511,7 +511,7 @@ pub fn run_at(scale: &PaperScale, out: &Path, command: &str) -> Result<serde_jso
                     &train,
                     split,
                     &key,
-                    scale.batch_size,
+                    scale.sizes.batch_size,
                 )?);
             }
             let refs: Vec<&EvalCache> = evals.iter().collect();
@@ -584,19 +584,19 @@ fn report(
          Data {t_data:.0} s, training {t_train:.0} s, total {total:.0} s on this machine \
          (trainings already done before this invocation are not counted).\n",
         scale.name,
-        scale.config,
+        scale.sizes.config,
         scale.seeds,
-        scale.train_samples,
-        scale.test_samples,
-        scale.ood_samples,
-        scale.window_stride,
-        scale.teacher_epochs,
-        scale.student_epochs,
-        scale.baselines.iter().map(|(k, e, lr)| format!("{k} ({e}, {lr})")).collect::<Vec<_>>().join(", "),
-        scale.hst.0,
-        scale.hst.1,
-        scale.batch_size,
-        scale.lr,
+        scale.sizes.train_samples,
+        scale.sizes.test_samples,
+        scale.sizes.ood_samples,
+        scale.sizes.window_stride,
+        scale.sizes.teacher_epochs,
+        scale.sizes.student_epochs,
+        scale.sizes.baselines.iter().map(|(k, e, lr)| format!("{k} ({e}, {lr})")).collect::<Vec<_>>().join(", "),
+        scale.sizes.hst.0,
+        scale.sizes.hst.1,
+        scale.sizes.batch_size,
+        scale.sizes.lr,
     );
     md.push_str(
         "Every cell is the mean over seeds ± the per-sample standard deviation, and in brackets the \

@@ -73,14 +73,15 @@ pub fn find(name: &str) -> Option<&'static Run> {
 /// Epochs and peak learning rate of a run at `scale`.
 pub fn budget(r: &Run, scale: &PaperScale) -> (usize, f64) {
     match r.trained {
-        Trained::Teacher(_) => (scale.teacher_epochs, scale.lr),
-        Trained::Student { .. } => (scale.student_epochs, scale.lr),
+        Trained::Teacher(_) => (scale.sizes.teacher_epochs, scale.sizes.lr),
+        Trained::Student { .. } => (scale.sizes.student_epochs, scale.sizes.lr),
         Trained::Baseline(kind) => scale
+            .sizes
             .baselines
             .iter()
             .find(|b| b.0 == kind)
-            .map_or((scale.student_epochs, scale.lr), |b| (b.1, b.2)),
-        Trained::Hst => scale.hst,
+            .map_or((scale.sizes.student_epochs, scale.sizes.lr), |b| (b.1, b.2)),
+        Trained::Hst => scale.sizes.hst,
     }
 }
 
@@ -104,10 +105,10 @@ pub fn key(r: &Run, scale: &PaperScale, seed: u64, data: &str, teacher: Option<&
     let doc = KeyDoc {
         run: r.name,
         trained: r.trained,
-        config: scale.config,
+        config: scale.sizes.config,
         epochs,
         lr,
-        batch_size: scale.batch_size,
+        batch_size: scale.sizes.batch_size,
         seed,
         data,
         teacher,

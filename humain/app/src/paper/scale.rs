@@ -1,32 +1,17 @@
 //! The sizes of a `humain paper` run: every knob of its scale in one place.
 
+use crate::cli::demo::DemoScale;
 use serde::Serialize;
 
-/// Data, epochs and learning rates of one paper run. Serialised into every run's key, so a
-/// change here retrains what it touches and nothing else.
+/// One paper run: in each world and for each seed, the data, epochs and learning rates of
+/// one demo run (`DemoScale`, whose fields say what each knob does). Serialised into every
+/// run's key, so a change here retrains what it touches and nothing else.
 #[derive(Clone, Debug, Serialize)]
 pub struct PaperScale {
     pub name: &'static str,
-    /// tiny or base (`ModelConfig::resolve`, and the baselines' and HST's of that name).
-    pub config: &'static str,
-    pub train_samples: usize,
-    pub test_samples: usize,
-    pub ood_samples: usize,
-    /// Frames between consecutive samples of an episode (see `DemoScale::window_stride`).
-    pub window_stride: usize,
-    pub teacher_epochs: usize,
-    pub student_epochs: usize,
-    /// GNM, ViNT and NoMaD: (kind, epochs, peak learning rate).
-    pub baselines: Vec<(&'static str, usize, f64)>,
-    /// HST (of HST + MPC): epochs and peak learning rate.
-    pub hst: (usize, f64),
-    pub batch_size: usize,
-    /// Peak learning rate of the teachers and students.
-    pub lr: f64,
     /// Training seeds of every row (`--seeds` replaces it).
     pub seeds: usize,
-    /// Trainings side by side (`cli/lanes.rs`).
-    pub lanes: usize,
+    pub sizes: DemoScale,
 }
 
 impl PaperScale {
@@ -36,21 +21,23 @@ impl PaperScale {
     pub fn quick() -> PaperScale {
         PaperScale {
             name: "quick",
-            config: "tiny",
-            train_samples: 480,
-            test_samples: 160,
-            ood_samples: 160,
-            window_stride: 8,
-            // About a third of the quick demo's budget per training (it trains 8 models,
-            // this 26 in the same few minutes).
-            teacher_epochs: 12,
-            student_epochs: 5,
-            baselines: vec![("gnm", 12, 1e-3), ("vint", 5, 3e-3), ("nomad", 8, 3e-3)],
-            hst: (8, 2e-3),
-            batch_size: 32,
-            lr: 1e-3,
             seeds: 1,
-            lanes: 2,
+            sizes: DemoScale {
+                config: "tiny",
+                train_samples: 480,
+                test_samples: 160,
+                ood_samples: 160,
+                window_stride: 8,
+                // About a third of the quick demo's budget per training (it trains 8
+                // models, this 26 in the same few minutes).
+                teacher_epochs: 12,
+                student_epochs: 5,
+                baselines: vec![("gnm", 12, 1e-3), ("vint", 5, 3e-3), ("nomad", 8, 3e-3)],
+                hst: (8, 2e-3),
+                batch_size: 32,
+                lr: 1e-3,
+                lanes: 2,
+            },
         }
     }
 
@@ -58,19 +45,21 @@ impl PaperScale {
     pub fn full() -> PaperScale {
         PaperScale {
             name: "full",
-            config: "base",
-            train_samples: 3000,
-            test_samples: 400,
-            ood_samples: 400,
-            window_stride: 8,
-            teacher_epochs: 20,
-            student_epochs: 8,
-            baselines: vec![("gnm", 8, 3e-4), ("vint", 8, 3e-4), ("nomad", 8, 3e-4)],
-            hst: (10, 1e-3),
-            batch_size: 32,
-            lr: 3e-4,
             seeds: 3,
-            lanes: 2,
+            sizes: DemoScale {
+                config: "base",
+                train_samples: 3000,
+                test_samples: 400,
+                ood_samples: 400,
+                window_stride: 8,
+                teacher_epochs: 20,
+                student_epochs: 8,
+                baselines: vec![("gnm", 8, 3e-4), ("vint", 8, 3e-4), ("nomad", 8, 3e-4)],
+                hst: (10, 1e-3),
+                batch_size: 32,
+                lr: 3e-4,
+                lanes: 2,
+            },
         }
     }
 }
