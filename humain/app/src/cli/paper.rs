@@ -63,14 +63,10 @@ const SPLITS: [(Split, &str, u64); 3] = [
     (Split::Ood, "ood", 3),
 ];
 
-/// FNV-1a, 64 bits: a short, stable name for a long key.
+/// A short, stable name for a long key (FNV-1a, as the token cache's).
 fn digest(s: &str) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in s.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    format!("{h:016x}")
+    use crate::model::backbone::{fnv1a, FNV_OFFSET};
+    format!("{:016x}", fnv1a(FNV_OFFSET, s.as_bytes()))
 }
 
 /// The generator configuration of one world's split at `scale`.
@@ -234,11 +230,10 @@ fn train_run(r: &Run, common: Common, scale: &PaperScale, dir: &Path) -> Result<
     }
 }
 
-/// Writes `text` to `path` through a temporary file and a rename.
+/// Writes `text` to `path` atomically: the project's one atomic writer (fsync, rename,
+/// and a killed writer's temporary swept away).
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
-    std::fs::write(&tmp, text).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    Ok(humain_nn::safetensors::write_atomic(path, text.as_bytes())?)
 }
 
 /// One evaluation, as kept on disk.
