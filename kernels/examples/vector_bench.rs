@@ -31,10 +31,7 @@ fn time(elems: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
-    let isas: Vec<Isa> = [Isa::Scalar, Isa::Avx2, Isa::Avx512]
-        .into_iter()
-        .filter(|&i| i <= detected())
-        .collect();
+    let isas: Vec<Isa> = Isa::ALL.into_iter().filter(|i| i.available()).collect();
     let x: Vec<f32> = (0..N).map(|i| ((i as f32) * 0.618).sin() * 4.0).collect();
     let dy: Vec<f32> = (0..N).map(|i| ((i as f32) * 0.3).cos()).collect();
     let mut y = vec![0.0f32; N];

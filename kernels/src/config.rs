@@ -2,7 +2,7 @@
 //!
 //! | variable | values | default | what it does |
 //! | --- | --- | --- | --- |
-//! | `HUMAIN_ISA` | `scalar`, `avx2`, `avx512` | the best the CPU has | forces a kernel path, capped at what the CPU has (`dispatch.rs`); how CI tests every path on one machine |
+//! | `HUMAIN_ISA` | `scalar`, `avx2`, `avx512` (x86-64); `scalar`, `neon` (aarch64) | the best the CPU has | forces a kernel path, capped at what the CPU has (`dispatch.rs`); how CI tests every path on one machine. The other architecture's paths are an error |
 //! | `HUMAIN_MATMUL_PRECISION` | `f32`, `bf16` | `f32` | what f32 products may round their inputs to (`precision.rs`); the CLI's `--matmul-precision` sets the same |
 //! | `HUMAIN_KEEP_AWAKE` | `0`, `1` | `1` | whether a training step or a planner keeps the pool's other threads awake between its ops (`awake.rs`) |
 //!
@@ -28,6 +28,7 @@ pub enum IsaRequest {
     Scalar,
     Avx2,
     Avx512,
+    Neon,
 }
 
 /// How the GEMM treats B (the `experiments` knob `HUMAIN_GEMM_B`).
@@ -83,17 +84,26 @@ impl EnvConfig {
         let mut c = EnvConfig::default();
         let mut errors = Vec::new();
         if let Some(v) = get("HUMAIN_ISA") {
-            c.isa = match v.as_str() {
-                "scalar" => Some(IsaRequest::Scalar),
-                "avx2" => Some(IsaRequest::Avx2),
-                "avx512" => Some(IsaRequest::Avx512),
-                _ => {
-                    errors.push(format!(
-                        "HUMAIN_ISA must be scalar, avx2 or avx512, got '{v}'"
-                    ));
-                    None
-                }
+            // Only this architecture's paths: a forced path of the other one would quietly
+            // run scalar code, and a test meant for it would pass without running it.
+            let paths: &[(&str, IsaRequest)] = if cfg!(target_arch = "aarch64") {
+                &[("scalar", IsaRequest::Scalar), ("neon", IsaRequest::Neon)]
+            } else {
+                &[
+                    ("scalar", IsaRequest::Scalar),
+                    ("avx2", IsaRequest::Avx2),
+                    ("avx512", IsaRequest::Avx512),
+                ]
             };
+            c.isa = paths.iter().find(|(n, _)| *n == v).map(|&(_, r)| r);
+            if c.isa.is_none() {
+                let names: Vec<&str> = paths.iter().map(|(n, _)| *n).collect();
+                errors.push(format!(
+                    "HUMAIN_ISA must be one of {} on {}, got '{v}'",
+                    names.join(", "),
+                    std::env::consts::ARCH
+                ));
+            }
         }
         if let Some(v) = get("HUMAIN_MATMUL_PRECISION") {
             match MatmulPrecision::parse(&v) {
@@ -178,12 +188,18 @@ mod tests {
 
     #[test]
     fn every_listed_value_is_read() {
+        // A vector path of this architecture.
+        let (name, want) = if cfg!(target_arch = "aarch64") {
+            ("neon", IsaRequest::Neon)
+        } else {
+            ("avx2", IsaRequest::Avx2)
+        };
         let c = read(&[
-            ("HUMAIN_ISA", "avx2"),
+            ("HUMAIN_ISA", name),
             ("HUMAIN_MATMUL_PRECISION", "bf16"),
             ("HUMAIN_KEEP_AWAKE", "0"),
         ]);
-        assert_eq!(c.isa, Some(IsaRequest::Avx2));
+        assert_eq!(c.isa, Some(want));
         assert_eq!(c.matmul_precision, Some(MatmulPrecision::Bf16));
         assert!(!c.keep_awake);
         assert!(c.errors.is_empty(), "{:?}", c.errors);
@@ -202,6 +218,23 @@ mod tests {
         assert!(c.errors[2].contains("HUMAIN_KEEP_AWAKE"));
         // The kernels fall back to the defaults.
         assert_eq!((c.isa, c.keep_awake), (None, true));
+    }
+
+    #[test]
+    fn the_other_architectures_paths_are_refused() {
+        let other = if cfg!(target_arch = "aarch64") {
+            "avx512"
+        } else {
+            "neon"
+        };
+        let c = read(&[("HUMAIN_ISA", other)]);
+        assert_eq!(c.isa, None);
+        assert_eq!(c.errors.len(), 1, "{:?}", c.errors);
+        assert!(
+            c.errors[0].contains(other) && c.errors[0].contains(std::env::consts::ARCH),
+            "{}",
+            c.errors[0]
+        );
     }
 
     #[test]

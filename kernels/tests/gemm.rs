@@ -3,7 +3,7 @@
 //!
 //! Shape letters: C is M x N, A is M x K, B is K x N.
 
-use humain_kernels::dispatch::{detected, Isa};
+use humain_kernels::dispatch::Isa;
 use humain_kernels::gemm::{
     gemm_batched, gemm_batched_f32_with, gemm_f32_threads, naive, simple, MatMut, MatRef,
 };
@@ -11,10 +11,7 @@ use proptest::prelude::*;
 
 /// Every path the CPU can run.
 fn isas() -> Vec<Isa> {
-    [Isa::Scalar, Isa::Avx2, Isa::Avx512]
-        .into_iter()
-        .filter(|&i| i <= detected())
-        .collect()
+    Isa::ALL.into_iter().filter(|i| i.available()).collect()
 }
 
 /// How a matrix sits in its buffer.

@@ -558,7 +558,7 @@ fn a_kept_right_operand_gives_the_same_products() {
         return;
     }
     set_matmul_precision(MatmulPrecision::Bf16);
-    if humain_kernels::isa() < Isa::Avx512 {
+    if humain_kernels::isa() != Isa::Avx512 {
         // A lower path forced (HUMAIN_ISA): products never reach the tiles, so a packing
         // would never be read and none is made.
         let w = values(16 * 16, 1);

@@ -70,7 +70,7 @@ fn prepare_switches_every_layer_on_and_unprepare_off() {
 /// this reads kept packings; elsewhere nothing is packed, and the test says so.
 #[test]
 fn a_prepared_model_gives_the_unprepared_values() {
-    let tiles = bf16_matmul_supported() && humain_kernels::isa() >= humain_kernels::Isa::Avx512;
+    let tiles = bf16_matmul_supported() && humain_kernels::isa() == humain_kernels::Isa::Avx512;
     if tiles {
         set_matmul_precision(MatmulPrecision::Bf16);
     } else {

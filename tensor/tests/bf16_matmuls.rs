@@ -29,7 +29,7 @@ fn compare(f: impl Fn() -> Tensor) -> (f64, bool) {
 
 #[test]
 fn gemm_backed_ops_agree_with_f32_to_bf16_precision() {
-    if !bf16_matmul_supported() || humain_kernels::isa() < humain_kernels::Isa::Avx512 {
+    if !bf16_matmul_supported() || humain_kernels::isa() != humain_kernels::Isa::Avx512 {
         // No AMX, or a lower kernel path forced by HUMAIN_ISA: products stay in f32.
         eprintln!("bf16 tiles not in use on this machine or path: nothing to compare");
         return;

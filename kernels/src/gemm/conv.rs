@@ -167,7 +167,7 @@ impl<'a> ConvGemm<'a> {
     /// channels.
     #[cfg(target_arch = "x86_64")]
     fn tiles_apply(isa: Isa, channels: usize, plane: usize, b: MatRef<f32>) -> bool {
-        isa.min(crate::dispatch::detected()) == Isa::Avx512
+        isa.capped() == Isa::Avx512
             && channels >= 16
             && plane > 0
             && super::amx_applies(16, b.cols, b.rows)

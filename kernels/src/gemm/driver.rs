@@ -553,12 +553,12 @@ mod tests {
     /// Tiny blocks force several nc, kc and mc blocks (and partial ones) on small sizes.
     #[test]
     fn many_blocks_match_naive() {
-        use crate::dispatch::{detected, Isa};
+        use crate::dispatch::Isa;
         use crate::gemm::{naive, MatMut, MatRef};
         // Every path's real kernel and packing, with tiny block sizes.
-        let kernels: Vec<Kernel> = [Isa::Scalar, Isa::Avx2, Isa::Avx512]
+        let kernels: Vec<Kernel> = Isa::ALL
             .into_iter()
-            .filter(|&i| i <= detected())
+            .filter(|i| i.available())
             .map(|i| *crate::gemm::kernel(i))
             .collect();
         // (101, 77, 53) packs B; (20, 77, 53) with a K-contiguous B reads it in place.

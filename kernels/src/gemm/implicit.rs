@@ -11,7 +11,7 @@
 
 use super::driver::{self, Dst, Src};
 use super::{check_view, kernel, MatRef};
-use crate::dispatch::{self, Isa};
+use crate::dispatch::Isa;
 
 /// Packs rows [0, rows) of A(i, p) = base[offs[p] + i], p < cols, into panels of `r` rows
 /// (panel q at `dst[q * cols * r + p * r + i]`, the last panel's missing rows zero): the
@@ -35,9 +35,7 @@ pub(crate) unsafe fn pack_koffs(
     unsafe {
         match r {
             #[cfg(target_arch = "x86_64")]
-            32 if dispatch::detected() == Isa::Avx512 => {
-                pack_koffs_avx512(base, offs, rows, cols, dst)
-            }
+            32 if Isa::Avx512.available() => pack_koffs_avx512(base, offs, rows, cols, dst),
             32 => pack_koffs_r::<32>(base, offs, rows, cols, dst),
             16 => pack_koffs_r::<16>(base, offs, rows, cols, dst),
             8 => pack_koffs_r::<8>(base, offs, rows, cols, dst),
@@ -197,13 +195,13 @@ pub fn gemm_f32_koffs(
         cs: b.cs,
     };
     #[cfg(target_arch = "x86_64")]
-    if isa.min(dispatch::detected()) == Isa::Avx512 && super::amx_applies(m, n, k) {
+    if isa.capped() == Isa::Avx512 && super::amx_applies(m, n, k) {
         // SAFETY: as below; `amx_applies` checked the tiles are usable.
         return unsafe {
             super::amx::gemm_seq_koffs(m, n, k, alpha, a.as_ptr(), offs.as_ptr(), bs, beta, cd)
         };
     }
-    let kern = kernel(isa.min(dispatch::detected()));
+    let kern = kernel(isa.capped());
     // SAFETY: every offset's run of m lies inside `a`, B and C were checked against their
     // slices, and C (a unique borrow) overlaps neither.
     unsafe {
@@ -231,10 +229,7 @@ mod tests {
     /// that overlap (as a convolution's taps do), edge panels, several K blocks and beta.
     #[test]
     fn matches_the_explicit_product_on_every_path() {
-        let paths: Vec<Isa> = [Isa::Scalar, Isa::Avx2, Isa::Avx512]
-            .into_iter()
-            .filter(|&i| i <= dispatch::detected())
-            .collect();
+        let paths: Vec<Isa> = Isa::ALL.into_iter().filter(|i| i.available()).collect();
         for &(m, n, k) in &[
             (1, 1, 1),
             (7, 3, 9),

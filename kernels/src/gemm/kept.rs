@@ -19,6 +19,8 @@ use super::{check_view, MatRef};
 use super::{driver::Src, Isa};
 
 /// The tile packing of a B [K, N] (see the module docs), and the view it was made from.
+// Without AMX tiles (off x86-64) nothing is kept, and the view is never compared.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub struct KeptOperand {
     #[cfg(target_arch = "x86_64")]
     tiles: super::amx::KeptTiles,

@@ -4,7 +4,8 @@
 //! operand is just swapped strides, never a copy.
 //!
 //! f32 goes through the packed, cache-blocked BLIS-style driver (`driver.rs`) with a
-//! microkernel picked at run time (`micro_avx512.rs`, `micro_avx2.rs`, `micro_scalar.rs`);
+//! microkernel picked at run time (`micro_avx512.rs`, `micro_avx2.rs`, `micro_neon.rs`,
+//! `micro_scalar.rs`);
 //! f64 through the plain loop-ordered `simple.rs`; `naive.rs` is the definition both are
 //! tested against (`kernels/tests/gemm.rs`, on every ISA path in one process).
 //!
@@ -44,10 +45,13 @@ pub mod implicit;
 mod kept;
 pub mod micro_avx2;
 pub mod micro_avx512;
+pub mod micro_neon;
 pub mod micro_scalar;
 pub mod naive;
 pub mod pack;
 pub mod simple;
+// AVX-512 only: other paths take the packed driver for skinny products too.
+#[cfg(target_arch = "x86_64")]
 pub(crate) mod skinny;
 
 pub use batched::{gemm_batched, gemm_batched_f32, gemm_batched_f32_with};
@@ -285,8 +289,13 @@ pub(crate) fn check_view(len: usize, rows: usize, cols: usize, rs: usize, cs: us
 
 /// The microkernel and blocking for an ISA path, never one the CPU lacks.
 pub(crate) fn kernel(isa: Isa) -> &'static Kernel {
-    static KERNELS: [OnceLock<Kernel>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
-    let isa = isa.min(dispatch::detected());
+    static KERNELS: [OnceLock<Kernel>; 4] = [
+        OnceLock::new(),
+        OnceLock::new(),
+        OnceLock::new(),
+        OnceLock::new(),
+    ];
+    let isa = isa.capped();
     match isa {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => KERNELS[2].get_or_init(|| {
@@ -311,6 +320,17 @@ pub(crate) fn kernel(isa: Isa) -> &'static Kernel {
                 micro_avx2::run,
                 pack::pack_panels_avx2::<MR>,
                 pack::pack_panels_avx2::<NR>,
+            )
+        }),
+        #[cfg(target_arch = "aarch64")]
+        Isa::Neon => KERNELS[3].get_or_init(|| {
+            use micro_neon::{MR, NR};
+            Kernel::new(
+                MR,
+                NR,
+                micro_neon::run,
+                pack::pack_panels::<MR>,
+                pack::pack_panels::<NR>,
             )
         }),
         _ => KERNELS[0].get_or_init(|| {
@@ -371,14 +391,14 @@ pub(crate) unsafe fn gemm_raw(
     };
     let t = driver::threads_for(m, n, k, threads);
     #[cfg(target_arch = "x86_64")]
-    if isa.min(dispatch::detected()) == Isa::Avx512 && skinny::applies(m, n, k, a, b) {
+    if isa.capped() == Isa::Avx512 && skinny::applies(m, n, k, a, b) {
         // SAFETY: the views as this function's contract guarantees them (swapping the roles
         // of A and B and transposing C addresses the same elements); `skinny::applies` just
         // held, and the CPU has AVX-512F (isa capped by `detected`).
         return unsafe { skinny_rows(t, m, n, k, alpha, a, b, beta, c) };
     }
     #[cfg(target_arch = "x86_64")]
-    if isa.min(dispatch::detected()) == Isa::Avx512 && amx_applies(m, n, k) {
+    if isa.capped() == Isa::Avx512 && amx_applies(m, n, k) {
         let a = match kept.and_then(|kp| kp.as_driver_a(a, m, k)) {
             Some(packed) => packed,
             None => amx::AOperand::Strided(a),

@@ -3,27 +3,36 @@
 //!
 //! Layout: `simd.rs` is the lane vocabulary, `math.rs` the per-lane approximations (with
 //! their error bounds), `kernels.rs` the slice loops and reductions, all generic; `avx512.rs`
-//! and `avx2.rs` implement the lanes and instantiate everything under `#[target_feature]`.
+//! `avx2.rs` and `neon.rs` implement the lanes and instantiate everything under `#[target_feature]`.
 //! Every entry point `foo_f32` runs on [`isa()`]; `foo_f32_with(isa, ..)` runs a chosen path
 //! (so tests cover every path in one process) and panics if the CPU lacks it.
 
 use crate::dispatch::{self, isa, Isa};
 use crate::scalar;
 
-// Generic code instantiated only by the x86-64 modules below; elsewhere the scalar
-// definitions run and these are unused.
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+// Generic code instantiated only by the x86-64 and aarch64 modules below; elsewhere the
+// scalar definitions run and these are unused.
+#[cfg_attr(
+    not(any(target_arch = "x86_64", target_arch = "aarch64")),
+    allow(dead_code)
+)]
 mod kernels;
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[cfg_attr(
+    not(any(target_arch = "x86_64", target_arch = "aarch64")),
+    allow(dead_code)
+)]
 mod math;
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[cfg_attr(
+    not(any(target_arch = "x86_64", target_arch = "aarch64")),
+    allow(dead_code)
+)]
 mod simd;
 
 /// Defines, inside an ISA module, one `#[target_feature]` entry per kernel that inlines the
 /// generic kernel with that module's lanes. The entries are safe functions: their only
 /// requirement is the instruction set, so calling one from code without it (the
 /// `dispatch!` below, after its CPU check) takes an `unsafe` block.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 macro_rules! entry_points {
     ($feature:literal, $S:ty) => {
         use super::kernels as k;
@@ -139,12 +148,14 @@ macro_rules! entry_points {
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+#[cfg(target_arch = "aarch64")]
+mod neon;
 
 /// The path to run: `isa`, which must be one this CPU has (running an AVX-512 kernel on a
 /// CPU without it would be undefined behaviour, so this is a hard check).
 fn checked(isa: Isa) -> Isa {
     assert!(
-        isa <= dispatch::detected(),
+        isa.available(),
         "vector kernels: {} requested but this CPU only has {}",
         isa.name(),
         dispatch::detected().name()
@@ -162,6 +173,9 @@ macro_rules! dispatch {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `checked` guarantees the CPU has AVX2 and FMA.
             Isa::Avx2 => unsafe { avx2::$name($($arg),*) },
+            #[cfg(target_arch = "aarch64")]
+            // SAFETY: `checked` guarantees the CPU has NEON (every aarch64 CPU does).
+            Isa::Neon => unsafe { neon::$name($($arg),*) },
             _ => $scalar,
         }
     };

@@ -9,14 +9,15 @@
 //! `cargo test -p humain-kernels accuracy_report -- --nocapture` prints the measured maxima.
 
 use super::*;
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_imports))]
 use crate::dispatch::detected;
 use proptest::prelude::*;
 
 /// The SIMD paths to test: every one this CPU has.
 fn simd_isas() -> Vec<Isa> {
-    [Isa::Avx2, Isa::Avx512]
+    Isa::ALL
         .into_iter()
-        .filter(|&i| i <= detected())
+        .filter(|&i| i != Isa::Scalar && i.available())
         .collect()
 }
 
@@ -879,11 +880,10 @@ proptest! {
 #[test]
 #[should_panic(expected = "requested")]
 fn asking_for_a_missing_isa_panics() {
-    if detected() == Isa::Avx512 {
-        panic!("requested (CPU has everything; nothing to check)");
-    }
+    // Some path is always missing: x86-64 has no NEON and aarch64 no AVX.
+    let missing = Isa::ALL.into_iter().find(|i| !i.available()).unwrap();
     let mut y = [0.0];
-    exp_f32_with(Isa::Avx512, &[0.0], &mut y);
+    exp_f32_with(missing, &[0.0], &mut y);
 }
 
 #[test]
@@ -938,7 +938,7 @@ fn elementwise_results_are_identical_across_simd_paths() {
 fn avx512_tails_and_lane_sum() {
     use super::avx512::Avx512;
     use super::simd::Simd;
-    if detected() < Isa::Avx512 {
+    if detected() != Isa::Avx512 {
         return;
     }
     #[target_feature(enable = "avx512f")]
@@ -1192,11 +1192,11 @@ fn kernels_at_every_length_and_offset_stay_in_their_slices() {
     }
 }
 
-/// The tail primitives themselves on both SIMD lane types (AVX2's are the stack-buffer
-/// defaults, AVX-512's the masked ones): for every length up to a vector and every offset,
+/// The tail primitives themselves on every SIMD lane type (AVX2's and NEON's are the
+/// stack-buffer defaults, AVX-512's the masked ones): for every length up to a vector and every offset,
 /// `load_tail` gives the slice then `fill` even with NaN right after the slice, and
 /// `store_tail` writes the slice's lanes and nothing around them.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 #[test]
 fn tail_loads_and_stores_stay_in_their_slices() {
     use super::simd::{Simd, MAX_LANES};
@@ -1227,23 +1227,41 @@ fn tail_loads_and_stores_stay_in_their_slices() {
             }
         }
     }
+    #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn avx2() {
         // SAFETY: compiled with AVX2 and FMA, the lanes' instruction set.
         unsafe { run::<super::avx2::Avx2>() }
     }
+    #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     fn avx512() {
         // SAFETY: compiled with AVX-512F, the lanes' instruction set.
         unsafe { run::<super::avx512::Avx512>() }
     }
-    for path in simd_isas() {
+    #[cfg(target_arch = "aarch64")]
+    #[target_feature(enable = "neon")]
+    fn neon() {
+        // SAFETY: compiled with NEON, the lanes' instruction set.
+        unsafe { run::<super::neon::Neon>() }
+    }
+    let paths = simd_isas();
+    assert!(
+        !paths.is_empty(),
+        "no SIMD path on this CPU: nothing checked"
+    );
+    for path in paths {
         match path {
+            #[cfg(target_arch = "x86_64")]
             // SAFETY: simd_isas() lists only paths the CPU has.
             Isa::Avx2 => unsafe { avx2() },
+            #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
             Isa::Avx512 => unsafe { avx512() },
-            Isa::Scalar => {}
+            #[cfg(target_arch = "aarch64")]
+            // SAFETY: as above.
+            Isa::Neon => unsafe { neon() },
+            _ => unreachable!("{path:?} is not a SIMD path of this architecture"),
         }
     }
 }
