@@ -8,11 +8,11 @@
 //! keypoints pelvis-centred in the same axes (z up), as the dataset stores them; the
 //! odometry as poses (x, y, yaw) in one fixed frame, oldest first.
 
-use crate::eval::hst_mpc::{forecast_batch, mpc_seed, sample_problem};
 use crate::model::batch::ModelBatch;
 use crate::model::bundle::{load_model, LoadedModel};
+use crate::model::hst::forecast::forecast_batch;
 use crate::model::hst::Hst;
-use crate::mpc::{self, cem::shift_warm_start, HumanForecast};
+use crate::mpc::{self, cem::shift_warm_start, mpc_seed, sample_problem, HumanForecast};
 use crate::{Error, Result};
 use humain_data::dataset::robot_history_in_last_frame;
 use humain_nn::ModuleExt;

@@ -6,16 +6,24 @@
 //! `paper` runs the paper's experiments over both worlds and seeds; `report` draws; `cli`
 //! wires them.
 
+//!
+//! Without the `workbench` feature (the edge build, docs/edge.md) only the planning side is
+//! built: `model`, `mpc`, `plan`, `hst_mpc_planner` and the `infer` and `export` commands.
+
 pub mod alloc_tuning;
 pub mod cli;
 pub mod error;
+#[cfg(feature = "workbench")]
 pub mod eval;
 pub mod hst_mpc_planner;
 pub mod model;
 pub mod mpc;
+#[cfg(feature = "workbench")]
 pub mod paper;
 pub mod plan;
+#[cfg(feature = "workbench")]
 pub mod report;
+#[cfg(feature = "workbench")]
 pub mod train;
 
 pub use error::{Error, Result};

@@ -76,9 +76,10 @@ impl Planner {
     pub fn from_model(model: LoadedModel, path: &Path) -> Result<Planner> {
         match model {
             LoadedModel::Student(s) => Ok(Planner::new(s)),
-            LoadedModel::Baseline(b) => {
-                Ok(Planner::with_baseline(b, crate::eval::run::SAMPLING_SEED))
-            }
+            LoadedModel::Baseline(b) => Ok(Planner::with_baseline(
+                b,
+                crate::model::baselines::SAMPLING_SEED,
+            )),
             LoadedModel::Teacher(_) => Err(Error::mismatch(format!(
                 "{} is a teacher: deploy a student (the teacher needs skeletons)",
                 path.display()

@@ -4,7 +4,7 @@
 //! Shape letters: T observed frames, P future steps, M humans per frame, J keypoints,
 //! H x W image size; F episode frames and K people in an episode.
 
-use crate::import::read_text;
+use crate::files::read_text;
 use humain_safetensors::Dtype;
 use humain_schema::format::{self, tensors, EpisodeArrays, Index, Manifest};
 use std::path::{Path, PathBuf};
@@ -109,14 +109,8 @@ impl Dataset {
             check_inside(&root, &dir.join(&e.images))?;
         }
         let index = read_index(&dir, &manifest)?;
-        let episodes: Vec<EpisodeArrays> = {
-            use rayon::prelude::*;
-            manifest
-                .episodes
-                .par_iter()
-                .map(|e| read_episode(&dir, &manifest, e))
-                .collect::<Result<_, _>>()?
-        };
+        let episodes: Vec<EpisodeArrays> =
+            crate::try_map(&manifest.episodes, |e| read_episode(&dir, &manifest, e))?;
         let ds = Inner {
             dir,
             manifest,

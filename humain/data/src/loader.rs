@@ -1,5 +1,5 @@
 //! Batches for training: a seeded shuffle, and a background thread that reads and decodes
-//! each batch's samples in parallel (rayon) while the training thread works on the previous
+//! each batch's samples (in parallel on rayon with the `threads` feature) while the training thread works on the previous
 //! one. A `Batch` is plain buffers with documented shapes; conversion to tensors is the
 //! model's business.
 //!
@@ -8,7 +8,6 @@
 
 use crate::dataset::{DataError, Dataset, Sample};
 use humain_schema::rng::Rng;
-use rayon::prelude::*;
 use std::sync::mpsc;
 
 /// A batch of samples, each field the samples' fields stacked along a leading B axis.
@@ -171,16 +170,13 @@ impl Dataset {
         let ds = self.clone();
         std::thread::spawn(move || {
             for chunk in order.chunks(batch_size) {
-                let samples: Result<Vec<Sample>, DataError> = chunk
-                    .par_iter()
-                    .map(|&i| {
-                        if images {
-                            ds.sample(i)
-                        } else {
-                            ds.sample_labels(i)
-                        }
-                    })
-                    .collect();
+                let samples: Result<Vec<Sample>, DataError> = crate::try_map(chunk, |&i| {
+                    if images {
+                        ds.sample(i)
+                    } else {
+                        ds.sample_labels(i)
+                    }
+                });
                 let failed = samples.is_err();
                 // A closed receiver (the consumer stopped early) ends the thread.
                 if tx.send(samples.map(|s| Batch::stack(&s))).is_err() || failed {

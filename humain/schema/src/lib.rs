@@ -2,7 +2,7 @@
 //! ([`skeleton`]), plane and space geometry ([`geom`]), the seeded generator whose streams
 //! never change ([`rng`]), the on-disk format ([`format`]) with its writers ([`io`]), and
 //! the labelling rules of a window ([`labels`]), the largest sizes an input may ask for
-//! ([`limits`]), and the error of the dataset side ([`error`]).
+//! ([`limits`]), the expert robot's limits ([`robot`]), and the error of the dataset side ([`error`]).
 //!
 //! The world (`humain-world`) writes datasets in this contract, the data crate
 //! (`humain-data`) reads and imports them, the application (`humain`) trains on them.
@@ -14,6 +14,7 @@ pub mod io;
 pub mod labels;
 pub mod limits;
 pub mod rng;
+pub mod robot;
 pub mod skeleton;
 
 pub use error::{Error, Result};

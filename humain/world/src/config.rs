@@ -358,10 +358,10 @@ fn foresight_before_it_existed() -> f32 {
 impl Default for RobotConfig {
     fn default() -> Self {
         RobotConfig {
-            max_speed: 1.5,
-            max_turn_rate: 1.2,
-            max_accel: 1.0,
-            max_turn_accel: 3.0,
+            max_speed: humain_schema::robot::MAX_SPEED,
+            max_turn_rate: humain_schema::robot::MAX_TURN_RATE,
+            max_accel: humain_schema::robot::MAX_ACCEL,
+            max_turn_accel: humain_schema::robot::MAX_TURN_ACCEL,
             horizon_s: 3.0,
             foresight_s: 1.0,
             speed_samples: 7,

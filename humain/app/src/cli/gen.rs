@@ -36,7 +36,7 @@ pub struct GenArgs {
 /// Loads a config file as overrides on top of `base` (fields not given keep base values).
 /// An unknown key (a typo such as `max_peeple`) is an error naming it, not ignored.
 pub fn load_config(path: &std::path::Path, base: &GenConfig) -> Result<GenConfig> {
-    let text = humain_data::import::read_text(path, humain_data::import::MAX_TEXT_BYTES)
+    let text = humain_data::files::read_text(path, humain_data::files::MAX_TEXT_BYTES)
         .map_err(|e| Error::io(path, e))?;
     let over: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| Error::format(path, format!("not valid JSON: {e}")))?;

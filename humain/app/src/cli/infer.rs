@@ -63,7 +63,7 @@ fn run_hst(a: &InferArgs, hst: Hst) -> Result<()> {
     let poses = parse_poses(odometry)?;
     let people: Vec<TrackedPerson> = match &a.people {
         Some(p) => {
-            let text = humain_data::import::read_text(p, humain_data::import::MAX_TEXT_BYTES)
+            let text = humain_data::files::read_text(p, humain_data::files::MAX_TEXT_BYTES)
                 .map_err(|e| Error::io(p, e))?;
             serde_json::from_str(&text)
                 .map_err(|e| Error::format(p, format!("not a list of tracked people: {e}")))?
@@ -188,7 +188,7 @@ enum Goal {
 /// resized (a camera of another resolution, or another aspect, changes what the model
 /// sees: the user says so).
 fn read_frame(f: &std::path::Path, s: u32, what: &str, resize: bool) -> Result<image::RgbImage> {
-    let bytes = humain_data::import::read_bytes(f, humain_data::import::MAX_IMAGE_BYTES)
+    let bytes = humain_data::files::read_bytes(f, humain_data::files::MAX_IMAGE_BYTES)
         .map_err(|e| Error::io(f, e))?;
     let img = image::load_from_memory(&bytes)
         .map_err(|e| Error::format(f, format!("cannot read the {what}: {e}")))?

@@ -1,14 +1,26 @@
 //! The `humain` command line: one file per subcommand; `main.rs` only dispatches.
 
-pub mod data;
-pub mod demo;
-pub mod eval;
-pub mod gen;
-pub mod import;
+// The planner's commands, in every build.
+pub mod export;
 pub mod infer;
-pub mod lanes;
 pub mod overwrite;
+
+// The workbench's (the `workbench` feature, on by default).
+#[cfg(feature = "workbench")]
+pub mod data;
+#[cfg(feature = "workbench")]
+pub mod demo;
+#[cfg(feature = "workbench")]
+pub mod eval;
+#[cfg(feature = "workbench")]
+pub mod gen;
+#[cfg(feature = "workbench")]
+pub mod import;
+#[cfg(feature = "workbench")]
+pub mod lanes;
+#[cfg(feature = "workbench")]
 pub mod paper;
+#[cfg(feature = "workbench")]
 pub mod train;
 
 #[cfg(feature = "bench")]
@@ -35,6 +47,7 @@ pub struct Cli {
 
 /// A clap parser of a whole number in `range` (one of `humain_schema::limits`): clap's
 /// error names the flag, the value and the range, before any work starts.
+#[cfg(feature = "workbench")]
 pub(crate) fn count_in(
     range: std::ops::RangeInclusive<usize>,
 ) -> clap::builder::RangedU64ValueParser<usize> {
@@ -71,22 +84,31 @@ fn apply_precision(p: Option<&str>) -> Result<()> {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    #[cfg(feature = "workbench")]
     /// The whole pipeline on embedded defaults: data, teacher, student, evaluation, report.
     Demo(demo::DemoArgs),
+    #[cfg(feature = "workbench")]
     /// The paper's Tables I and II and its figure, in the cue world and its control.
     Paper(paper::PaperArgs),
+    #[cfg(feature = "workbench")]
     /// Train the teacher or the student.
     #[command(subcommand)]
     Train(train::TrainCommand),
+    #[cfg(feature = "workbench")]
     /// Evaluate models (ADE, FDE, AOE and more) on a dataset.
     Eval(eval::EvalArgs),
     /// Plan with a trained student from six frames and a goal.
     Infer(infer::InferArgs),
+    /// Write a model with its weights in half precision (f16 or bf16), for edge robots.
+    Export(export::ExportArgs),
+    #[cfg(feature = "workbench")]
     /// Generate a dataset split from the synthetic social-navigation world.
     Gen(gen::GenArgs),
+    #[cfg(feature = "workbench")]
     /// Convert real recordings (ViNT layout, SCAND bags) into datasets.
     #[command(subcommand)]
     Import(import::ImportCommand),
+    #[cfg(feature = "workbench")]
     /// Validate and inspect datasets.
     #[command(subcommand)]
     Data(data::DataCommand),
@@ -103,13 +125,21 @@ pub fn run(cli: Cli) -> Result<()> {
     humain_kernels::config::check().map_err(Error::Invalid)?;
     apply_precision(cli.matmul_precision.as_deref())?;
     match cli.command {
-        Command::Demo(a) => demo::run(a),
-        Command::Paper(a) => paper::run(a),
-        Command::Train(t) => train::run(t),
-        Command::Eval(a) => eval::run(a),
         Command::Infer(a) => infer::run(a),
+        Command::Export(a) => export::run(a),
+        #[cfg(feature = "workbench")]
+        Command::Demo(a) => demo::run(a),
+        #[cfg(feature = "workbench")]
+        Command::Paper(a) => paper::run(a),
+        #[cfg(feature = "workbench")]
+        Command::Train(t) => train::run(t),
+        #[cfg(feature = "workbench")]
+        Command::Eval(a) => eval::run(a),
+        #[cfg(feature = "workbench")]
         Command::Gen(a) => gen::run(a),
+        #[cfg(feature = "workbench")]
         Command::Data(d) => data::run(d),
+        #[cfg(feature = "workbench")]
         Command::Import(c) => import::run(c),
         #[cfg(feature = "bench")]
         Command::Bench(b) => bench::run(b),

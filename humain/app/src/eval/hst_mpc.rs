@@ -5,82 +5,13 @@
 
 use super::forecast::ForecastScores;
 use crate::model::batch::ModelBatch;
-use crate::model::hst::mixture::{human_forecasts, known_steps, mixture_nll};
-use crate::model::hst::{Hst, HstInput};
-use crate::mpc::{self, keep_out_discs, HumanForecast, MpcConfig, Problem, State};
+use crate::model::hst::Hst;
+use crate::mpc::{self, HumanForecast, MpcConfig};
 use crate::Result;
-use humain_autograd::no_grad;
 use rayon::prelude::*;
 
-/// The MPC's seed for a sample (so each sample's plan is the same in every run).
-pub fn mpc_seed(sample: usize) -> u64 {
-    0x4D50_4300 ^ (sample as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-}
-
-/// HST's forecasts of a batch's people.
-pub struct BatchForecast {
-    /// Per sample and human; None where never observed.
-    pub people: Vec<Vec<Option<HumanForecast>>>,
-    /// The mixture NLL per known human step, and that number of steps.
-    pub nll: f64,
-    pub steps: f64,
-    /// [B, M, P, 2]: each human's constant-velocity extrapolation (HST's reference, and
-    /// the forecast scores'), metres.
-    pub constant_velocity: humain_tensor::Tensor,
-}
-
-/// HST's forecasts of a batch's people, or [`crate::Error::NonFinite`] if any is not
-/// finite (corrupt weights, or inputs that overflow): the MPC must never plan around a NaN
-/// person, which it would not see.
-pub fn forecast_batch(hst: &Hst, b: &ModelBatch) -> Result<BatchForecast> {
-    let c = &hst.config;
-    let x = HstInput::from_batch(b, c.position_unit_m)?;
-    no_grad(|| -> Result<_> {
-        let f = hst.forward(&x)?;
-        let tracked = x.tracked.narrow(1, 1, c.shapes.max_humans)?.contiguous();
-        let nll = mixture_nll(&f, &b.human_future, &b.human_future_mask, &tracked)?;
-        let people = human_forecasts(&f, &x.tracked);
-        for (s, sample) in people.iter().enumerate() {
-            for (h, f) in sample.iter().enumerate() {
-                let Some(f) = f else { continue };
-                let finite = f.probs.iter().all(|v| v.is_finite())
-                    && f.means.iter().flatten().flatten().all(|v| v.is_finite())
-                    && f.sigmas.iter().flatten().all(|v| v.is_finite());
-                if !finite {
-                    return Err(crate::Error::NonFinite(format!(
-                        "HST forecast a non-finite position for person {h} of sample {s}; its weights may be corrupt, or the inputs too large"
-                    )));
-                }
-            }
-        }
-        Ok(BatchForecast {
-            people,
-            nll: nll.value().item()?,
-            steps: known_steps(&b.human_future_mask, &tracked)?,
-            constant_velocity: x.constant_velocity.clone(),
-        })
-    })
-}
-
-/// The MPC's problem for one sample: from the odometry `history` (T x (x, y, cos yaw,
-/// sin yaw) in the t0 frame) toward `goal` around the forecast `people`, P `steps` at
-/// `rate_hz`.
-pub fn sample_problem(
-    history: &[[f64; 4]],
-    goal: [f64; 2],
-    people: &[HumanForecast],
-    mpc_config: &MpcConfig,
-    rate_hz: f64,
-    steps: usize,
-) -> Problem {
-    Problem {
-        start: State::from_history(history, rate_hz),
-        goal,
-        keep_out: keep_out_discs(people, steps, mpc_config),
-        dt: 1.0 / rate_hz,
-        steps,
-    }
-}
+pub use crate::model::hst::forecast::{forecast_batch, BatchForecast};
+pub use crate::mpc::{mpc_seed, sample_problem};
 
 /// Forecasts and plans a batch: the [B P 2] plans (metres, t0 frame), and the forecasts
 /// scored into `scores`.

@@ -74,9 +74,7 @@ pub enum Method<'a> {
     StraightAhead(f64),
 }
 
-/// The seed of NoMaD's sampling noise in evaluation (each batch's is this and its first
-/// sample's index), so a table repeats exactly.
-pub const SAMPLING_SEED: u64 = 0x5A4D_9137;
+pub use crate::model::baselines::SAMPLING_SEED;
 
 /// Runs one method over every sample of `ds`.
 pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predictions> {

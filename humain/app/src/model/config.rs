@@ -229,15 +229,13 @@ impl ModelConfig {
             "base" => Ok(Self::base()),
             p => {
                 // Bounded, and only a regular file (never /dev/zero or a pipe).
-                let text = humain_data::import::read_text(
-                    Path::new(p),
-                    humain_data::import::MAX_TEXT_BYTES,
-                )
-                .map_err(|e| {
-                    Error::invalid(format!(
-                        "config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
-                    ))
-                })?;
+                let text =
+                    humain_data::files::read_text(Path::new(p), humain_data::files::MAX_TEXT_BYTES)
+                        .map_err(|e| {
+                            Error::invalid(format!(
+                                "config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
+                            ))
+                        })?;
                 let c: ModelConfig = serde_json::from_str(&text)
                     .map_err(|e| Error::invalid(format!("config file {p}: {e}")))?;
                 c.validate()?;

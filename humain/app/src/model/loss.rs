@@ -4,6 +4,9 @@
 use humain_autograd::Var;
 use humain_tensor::{Result, Tensor};
 
+/// A loss's named parts (for the training log), beside the total it returns.
+pub type LossParts = Vec<(&'static str, f64)>;
+
 /// Mean squared error over every element.
 pub fn mse(pred: &Var, target: &Var) -> Result<Var> {
     pred.sub(target)?.square()?.mean_all()

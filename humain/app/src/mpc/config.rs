@@ -1,5 +1,5 @@
 //! Every knob of the MPC planner. The robot's limits default to the world's expert robot
-//! (`humain_world::RobotConfig`), the cost weights and keep-out sizes to the values chosen
+//! (`humain_schema::robot`, the defaults of `humain_world::RobotConfig`), the cost weights and keep-out sizes to the values chosen
 //! on a validation split of the training world (docs/hst_mpc.md), never on test or OOD.
 
 use crate::{Error, Result};
@@ -44,12 +44,12 @@ pub struct MpcConfig {
 
 impl Default for MpcConfig {
     fn default() -> Self {
-        let robot = humain_world::config::RobotConfig::default();
+        use humain_schema::robot;
         MpcConfig {
-            max_speed: robot.max_speed as f64,
-            max_turn_rate: robot.max_turn_rate as f64,
-            max_accel: robot.max_accel as f64,
-            max_turn_accel: robot.max_turn_accel as f64,
+            max_speed: robot::MAX_SPEED as f64,
+            max_turn_rate: robot::MAX_TURN_RATE as f64,
+            max_accel: robot::MAX_ACCEL as f64,
+            max_turn_accel: robot::MAX_TURN_ACCEL as f64,
             // Chosen by the search of docs/hst_mpc.md on a validation set of the training
             // world (HST tiny, quick scale): the last of three grids (148 settings), ADE 0.369-0.49 m.
             preferred_speed: 0.8,
@@ -78,7 +78,7 @@ impl Default for MpcConfig {
 impl MpcConfig {
     /// Reads a JSON file of these settings (fields left out keep their defaults).
     pub fn from_file(path: &std::path::Path) -> Result<MpcConfig> {
-        let text = humain_data::import::read_text(path, humain_data::import::MAX_TEXT_BYTES)
+        let text = humain_data::files::read_text(path, humain_data::files::MAX_TEXT_BYTES)
             .map_err(|e| Error::io(path, e))?;
         let c: MpcConfig = serde_json::from_str(&text)
             .map_err(|e| Error::invalid(format!("mpc config {}: {e}", path.display())))?;

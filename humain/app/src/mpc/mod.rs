@@ -23,5 +23,30 @@ pub use cost::Problem;
 pub use keep_out::{keep_out_discs, Disc, HumanForecast};
 pub use unicycle::State;
 
+/// The MPC's seed for a sample (so each sample's plan is the same in every run).
+pub fn mpc_seed(sample: usize) -> u64 {
+    0x4D50_4300 ^ (sample as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// The MPC's problem for one sample: from the odometry `history` (T x (x, y, cos yaw,
+/// sin yaw) in the t0 frame) toward `goal` around the forecast `people`, P `steps` at
+/// `rate_hz`.
+pub fn sample_problem(
+    history: &[[f64; 4]],
+    goal: [f64; 2],
+    people: &[HumanForecast],
+    mpc_config: &MpcConfig,
+    rate_hz: f64,
+    steps: usize,
+) -> Problem {
+    Problem {
+        start: State::from_history(history, rate_hz),
+        goal,
+        keep_out: keep_out_discs(people, steps, mpc_config),
+        dt: 1.0 / rate_hz,
+        steps,
+    }
+}
+
 #[cfg(test)]
 mod tests;

@@ -138,7 +138,7 @@ pub fn load_rows(path: &std::path::Path, want: &[usize], samples: usize) -> Resu
             md.len()
         ));
     }
-    let bytes = match humain_data::import::read_bytes(path, max) {
+    let bytes = match humain_data::files::read_bytes(path, max) {
         Ok(b) => b,
         Err(e) => return unusable(e.to_string()),
     };

@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Named parts of a loss, for the log: (column, value).
-pub type LossParts = Vec<(&'static str, f64)>;
+pub use crate::model::loss::LossParts;
 
 /// What a model being trained provides to the loop.
 pub trait Task {
@@ -216,7 +216,7 @@ pub const MAX_LOG_BYTES: u64 = 64 << 20;
 /// [`MAX_LOG_BYTES`] at its path is an error, found before the file is opened (a pipe
 /// would block the resume for ever, a device would be read until memory runs out).
 fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
-    let bytes = match humain_data::import::read_bytes(path, MAX_LOG_BYTES) {
+    let bytes = match humain_data::files::read_bytes(path, MAX_LOG_BYTES) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => {

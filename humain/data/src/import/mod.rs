@@ -23,22 +23,8 @@ pub mod tracks;
 pub mod vint;
 pub mod writer;
 
-/// The largest text or pickle file an importer reads (tracks, sidecars, trajectory
-/// pickles), and the largest source image: far above real recordings, so a device or an
-/// endless file is refused by `read_regular_file`, not read until memory runs out.
-pub const MAX_TEXT_BYTES: u64 = 1 << 30;
-pub const MAX_IMAGE_BYTES: u64 = 64 << 20;
-
-/// A regular file of at most `max` bytes (`humain_safetensors::read_regular_file`).
-pub fn read_bytes(path: &std::path::Path, max: u64) -> std::io::Result<Vec<u8>> {
-    humain_safetensors::read_regular_file(path, max)
-}
-
-/// A regular file of at most `max` bytes, as UTF-8 text.
-pub fn read_text(path: &std::path::Path, max: u64) -> std::io::Result<String> {
-    let bytes = humain_safetensors::read_regular_file(path, max)?;
-    String::from_utf8(bytes).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
-}
+// The bounded readers, where every importer has used them from.
+pub use crate::files::{read_bytes, read_text, MAX_IMAGE_BYTES, MAX_TEXT_BYTES};
 
 /// The largest magnitude of a coordinate (metres) or an angle (radians) an import writes:
 /// the loader's `limits::MAX_COORDINATE`, so that no import writes a dataset its own

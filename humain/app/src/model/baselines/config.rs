@@ -271,15 +271,13 @@ impl BaselineConfig {
             "base" => Self::base(kind),
             p => {
                 // Bounded, and only a regular file (never /dev/zero or a pipe).
-                let text = humain_data::import::read_text(
-                    Path::new(p),
-                    humain_data::import::MAX_TEXT_BYTES,
-                )
-                .map_err(|e| {
-                    Error::invalid(format!(
+                let text =
+                    humain_data::files::read_text(Path::new(p), humain_data::files::MAX_TEXT_BYTES)
+                        .map_err(|e| {
+                            Error::invalid(format!(
                         "baseline config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
                     ))
-                })?;
+                        })?;
                 let c: BaselineConfig = serde_json::from_str(&text)
                     .map_err(|e| Error::invalid(format!("baseline config file {p}: {e}")))?;
                 if c.kind != kind {

@@ -22,7 +22,7 @@ pub mod waypoints;
 pub use config::{BaselineConfig, BaselineKind};
 
 use crate::model::loss::mse;
-use crate::train::fit::LossParts;
+use crate::model::loss::LossParts;
 use gnm::Gnm;
 use humain_autograd::Var;
 use humain_nn::{Init, Module, Visitor};
@@ -167,6 +167,10 @@ impl Module for Baseline {
         }
     }
 }
+
+/// The seed of NoMaD's sampling noise in evaluation (each batch's is this and its first
+/// sample's index) and on the robot, so a table repeats exactly.
+pub const SAMPLING_SEED: u64 = 0x5A4D_9137;
 
 #[cfg(test)]
 mod tests;

@@ -88,15 +88,13 @@ impl HstConfig {
             "tiny" => Self::tiny(),
             "base" => Self::base(),
             p => {
-                let text = humain_data::import::read_text(
-                    Path::new(p),
-                    humain_data::import::MAX_TEXT_BYTES,
-                )
-                .map_err(|e| {
-                    Error::invalid(format!(
+                let text =
+                    humain_data::files::read_text(Path::new(p), humain_data::files::MAX_TEXT_BYTES)
+                        .map_err(|e| {
+                            Error::invalid(format!(
                         "hst config '{p}' is neither 'tiny', 'base' nor a readable file: {e}"
                     ))
-                })?;
+                        })?;
                 serde_json::from_str(&text)
                     .map_err(|e| Error::invalid(format!("hst config file {p}: {e}")))?
             }

@@ -11,6 +11,7 @@
 
 pub mod config;
 pub mod features;
+pub mod forecast;
 pub mod mixture;
 pub mod predictor;
 

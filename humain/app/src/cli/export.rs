@@ -1,0 +1,192 @@
+//! `humain export --weights f16|bf16`: a model checkpoint with its weights stored in half
+//! precision, for an edge robot's storage and download. The loader widens them back to f32
+//! (`LoadOptions::exact_dtype` is off), so every command that takes a model takes the
+//! export as it is; only the rounding of the weights differs (docs/edge.md measures it).
+//!
+//! What is written: every f32 tensor of the model in the chosen dtype and the metadata as
+//! it was (the model's config, kind and variant), plus `weights` (the dtype) and
+//! `exported_from`. The optimiser's state is left out: an export is for planning, not for
+//! resuming training. A tensor that does not fit the dtype (f16 tops out at 65504) stays
+//! f32, and the command says which.
+
+use crate::cli::overwrite::{check_overwrite, FileKind};
+use crate::model::bundle::load_model;
+use crate::{Error, Result};
+use clap::{Args, ValueEnum};
+use humain_nn::checkpoint::Checkpoint;
+use humain_tensor::{DType, Tensor};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum HalfWeights {
+    /// IEEE half: 11 significant bits, up to 65504.
+    F16,
+    /// bfloat16: 8 significant bits, f32's range.
+    Bf16,
+}
+
+impl HalfWeights {
+    fn dtype(self) -> DType {
+        match self {
+            HalfWeights::F16 => DType::F16,
+            HalfWeights::Bf16 => DType::BF16,
+        }
+    }
+    fn name(self) -> &'static str {
+        match self {
+            HalfWeights::F16 => "f16",
+            HalfWeights::Bf16 => "bf16",
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// The checkpoint to export (any model `humain infer` or `humain eval` takes).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Where to write the export (a new file, or a checkpoint to replace).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The dtype the weights are stored in.
+    #[arg(long, value_enum)]
+    pub weights: HalfWeights,
+    /// Replace --out even if it is not a checkpoint.
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What an export did, for the report line and `--json`.
+#[derive(Debug, serde::Serialize)]
+pub struct ExportReport {
+    pub weights: &'static str,
+    pub tensors: usize,
+    /// Tensors kept in f32 because the dtype cannot hold them.
+    pub kept_f32: Vec<String>,
+    /// The files' sizes.
+    pub bytes_in: u64,
+    pub bytes_out: u64,
+    /// The model's tensors alone, in f32 and as exported (the input file may also hold an
+    /// optimiser's state, which the export leaves out).
+    pub model_bytes_f32: u64,
+    pub model_bytes_out: u64,
+    /// The largest |w - round(w)| over every weight, and the largest relative to |w|.
+    pub max_abs_change: f64,
+    pub max_rel_change: f64,
+}
+
+pub fn run(a: ExportArgs) -> Result<()> {
+    let report = export(&a)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).expect("plain data")
+        );
+    } else {
+        println!(
+            "wrote {} ({} weights): model tensors {} -> {} bytes ({:.0}%), file {} -> {} bytes, {} tensors, largest change {:.2e} ({:.2e} relative){}",
+            a.out.display(),
+            report.weights,
+            report.model_bytes_f32,
+            report.model_bytes_out,
+            100.0 * report.model_bytes_out as f64 / report.model_bytes_f32.max(1) as f64,
+            report.bytes_in,
+            report.bytes_out,
+            report.tensors,
+            report.max_abs_change,
+            report.max_rel_change,
+            if report.kept_f32.is_empty() {
+                String::new()
+            } else {
+                format!("; kept in f32 (out of range): {}", report.kept_f32.join(", "))
+            }
+        );
+    }
+    Ok(())
+}
+
+pub fn export(a: &ExportArgs) -> Result<ExportReport> {
+    let same = match (a.model.canonicalize(), a.out.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    if same {
+        return Err(Error::invalid(format!(
+            "--out {} is the model itself: write the export to another file",
+            a.out.display()
+        )));
+    }
+    check_overwrite(&a.out, FileKind::Safetensors, a.force, "--out")?;
+    // Through the model loader first: what is exported is a model our planner runs, with
+    // its header, config and tensors checked.
+    load_model(&a.model)?;
+    let ck = Checkpoint::load(&a.model)
+        .map_err(|e| Error::checkpoint(&a.model, format!("cannot read the model: {e}")))?;
+    let dtype = a.weights.dtype();
+    let mut tensors: BTreeMap<String, Tensor> = BTreeMap::new();
+    let (mut kept_f32, mut max_abs, mut max_rel) = (Vec::new(), 0f64, 0f64);
+    let model_bytes_f32: u64 = ck
+        .model
+        .iter()
+        .map(|(_, t)| (t.numel() * t.dtype().size_in_bytes()) as u64)
+        .sum();
+    for (name, t) in ck.model.iter() {
+        if t.dtype() != DType::F32 {
+            tensors.insert(name.clone(), t.clone());
+            continue;
+        }
+        let half = t.to_dtype(dtype);
+        let (w, r) = (t.to_vec_f64(), half.to_vec_f64());
+        if r.iter()
+            .zip(&w)
+            .any(|(r, w)| w.is_finite() && !r.is_finite())
+        {
+            kept_f32.push(name.clone());
+            tensors.insert(name.clone(), t.clone());
+            continue;
+        }
+        for (w, r) in w.iter().zip(&r) {
+            let d = (w - r).abs();
+            max_abs = max_abs.max(d);
+            if *w != 0.0 {
+                max_rel = max_rel.max(d / w.abs());
+            }
+        }
+        tensors.insert(name.clone(), half);
+    }
+    let mut meta = ck.metadata.clone();
+    meta.insert("weights".into(), a.weights.name().into());
+    meta.insert(
+        "exported_from".into(),
+        a.model
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    );
+    humain_nn::safetensors::save(&a.out, &tensors, &meta)
+        .map_err(|e| Error::checkpoint(&a.out, format!("cannot write the export: {e}")))?;
+    // And back through the loader: the export must load as the model did.
+    load_model(&a.out)?;
+    let size = |p: &PathBuf| {
+        std::fs::metadata(p)
+            .map(|m| m.len())
+            .map_err(|e| Error::io(p, e))
+    };
+    Ok(ExportReport {
+        weights: a.weights.name(),
+        tensors: tensors.len(),
+        kept_f32,
+        bytes_in: size(&a.model)?,
+        bytes_out: size(&a.out)?,
+        model_bytes_f32,
+        model_bytes_out: tensors
+            .values()
+            .map(|t| (t.numel() * t.dtype().size_in_bytes()) as u64)
+            .sum(),
+        max_abs_change: max_abs,
+        max_rel_change: max_rel,
+    })
+}
