@@ -2365,6 +2365,18 @@ fn frames(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
 }
 
 /// The command that reads a checkpoint of each kind.
+fn export_command(model: &Path, out: &Path, weights: &str) -> Vec<OsString> {
+    args![
+        "export",
+        "--model",
+        model,
+        "--out",
+        out,
+        "--weights",
+        weights
+    ]
+}
+
 fn model_command(fx: &Fixture, kind: &str, model: &Path, d: &Path) -> Vec<OsString> {
     match kind {
         "student" => args![
@@ -2517,9 +2529,20 @@ fn checkpoints(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
                 CLASS,
                 format!("{kind}: {what}"),
                 a,
-                vec![m, fx.data.clone()],
+                vec![m.clone(), fx.data.clone()],
                 expect,
             );
+            // `humain export` reads the model through the same loader, and refuses what
+            // the planner refuses (NaN and infinite weights too); 1e30 stays f32.
+            if *kind == "student" {
+                c.add(
+                    CLASS,
+                    format!("export --model {kind}: {what}"),
+                    export_command(&m, &d.join("half.safetensors"), "f16"),
+                    vec![m],
+                    expect,
+                );
+            }
         }
         for s in specials(path) {
             let d = c.dir();
@@ -5109,6 +5132,63 @@ fn outputs(c: &mut Corpus, fx: &Fixture) {
         a,
         vec![f.clone()],
         Refuse,
+    );
+    // `humain export`: never over its own model (even by another name), a file of another
+    // kind without --force, or a directory.
+    let d = c.dir();
+    let m = d.join("student.safetensors");
+    copy(&fx.student, &m);
+    std::fs::create_dir_all(d.join("x")).unwrap();
+    c.add(
+        CLASS,
+        "export --out the model itself",
+        export_command(&m, &m, "f16"),
+        vec![m.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export --out the model itself through ..",
+        export_command(&m, &d.join("x/../student.safetensors"), "bf16"),
+        vec![m.clone()],
+        Refuse,
+    );
+    let png = d.join("frame.png");
+    copy(&fx.frames[0], &png);
+    c.add(
+        CLASS,
+        "export --out a PNG",
+        export_command(&m, &png, "f16"),
+        vec![m.clone(), png.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export --out a directory",
+        export_command(&m, &d, "f16"),
+        vec![m.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export --weights f8",
+        export_command(&m, &d.join("o.safetensors"), "f8"),
+        vec![m.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export --model a dataset directory",
+        export_command(&fx.data, &d.join("o.safetensors"), "f16"),
+        vec![fx.data.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export over an earlier export",
+        export_command(&m, &d.join("student.f16.safetensors"), "f16"),
+        vec![m.clone()],
+        MayAccept,
     );
 }
 

@@ -99,3 +99,31 @@ fn the_dataset_side_tells_a_missing_file_from_a_malformed_one_from_a_bad_value()
     let app: Error = e.into();
     assert!(matches!(app, Error::Data(DataError::Invalid(_))));
 }
+
+#[test]
+fn a_reader_that_stops_early_ends_the_command_quietly() {
+    // `humain infer ... | head -1` with the pipe closed before the plan is printed: the
+    // process ends at the write (SIGPIPE, as `cat` does), never with a panic's message.
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/edge");
+    let frames: Vec<String> = (0..6)
+        .map(|i| fx.join(format!("f{i}.png")).display().to_string())
+        .collect();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_humain"))
+        .arg("infer")
+        .arg("--model")
+        .arg(fx.join("student.f16.safetensors"))
+        .arg("--frames")
+        .arg(frames.join(","))
+        .args(["--goal", "2.5,0.375"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.signal(), Some(13), "{:?} {stderr}", out.status);
+}

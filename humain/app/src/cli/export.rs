@@ -7,7 +7,7 @@
 //! it was (the model's config, kind and variant), plus `weights` (the dtype) and
 //! `exported_from`. The optimiser's state is left out: an export is for planning, not for
 //! resuming training. A tensor that does not fit the dtype (f16 tops out at 65504) stays
-//! f32, and the command says which.
+//! f32, and the command says which. A model with NaN or infinite weights is refused.
 
 use crate::cli::overwrite::{check_overwrite, FileKind};
 use crate::model::bundle::load_model;
@@ -140,10 +140,15 @@ pub fn export(a: &ExportArgs) -> Result<ExportReport> {
         }
         let half = t.to_dtype(dtype);
         let (w, r) = (t.to_vec_f64(), half.to_vec_f64());
-        if r.iter()
-            .zip(&w)
-            .any(|(r, w)| w.is_finite() && !r.is_finite())
-        {
+        if w.iter().any(|v| !v.is_finite()) {
+            return Err(Error::checkpoint(
+                &a.model,
+                format!(
+                    "{name} holds NaN or infinite weights: the model is corrupt, nothing exported"
+                ),
+            ));
+        }
+        if r.iter().any(|r| !r.is_finite()) {
             kept_f32.push(name.clone());
             tensors.insert(name.clone(), t.clone());
             continue;
@@ -189,4 +194,126 @@ pub fn export(a: &ExportArgs) -> Result<ExportReport> {
         max_abs_change: max_abs,
         max_rel_change: max_rel,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::bundle::student_metadata;
+    use crate::model::{ModelConfig, Student};
+    use crate::plan::Planner;
+    use humain_nn::checkpoint::{save_checkpoint, SaveOptions};
+    use humain_nn::{Init, ModuleExt};
+    use humain_tensor::Rng;
+
+    /// A fresh directory of this test's own.
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("humain-export-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn save_student(path: &std::path::Path, edit: impl Fn(&Student)) {
+        let c = ModelConfig::tiny();
+        let s = Student::new(&c, &mut Init::f32(11)).unwrap();
+        edit(&s);
+        let opts = SaveOptions {
+            metadata: student_metadata(&c, 1.0),
+            ..Default::default()
+        };
+        save_checkpoint(path, &s, &opts).unwrap();
+    }
+
+    fn plan(path: &std::path::Path) -> Vec<[f32; 2]> {
+        let mut p = Planner::from_checkpoint(path).unwrap();
+        let s = p.image_size();
+        let mut rng = Rng::new(2);
+        for _ in 0..p.frames_needed() {
+            p.push_frame(&rng.uniform_tensor(&[3, s, s], -2.0, 2.0, DType::F32))
+                .unwrap();
+        }
+        p.plan([2.0, 0.5]).unwrap()
+    }
+
+    fn args(model: &std::path::Path, out: &std::path::Path, w: HalfWeights) -> ExportArgs {
+        ExportArgs {
+            model: model.to_path_buf(),
+            out: out.to_path_buf(),
+            weights: w,
+            force: false,
+            json: false,
+        }
+    }
+
+    #[test]
+    fn an_export_is_half_the_size_and_plans_as_the_original_does() {
+        let d = scratch("roundtrip");
+        let m = d.join("student.safetensors");
+        save_student(&m, |_| {});
+        let want = plan(&m);
+        for (w, tol) in [(HalfWeights::F16, 2e-3), (HalfWeights::Bf16, 2e-2)] {
+            let out = d.join(format!("student.{}.safetensors", w.name()));
+            let r = export(&args(&m, &out, w)).unwrap();
+            // Half, but for the few f64 buffers (BatchNorm's step counters), kept as they
+            // are.
+            let ratio = r.model_bytes_out as f64 / r.model_bytes_f32 as f64;
+            assert!((0.5..0.501).contains(&ratio), "{ratio} {r:?}");
+            assert!(r.kept_f32.is_empty(), "{r:?}");
+            assert!(r.max_abs_change > 0.0, "the weights were rounded: {r:?}");
+            let file = Checkpoint::load(&out).unwrap();
+            assert_eq!(file.metadata["weights"], w.name());
+            assert!(file
+                .model
+                .iter()
+                .all(|(_, t)| t.dtype() == w.dtype() || t.dtype() == DType::F64));
+            let got = plan(&out);
+            let worst = got
+                .iter()
+                .zip(&want)
+                .flat_map(|(g, w)| [(g[0] - w[0]).abs(), (g[1] - w[1]).abs()])
+                .fold(0f32, f32::max);
+            assert!(worst < tol, "{}: {worst}", w.name());
+        }
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn out_of_range_weights_stay_f32_and_corrupt_ones_are_refused() {
+        let d = scratch("range");
+        let m = d.join("big.safetensors");
+        let first = |s: &Student| s.entries()[0].1.clone();
+        // 1e5 is past f16's 65504.
+        save_student(&m, |s| {
+            let v = first(s);
+            v.set_value(humain_tensor::Tensor::full(v.shape(), 1e5, DType::F32))
+                .unwrap();
+        });
+        let r = export(&args(&m, &d.join("o.safetensors"), HalfWeights::F16)).unwrap();
+        assert_eq!(r.kept_f32.len(), 1, "{r:?}");
+        // bf16 has f32's range.
+        let r = export(&args(&m, &d.join("b.safetensors"), HalfWeights::Bf16)).unwrap();
+        assert!(r.kept_f32.is_empty(), "{r:?}");
+
+        let bad = d.join("nan.safetensors");
+        save_student(&bad, |s| {
+            let v = first(s);
+            v.set_value(humain_tensor::Tensor::full(v.shape(), f64::NAN, DType::F32))
+                .unwrap();
+        });
+        let out = d.join("nan.f16.safetensors");
+        let e = export(&args(&bad, &out, HalfWeights::F16))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("NaN or infinite"), "{e}");
+        assert!(!out.exists());
+
+        let before = std::fs::read(&m).unwrap();
+        let e = export(&args(&m, &m, HalfWeights::F16))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is the model itself"), "{e}");
+        assert_eq!(std::fs::read(&m).unwrap(), before);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }
