@@ -129,14 +129,8 @@ pub unsafe fn run(
 ) {
     // This kernel's `Kernel` never asks for fused packing; honour it anyway by copying.
     if lda != 0 {
-        for p in 0..k {
-            // SAFETY: p < k: A's column p (MR values at a_src + p * lda) is readable and the
-            // panel's step p (MR values at pa + p * MR) writable, by this function's contract;
-            // a packing buffer does not overlap A.
-            unsafe {
-                std::ptr::copy_nonoverlapping(a_src.add(p * lda), (pa as *mut f32).add(p * MR), MR)
-            };
-        }
+        // SAFETY: A's panel and `pa` as this function's contract states them.
+        unsafe { super::pack::copy_a_panel::<MR>(k, a_src, lda, pa as *mut f32) };
     }
     macro_rules! by_n {
         ($mv:literal, $pk:literal) => {

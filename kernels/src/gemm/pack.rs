@@ -149,6 +149,26 @@ pub unsafe fn pack_panels_avx2<const R: usize>(
     unsafe { pack_panels::<R>(src, rows, cols, rs, cs, dst) }
 }
 
+/// Copies an A panel given in place (MR values per K step, K steps `lda` apart) into the
+/// packing buffer `pa`: what a kernel that never fuses the packing does if the driver hands
+/// it A itself anyway.
+///
+/// # Safety
+/// `a_src[i + p * lda]` readable and `pa[i + p * MR]` writable for i < MR, p < k; `pa` a
+/// packing buffer, apart from A.
+pub(crate) unsafe fn copy_a_panel<const MR: usize>(
+    k: usize,
+    a_src: *const f32,
+    lda: usize,
+    pa: *mut f32,
+) {
+    for p in 0..k {
+        // SAFETY: p < k: A's column p (MR values at a_src + p * lda) is readable and the
+        // panel's step p (MR values at pa + p * MR) writable (this function's contract).
+        unsafe { std::ptr::copy_nonoverlapping(a_src.add(p * lda), pa.add(p * MR), MR) };
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
