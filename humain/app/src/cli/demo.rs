@@ -289,9 +289,10 @@ fn crowded_sample(p: &Predictions) -> Option<usize> {
 
 /// Draws HST + MPC on sample `i` of `data` (forecasts, plan, truth) into `png`.
 fn hst_mpc_figure(model: &Path, data: &Path, i: usize, png: &Path) -> Result<()> {
-    use crate::eval::hst_mpc::{forecast_batch, mpc_seed, sample_problem};
     use crate::model::batch::ModelBatch;
     use crate::model::hst::features::human_tracks;
+    use crate::model::hst::forecast::forecast_batch;
+    use crate::mpc::{mpc_seed, sample_problem};
     use crate::report::forecast_figure::{forecast_figure, ForecastScene};
     let crate::model::bundle::LoadedModel::Hst(hst) = crate::model::bundle::load_model(model)?
     else {

@@ -128,11 +128,8 @@ pub fn export(a: &ExportArgs) -> Result<ExportReport> {
     let dtype = a.weights.dtype();
     let mut tensors: BTreeMap<String, Tensor> = BTreeMap::new();
     let (mut kept_f32, mut max_abs, mut max_rel) = (Vec::new(), 0f64, 0f64);
-    let model_bytes_f32: u64 = ck
-        .model
-        .iter()
-        .map(|(_, t)| (t.numel() * t.dtype().size_in_bytes()) as u64)
-        .sum();
+    let bytes = |t: &Tensor| (t.numel() * t.dtype().size_in_bytes()) as u64;
+    let model_bytes_f32: u64 = ck.model.iter().map(|(_, t)| bytes(t)).sum();
     for (name, t) in ck.model.iter() {
         if t.dtype() != DType::F32 {
             tensors.insert(name.clone(), t.clone());
@@ -187,10 +184,7 @@ pub fn export(a: &ExportArgs) -> Result<ExportReport> {
         bytes_in: size(&a.model)?,
         bytes_out: size(&a.out)?,
         model_bytes_f32,
-        model_bytes_out: tensors
-            .values()
-            .map(|t| (t.numel() * t.dtype().size_in_bytes()) as u64)
-            .sum(),
+        model_bytes_out: tensors.values().map(bytes).sum(),
         max_abs_change: max_abs,
         max_rel_change: max_rel,
     })

@@ -4,8 +4,8 @@
 //! modes, and the mixture's NLL. FDE is at the human's last known future step. Means are
 //! over humans; the NLL is per known human step (nats, positions in metres).
 
-use super::hst_mpc::BatchForecast;
 use crate::model::batch::ModelBatch;
+use crate::model::hst::forecast::BatchForecast;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]

@@ -10,8 +10,8 @@ use crate::mpc::{self, HumanForecast, MpcConfig};
 use crate::Result;
 use rayon::prelude::*;
 
-pub use crate::model::hst::forecast::{forecast_batch, BatchForecast};
-pub use crate::mpc::{mpc_seed, sample_problem};
+use crate::model::hst::forecast::forecast_batch;
+use crate::mpc::{mpc_seed, sample_problem};
 
 /// Forecasts and plans a batch: the [B P 2] plans (metres, t0 frame), and the forecasts
 /// scored into `scores`.

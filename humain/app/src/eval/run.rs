@@ -74,7 +74,7 @@ pub enum Method<'a> {
     StraightAhead(f64),
 }
 
-pub use crate::model::baselines::SAMPLING_SEED;
+use crate::model::baselines::SAMPLING_SEED;
 
 /// Runs one method over every sample of `ds`.
 pub fn predict(method: &Method, ds: &Dataset, batch_size: usize) -> Result<Predictions> {

@@ -5,10 +5,11 @@
 //! is a frame of the same camera.
 
 use super::augment::{camera_jitter, photometric_jitter};
-use super::fit::{LossParts, Task};
+use super::fit::Task;
 use crate::model::baselines::{Baseline, BaselineConfig, BaselineTargets};
 use crate::model::batch::{check_dataset, ModelBatch};
 use crate::model::bundle::baseline_metadata;
+use crate::model::loss::LossParts;
 use crate::{Error, Result};
 use humain_autograd::Var;
 use humain_data::loader::Batch;

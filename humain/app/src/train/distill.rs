@@ -4,11 +4,12 @@
 
 use super::augment::{camera_jitter, photometric_jitter};
 use super::cache::SampleCache;
-use super::fit::{LossParts, Task};
+use super::fit::Task;
 use crate::model::batch::{check_dataset, ModelBatch};
 use crate::model::bundle::run_teacher;
 use crate::model::bundle::{student_metadata, TeacherModel};
 use crate::model::loss::distillation;
+use crate::model::loss::LossParts;
 use crate::model::{ModelConfig, Student};
 use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};

@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Named parts of a loss, for the log: (column, value).
-pub use crate::model::loss::LossParts;
+use crate::model::loss::LossParts;
 
 /// What a model being trained provides to the loop.
 pub trait Task {

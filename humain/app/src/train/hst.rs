@@ -4,11 +4,12 @@
 //! the loss log). It reads labels only, so no image is decoded. No augmentation: the
 //! inputs are already in the robot's t0 frame, which fixes their orientation.
 
-use super::fit::{LossParts, Task};
+use super::fit::Task;
 use crate::model::batch::{check_dataset_shapes, ModelBatch};
 use crate::model::bundle::hst_metadata;
 use crate::model::hst::mixture::{closest_mode_loss, mixture_nll};
 use crate::model::hst::{Hst, HstConfig, HstInput, HstLoss};
+use crate::model::loss::LossParts;
 use crate::Result;
 use humain_autograd::Var;
 use humain_data::loader::Batch;

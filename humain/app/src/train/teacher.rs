@@ -3,11 +3,12 @@
 //! sample and cached, so epochs pay only for the teacher.
 
 use super::cache::SampleCache;
-use super::fit::{LossParts, Task};
+use super::fit::Task;
 use crate::model::backbone::Backbone;
 use crate::model::batch::{check_dataset, ModelBatch};
 use crate::model::bundle::{teacher_input, visual_tokens};
 use crate::model::bundle::{teacher_metadata, TeacherModel};
+use crate::model::loss::LossParts;
 use crate::model::loss::{masked_mse, mse};
 use crate::model::{ModelConfig, Teacher, Variant};
 use crate::{Error, Result};

@@ -23,9 +23,6 @@ pub mod tracks;
 pub mod vint;
 pub mod writer;
 
-// The bounded readers, where every importer has used them from.
-pub use crate::files::{read_bytes, read_text, MAX_IMAGE_BYTES, MAX_TEXT_BYTES};
-
 /// The largest magnitude of a coordinate (metres) or an angle (radians) an import writes:
 /// the loader's `limits::MAX_COORDINATE`, so that no import writes a dataset its own
 /// loader (and `data check`) refuses, nor hands the renderer numbers it overflows on.

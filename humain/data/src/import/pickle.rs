@@ -267,7 +267,7 @@ pub fn from_bytes_with_buffers(data: &[u8], buffers: &[&[u8]]) -> Result<PyValue
 /// Read a pickle file.
 pub fn from_path(path: &std::path::Path) -> humain_schema::Result<PyValue> {
     use humain_schema::Error;
-    let bytes = humain_safetensors::read_regular_file(path, crate::import::MAX_TEXT_BYTES)
+    let bytes = humain_safetensors::read_regular_file(path, crate::files::MAX_TEXT_BYTES)
         .map_err(|e| Error::io(path, e))?;
     from_bytes(&bytes).map_err(|e| Error::format(path, e.to_string()))
 }

@@ -288,7 +288,7 @@ pub fn read_path(
     opts: &TrackOptions,
 ) -> humain_schema::Result<TrackSet> {
     use humain_schema::Error;
-    let text = crate::import::read_text(path, crate::import::MAX_TEXT_BYTES)
+    let text = crate::files::read_text(path, crate::files::MAX_TEXT_BYTES)
         .map_err(|e| Error::io(path, e))?;
     parse(&text, format, opts).map_err(|e| Error::format(path, e.to_string()))
 }

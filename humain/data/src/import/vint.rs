@@ -59,7 +59,7 @@ pub fn trajectory_names(dir: &Path) -> Result<Vec<String>> {
     // Anything at that name is read (a device, a pipe, a directory or a file past the
     // text limit refused there, never read whole); only no entry at all means no list.
     if list.symlink_metadata().is_ok() {
-        let text = crate::import::read_text(&list, crate::import::MAX_TEXT_BYTES)
+        let text = crate::files::read_text(&list, crate::files::MAX_TEXT_BYTES)
             .map_err(|e| Error::io(&list, e))?;
         let names: Vec<String> = text
             .lines()
@@ -284,7 +284,7 @@ pub fn standing_keypoints(pos: V2, facing: f32) -> [[f32; 3]; skeleton::J] {
 
 /// Reads a sidecar and lays it out on the 4 Hz frames (`src` = source entry of each frame).
 pub fn read_sidecar(path: &Path, entries: usize, src: &[usize]) -> Result<HumanArrays> {
-    let text = crate::import::read_text(path, crate::import::MAX_TEXT_BYTES)
+    let text = crate::files::read_text(path, crate::files::MAX_TEXT_BYTES)
         .map_err(|e| Error::io(path, e))?;
     let sc: Sidecar = serde_json::from_str(&text)
         .map_err(|e| Error::format(path, format!("not a human sidecar: {e}")))?;
@@ -458,7 +458,7 @@ pub fn import_with_progress(
         let images = &tr.images;
         let mut image = |f: usize| -> Result<Vec<u8>> {
             let p = &images[src[f]];
-            let bytes = humain_safetensors::read_regular_file(p, crate::import::MAX_IMAGE_BYTES)
+            let bytes = humain_safetensors::read_regular_file(p, crate::files::MAX_IMAGE_BYTES)
                 .map_err(|e| Error::io(p, e))?;
             writer::decode_image(&bytes, size, &p.display().to_string())
         };

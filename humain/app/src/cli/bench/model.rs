@@ -21,12 +21,12 @@
 //! Reproduce: `cargo run --release -p humain -- bench train-step --json` and
 //! `cargo run --release -p humain -- bench infer --json`.
 
-use crate::eval::hst_mpc::sample_problem;
 use crate::hst_mpc_planner::{HstMpcPlanner, Observation, TrackedPerson, KEYPOINTS};
 use crate::model::baselines::{Baseline, BaselineConfig, BaselineKind};
 use crate::model::hst::{Hst, HstConfig};
 use crate::model::loss::{distillation, mse};
 use crate::model::{ModelConfig, Student, Teacher, TeacherInput, Variant};
+use crate::mpc::sample_problem;
 use crate::plan::Planner;
 use crate::{Error, Result};
 use humain_autograd::{no_grad, Var};
