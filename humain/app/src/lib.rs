@@ -8,7 +8,7 @@
 
 //!
 //! Without the `workbench` feature (the edge build, docs/edge.md) only the planning side is
-//! built: `model`, `mpc`, `plan`, `hst_mpc_planner` and the `infer` and `export` commands.
+//! built: `model`, `mpc`, `plan`, `hst_mpc_planner`, `onnx` and the `infer` and `export` commands.
 
 pub mod alloc_tuning;
 pub mod cli;
@@ -18,6 +18,7 @@ pub mod eval;
 pub mod hst_mpc_planner;
 pub mod model;
 pub mod mpc;
+pub mod onnx;
 #[cfg(feature = "workbench")]
 pub mod paper;
 pub mod plan;

@@ -41,8 +41,25 @@ impl HalfWeights {
     }
 }
 
+/// `humain export --model M --out O --weights f16|bf16`, or `humain export onnx ...`.
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct ExportArgs {
+    #[command(subcommand)]
+    pub format: Option<ExportFormat>,
+    #[command(flatten)]
+    pub half: Option<HalfArgs>,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum ExportFormat {
+    /// A student (or odometry student) as an ONNX model, whole or for streaming.
+    Onnx(crate::cli::export_onnx::OnnxArgs),
+}
+
+/// The half-precision checkpoint export.
+#[derive(Args, Debug)]
+pub struct HalfArgs {
     /// The checkpoint to export (any model `humain infer` or `humain eval` takes).
     #[arg(long)]
     pub model: PathBuf,
@@ -79,6 +96,16 @@ pub struct ExportReport {
 }
 
 pub fn run(a: ExportArgs) -> Result<()> {
+    match (a.format, a.half) {
+        (Some(ExportFormat::Onnx(o)), _) => crate::cli::export_onnx::run(o),
+        (None, Some(h)) => run_half(h),
+        (None, None) => Err(Error::invalid(
+            "humain export needs --model, --out and --weights f16|bf16, or `export onnx`",
+        )),
+    }
+}
+
+fn run_half(a: HalfArgs) -> Result<()> {
     let report = export(&a)?;
     if a.json {
         println!(
@@ -108,7 +135,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
     Ok(())
 }
 
-pub fn export(a: &ExportArgs) -> Result<ExportReport> {
+pub fn export(a: &HalfArgs) -> Result<ExportReport> {
     let same = match (a.model.canonicalize(), a.out.canonicalize()) {
         (Ok(x), Ok(y)) => x == y,
         _ => false,
@@ -230,8 +257,8 @@ mod tests {
         p.plan([2.0, 0.5]).unwrap()
     }
 
-    fn args(model: &std::path::Path, out: &std::path::Path, w: HalfWeights) -> ExportArgs {
-        ExportArgs {
+    fn args(model: &std::path::Path, out: &std::path::Path, w: HalfWeights) -> HalfArgs {
+        HalfArgs {
             model: model.to_path_buf(),
             out: out.to_path_buf(),
             weights: w,

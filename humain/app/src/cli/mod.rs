@@ -2,6 +2,7 @@
 
 // The planner's commands, in every build.
 pub mod export;
+pub mod export_onnx;
 pub mod infer;
 pub mod overwrite;
 
@@ -99,7 +100,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Plan with a trained student from six frames and a goal.
     Infer(infer::InferArgs),
-    /// Write a model with its weights in half precision (f16 or bf16), for edge robots.
+    /// Write a model with its weights in half precision (f16 or bf16), for edge robots,
+    /// or (`export onnx`) a student as an ONNX model.
     Export(export::ExportArgs),
     #[cfg(feature = "workbench")]
     /// Generate a dataset split from the synthetic social-navigation world.

@@ -15,6 +15,8 @@ pub enum FileKind {
     Safetensors,
     /// `humain eval --per-sample`'s CSV.
     ScoresCsv,
+    /// An ONNX model (`humain export onnx`).
+    Onnx,
 }
 
 impl FileKind {
@@ -23,6 +25,7 @@ impl FileKind {
             FileKind::Png => "a PNG image",
             FileKind::Safetensors => "a safetensors checkpoint",
             FileKind::ScoresCsv => "a per-sample score table",
+            FileKind::Onnx => "an ONNX model",
         }
     }
     /// Whether the first bytes of a file are of this kind.
@@ -32,6 +35,8 @@ impl FileKind {
             // An 8-byte little-endian header length, then the JSON header.
             FileKind::Safetensors => head.len() >= 9 && head[8] == b'{',
             FileKind::ScoresCsv => head.starts_with(b"method,sample,"),
+            // A ModelProto's first field: ir_version (field 1, a varint), as we write it.
+            FileKind::Onnx => head.first() == Some(&0x08),
         }
     }
 }
