@@ -87,7 +87,18 @@ pub fn export(a: &OnnxArgs) -> Result<Vec<OnnxFile>> {
             )))
         }
     };
-    humain_nn::ModuleExt::prepare(&student);
+    use humain_nn::ModuleExt;
+    if let Some((name, _, _)) = student
+        .entries()
+        .into_iter()
+        .find(|(_, v, _)| v.value().to_vec_f64().iter().any(|w| !w.is_finite()))
+    {
+        return Err(Error::checkpoint(
+            &a.model,
+            format!("{name} holds NaN or infinite weights: the model is corrupt, nothing exported"),
+        ));
+    }
+    student.prepare();
     let graphs = onnx::student_graphs(&student, a.streaming)?;
     // Every path checked before anything is written.
     for (part, _) in &graphs {
@@ -176,4 +187,126 @@ pub fn run(a: OnnxArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::backbone::Backbone;
+    use crate::model::bundle::{student_metadata, teacher_metadata, TeacherModel};
+    use crate::model::{ModelConfig, Student, Teacher, Variant};
+    use humain_nn::checkpoint::{save_checkpoint, SaveOptions};
+    use humain_nn::{Init, ModuleExt};
+    use humain_tensor::{DType, Tensor};
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("humain-onnx-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn args(model: &Path, out: &Path, streaming: bool) -> OnnxArgs {
+        OnnxArgs {
+            model: model.to_path_buf(),
+            out: out.to_path_buf(),
+            streaming,
+            reference: None,
+            reference_samples: 8,
+            force: false,
+            json: false,
+        }
+    }
+
+    fn save_student(path: &Path, odometry: bool, edit: impl Fn(&Student)) {
+        let mut c = ModelConfig::tiny();
+        c.student.odometry = odometry;
+        let s = Student::new(&c, &mut Init::f32(11)).unwrap();
+        edit(&s);
+        let opts = SaveOptions {
+            metadata: student_metadata(&c, 1.0),
+            ..Default::default()
+        };
+        save_checkpoint(path, &s, &opts).unwrap();
+    }
+
+    #[test]
+    fn students_export_whole_and_streaming() {
+        let d = scratch("parts");
+        for odometry in [false, true] {
+            let m = d.join(format!("s{odometry}.safetensors"));
+            save_student(&m, odometry, |_| {});
+            let out = d.join(format!("s{odometry}.onnx"));
+            let whole = export(&args(&m, &out, false)).unwrap();
+            assert_eq!(whole.len(), 1);
+            assert_eq!(whole[0].path, out);
+            let parts = export(&args(&m, &out, true)).unwrap();
+            let names: Vec<_> = parts.iter().map(|f| f.path.clone()).collect();
+            assert_eq!(
+                names,
+                [
+                    d.join(format!("s{odometry}.encoder.onnx")),
+                    d.join(format!("s{odometry}.fusion.onnx"))
+                ]
+            );
+            for f in whole.iter().chain(&parts) {
+                let bytes = std::fs::read(&f.path).unwrap();
+                assert_eq!(bytes.len() as u64, f.bytes);
+                // ModelProto's first field, ir_version 8.
+                assert_eq!(&bytes[..2], &[0x08, 0x08], "{}", f.path.display());
+            }
+            // The streaming pair holds the whole model's weights, the encoder the CNN's.
+            assert_eq!(parts[0].weights + parts[1].weights, whole[0].weights);
+            // The odometry student has the odometry MLP's weights more.
+            assert!(whole[0].weights > 0);
+        }
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn what_cannot_be_exported_is_refused_with_a_reason() {
+        let d = scratch("refused");
+        let m = d.join("s.safetensors");
+        save_student(&m, false, |_| {});
+        let err = |a: OnnxArgs| export(&a).unwrap_err().to_string();
+
+        let e = err(args(&m, &d.join("s.bin"), false));
+        assert!(e.contains("NAME.onnx"), "{e}");
+
+        let t = d.join("t.safetensors");
+        let c = ModelConfig::tiny();
+        let teacher = TeacherModel {
+            teacher: Teacher::new(&c, Variant::Full, &mut Init::f32(3)).unwrap(),
+            backbone: Backbone::new_default(&c, DType::F32).unwrap(),
+        };
+        let opts = SaveOptions {
+            metadata: teacher_metadata(&c, Variant::Full),
+            ..Default::default()
+        };
+        save_checkpoint(&t, &teacher, &opts).unwrap();
+        let e = err(args(&t, &d.join("t.onnx"), false));
+        assert!(e.contains("is a teacher model"), "{e}");
+
+        let bad = d.join("nan.safetensors");
+        save_student(&bad, false, |s| {
+            let v = s.entries()[0].1.clone();
+            v.set_value(Tensor::full(v.shape(), f64::NAN, DType::F32))
+                .unwrap();
+        });
+        let out = d.join("nan.onnx");
+        let e = err(args(&bad, &out, false));
+        assert!(e.contains("NaN or infinite"), "{e}");
+        assert!(!out.exists());
+
+        // Another kind of file in the way is kept, unless --force.
+        let png = d.join("picture.onnx");
+        std::fs::write(&png, b"\x89PNG\r\n\x1a\n....").unwrap();
+        let e = err(args(&m, &png, false));
+        assert!(e.contains("--force"), "{e}");
+        assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
+        let mut forced = args(&m, &png, false);
+        forced.force = true;
+        export(&forced).unwrap();
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }

@@ -61,8 +61,7 @@ impl Graph {
         debug_assert_eq!(dims.iter().product::<usize>(), values.len());
         let n = self.unique(name);
         self.weight_values += values.len();
-        self.initializers
-            .push(proto::f32_tensor(&n, dims, values));
+        self.initializers.push(proto::f32_tensor(&n, dims, values));
         n
     }
 

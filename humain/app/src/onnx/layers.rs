@@ -101,7 +101,10 @@ pub fn layer_norm(g: &mut Graph, scope: &str, ln: &LayerNorm, x: &str) -> String
         scope,
         "LayerNormalization",
         &[x, &w, &b],
-        &[("axis", Attr::Int(-1)), ("epsilon", Attr::Float(ln.eps as f32))],
+        &[
+            ("axis", Attr::Int(-1)),
+            ("epsilon", Attr::Float(ln.eps as f32)),
+        ],
     )
 }
 
@@ -110,14 +113,22 @@ pub fn self_attention(g: &mut Graph, scope: &str, a: &MultiHeadAttention, x: &st
     let (d, h) = (a.dim(), a.heads);
     let dh = d / h;
     // Reshape's 0 keeps that axis of the input, so B and T stay dynamic.
-    let split = g.ints(&format!("{scope}.split_heads"), &[0, 0, h as i64, dh as i64]);
+    let split = g.ints(
+        &format!("{scope}.split_heads"),
+        &[0, 0, h as i64, dh as i64],
+    );
     let merge = g.ints(&format!("{scope}.merge_heads"), &[0, 0, d as i64]);
     let names = a.names;
     let mut heads = |name: &str, l: &Linear, perm: &[i64]| {
         let s = format!("{scope}.{name}");
         let y = linear(g, &s, l, x);
         let y = g.op(&s, "Reshape", &[&y, &split], &[]); // [B, T, h, dh]
-        g.op(&s, "Transpose", &[&y], &[("perm", Attr::Ints(perm.to_vec()))])
+        g.op(
+            &s,
+            "Transpose",
+            &[&y],
+            &[("perm", Attr::Ints(perm.to_vec()))],
+        )
     };
     let q = heads(names.q, &a.q, &[0, 2, 1, 3]); // [B, h, T, dh]
     let kt = heads(names.k, &a.k, &[0, 2, 3, 1]); // [B, h, dh, T]
@@ -157,22 +168,12 @@ pub fn transformer_block(
     Ok(g.op(scope, "Add", &[&x, &m], &[]))
 }
 
-/// relu?(bn(conv(x)) + residual?) with the BatchNorm folded into the convolution:
-/// W'[o] = W[o] s[o] and b'[o] = (b[o] - mean[o]) s[o] + beta[o], s = gamma / sqrt(var + eps),
-/// computed in f64 and rounded once.
-pub fn conv_bn(
-    g: &mut Graph,
-    scope: (&str, &str),
-    conv: &Conv2d,
-    bn: &BatchNorm2d,
-    x: &str,
-    residual: Option<&str>,
-    relu: bool,
-) -> String {
-    let (conv_scope, bn_scope) = scope;
-    let w = conv.weight.value(); // [O, I / groups, kh, kw]
-    let ws = w.shape().to_vec();
-    let o = ws[0];
+/// The convolution with the BatchNorm folded in, as (weights [O, I / groups, kh, kw], bias
+/// [O]): W'[o] = W[o] s[o] and b'[o] = (b[o] - mean[o]) s[o] + beta[o], with
+/// s = gamma / sqrt(var + eps), computed in f64 and rounded once.
+pub fn fold_batch_norm(conv: &Conv2d, bn: &BatchNorm2d) -> (Vec<f32>, Vec<f32>) {
+    let w = conv.weight.value();
+    let o = w.shape()[0];
     let per_o = w.numel() / o;
     let gamma = bn.weight.value().to_vec_f64();
     let beta = bn.bias.value().to_vec_f64();
@@ -193,6 +194,24 @@ pub fn conv_bn(
         }
         folded_b[c] = ((bias[c] - mean[c]) * s + beta[c]) as f32;
     }
+    (folded_w, folded_b)
+}
+
+/// relu?(bn(conv(x)) + residual?), the BatchNorm folded into the convolution
+/// ([`fold_batch_norm`]): the export has no BatchNormalization node.
+pub fn conv_bn(
+    g: &mut Graph,
+    scope: (&str, &str),
+    conv: &Conv2d,
+    bn: &BatchNorm2d,
+    x: &str,
+    residual: Option<&str>,
+    relu: bool,
+) -> String {
+    let (conv_scope, bn_scope) = scope;
+    let ws = conv.weight.shape().to_vec(); // [O, I / groups, kh, kw]
+    let o = ws[0];
+    let (folded_w, folded_b) = fold_batch_norm(conv, bn);
     let wn = g.weight(&format!("{conv_scope}.weight+{bn_scope}"), &ws, &folded_w);
     let bn_ = g.weight(&format!("{conv_scope}.bias+{bn_scope}"), &[o], &folded_b);
     let p = &conv.params;
@@ -264,5 +283,57 @@ pub fn resnet(g: &mut Graph, scope: &str, r: &ResNet, x: &str) -> String {
     match &r.fc {
         Some(fc) => linear(g, &s("fc"), fc, &flat),
         None => flat,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use humain_autograd::{no_grad, Var};
+    use humain_nn::{Init, ModuleExt};
+    use humain_tensor::{Conv2dParams, DType, Rng, Tensor};
+
+    #[test]
+    fn folded_batch_norm_is_the_convolution_then_the_norm() {
+        let mut init = Init::f32(5);
+        let conv = Conv2d::new(
+            3,
+            4,
+            3,
+            Conv2dParams::stride(2).with_padding(1),
+            false,
+            &mut init,
+        );
+        let bn = BatchNorm2d::new(4, &mut init);
+        // Statistics and affine terms away from the identity, so a wrong fold shows.
+        let mut rng = Rng::new(9);
+        let mut set = |v: &Var, mean: f64, std: f64| {
+            v.set_value(rng.normal_tensor(&[4], mean, std, DType::F32))
+                .unwrap()
+        };
+        set(&bn.running_mean, 0.3, 0.5);
+        set(&bn.running_var, 1.5, 0.4);
+        set(&bn.weight, 1.0, 0.5);
+        set(&bn.bias, 0.0, 0.5);
+        bn.eval();
+        let x = Rng::new(10).normal_tensor(&[2, 3, 9, 9], 0.0, 1.0, DType::F32);
+        let want = no_grad(|| bn.forward(&conv.forward(&Var::constant(x.clone())).unwrap()))
+            .unwrap()
+            .value();
+        let (w, b) = fold_batch_norm(&conv, &bn);
+        let w = Tensor::from_vec(w, conv.weight.shape()).unwrap();
+        let b = Tensor::from_vec(b, &[4]).unwrap();
+        let got = x
+            .conv2d(&w, &conv.params)
+            .unwrap()
+            .add(&b.reshape(&[1, 4, 1, 1]).unwrap())
+            .unwrap();
+        let worst = want
+            .to_vec_f64()
+            .iter()
+            .zip(got.to_vec_f64())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "folded and unfolded differ by {worst}");
     }
 }

@@ -58,7 +58,8 @@ pub fn student_part(s: &Student, part: Part, b: &ModelBatch) -> Result<BTreeMap<
             Part::Fusion => {
                 let tok = s.frame_tokens(&Var::constant(b.frames()))?.value();
                 let tok = tok.reshape(&[n, t, ds])?;
-                let y = s.plan_from_tokens(&Var::constant(tok.clone()), &goal, odometry.as_ref())?;
+                let y =
+                    s.plan_from_tokens(&Var::constant(tok.clone()), &goal, odometry.as_ref())?;
                 out.insert("tokens".into(), tok);
                 out.insert("plan".into(), y.traj.value());
             }

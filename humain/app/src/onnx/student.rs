@@ -54,10 +54,18 @@ fn fuse(g: &mut Graph, s: &Student, tokens: &str, c: &Conditions) -> Result<Stri
     // CLS [1, 1, D_s] broadcast to [B, 1, D_s]: B read off the goal.
     let cls = g.tensor("cls_token", &s.cls.value());
     let shape = g.op("cls_token", "Shape", &[&c.goal], &[]);
-    let (zero, one) = (g.ints("cls_token.start", &[0]), g.ints("cls_token.end", &[1]));
+    let (zero, one) = (
+        g.ints("cls_token.start", &[0]),
+        g.ints("cls_token.end", &[1]),
+    );
     let b = g.op("cls_token", "Slice", &[&shape, &zero, &one], &[]);
     let ones = g.ints("cls_token.ones", &[1, 1]);
-    let target = g.op("cls_token", "Concat", &[&b, &ones], &[("axis", Attr::Int(0))]);
+    let target = g.op(
+        "cls_token",
+        "Concat",
+        &[&b, &ones],
+        &[("axis", Attr::Int(0))],
+    );
     let cls = g.op("cls_token", "Expand", &[&cls, &target], &[]);
     // The goal in model units, as one token [B, 1, D_s].
     let inv_unit = g.scalar("goal_mlp.inv_unit", (1.0 / unit) as f32);
@@ -102,7 +110,13 @@ pub fn whole(s: &Student) -> Result<Graph> {
     let mut g = Graph::new();
     let frames = g.input(
         "frames",
-        &[BATCH, Dim::Fixed(t), Dim::Fixed(3), Dim::Fixed(hw), Dim::Fixed(hw)],
+        &[
+            BATCH,
+            Dim::Fixed(t),
+            Dim::Fixed(3),
+            Dim::Fixed(hw),
+            Dim::Fixed(hw),
+        ],
         FRAMES_DOC,
     );
     let c = conditions(&mut g, s);
@@ -142,11 +156,7 @@ pub fn fusion(s: &Student) -> Result<Graph> {
     let mut g = Graph::new();
     let tokens = g.input(
         "tokens",
-        &[
-            BATCH,
-            Dim::Fixed(cfg.t_obs),
-            Dim::Fixed(cfg.student.dim),
-        ],
+        &[BATCH, Dim::Fixed(cfg.t_obs), Dim::Fixed(cfg.student.dim)],
         "the encoder's tokens of the last T frames, oldest first",
     );
     let c = conditions(&mut g, s);

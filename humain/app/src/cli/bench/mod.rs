@@ -5,6 +5,7 @@
 pub mod gemm;
 pub mod layers;
 pub mod model;
+pub mod ort_peer;
 
 use crate::Result;
 use clap::Subcommand;
@@ -17,7 +18,8 @@ pub enum BenchCommand {
     Layers(layers::LayersArgs),
     /// One training step (forward, backward, AdamW) of the base teacher and student.
     TrainStep(model::ModelBenchArgs),
-    /// Batch-1 inference of the base student and teacher, and one streamed frame.
+    /// Batch-1 inference of the base student and teacher, and one streamed frame (with
+    /// `--onnx-runtime PYTHON`, ONNX Runtime on the exported student beside ours).
     Infer(model::ModelBenchArgs),
 }
 

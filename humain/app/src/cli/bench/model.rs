@@ -60,6 +60,11 @@ pub struct ModelBenchArgs {
     /// or `stream`, `gnm`, `vint`, `nomad`, `hst_mpc` (infer).
     #[arg(long, value_parser = ["teacher", "student", "stream", "gnm", "vint", "nomad", "hst_mpc"])]
     pub only: Option<String>,
+    /// Infer only: a Python with onnxruntime and numpy. The benchmark's student is
+    /// exported to ONNX and ONNX Runtime timed on it in the same run (batch and streamed
+    /// frame), with ratios ours / ONNX Runtime.
+    #[arg(long)]
+    pub onnx_runtime: Option<std::path::PathBuf>,
 }
 
 impl ModelBenchArgs {
@@ -164,6 +169,11 @@ pub fn run_train_step(a: &ModelBenchArgs) -> Result<()> {
     );
     if b == 0 || runs == 0 {
         return Err(Error::invalid("--batch and --runs must be positive"));
+    }
+    if a.onnx_runtime.is_some() {
+        return Err(Error::invalid(
+            "--onnx-runtime is for `bench infer`: ONNX Runtime does not train",
+        ));
     }
     if let Some(o @ ("stream" | "gnm" | "vint" | "nomad")) = a.only.as_deref() {
         return Err(Error::invalid(format!(
@@ -412,6 +422,23 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
         out[format!("{name}_runs_ms")] = json!(ms);
         out[format!("{name}_params")] = json!(params);
         keys.push(format!("{name}_infer_b1_ms"));
+    }
+    if let Some(py) = &a.onnx_runtime {
+        // The same student (seed 2) as timed above, on the same threads.
+        let student = Student::new(&c, &mut Init::f32(2))?;
+        let peer = super::ort_peer::time_student(py, &student, b, threads, runs, a.warmup)?;
+        for (ours, key) in [
+            ("student_infer_b1_ms", "student_infer_b1_vs_ort"),
+            ("student_stream_frame_ms", "student_stream_frame_vs_ort"),
+        ] {
+            let theirs = peer[ours].as_f64().unwrap_or(f64::NAN);
+            out[format!("ort_{ours}")] = json!(theirs);
+            out[key] = json!(out[ours].as_f64().unwrap_or(f64::NAN) / theirs);
+            keys.push(format!("ort_{ours}"));
+            keys.push(key.to_string());
+        }
+        out["ort_note"] = json!("ONNX Runtime (CPU provider, intra-op threads = --threads) on this student exported by `humain export onnx`; ratios are ours / ONNX Runtime (below 1: we are faster)");
+        out["onnxruntime"] = peer;
     }
     let keys: Vec<&str> = keys.iter().map(|k| k.as_str()).collect();
     print(&out, a.json, "bench infer", &keys)
