@@ -51,6 +51,12 @@ def structural_check(path):
     return {"opset": model.opset_import[0].version, "nodes": len(ops)}
 
 
+def worst_diff(got, want):
+    """The largest |got - want|; infinite when either holds NaN or an infinity."""
+    d = np.abs(got.astype(np.float64) - want.astype(np.float64))
+    return float(d.max()) if np.isfinite(d).all() else float("inf")
+
+
 def check(path, tolerance):
     import onnxruntime as ort
 
@@ -69,12 +75,12 @@ def check(path, tolerance):
     worst = {}
     # The dynamic batch: every sample at once.
     got = sess.run(outputs, {k: ref[k] for k in inputs})
-    worst["batch_n"] = max(float(np.abs(g - ref[o]).max()) for g, o in zip(got, outputs))
+    worst["batch_n"] = max(worst_diff(g, ref[o]) for g, o in zip(got, outputs))
     # Batch 1: each sample alone.
     one = 0.0
     for i in range(n):
         got = sess.run(outputs, {k: ref[k][i : i + 1] for k in inputs})
-        one = max(one, max(float(np.abs(g - ref[o][i : i + 1]).max()) for g, o in zip(got, outputs)))
+        one = max(one, max(worst_diff(g, ref[o][i : i + 1]) for g, o in zip(got, outputs)))
     worst["batch_1"] = one
     scale = max(float(np.abs(ref[o]).max()) for o in outputs)
     result.update(max_abs_diff=worst, output_max_abs=scale, tolerance=tolerance)

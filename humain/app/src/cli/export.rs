@@ -53,7 +53,7 @@ pub struct ExportArgs {
 
 #[derive(clap::Subcommand, Debug)]
 pub enum ExportFormat {
-    /// A student (or odometry student) as an ONNX model, whole or for streaming.
+    /// A student, odometry student or teacher as an ONNX model, whole or for streaming.
     Onnx(crate::cli::export_onnx::OnnxArgs),
 }
 

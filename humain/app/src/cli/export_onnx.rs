@@ -1,12 +1,13 @@
-//! `humain export onnx`: a student (or an odometry student) as an ONNX model, whole or, with
-//! `--streaming`, as the per-frame encoder and the fusion and head (docs/onnx.md).
+//! `humain export onnx`: a student, an odometry student or a teacher as an ONNX model,
+//! whole or, with `--streaming`, as the per-frame encoder (the teacher's: its backbone) and
+//! the rest on cached tokens (docs/onnx.md).
 //!
 //! `--reference DATA` also writes, beside each model, our engine's outputs on samples of
 //! that dataset (`onnx::reference`), so a runtime can be checked against us.
 
 use crate::cli::overwrite::{check_overwrite, FileKind};
 use crate::model::bundle::{load_model, LoadedModel};
-use crate::onnx::{self, Part};
+use crate::onnx::{self, Exportable, Part};
 use crate::{Error, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -16,15 +17,16 @@ pub const MAX_REFERENCE_SAMPLES: usize = 256;
 
 #[derive(Args, Debug)]
 pub struct OnnxArgs {
-    /// A student or odometry-student checkpoint.
+    /// A student, odometry-student or teacher checkpoint.
     #[arg(long)]
     pub model: PathBuf,
     /// The ONNX file to write (NAME.onnx). With --streaming, NAME.encoder.onnx and
     /// NAME.fusion.onnx.
     #[arg(long)]
     pub out: PathBuf,
-    /// Two models, as a deployment streams frames: the per-frame encoder (frame -> token)
-    /// and the fusion and head (the last T tokens + goal -> plan).
+    /// Two models, as a deployment streams frames: the per-frame encoder (frame -> token;
+    /// the teacher's backbone: frame -> tokens) and the fusion and head (the last T
+    /// frames' tokens + goal (+ the teacher's other inputs) -> plan).
     #[arg(long)]
     pub streaming: bool,
     /// A dataset (a split directory) whose samples our outputs are computed on, written
@@ -77,19 +79,24 @@ fn part_paths(stem: &str, part: Part) -> (PathBuf, PathBuf) {
 
 pub fn export(a: &OnnxArgs) -> Result<Vec<OnnxFile>> {
     let stem = stem(&a.out)?;
-    let student = match load_model(&a.model)? {
-        LoadedModel::Student(s) => s,
+    let loaded = load_model(&a.model)?;
+    let model = match &loaded {
+        LoadedModel::Student(s) => Exportable::Student(s),
+        LoadedModel::Teacher(t) => Exportable::Teacher(t),
         other => {
             return Err(Error::mismatch(format!(
-                "{} is a {} model: the ONNX export writes students (and odometry students)",
+                "{} is a {} model: the ONNX export writes students, odometry students and teachers",
                 a.model.display(),
                 other.kind()
             )))
         }
     };
     use humain_nn::ModuleExt;
-    if let Some((name, _, _)) = student
-        .entries()
+    let entries = match model {
+        Exportable::Student(s) => s.entries(),
+        Exportable::Teacher(t) => t.entries(),
+    };
+    if let Some((name, _, _)) = entries
         .into_iter()
         .find(|(_, v, _)| v.value().to_vec_f64().iter().any(|w| !w.is_finite()))
     {
@@ -98,8 +105,11 @@ pub fn export(a: &OnnxArgs) -> Result<Vec<OnnxFile>> {
             format!("{name} holds NaN or infinite weights: the model is corrupt, nothing exported"),
         ));
     }
-    student.prepare();
-    let graphs = onnx::student_graphs(&student, a.streaming)?;
+    match model {
+        Exportable::Student(s) => s.prepare(),
+        Exportable::Teacher(t) => t.prepare(),
+    }
+    let graphs = onnx::graphs(model, a.streaming)?;
     // Every path checked before anything is written.
     for (part, _) in &graphs {
         let (model, reference) = part_paths(&stem, *part);
@@ -112,17 +122,17 @@ pub fn export(a: &OnnxArgs) -> Result<Vec<OnnxFile>> {
         Some(dir) => Some(onnx::reference::samples(
             dir,
             a.reference_samples as usize,
-            &student,
+            model.config(),
         )?),
         None => None,
     };
-    let config = serde_json::to_string(&student.config).expect("config serialises");
+    let config = serde_json::to_string(model.config()).expect("config serialises");
     let mut written = Vec::new();
     for (part, g) in graphs {
         let (path, ref_path) = part_paths(&stem, part);
         let (nodes, weights) = (g.node_count(), g.weight_count());
         let metadata = [
-            ("model".to_string(), "student".to_string()),
+            ("model".to_string(), model.kind().to_string()),
             ("part".to_string(), part.name().to_string()),
             ("config".to_string(), config.clone()),
             (
@@ -134,15 +144,17 @@ pub fn export(a: &OnnxArgs) -> Result<Vec<OnnxFile>> {
             ),
         ];
         let doc = format!(
-            "HumAIN student ({}), exported by humain-rs: see docs/onnx.md for the inputs",
+            "HumAIN {} ({}), exported by humain-rs: see docs/onnx.md for the inputs",
+            model.kind(),
             part.name()
         );
-        let bytes = g.into_model(&format!("humain_student_{}", part.name()), &doc, &metadata);
+        let name = format!("humain_{}_{}", model.kind(), part.name());
+        let bytes = g.into_model(&name, &doc, &metadata);
         humain_nn::safetensors::write_atomic(&path, &bytes)
             .map_err(|e| Error::checkpoint(&path, format!("cannot write the ONNX model: {e}")))?;
         let reference = match &batch {
             Some(b) => {
-                let tensors = onnx::reference::student_part(&student, part, b)?;
+                let tensors = onnx::reference::part(model, part, b)?;
                 let meta = metadata.iter().cloned().collect();
                 humain_nn::safetensors::save(&ref_path, &tensors, &meta).map_err(|e| {
                     Error::checkpoint(&ref_path, format!("cannot write the reference: {e}"))
@@ -193,7 +205,10 @@ pub fn run(a: OnnxArgs) -> Result<()> {
 mod tests {
     use super::*;
     use crate::model::backbone::Backbone;
-    use crate::model::bundle::{student_metadata, teacher_metadata, TeacherModel};
+    use crate::model::baselines::{Baseline, BaselineConfig, BaselineKind};
+    use crate::model::bundle::{
+        baseline_metadata, student_metadata, teacher_metadata, TeacherModel,
+    };
     use crate::model::{ModelConfig, Student, Teacher, Variant};
     use humain_nn::checkpoint::{save_checkpoint, SaveOptions};
     use humain_nn::{Init, ModuleExt};
@@ -264,6 +279,31 @@ mod tests {
     }
 
     #[test]
+    fn teachers_export_whole_and_streaming() {
+        let d = scratch("teacher");
+        let c = ModelConfig::tiny();
+        for variant in [Variant::Full, Variant::Vision, Variant::Hum] {
+            let t = d.join(format!("{variant:?}.safetensors"));
+            let teacher = TeacherModel {
+                teacher: Teacher::new(&c, variant, &mut Init::f32(3)).unwrap(),
+                backbone: Backbone::new_default(&c, DType::F32).unwrap(),
+            };
+            let opts = SaveOptions {
+                metadata: teacher_metadata(&c, variant),
+                ..Default::default()
+            };
+            save_checkpoint(&t, &teacher, &opts).unwrap();
+            let out = d.join(format!("{variant:?}.onnx"));
+            let whole = export(&args(&t, &out, false)).unwrap();
+            let parts = export(&args(&t, &out, true)).unwrap();
+            assert_eq!(parts.len(), 2);
+            // The backbone and the teacher on its tokens hold the whole model's weights.
+            assert_eq!(parts[0].weights + parts[1].weights, whole[0].weights);
+        }
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
     fn what_cannot_be_exported_is_refused_with_a_reason() {
         let d = scratch("refused");
         let m = d.join("s.safetensors");
@@ -273,19 +313,17 @@ mod tests {
         let e = err(args(&m, &d.join("s.bin"), false));
         assert!(e.contains("NAME.onnx"), "{e}");
 
-        let t = d.join("t.safetensors");
-        let c = ModelConfig::tiny();
-        let teacher = TeacherModel {
-            teacher: Teacher::new(&c, Variant::Full, &mut Init::f32(3)).unwrap(),
-            backbone: Backbone::new_default(&c, DType::F32).unwrap(),
-        };
+        let g = d.join("gnm.safetensors");
+        let mut bc = BaselineConfig::tiny(BaselineKind::Gnm);
+        bc.shapes = ModelConfig::tiny();
+        let gnm = Baseline::new(&bc, &mut Init::f32(3)).unwrap();
         let opts = SaveOptions {
-            metadata: teacher_metadata(&c, Variant::Full),
+            metadata: baseline_metadata(&bc),
             ..Default::default()
         };
-        save_checkpoint(&t, &teacher, &opts).unwrap();
-        let e = err(args(&t, &d.join("t.onnx"), false));
-        assert!(e.contains("is a teacher model"), "{e}");
+        save_checkpoint(&g, &gnm, &opts).unwrap();
+        let e = err(args(&g, &d.join("g.onnx"), false));
+        assert!(e.contains("is a gnm model"), "{e}");
 
         let bad = d.join("nan.safetensors");
         save_student(&bad, false, |s| {

@@ -4,11 +4,11 @@
 //! B batch, T tokens, D width, h heads, dh = D / h, C channels.
 
 use super::graph::Graph;
-use super::proto::Attr;
+use super::proto::{self, Attr};
 use crate::{Error, Result};
 use humain_nn::{
     Activation, BasicBlock, BatchNorm2d, Conv2d, LayerNorm, Linear, Mlp, MultiHeadAttention,
-    ResNet, TransformerBlock,
+    ResNet, TransformerBlock, Vit,
 };
 
 /// x [.., in] -> x W^T + b [.., out]. MatMul rather than Gemm: MatMul takes any rank.
@@ -108,10 +108,27 @@ pub fn layer_norm(g: &mut Graph, scope: &str, ln: &LayerNorm, x: &str) -> String
     )
 }
 
-/// Self-attention without a mask: x [B, T, D] -> [B, T, D].
-pub fn self_attention(g: &mut Graph, scope: &str, a: &MultiHeadAttention, x: &str) -> String {
+/// Key-padding mask of attention: `absent` [Bq, Tk] (nonzero = ignore that key) as the
+/// boolean [Bq, 1, 1, Tk] that [`attention`] takes.
+pub fn key_padding_mask(g: &mut Graph, scope: &str, absent: &str) -> String {
+    let shape = g.ints(&format!("{scope}.mask_shape"), &[0, 1, 1, -1]);
+    let m = g.op(scope, "Reshape", &[absent, &shape], &[]);
+    g.op(scope, "Cast", &[&m], &[("to", Attr::Int(proto::BOOL))])
+}
+
+/// Attention of queries x [B, Tq, D] over a context [B, Tk, Dkv] (x itself when `None`),
+/// with an optional key-padding mask from [`key_padding_mask`].
+pub fn attention(
+    g: &mut Graph,
+    scope: &str,
+    a: &MultiHeadAttention,
+    x: &str,
+    ctx: Option<&str>,
+    mask: Option<&str>,
+) -> String {
     let (d, h) = (a.dim(), a.heads);
     let dh = d / h;
+    let c = ctx.unwrap_or(x);
     // Reshape's 0 keeps that axis of the input, so B and T stay dynamic.
     let split = g.ints(
         &format!("{scope}.split_heads"),
@@ -119,9 +136,9 @@ pub fn self_attention(g: &mut Graph, scope: &str, a: &MultiHeadAttention, x: &st
     );
     let merge = g.ints(&format!("{scope}.merge_heads"), &[0, 0, d as i64]);
     let names = a.names;
-    let mut heads = |name: &str, l: &Linear, perm: &[i64]| {
+    let mut heads = |name: &str, l: &Linear, input: &str, perm: &[i64]| {
         let s = format!("{scope}.{name}");
-        let y = linear(g, &s, l, x);
+        let y = linear(g, &s, l, input);
         let y = g.op(&s, "Reshape", &[&y, &split], &[]); // [B, T, h, dh]
         g.op(
             &s,
@@ -130,42 +147,96 @@ pub fn self_attention(g: &mut Graph, scope: &str, a: &MultiHeadAttention, x: &st
             &[("perm", Attr::Ints(perm.to_vec()))],
         )
     };
-    let q = heads(names.q, &a.q, &[0, 2, 1, 3]); // [B, h, T, dh]
-    let kt = heads(names.k, &a.k, &[0, 2, 3, 1]); // [B, h, dh, T]
-    let v = heads(names.v, &a.v, &[0, 2, 1, 3]); // [B, h, T, dh]
-    let scores = g.op(scope, "MatMul", &[&q, &kt], &[]); // [B, h, T, T]
+    let q = heads(names.q, &a.q, x, &[0, 2, 1, 3]); // [B, h, Tq, dh]
+    let kt = heads(names.k, &a.k, c, &[0, 2, 3, 1]); // [B, h, dh, Tk]
+    let v = heads(names.v, &a.v, c, &[0, 2, 1, 3]); // [B, h, Tk, dh]
+    let scores = g.op(scope, "MatMul", &[&q, &kt], &[]); // [B, h, Tq, Tk]
     let scale = g.scalar(&format!("{scope}.scale"), (1.0 / (dh as f64).sqrt()) as f32);
-    let scores = g.op(scope, "Mul", &[&scores, &scale], &[]);
-    let p = g.op(scope, "Softmax", &[&scores], &[("axis", Attr::Int(-1))]);
-    let out = g.op(scope, "MatMul", &[&p, &v], &[]); // [B, h, T, dh]
+    let mut scores = g.op(scope, "Mul", &[&scores, &scale], &[]);
+    if let Some(m) = mask {
+        let ninf = g.scalar(&format!("{scope}.masked"), f32::NEG_INFINITY);
+        scores = g.op(scope, "Where", &[m, &ninf, &scores], &[]);
+    }
+    let mut p = g.op(scope, "Softmax", &[&scores], &[("axis", Attr::Int(-1))]);
+    if mask.is_some() {
+        // A query whose every key is masked: our softmax gives a row of zeros (nothing to
+        // attend to), ONNX's gives NaN (0 / 0). Zeros, as ours.
+        let nan = g.op(scope, "IsNaN", &[&p], &[]);
+        let zero = g.scalar(&format!("{scope}.zero"), 0.0);
+        p = g.op(scope, "Where", &[&nan, &zero, &p], &[]);
+    }
+    let out = g.op(scope, "MatMul", &[&p, &v], &[]); // [B, h, Tq, dh]
     let out = g.op(
         scope,
         "Transpose",
         &[&out],
         &[("perm", Attr::Ints(vec![0, 2, 1, 3]))],
     );
-    let merged = g.op(scope, "Reshape", &[&out, &merge], &[]); // [B, T, D]
+    let merged = g.op(scope, "Reshape", &[&out, &merge], &[]); // [B, Tq, D]
     linear(g, &format!("{scope}.{}", names.o), &a.o, &merged)
 }
 
-/// A pre-LN self-attention block (dropout is the identity in eval mode).
+/// A pre-LN block (dropout is the identity in eval mode): self-attention, or with `ctx`
+/// cross-attention over it (the block's `norm_ctx` applied to it), then the MLP.
 pub fn transformer_block(
     g: &mut Graph,
     scope: &str,
     b: &TransformerBlock,
     x: &str,
+    ctx: Option<&str>,
+    mask: Option<&str>,
 ) -> Result<String> {
-    if b.norm_ctx.is_some() {
-        return Err(Error::invalid(format!(
-            "{scope} is a cross-attention block, which the ONNX export does not write"
-        )));
-    }
     let h = layer_norm(g, &format!("{scope}.norm1"), &b.norm1, x);
-    let a = self_attention(g, &format!("{scope}.attn"), &b.attn, &h);
+    let c = match (&b.norm_ctx, ctx) {
+        (Some(n), Some(c)) => Some(layer_norm(g, &format!("{scope}.norm_ctx"), n, c)),
+        (None, None) => None,
+        _ => return Err(Error::invalid(format!(
+            "{scope}: a cross-attention block needs a context, a self-attention block takes none"
+        ))),
+    };
+    let a = attention(g, &format!("{scope}.attn"), &b.attn, &h, c.as_deref(), mask);
     let x = g.op(scope, "Add", &[x, &a], &[]);
     let h = layer_norm(g, &format!("{scope}.norm2"), &b.norm2, &x);
     let m = mlp(g, &format!("{scope}.mlp"), &b.mlp, &h)?;
     Ok(g.op(scope, "Add", &[&x, &m], &[]))
+}
+
+/// A Conv node with `conv`'s stride, padding, dilation and groups; `inputs` are the image,
+/// the weights (of shape `ws`) and the bias.
+fn conv_node(g: &mut Graph, scope: &str, conv: &Conv2d, ws: &[usize], inputs: &[&str]) -> String {
+    let p = &conv.params;
+    let (ph, pw) = (p.padding.0 as i64, p.padding.1 as i64);
+    g.op(
+        scope,
+        "Conv",
+        inputs,
+        &[
+            ("kernel_shape", Attr::Ints(vec![ws[2] as i64, ws[3] as i64])),
+            (
+                "strides",
+                Attr::Ints(vec![p.stride.0 as i64, p.stride.1 as i64]),
+            ),
+            ("pads", Attr::Ints(vec![ph, pw, ph, pw])),
+            (
+                "dilations",
+                Attr::Ints(vec![p.dilation.0 as i64, p.dilation.1 as i64]),
+            ),
+            ("group", Attr::Int(p.groups as i64)),
+        ],
+    )
+}
+
+/// A convolution on its own (no BatchNorm after it).
+pub fn conv(g: &mut Graph, scope: &str, c: &Conv2d, x: &str) -> String {
+    let w = g.tensor(&format!("{scope}.weight"), &c.weight.value());
+    let ws = c.weight.shape().to_vec();
+    match &c.bias {
+        Some(b) => {
+            let b = g.tensor(&format!("{scope}.bias"), &b.value());
+            conv_node(g, scope, c, &ws, &[x, &w, &b])
+        }
+        None => conv_node(g, scope, c, &ws, &[x, &w]),
+    }
 }
 
 /// The convolution with the BatchNorm folded in, as (weights [O, I / groups, kh, kw], bias
@@ -214,26 +285,7 @@ pub fn conv_bn(
     let (folded_w, folded_b) = fold_batch_norm(conv, bn);
     let wn = g.weight(&format!("{conv_scope}.weight+{bn_scope}"), &ws, &folded_w);
     let bn_ = g.weight(&format!("{conv_scope}.bias+{bn_scope}"), &[o], &folded_b);
-    let p = &conv.params;
-    let (ph, pw) = (p.padding.0 as i64, p.padding.1 as i64);
-    let mut y = g.op(
-        conv_scope,
-        "Conv",
-        &[x, &wn, &bn_],
-        &[
-            ("kernel_shape", Attr::Ints(vec![ws[2] as i64, ws[3] as i64])),
-            (
-                "strides",
-                Attr::Ints(vec![p.stride.0 as i64, p.stride.1 as i64]),
-            ),
-            ("pads", Attr::Ints(vec![ph, pw, ph, pw])),
-            (
-                "dilations",
-                Attr::Ints(vec![p.dilation.0 as i64, p.dilation.1 as i64]),
-            ),
-            ("group", Attr::Int(p.groups as i64)),
-        ],
-    );
+    let mut y = conv_node(g, conv_scope, conv, &ws, &[x, &wn, &bn_]);
     if let Some(r) = residual {
         y = g.op(conv_scope, "Add", &[&y, r], &[]);
     }
@@ -284,6 +336,96 @@ pub fn resnet(g: &mut Graph, scope: &str, r: &ResNet, x: &str) -> String {
         Some(fc) => linear(g, &s("fc"), fc, &flat),
         None => flat,
     }
+}
+
+/// A DINOv2-layout ViT: images [B, 3, H, W] -> tokens [B, 1 + R + N, D] (CLS, R register
+/// tokens, N patches), after the final LayerNorm.
+pub fn vit(g: &mut Graph, scope: &str, v: &Vit, x: &str) -> Result<String> {
+    let s = |n: &str| format!("{scope}.{n}");
+    let e = &v.embeddings;
+    let d = e.cls_token.shape()[2] as i64;
+    // Patches [B, D, h, w] -> [B, N, D].
+    let p = conv(
+        g,
+        &s("embeddings.patch_embeddings.projection"),
+        &e.projection,
+        x,
+    );
+    let flat = g.ints(&s("embeddings.flat"), &[0, d, -1]);
+    let p = g.op(&s("embeddings"), "Reshape", &[&p, &flat], &[]);
+    let p = g.op(
+        &s("embeddings"),
+        "Transpose",
+        &[&p],
+        &[("perm", Attr::Ints(vec![0, 2, 1]))],
+    );
+    // [CLS, patches] + positions, then the registers after CLS (they have no position).
+    let batch_of = |g: &mut Graph, name: &str, t: &humain_tensor::Tensor| {
+        let w = g.tensor(&s(&format!("embeddings.{name}")), t);
+        let shape = g.op(&s("embeddings"), "Shape", &[x], &[]);
+        let (a, b) = (
+            g.ints(&s("embeddings.batch_start"), &[0]),
+            g.ints(&s("embeddings.batch_end"), &[1]),
+        );
+        let bsz = g.op(&s("embeddings"), "Slice", &[&shape, &a, &b], &[]);
+        let ones = g.ints(&s("embeddings.ones"), &[1, 1]);
+        let target = g.op(
+            &s("embeddings"),
+            "Concat",
+            &[&bsz, &ones],
+            &[("axis", Attr::Int(0))],
+        );
+        g.op(&s("embeddings"), "Expand", &[&w, &target], &[])
+    };
+    let cls = batch_of(g, "cls_token", &e.cls_token.value());
+    let t = g.op(
+        &s("embeddings"),
+        "Concat",
+        &[&cls, &p],
+        &[("axis", Attr::Int(1))],
+    );
+    let pos = g.tensor(
+        &s("embeddings.position_embeddings"),
+        &e.position_embeddings.value(),
+    );
+    let mut h = g.op(&s("embeddings"), "Add", &[&t, &pos], &[]);
+    if let Some(r) = &e.register_tokens {
+        let regs = batch_of(g, "register_tokens", &r.value());
+        let (zero, one, end) = (
+            g.ints(&s("embeddings.zero"), &[0]),
+            g.ints(&s("embeddings.one"), &[1]),
+            g.ints(&s("embeddings.end"), &[i64::MAX]),
+        );
+        let axis = g.ints(&s("embeddings.axis"), &[1]);
+        let first = g.op(&s("embeddings"), "Slice", &[&h, &zero, &one, &axis], &[]);
+        let rest = g.op(&s("embeddings"), "Slice", &[&h, &one, &end, &axis], &[]);
+        h = g.op(
+            &s("embeddings"),
+            "Concat",
+            &[&first, &regs, &rest],
+            &[("axis", Attr::Int(1))],
+        );
+    }
+    for (i, l) in v.layers.iter().enumerate() {
+        let ls = s(&format!("encoder.layer.{i}"));
+        let n = layer_norm(g, &format!("{ls}.norm1"), &l.norm1, &h);
+        let a = attention(g, &ls, &l.attention, &n, None, None);
+        let l1 = g.tensor(
+            &format!("{ls}.layer_scale1.lambda1"),
+            &l.layer_scale1.lambda1.value(),
+        );
+        let a = g.op(&ls, "Mul", &[&a, &l1], &[]);
+        h = g.op(&ls, "Add", &[&h, &a], &[]);
+        let n = layer_norm(g, &format!("{ls}.norm2"), &l.norm2, &h);
+        let m = mlp(g, &format!("{ls}.mlp"), &l.mlp, &n)?;
+        let l2 = g.tensor(
+            &format!("{ls}.layer_scale2.lambda1"),
+            &l.layer_scale2.lambda1.value(),
+        );
+        let m = g.op(&ls, "Mul", &[&m, &l2], &[]);
+        h = g.op(&ls, "Add", &[&h, &m], &[]);
+    }
+    Ok(layer_norm(g, &s("layernorm"), &v.layernorm, &h))
 }
 
 #[cfg(test)]

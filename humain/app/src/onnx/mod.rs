@@ -5,6 +5,7 @@
 //! - `graph`: a graph under construction (inputs, weights, nodes, outputs);
 //! - `layers`: our layers as nodes, from each module's weights (BatchNorm folded);
 //! - `student`: the student, whole or split for streaming;
+//! - `teacher`: the teacher with its backbone, whole or split;
 //! - `reference`: our own outputs on dataset samples, for checking a runtime against us.
 
 pub mod graph;
@@ -12,12 +13,37 @@ pub mod layers;
 pub mod proto;
 pub mod reference;
 pub mod student;
+pub mod teacher;
 
-use crate::model::Student;
+use crate::model::bundle::TeacherModel;
+use crate::model::{ModelConfig, Student};
 use crate::Result;
 use graph::Graph;
 
-/// The parts a student is exported as: the whole model, or the streaming pair.
+/// A model the export writes.
+#[derive(Clone, Copy)]
+pub enum Exportable<'a> {
+    Student(&'a Student),
+    Teacher(&'a TeacherModel),
+}
+
+impl<'a> Exportable<'a> {
+    pub fn kind(self) -> &'static str {
+        match self {
+            Exportable::Student(_) => "student",
+            Exportable::Teacher(_) => "teacher",
+        }
+    }
+    pub fn config(self) -> &'a ModelConfig {
+        match self {
+            Exportable::Student(s) => &s.config,
+            Exportable::Teacher(t) => &t.teacher.config,
+        }
+    }
+}
+
+/// The parts a model is exported as: the whole model, or the streaming pair (the per-frame
+/// encoder, for the teacher its backbone; and the rest on the cached tokens).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Part {
@@ -36,14 +62,18 @@ impl Part {
     }
 }
 
-/// The graphs of a student export.
-pub fn student_graphs(s: &Student, streaming: bool) -> Result<Vec<(Part, Graph)>> {
-    Ok(if streaming {
-        vec![
+/// The graphs of an export.
+pub fn graphs(m: Exportable<'_>, streaming: bool) -> Result<Vec<(Part, Graph)>> {
+    Ok(match (m, streaming) {
+        (Exportable::Student(s), false) => vec![(Part::Whole, student::whole(s)?)],
+        (Exportable::Student(s), true) => vec![
             (Part::Encoder, student::encoder(s)),
             (Part::Fusion, student::fusion(s)?),
-        ]
-    } else {
-        vec![(Part::Whole, student::whole(s)?)]
+        ],
+        (Exportable::Teacher(t), false) => vec![(Part::Whole, teacher::whole(t)?)],
+        (Exportable::Teacher(t), true) => vec![
+            (Part::Encoder, teacher::encoder(t)?),
+            (Part::Fusion, teacher::fusion(t)?),
+        ],
     })
 }

@@ -73,6 +73,7 @@ impl Message {
 /// ONNX's element types (TensorProto.DataType).
 pub const FLOAT: i64 = 1;
 pub const INT64: i64 = 7;
+pub const BOOL: i64 = 9;
 
 /// A tensor: an initializer or an attribute's value, little-endian raw data.
 pub fn tensor(name: &str, dims: &[usize], elem_type: i64, raw: &[u8]) -> Message {

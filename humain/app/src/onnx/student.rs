@@ -86,7 +86,7 @@ fn fuse(g: &mut Graph, s: &Student, tokens: &str, c: &Conditions) -> Result<Stri
     let pos = g.tensor("pos_embed", &s.pos_embed.value());
     let mut x = g.op("pos_embed", "Add", &[&x, &pos], &[]);
     for (i, blk) in s.blocks.iter().enumerate() {
-        x = layers::transformer_block(g, &format!("blocks.{i}"), blk, &x)?;
+        x = layers::transformer_block(g, &format!("blocks.{i}"), blk, &x, None, None)?;
     }
     // phi(CLS): the first token, projected to the teacher's width, then the head.
     let first = g.int_scalar("cls.index", 0);

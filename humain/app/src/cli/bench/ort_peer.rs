@@ -24,7 +24,7 @@ impl Drop for Scratch {
 /// Writes `s` as student.onnx, student.encoder.onnx and student.fusion.onnx in `dir`.
 fn write_models(s: &Student, dir: &Path) -> Result<()> {
     for streaming in [false, true] {
-        for (part, g) in onnx::student_graphs(s, streaming)? {
+        for (part, g) in onnx::graphs(onnx::Exportable::Student(s), streaming)? {
             let name = match part {
                 onnx::Part::Whole => "student.onnx".to_string(),
                 p => format!("student.{}.onnx", p.name()),
