@@ -2539,10 +2539,19 @@ fn checkpoints(c: &mut Corpus, fx: &Fixture, rng: &mut Rng) {
                     CLASS,
                     format!("export --model {kind}: {what}"),
                     export_command(&m, &d.join("half.safetensors"), "f16"),
-                    vec![m],
+                    vec![m.clone()],
                     expect,
                 );
             }
+            // And `humain export onnx` (it writes students and teachers, and refuses the
+            // other kinds with a reason).
+            c.add(
+                CLASS,
+                format!("export onnx --model {kind}: {what}"),
+                args!["export", "onnx", "--model", m, "--out", d.join("m.onnx")],
+                vec![m],
+                expect,
+            );
         }
         for s in specials(path) {
             let d = c.dir();
@@ -5188,6 +5197,82 @@ fn outputs(c: &mut Corpus, fx: &Fixture) {
         "export over an earlier export",
         export_command(&m, &d.join("student.f16.safetensors"), "f16"),
         vec![m.clone()],
+        MayAccept,
+    );
+    // `humain export onnx`: NAME.onnx only, never over a file of another kind or a
+    // directory, and a --reference that is a dataset of the model's shapes.
+    let onnx = |out: &Path, extra: &[&str]| {
+        let mut a = args!["export", "onnx", "--model", m, "--out", out];
+        a.extend(extra.iter().map(OsString::from));
+        a
+    };
+    let cases: [(&str, PathBuf, Vec<&str>); 4] = [
+        ("export onnx --out without .onnx", d.join("student"), vec![]),
+        (
+            "export onnx --out a PNG named .onnx",
+            d.join("frame.onnx"),
+            vec![],
+        ),
+        ("export onnx --out a directory", d.join("dir.onnx"), vec![]),
+        (
+            "export onnx --reference-samples 0",
+            d.join("o.onnx"),
+            vec!["--reference-samples", "0"],
+        ),
+    ];
+    copy(&fx.frames[0], &d.join("frame.onnx"));
+    std::fs::create_dir_all(d.join("dir.onnx")).unwrap();
+    for (what, out, extra) in cases {
+        c.add(
+            CLASS,
+            what,
+            onnx(&out, &extra),
+            vec![m.clone(), d.join("frame.onnx")],
+            Refuse,
+        );
+    }
+    let data = fx.data.to_string_lossy().into_owned();
+    c.add(
+        CLASS,
+        "export onnx --reference-samples past the limit",
+        onnx(
+            &d.join("o.onnx"),
+            &["--reference", &data, "--reference-samples", "100000"],
+        ),
+        vec![m.clone(), fx.data.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export onnx --reference a missing directory",
+        onnx(
+            &d.join("o.onnx"),
+            &["--reference", "/nonexistent/humain-data"],
+        ),
+        vec![m.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export onnx --reference the model file",
+        onnx(&d.join("o.onnx"), &["--reference", &m.to_string_lossy()]),
+        vec![m.clone()],
+        Refuse,
+    );
+    c.add(
+        CLASS,
+        "export onnx with --reference, streaming",
+        onnx(
+            &d.join("o.onnx"),
+            &[
+                "--streaming",
+                "--reference",
+                &data,
+                "--reference-samples",
+                "2",
+            ],
+        ),
+        vec![m.clone(), fx.data.clone()],
         MayAccept,
     );
 }

@@ -190,9 +190,11 @@ pub fn transformer_block(
     let c = match (&b.norm_ctx, ctx) {
         (Some(n), Some(c)) => Some(layer_norm(g, &format!("{scope}.norm_ctx"), n, c)),
         (None, None) => None,
-        _ => return Err(Error::invalid(format!(
+        _ => {
+            return Err(Error::invalid(format!(
             "{scope}: a cross-attention block needs a context, a self-attention block takes none"
-        ))),
+        )))
+        }
     };
     let a = attention(g, &format!("{scope}.attn"), &b.attn, &h, c.as_deref(), mask);
     let x = g.op(scope, "Add", &[x, &a], &[]);
@@ -446,7 +448,7 @@ mod tests {
             false,
             &mut init,
         );
-        let bn = BatchNorm2d::new(4, &mut init);
+        let bn = BatchNorm2d::new(4, &init);
         // Statistics and affine terms away from the identity, so a wrong fold shows.
         let mut rng = Rng::new(9);
         let mut set = |v: &Var, mean: f64, std: f64| {
