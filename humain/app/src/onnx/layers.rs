@@ -79,6 +79,21 @@ pub fn activation(g: &mut Graph, scope: &str, act: Activation, x: &str) -> Resul
     })
 }
 
+/// A weight [1, K, D] repeated over the batch of `like` (any value whose first axis is
+/// the batch B): [B, K, D]. B is read at run time, so the batch stays dynamic.
+pub fn expand_to_batch(g: &mut Graph, scope: &str, w: &str, like: &str) -> String {
+    let shape = g.op(scope, "Shape", &[like], &[]);
+    let (a, b) = (
+        g.ints(&format!("{scope}.batch_start"), &[0]),
+        g.ints(&format!("{scope}.batch_end"), &[1]),
+    );
+    let batch = g.op(scope, "Slice", &[&shape, &a, &b], &[]);
+    let ones = g.ints(&format!("{scope}.ones"), &[1, 1]);
+    let target = g.op(scope, "Concat", &[&batch, &ones], &[("axis", Attr::Int(0))]);
+    // Expand broadcasts [1, K, D] against [B, 1, 1]: [B, K, D].
+    g.op(scope, "Expand", &[w, &target], &[])
+}
+
 /// Linear, activation, ..., Linear (no activation after the last).
 pub fn mlp(g: &mut Graph, scope: &str, m: &Mlp, x: &str) -> Result<String> {
     let mut h = x.to_string();
@@ -364,20 +379,7 @@ pub fn vit(g: &mut Graph, scope: &str, v: &Vit, x: &str) -> Result<String> {
     // [CLS, patches] + positions, then the registers after CLS (they have no position).
     let batch_of = |g: &mut Graph, name: &str, t: &humain_tensor::Tensor| {
         let w = g.tensor(&s(&format!("embeddings.{name}")), t);
-        let shape = g.op(&s("embeddings"), "Shape", &[x], &[]);
-        let (a, b) = (
-            g.ints(&s("embeddings.batch_start"), &[0]),
-            g.ints(&s("embeddings.batch_end"), &[1]),
-        );
-        let bsz = g.op(&s("embeddings"), "Slice", &[&shape, &a, &b], &[]);
-        let ones = g.ints(&s("embeddings.ones"), &[1, 1]);
-        let target = g.op(
-            &s("embeddings"),
-            "Concat",
-            &[&bsz, &ones],
-            &[("axis", Attr::Int(0))],
-        );
-        g.op(&s("embeddings"), "Expand", &[&w, &target], &[])
+        expand_to_batch(g, &s(&format!("embeddings.{name}")), &w, x)
     };
     let cls = batch_of(g, "cls_token", &e.cls_token.value());
     let t = g.op(

@@ -143,6 +143,9 @@ pub enum Dim {
     Named(&'static str),
 }
 
+/// The dynamic batch axis of every graph we write.
+pub const BATCH: Dim = Dim::Named("batch");
+
 /// A graph input or output (ValueInfoProto) of float elements.
 pub fn value_info(name: &str, dims: &[Dim], doc: &str) -> Message {
     let mut shape = Message::new();

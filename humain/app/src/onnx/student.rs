@@ -11,11 +11,9 @@
 
 use super::graph::Graph;
 use super::layers;
-use super::proto::{Attr, Dim};
+use super::proto::{Attr, Dim, BATCH};
 use crate::model::Student;
 use crate::Result;
-
-const BATCH: Dim = Dim::Named("batch");
 
 pub const FRAMES_DOC: &str = "T camera frames, oldest first, RGB scaled to [0, 1] then normalised with ImageNet's mean (0.485, 0.456, 0.406) and std (0.229, 0.224, 0.225)";
 pub const GOAL_DOC: &str = "the goal (x, y) in metres in the robot frame (x forward, y left)";
@@ -53,20 +51,7 @@ fn fuse(g: &mut Graph, s: &Student, tokens: &str, c: &Conditions) -> Result<Stri
     let unit = cfg.student.position_unit_m;
     // CLS [1, 1, D_s] broadcast to [B, 1, D_s]: B read off the goal.
     let cls = g.tensor("cls_token", &s.cls.value());
-    let shape = g.op("cls_token", "Shape", &[&c.goal], &[]);
-    let (zero, one) = (
-        g.ints("cls_token.start", &[0]),
-        g.ints("cls_token.end", &[1]),
-    );
-    let b = g.op("cls_token", "Slice", &[&shape, &zero, &one], &[]);
-    let ones = g.ints("cls_token.ones", &[1, 1]);
-    let target = g.op(
-        "cls_token",
-        "Concat",
-        &[&b, &ones],
-        &[("axis", Attr::Int(0))],
-    );
-    let cls = g.op("cls_token", "Expand", &[&cls, &target], &[]);
+    let cls = layers::expand_to_batch(g, "cls_token", &cls, &c.goal);
     // The goal in model units, as one token [B, 1, D_s].
     let inv_unit = g.scalar("goal_mlp.inv_unit", (1.0 / unit) as f32);
     let goal = g.op("goal_mlp", "Mul", &[&c.goal, &inv_unit], &[]);

@@ -14,14 +14,13 @@
 
 use super::graph::Graph;
 use super::layers;
-use super::proto::{Attr, Dim};
+use super::proto::{Attr, Dim, BATCH};
 use super::student::{FRAMES_DOC, GOAL_DOC, PLAN_DOC};
 use crate::model::bundle::TeacherModel;
 use crate::model::config::BODY_PARTS;
 use crate::model::Teacher;
 use crate::Result;
 
-const BATCH: Dim = Dim::Named("batch");
 const F: fn(usize) -> Dim = Dim::Fixed;
 
 /// The privileged inputs' names, when the variant has them.
