@@ -268,6 +268,11 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
     if b == 0 || runs == 0 {
         return Err(Error::invalid("--batch and --runs must be positive"));
     }
+    if a.onnx_runtime.is_some() && !matches!(a.only.as_deref(), None | Some("student" | "stream")) {
+        return Err(Error::invalid(
+            "--onnx-runtime times the student: give it without --only, or with --only student or stream",
+        ));
+    }
     let plan = |case: &str| a.plan(case, runs);
     let mut rng = Rng::new(7);
     let x = teacher_input(&c, b, &mut rng);
