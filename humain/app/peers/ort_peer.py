@@ -65,14 +65,19 @@ def main():
     rest = {k: rng.standard_normal(s).astype(np.float32) for k, s in fus_inputs.items() if k != "tokens"}
     frames = [rng.standard_normal(frame_shape).astype(np.float32) for _ in range(a.runs + a.warmup)]
     it = iter(frames)
+    encoder_ms = []
 
     def stream():
+        t0 = time.perf_counter()
         ring.append(enc.run(None, {"frame": next(it)})[0])
+        encoder_ms.append((time.perf_counter() - t0) * 1e3)
         del ring[0]
         tokens = np.stack([r[0] for r in ring])[None]
         fus.run(None, dict(rest, tokens=tokens))
 
     stream_ms = timed(stream, a.runs, a.warmup)
+    encoder_ms = encoder_ms[a.warmup :]
+    plan_ms = [s - e for s, e in zip(stream_ms, encoder_ms)]
     json.dump(
         {
             "onnxruntime": ort.__version__,
@@ -81,6 +86,8 @@ def main():
             "batch": a.batch,
             "student_infer_b1_ms": statistics.median(whole_ms),
             "student_stream_frame_ms": statistics.median(stream_ms),
+            "student_stream_encoder_ms": statistics.median(encoder_ms),
+            "student_stream_plan_ms": statistics.median(plan_ms),
             "student_runs_ms": whole_ms,
             "stream_runs_ms": stream_ms,
             "stream_note": "encoder on the new frame (batch 1), then fusion and head on the last T tokens",

@@ -282,7 +282,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
         .map(|_| rng.normal_tensor(&[3, hw, hw], 0.0, 1.0, DType::F32))
         .collect();
 
-    let (student_ms, teacher_ms, stream_ms, baseline_ms, hst_ms) =
+    let (student_ms, teacher_ms, (stream_ms, stream_split), baseline_ms, hst_ms) =
         pool(threads)?.install(|| {
             let student = Student::new(&c, &mut Init::f32(2))?;
             student.prepare();
@@ -307,8 +307,12 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
             }
             let mut next = frames[t..].iter();
             let (w, r) = plan("stream");
+            // The CNN pass of each run, to split the frame into its two parts.
+            let mut encoder_ms = Vec::with_capacity(w + r);
             let stream_ms = time_ms(w, r, || {
+                let t0 = Instant::now();
                 planner.push_frame(next.next().expect("one frame per run"))?;
+                encoder_ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 if planner.takes_odometry() {
                     let poses: Vec<[f32; 3]> =
                         (0..t).map(|k| [0.25 * k as f32, 0.0, 0.0]).collect();
@@ -317,6 +321,17 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
                     planner.plan([3.0, -1.0]).map(|_| ())
                 }
             })?;
+            let encoder_ms = encoder_ms.split_off(w);
+            let stream_split = (
+                median(&encoder_ms),
+                median(
+                    &stream_ms
+                        .iter()
+                        .zip(&encoder_ms)
+                        .map(|(s, e)| s - e)
+                        .collect::<Vec<_>>(),
+                ),
+            );
             // The image-goal baselines at the configuration's size and shapes.
             let mut baseline_ms = Vec::new();
             let goal_image =
@@ -377,7 +392,7 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
             Ok::<_, Error>((
                 student_ms,
                 teacher_ms,
-                stream_ms,
+                (stream_ms, stream_split),
                 baseline_ms,
                 (hst_mpc_ms, mpc_ms),
             ))
@@ -397,11 +412,13 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
         "student_infer_b1_ms": median(&student_ms),
         "teacher_infer_b1_ms": median(&teacher_ms),
         "student_stream_frame_ms": median(&stream_ms),
+        "student_stream_encoder_ms": stream_split.0,
+        "student_stream_plan_ms": stream_split.1,
         "student_runs_ms": student_ms,
         "teacher_runs_ms": teacher_ms,
         "stream_runs_ms": stream_ms,
         "teacher_note": "variant full; inputs are cached backbone tokens, the frozen ViT is not included",
-        "stream_note": "one Planner::push_frame (one CNN pass, batch 1) + one Planner::plan",
+        "stream_note": "one Planner::push_frame (one CNN pass, batch 1) + one Planner::plan; encoder and plan are the medians of the two parts",
         "shapes": {
             "student": { "images": [b, t, 3, hw, hw], "goal": [b, 2] },
             "teacher_vis": [b, t, c.visual_tokens(), c.backbone.width],
@@ -435,6 +452,8 @@ pub fn run_infer(a: &ModelBenchArgs) -> Result<()> {
         for (ours, key) in [
             ("student_infer_b1_ms", "student_infer_b1_vs_ort"),
             ("student_stream_frame_ms", "student_stream_frame_vs_ort"),
+            ("student_stream_encoder_ms", "student_stream_encoder_vs_ort"),
+            ("student_stream_plan_ms", "student_stream_plan_vs_ort"),
         ] {
             let theirs = peer[ours].as_f64().unwrap_or(f64::NAN);
             out[format!("ort_{ours}")] = json!(theirs);
