@@ -8,12 +8,14 @@
 
 //!
 //! Without the `workbench` feature (the edge build, docs/edge.md) only the planning side is
-//! built: `model`, `mpc`, `plan`, `hst_mpc_planner` and the `infer` and `export` commands.
+//! built: `model`, `mpc`, `plan`, `hst_mpc_planner`, `eval::metrics` and the `infer` and
+//! `export` commands.
 
 pub mod alloc_tuning;
 pub mod cli;
 pub mod error;
-#[cfg(feature = "workbench")]
+// Its metrics are in every build (the Python package scores plans with them); the rest
+// of it is the workbench's.
 pub mod eval;
 pub mod hst_mpc_planner;
 pub mod model;

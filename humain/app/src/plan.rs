@@ -112,6 +112,11 @@ impl Planner {
     pub fn ready(&self) -> bool {
         self.ring.len() == self.frames_needed()
     }
+    /// Forgets every pushed frame (a new run, or a camera that stalled): the planner is
+    /// as loaded, and needs T frames again.
+    pub fn reset(&mut self) {
+        self.ring.clear();
+    }
     /// Adds a normalised frame [3, H, W]; the oldest drops out after T.
     pub fn push_frame(&mut self, frame: &Tensor) -> Result<()> {
         let s = self.image_size();
