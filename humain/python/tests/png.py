@@ -1,6 +1,6 @@
-"""A PNG reader in pure Python (zlib and NumPy), for the 8-bit RGB files our datasets and
-fixtures hold: the tests decode frames without the package under test, so a frame that
-the package decoded wrongly cannot agree with itself."""
+"""A PNG reader and writer in pure Python (zlib and NumPy), for the 8-bit RGB files our
+datasets and fixtures hold: the tests decode frames without the package under test, so a
+frame that the package decoded wrongly cannot agree with itself."""
 
 import struct
 import zlib
@@ -52,3 +52,16 @@ def read_png(path):
                 row[x] = (line[x] + pred) % 256
         out[y] = row
     return out.astype(np.uint8).reshape(h, w, 3)
+
+
+def write_png(path, rgb):
+    """An H x W x 3 uint8 array as an 8-bit RGB PNG (no filtering)."""
+    h, w, _ = rgb.shape
+
+    def chunk(kind, body):
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    rows = b"".join(b"\x00" + rgb[y].tobytes() for y in range(h))
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))

@@ -10,7 +10,7 @@ import pytest
 
 import humain
 from conftest import EDGE, EDGE_FRAMES, EDGE_GOAL, EDGE_STUDENT
-from png import read_png
+from png import read_png, write_png
 
 
 def largest_difference(a, b):
@@ -22,7 +22,7 @@ def test_the_student_plans_what_the_cli_plans_from_arrays_and_from_files(cli):
     want = cli.infer(EDGE_STUDENT, EDGE_FRAMES, goal=EDGE_GOAL)
     p = humain.Planner.load(EDGE_STUDENT)
     assert (p.image_size, p.frames_needed, p.takes_odometry, p.takes_goal_image) == (64, 6, False, False)
-    for k, f in enumerate(EDGE_FRAMES):
+    for f in EDGE_FRAMES:
         assert not p.ready
         p.push_frame(read_png(f))
     assert p.ready
@@ -126,15 +126,8 @@ def test_bad_frames_and_goals_are_refused_in_one_line(cli, tmp_path):
             p.push_frame(frame)
     # A file of another size: the CLI's message (less its --resize hint).
     small = tmp_path / "small.png"
-    big = read_png(EDGE_FRAMES[0])
-    import zlib, struct
-
-    def chunk(kind, body):
-        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-
-    rows = b"".join(b"\x00" + big[y, :32].tobytes() for y in range(16))
-    small.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 32, 16, 8, 2, 0, 0, 0))
-                      + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+    write_png(small, np.ascontiguousarray(read_png(EDGE_FRAMES[0])[:16, :32]))
+    assert read_png(small).shape == (16, 32, 3)
     cli_says = cli.error("infer", "--model", EDGE_STUDENT, "--frames", ",".join([str(small)] * 6), "--goal", "1,1")
     with pytest.raises(humain.HumainError) as e:
         p.push_frame(small)
