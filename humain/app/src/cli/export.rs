@@ -218,7 +218,7 @@ pub fn export(a: &HalfArgs) -> Result<ExportReport> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::model::bundle::student_metadata;
     use crate::model::{ModelConfig, Student};
@@ -227,8 +227,8 @@ mod tests {
     use humain_nn::{Init, ModuleExt};
     use humain_tensor::Rng;
 
-    /// A fresh directory of this test's own.
-    fn scratch(name: &str) -> PathBuf {
+    /// A fresh directory of this test's own (the ONNX export's tests use it too).
+    pub(crate) fn scratch(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("humain-export-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
@@ -236,7 +236,16 @@ mod tests {
     }
 
     fn save_student(path: &std::path::Path, edit: impl Fn(&Student)) {
-        let c = ModelConfig::tiny();
+        save_student_of(path, &ModelConfig::tiny(), edit)
+    }
+
+    /// A student of `c` saved as a checkpoint, after `edit` (to its weights).
+    pub(crate) fn save_student_of(
+        path: &std::path::Path,
+        c: &ModelConfig,
+        edit: impl Fn(&Student),
+    ) {
+        let c = c.clone();
         let s = Student::new(&c, &mut Init::f32(11)).unwrap();
         edit(&s);
         let opts = SaveOptions {

@@ -204,22 +204,14 @@ pub fn run(a: OnnxArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::export::tests::{save_student_of, scratch};
     use crate::model::backbone::Backbone;
     use crate::model::baselines::{Baseline, BaselineConfig, BaselineKind};
-    use crate::model::bundle::{
-        baseline_metadata, student_metadata, teacher_metadata, TeacherModel,
-    };
+    use crate::model::bundle::{baseline_metadata, teacher_metadata, TeacherModel};
     use crate::model::{ModelConfig, Student, Teacher, Variant};
     use humain_nn::checkpoint::{save_checkpoint, SaveOptions};
     use humain_nn::{Init, ModuleExt};
     use humain_tensor::{DType, Tensor};
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("humain-onnx-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
 
     fn args(model: &Path, out: &Path, streaming: bool) -> OnnxArgs {
         OnnxArgs {
@@ -236,13 +228,7 @@ mod tests {
     fn save_student(path: &Path, odometry: bool, edit: impl Fn(&Student)) {
         let mut c = ModelConfig::tiny();
         c.student.odometry = odometry;
-        let s = Student::new(&c, &mut Init::f32(11)).unwrap();
-        edit(&s);
-        let opts = SaveOptions {
-            metadata: student_metadata(&c, 1.0),
-            ..Default::default()
-        };
-        save_checkpoint(path, &s, &opts).unwrap();
+        save_student_of(path, &c, edit)
     }
 
     #[test]
