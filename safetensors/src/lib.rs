@@ -551,6 +551,12 @@ impl Reader {
         &self.header
     }
 
+    /// Where the data begins in the file: tensor bytes [begin, end) are at this plus them
+    /// (for a reader that reads parts of a tensor itself, later).
+    pub fn data_start(&self) -> u64 {
+        self.data_start
+    }
+
     /// The bytes of tensor `name` (little-endian, as stored).
     pub fn read(&self, name: &str) -> Result<Vec<u8>, ReadError> {
         let info = self

@@ -3030,10 +3030,29 @@ fn token_cache(c: &mut Corpus, fx: &Fixture) {
     let name = file.file_name().unwrap().to_owned();
     let good = read(&file);
     let u64s = |v: &[u64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    // The header: magic, rank, the row shape, the row count; then rows of (index, values).
-    let rank = u64::from_le_bytes(good[8..16].try_into().unwrap()) as usize;
-    let body = 16 + 8 * rank + 8;
-    let with_head = |head: Vec<u8>| [&good[..8], &head[..], &good[body..]].concat();
+    // The header: magic, dtype, rank, the row shape, the sample count S, S u32 slots; then
+    // the rows (train::cache).
+    let at = |k: usize| u64::from_le_bytes(good[k..k + 8].try_into().unwrap());
+    let rank = at(16) as usize;
+    let dims_end = 24 + 8 * rank;
+    let samples = at(dims_end) as usize;
+    let slots = dims_end + 8;
+    let rows = slots + 4 * samples;
+    let with_head = |head: Vec<u8>| [&good[..8], &head[..], &good[slots..]].concat();
+    let s64 = samples as u64;
+    let slot =
+        |k: usize| u32::from_le_bytes(good[slots + 4 * k..slots + 4 * k + 4].try_into().unwrap());
+    let first = (0..samples)
+        .find(|&k| slot(k) > 0)
+        .expect("a cached sample");
+    let second = (first + 1..samples)
+        .find(|&k| slot(k) > 0)
+        .expect("two cached samples");
+    let set_slot = |k: usize, v: u32| {
+        let mut b = good.clone();
+        b[slots + 4 * k..slots + 4 * k + 4].copy_from_slice(&v.to_le_bytes());
+        b
+    };
     let mut variants: Vec<(String, Vec<u8>, Expect)> = vec![
         (
             "the cache as written (a control)".into(),
@@ -3046,17 +3065,27 @@ fn token_cache(c: &mut Corpus, fx: &Fixture) {
             good[..good.len() / 2].to_vec(),
             MayAccept,
         ),
+        (
+            "truncated inside the slots".into(),
+            good[..slots + 2].to_vec(),
+            MayAccept,
+        ),
         ("empty".into(), Vec::new(), MayAccept),
         (
             "rank 9".into(),
-            with_head(u64s(&[9, 1, 1, 1, 1, 1, 1, 1, 1, 1, 4])),
+            with_head(u64s(&[0, 9, 1, 1, 1, 1, 1, 1, 1, 1, 1, s64])),
             MayAccept,
         ),
         (
-            "2^64-1 rows".into(),
+            "dtype 7".into(),
+            with_head([u64s(&[7]), good[16..slots].to_vec()].concat()),
+            MayAccept,
+        ),
+        (
+            "2^64-1 samples".into(),
             {
                 let mut b = good.clone();
-                b[body - 8..body].copy_from_slice(&u64::MAX.to_le_bytes());
+                b[dims_end..slots].copy_from_slice(&u64::MAX.to_le_bytes());
                 b
             },
             MayAccept,
@@ -3065,35 +3094,34 @@ fn token_cache(c: &mut Corpus, fx: &Fixture) {
         // shape, so recomputed (checked before any product is taken).
         (
             "row shape 2^32 x 2^32 x 2^32".into(),
-            with_head(u64s(&[3, 1 << 32, 1 << 32, 1 << 32, 4])),
+            with_head(u64s(&[0, 3, 1 << 32, 1 << 32, 1 << 32, s64])),
             MayAccept,
         ),
         (
             "row shape 2^62 x 1 x 1".into(),
-            with_head(u64s(&[3, 1 << 62, 1, 1, 4])),
+            with_head(u64s(&[0, 3, 1 << 62, 1, 1, s64])),
             MayAccept,
         ),
         (
             "row shape 6 x 21 x 47".into(),
-            with_head(u64s(&[3, 6, 21, 47, 4])),
+            with_head(u64s(&[0, 3, 6, 21, 47, s64])),
             MayAccept,
         ),
         (
-            "a row for sample 2^64-1".into(),
-            {
-                let mut b = good.clone();
-                b[body..body + 8].copy_from_slice(&u64::MAX.to_le_bytes());
-                b
-            },
+            "a slot past the rows (2^32-1)".into(),
+            set_slot(first, u32::MAX),
+            MayAccept,
+        ),
+        (
+            "two samples on one row".into(),
+            set_slot(second, slot(first)),
             MayAccept,
         ),
     ];
     // NaN tokens: training on them must stop (the NaN guard), never save a NaN model.
     let mut nan = good.clone();
-    let numel: usize = (0..rank)
-        .map(|k| u64::from_le_bytes(good[16 + 8 * k..24 + 8 * k].try_into().unwrap()) as usize)
-        .product();
-    for c in nan[body + 8..body + 8 + 4 * numel].chunks_exact_mut(4) {
+    let numel: usize = (0..rank).map(|k| at(24 + 8 * k) as usize).product();
+    for c in nan[rows..rows + 4 * numel].chunks_exact_mut(4) {
         c.copy_from_slice(&f32::NAN.to_le_bytes());
     }
     variants.push(("a row of NaN tokens".into(), nan, Refuse));

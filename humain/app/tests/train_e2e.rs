@@ -174,8 +174,17 @@ fn fit_writes_best_and_last_checkpoints_the_log_and_its_plot() {
     }
     let csv = std::fs::read_to_string(sibling(&out, "log.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], "epoch,step,train_loss,val_loss,lr,seconds");
+    assert_eq!(
+        lines[0],
+        "epoch,step,train_loss,val_loss,lr,seconds,samples_per_s,step_share,loader_wait_share"
+    );
     assert_eq!(lines.len(), 4, "{csv}");
+    // Where the time went: shares of the epoch that add up to at most all of it.
+    for e in &r.epochs {
+        assert!(e.samples_per_s > 0.0, "{csv}");
+        assert!(e.step_share > 0.0 && e.wait_share >= 0.0, "{csv}");
+        assert!(e.step_share + e.wait_share <= 1.0 + 1e-9, "{csv}");
+    }
     let png = std::fs::read(sibling(&out, "loss.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     // The best file rebuilds a teacher from itself; its recorded validation loss is the best.
@@ -377,6 +386,7 @@ fn backbone_weights_load_with_hugging_face_names_and_a_prefix() {
 #[test]
 fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
     use humain::model::backbone::Backbone;
+    use humain::train::cache::RowDtype;
     use humain::train::fit::Task;
     use humain::train::teacher::token_cache_path;
     use humain_tensor::DType;
@@ -396,8 +406,16 @@ fn the_disk_token_cache_is_hit_by_the_same_backbone_and_missed_by_another() {
         t.verbose = false;
         t.disk_cache = true;
         t.prepare(&ds, &all, 2).unwrap();
-        let rows: Vec<Vec<f32>> = t.vis.sorted().iter().map(|(_, x)| x.to_vec_f32()).collect();
-        (t.from_disk, rows, token_cache_path(&ds, &t.model.backbone))
+        let vis = t.vis.as_ref().expect("prepared");
+        let rows: Vec<Vec<f32>> = vis
+            .indices()
+            .map(|i| vis.get(i).unwrap().unwrap().to_vec_f32())
+            .collect();
+        (
+            t.from_disk,
+            rows,
+            token_cache_path(&ds, &t.model.backbone, RowDtype::F32),
+        )
     };
     let (hit0, rows0, path0) = run(Backbone::new_default(&c, DType::F32).unwrap());
     assert_eq!(hit0, 0, "a fresh dataset has no cache");

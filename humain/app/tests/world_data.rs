@@ -632,7 +632,7 @@ fn loader_error_nan_and_inf_values() {
     for (name, bad) in [("nan", f32::NAN), ("inf", f32::INFINITY)] {
         let dir = fresh(&format!("err-{name}"));
         let ds = Dataset::open(&dir).unwrap();
-        let mut ep = ds.episode(0).unwrap().clone();
+        let mut ep = ds.episode(0).unwrap();
         ep.human_keypoints[7] = bad;
         drop(ds);
         std::fs::write(
@@ -654,7 +654,7 @@ fn loader_error_nan_and_inf_values() {
     // A huge keypoint, and a presence flag of 7.
     let dir = fresh("err-huge");
     let ds = Dataset::open(&dir).unwrap();
-    let mut ep = ds.episode(0).unwrap().clone();
+    let mut ep = ds.episode(0).unwrap();
     drop(ds);
     let path = dir.join("episodes/e000000.safetensors");
     ep.human_keypoints[7] = 3e38;
@@ -671,6 +671,40 @@ fn loader_error_nan_and_inf_values() {
         &["human_present", "holds 7", "a flag is 0 or 1"],
     );
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// An open dataset reads the people's tracks of a sample from the episode file when the
+/// sample is read (humain_data's `episode.rs`): a file changed or cut short since the
+/// dataset was opened is an error naming it, never a wrong value.
+#[test]
+fn loader_error_an_episode_changed_after_the_dataset_was_opened() {
+    let dir = fresh("err-changed");
+    let ds = Dataset::open(&dir).unwrap();
+    let i = (0..ds.len()).find(|&i| ds.row(i).unwrap()[0] == 0).unwrap();
+    let before = ds.sample(i).unwrap();
+    let path = dir.join("episodes/e000000.safetensors");
+    let mut ep = ds.episode(0).unwrap();
+    ep.human_keypoints.iter_mut().for_each(|v| *v = f32::NAN);
+    std::fs::write(&path, ep.to_safetensors(30).unwrap()).unwrap();
+    has(
+        &ds.sample(i).map(|_| ()).unwrap_err().to_string(),
+        &["e000000.safetensors", "human_keypoints", "NaN"],
+    );
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..100]).unwrap();
+    has(
+        &ds.sample(i).map(|_| ()).unwrap_err().to_string(),
+        &["e000000.safetensors", "changed since it was opened"],
+    );
+    // Written back as it was: the same sample again.
+    let ep = Dataset::open(fresh("err-changed-again"))
+        .unwrap()
+        .episode(0)
+        .unwrap();
+    std::fs::write(&path, ep.to_safetensors(30).unwrap()).unwrap();
+    assert_eq!(ds.sample(i).unwrap(), before);
+    let _ = std::fs::remove_dir_all(dir);
+    let _ = std::fs::remove_dir_all(tmp("err-changed-again"));
 }
 
 #[test]

@@ -4,9 +4,9 @@
 //! Shape letters: T observed frames, P future steps, M humans per frame, J keypoints,
 //! H x W image size; F episode frames and K people in an episode.
 
+use crate::episode::{read_episode, Episode};
 use crate::files::read_text;
-use humain_safetensors::Dtype;
-use humain_schema::format::{self, tensors, EpisodeArrays, Index, Manifest};
+use humain_schema::format::{self, EpisodeArrays, Index, Manifest};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -84,7 +84,7 @@ pub(crate) struct Inner {
     pub dir: PathBuf,
     pub manifest: Manifest,
     pub index: Vec<[usize; 3]>,
-    pub episodes: Vec<EpisodeArrays>,
+    pub episodes: Vec<Episode>,
 }
 
 /// An opened, validated dataset. Cheap to clone (shared).
@@ -109,8 +109,8 @@ impl Dataset {
             check_inside(&root, &dir.join(&e.images))?;
         }
         let index = read_index(&dir, &manifest)?;
-        let episodes: Vec<EpisodeArrays> =
-            crate::try_map(&manifest.episodes, |e| read_episode(&dir, &manifest, e))?;
+        let episodes: Vec<Episode> =
+            crate::try_map(&manifest.episodes, |e| Episode::open(&dir, &manifest, e))?;
         let ds = Inner {
             dir,
             manifest,
@@ -139,8 +139,17 @@ impl Dataset {
     pub fn row(&self, i: usize) -> Option<[usize; 3]> {
         self.inner.index.get(i).copied()
     }
-    pub fn episode(&self, e: usize) -> Option<&EpisodeArrays> {
-        self.inner.episodes.get(e)
+    /// Episode e's arrays, whole: read from its file again and validated (an open dataset
+    /// keeps only the robot's track of it in memory, `episode.rs`).
+    pub fn episode(&self, e: usize) -> Result<EpisodeArrays, DataError> {
+        let m = &self.inner.manifest;
+        let Some(entry) = m.episodes.get(e) else {
+            return err(
+                &self.inner.dir.join("manifest.json"),
+                format!("episode {e} does not exist ({} episodes)", m.episodes.len()),
+            );
+        };
+        read_episode(&self.inner.dir, m, entry)
     }
 
     /// Reads sample i (decodes its T images).
@@ -478,105 +487,6 @@ fn read_index(dir: &Path, m: &Manifest) -> Result<Vec<[usize; 3]>, DataError> {
     Ok(idx.samples)
 }
 
-fn read_episode(
-    dir: &Path,
-    m: &Manifest,
-    entry: &format::EpisodeEntry,
-) -> Result<EpisodeArrays, DataError> {
-    let path = dir.join(&entry.file);
-    // The header first (checked against the file's length), then only the tensors below,
-    // each checked against the manifest's shapes before its bytes are read: an episode
-    // never costs more memory than its manifest entry says, whatever the file's size.
-    let st = match humain_safetensors::Reader::open(&path, humain_safetensors::MAX_FILE_BYTES) {
-        Ok(r) => r,
-        Err(humain_safetensors::ReadError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => {
-            return err(&path, "missing (listed in manifest.json)")
-        }
-        Err(humain_safetensors::ReadError::Io(e)) => return Err(DataError::io(&path, e)),
-        Err(humain_safetensors::ReadError::Format(e)) => {
-            return err(&path, format!("truncated or corrupt safetensors file: {e}"))
-        }
-    };
-    let (f, k, j) = (entry.frames, entry.humans, m.keypoints.len());
-    let get = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>, DataError> {
-        let t = st
-            .header()
-            .tensors
-            .get(name)
-            .ok_or_else(|| DataError::format(path.clone(), format!("no tensor \"{name}\"")))?;
-        if t.dtype != dtype {
-            return err(
-                &path,
-                format!(
-                    "tensor \"{name}\" has dtype {:?}, expected {dtype:?}",
-                    t.dtype
-                ),
-            );
-        }
-        if t.shape != shape {
-            return err(
-                &path,
-                format!("tensor \"{name}\" has shape {:?}, but the manifest implies {shape:?} (frames {f}, humans {k}, keypoints {j})", t.shape),
-            );
-        }
-        st.read(name)
-            .map_err(|e| DataError::format(path.clone(), format!("tensor {e}")))
-    };
-    let floats = |name: &str, shape: &[usize]| -> Result<Vec<f32>, DataError> {
-        let b = get(name, Dtype::F32, shape)?;
-        let v: Vec<f32> = b
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        let limit = humain_schema::limits::MAX_COORDINATE;
-        if let Some(bad) = v.iter().position(|x| !(x.is_finite() && x.abs() <= limit)) {
-            let per_frame = v.len() / f.max(1);
-            return err(
-                &path,
-                format!(
-                    "tensor \"{name}\" holds {} at element {bad} (frame {}): values must be finite and at most {limit:e} in magnitude",
-                    v[bad],
-                    bad / per_frame.max(1)
-                ),
-            );
-        }
-        Ok(v)
-    };
-    // A flag per frame (and human): 0 or 1, nothing else.
-    let flags = |name: &str, shape: &[usize]| -> Result<Vec<u8>, DataError> {
-        let v = get(name, Dtype::U8, shape)?;
-        if let Some(bad) = v.iter().position(|&x| x > 1) {
-            return err(
-                &path,
-                format!(
-                    "tensor \"{name}\" holds {} at element {bad}: a flag is 0 or 1",
-                    v[bad]
-                ),
-            );
-        }
-        Ok(v)
-    };
-    let ints = |name: &str, shape: &[usize]| -> Result<Vec<i32>, DataError> {
-        let b = get(name, Dtype::I32, shape)?;
-        Ok(b.chunks_exact(4)
-            .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
-    };
-    Ok(EpisodeArrays {
-        frames: f,
-        humans: k,
-        robot_pose: floats(tensors::ROBOT_POSE, &[f, 3])?,
-        robot_speed: floats(tensors::ROBOT_SPEED, &[f])?,
-        human_keypoints: floats(tensors::HUMAN_KEYPOINTS, &[f, k, j, 3])?,
-        human_pos: floats(tensors::HUMAN_POS, &[f, k, 2])?,
-        human_facing: floats(tensors::HUMAN_FACING, &[f, k])?,
-        human_present: flags(tensors::HUMAN_PRESENT, &[f, k])?,
-        human_visible: flags(tensors::HUMAN_VISIBLE, &[f, k])?,
-        human_track_id: ints(tensors::HUMAN_TRACK_ID, &[k])?,
-        image_present: flags(tensors::IMAGE_PRESENT, &[f])?,
-    })
-}
-
 impl Inner {
     fn frame_path(&self, e: usize, f: usize) -> PathBuf {
         self.dir
@@ -676,6 +586,7 @@ impl Inner {
         };
         let rot = |x: f32, y: f32| (c0 * x + s0 * y, -s0 * x + c0 * y);
         let first = t0 + 1 - t_n;
+        let w = ep.window(first, t_n, t_n + p_n)?;
         let observed: Vec<[f32; 3]> = (first..=t0)
             .map(|f| {
                 let (x, y, yaw) = pose(f);
@@ -695,12 +606,9 @@ impl Inner {
         let (gx, gy, _) = pose(g);
         let (gx, gy) = to_robot(gx, gy);
         // The M nearest present humans at t0 (ties by person index), one slot each for all frames.
-        let hpos = |f: usize, k: usize| {
-            let o = (f * k_n + k) * 2;
-            (ep.human_pos[o], ep.human_pos[o + 1])
-        };
+        let hpos = |f: usize, k: usize| w.pos(f, k);
         let mut cands: Vec<(f32, usize)> = (0..k_n)
-            .filter(|&k| ep.human_present[t0 * k_n + k] == 1)
+            .filter(|&k| w.present(t0, k))
             .map(|k| {
                 let (x, y) = hpos(t0, k);
                 (((x - x0).powi(2) + (y - y0).powi(2)).sqrt(), k)
@@ -720,25 +628,24 @@ impl Inner {
         for (slot, &(_, k)) in cands.iter().enumerate() {
             track_ids[slot] = ep.human_track_id[k];
             for (ti, f) in (first..=t0).enumerate() {
-                let fk = f * k_n + k;
-                if ep.human_present[fk] != 1 {
+                if !w.present(f, k) {
                     continue;
                 }
                 let sm = ti * m_n + slot;
                 human_mask[sm] = 1;
-                human_visible[sm] = ep.human_visible[fk];
+                human_visible[sm] = w.visible(f, k);
                 let (x, y) = hpos(f, k);
                 let (px, py) = to_robot(x, y);
                 human_pos[sm * 2] = px;
                 human_pos[sm * 2 + 1] = py;
-                let a = ep.human_facing[fk] - yaw0;
+                let a = w.facing(f, k) - yaw0;
                 human_facing[sm * 2] = a.cos();
                 human_facing[sm * 2 + 1] = a.sin();
-                let kb = fk * j_n * 3;
-                let pv = &ep.human_keypoints[kb + pelvis * 3..kb + pelvis * 3 + 3];
+                let kp = w.keypoints(f, k);
+                let pv = &kp[pelvis * 3..pelvis * 3 + 3];
                 let (pvx, pvy, pvz) = (pv[0], pv[1], pv[2]);
                 for jj in 0..j_n {
-                    let q = &ep.human_keypoints[kb + jj * 3..kb + jj * 3 + 3];
+                    let q = &kp[jj * 3..jj * 3 + 3];
                     let (rx, ry) = rot(q[0] - pvx, q[1] - pvy);
                     let o = (sm * j_n + jj) * 3;
                     human_keypoints[o] = rx;
@@ -747,7 +654,7 @@ impl Inner {
                 }
             }
             for (pi, f) in (t0 + 1..=t0 + p_n).enumerate() {
-                if ep.human_present[f * k_n + k] != 1 {
+                if !w.present(f, k) {
                     continue;
                 }
                 let (x, y) = hpos(f, k);

@@ -7,6 +7,7 @@
 //! needs neither.
 
 pub mod dataset;
+mod episode;
 pub mod files;
 #[cfg(feature = "import")]
 pub mod import;

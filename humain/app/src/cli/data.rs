@@ -186,9 +186,15 @@ pub fn check(dir: &std::path::Path, people_samples: usize) -> Result<Stats> {
     let mut close = 0usize;
     let mut stationary = 0usize;
     let mut lead_pairs: Vec<(f64, f64, f64)> = Vec::new();
+    // The samples' episode, whole, read again when the episode changes (an open dataset
+    // keeps only the robot's track; the index runs episode by episode).
+    let mut held: Option<(usize, humain_schema::format::EpisodeArrays)> = None;
     for i in 0..ds.len() {
         let s = ds.sample(i)?;
-        let ep = ds.episode(s.episode).unwrap();
+        if held.as_ref().map(|h| h.0) != Some(s.episode) {
+            held = Some((s.episode, ds.episode(s.episode)?));
+        }
+        let ep = &held.as_ref().expect("just read").1;
         let k_n = ep.humans;
         let r0 = &ep.robot_pose[s.t0 * 3..s.t0 * 3 + 3];
         near += (0..k_n)

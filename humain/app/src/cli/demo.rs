@@ -421,6 +421,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         config: scale.config.into(),
         backbone: None,
         token_cache: false,
+        token_dtype: "f32".into(),
     };
     // Distilled (lambda > 0) from the teacher, whose configuration it takes; without
     // distillation from the scale's configuration.

@@ -203,6 +203,7 @@ fn train_run(r: &Run, common: Common, scale: &PaperScale, dir: &Path) -> Result<
             config: scale.sizes.config.into(),
             backbone: None,
             token_cache: false,
+            token_dtype: "f32".into(),
         })
         .map(drop),
         Trained::Student { teacher, odometry } => train_student(&StudentArgs {

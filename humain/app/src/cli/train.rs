@@ -109,6 +109,10 @@ pub struct TeacherArgs {
     /// backbone's weights, so later teacher runs on the same data skip the ViT.
     #[arg(long)]
     pub token_cache: bool,
+    /// How the backbone tokens are stored while training (in a file, docs/scale.md): f32,
+    /// or f16 for half the disk and page cache.
+    #[arg(long, default_value = "f32", value_parser = ["f32", "f16"])]
+    pub token_dtype: String,
 }
 
 #[derive(Args, Debug)]
@@ -196,6 +200,15 @@ impl Common {
         Ok(())
     }
 
+    /// Where a run's scratch files (its caches) go: beside `--out`, on the disk the user
+    /// chose for the run's files (a temporary directory may be in RAM).
+    pub fn scratch_dir(&self) -> PathBuf {
+        match self.out.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        }
+    }
+
     pub fn options(&self) -> TrainOptions {
         TrainOptions {
             epochs: self.epochs,
@@ -250,6 +263,8 @@ pub fn train_teacher(a: &TeacherArgs) -> Result<TrainReport> {
         }
     };
     task.disk_cache = a.token_cache;
+    task.token_dtype = crate::train::cache::RowDtype::parse(&a.token_dtype)?;
+    task.scratch_dir = a.common.scratch_dir();
     let r = fit(&mut task, &ds, &a.common.options())?;
     summary("teacher", &r);
     Ok(r)
@@ -293,6 +308,7 @@ pub fn train_student(a: &StudentArgs) -> Result<TrainReport> {
     config.student.odometry |= a.odometry;
     let mut task = StudentTask::new(&config, teacher, a.lambda, a.common.seed)?;
     task.augment = !a.no_augment;
+    task.scratch_dir = a.common.scratch_dir();
     let r = fit(&mut task, &ds, &a.common.options())?;
     summary(&task.name(), &r);
     Ok(r)

@@ -60,7 +60,7 @@ pub fn sample_sheet(ds: &Dataset, i: usize) -> Result<Canvas, DataError> {
     let height = (rows * fh).max(td) + strip;
     let mut cv = Canvas::new(width as u32, height as u32, [24, 24, 28]);
     let first = s.t0 + 1 - m.t_obs;
-    let ep = ds.episode(s.episode).expect("validated episode");
+    let ep = ds.episode(s.episode)?;
     for ti in 0..m.t_obs {
         let f = first + ti;
         let rgb = ds.frame_rgb(s.episode, f)?;

@@ -1,9 +1,10 @@
 //! Distilling the teacher into the student: L = MSE(plan, truth) + lambda MSE(phi(z_s),
-//! Z_teacher). The frozen teacher's latents are computed once per sample and cached.
+//! Z_teacher). The frozen teacher's latents are computed once per sample and cached in a
+//! scratch file (`train::cache`).
 //! lambda = 0 trains the same student without distillation (the teacher is not needed).
 
 use super::augment::{camera_jitter, photometric_jitter};
-use super::cache::SampleCache;
+use super::cache::{RowDtype, SampleCache};
 use super::fit::Task;
 use crate::model::batch::{check_dataset, ModelBatch};
 use crate::model::bundle::run_teacher;
@@ -24,7 +25,10 @@ pub struct StudentTask {
     pub student: Student,
     pub teacher: Option<TeacherModel>,
     pub lambda: f64,
-    pub latents: SampleCache,
+    /// The teacher's latents ([D] rows) of the samples `prepare` was given.
+    pub latents: Option<SampleCache>,
+    /// Where their scratch file goes (the CLI: beside `--out`).
+    pub scratch_dir: std::path::PathBuf,
     /// Per-dimension mean and 1 / std of the cached teacher latents, [1, D] each (see
     /// `latent_standardiser`).
     pub latent_norm: Option<(Tensor, Tensor)>,
@@ -43,15 +47,15 @@ pub struct StudentTask {
 /// loss: distilled student ADE test/OOD 0.599/0.619 m against 0.550/0.596 undistilled in
 /// the same quick demo), and a dimension with a large range no longer outweighs the rest.
 pub fn latent_standardiser(latents: &SampleCache) -> Result<(Tensor, Tensor)> {
-    let rows = latents.sorted();
-    let Some((_, first)) = rows.first() else {
+    if latents.is_empty() {
         return Err(Error::invalid("no teacher latents to standardise"));
-    };
-    let d = first.numel();
-    let n = rows.len() as f64;
+    }
+    let d: usize = latents.shape().iter().product();
+    let n = latents.len() as f64;
     let mut sum = vec![0.0f64; d];
     let mut sq = vec![0.0f64; d];
-    for (_, t) in &rows {
+    for i in latents.indices() {
+        let t = latents.get(i)?.expect("an index with a row");
         for (j, v) in t.to_vec_f32().iter().enumerate() {
             sum[j] += *v as f64;
             sq[j] += (*v as f64) * (*v as f64);
@@ -102,7 +106,8 @@ impl StudentTask {
             student,
             teacher,
             lambda,
-            latents: SampleCache::default(),
+            latents: None,
+            scratch_dir: std::env::temp_dir(),
             latent_norm: None,
             verbose: true,
             augment: true,
@@ -133,16 +138,31 @@ impl Task for StudentTask {
             return Ok(());
         }
         let start = Instant::now();
+        let mut latents: Option<SampleCache> = None;
         for b in ds.batches_in_order(indices.to_vec(), batch_size, 2) {
             let b = self.convert(&b?)?;
-            let out = no_grad(|| run_teacher(t, &b))?;
-            self.latents.insert_batch(&b, &out.latent.value())?;
+            let z = no_grad(|| run_teacher(t, &b))?.latent.value();
+            let c = match &mut latents {
+                Some(c) => c,
+                // Its rows' shape is the first batch's latent's: [B, D] -> [D].
+                None => latents.insert(SampleCache::scratch(
+                    &self.scratch_dir,
+                    &z.shape()[1..],
+                    RowDtype::F32,
+                    ds.len(),
+                )?),
+            };
+            c.insert_batch(&b, &z)?;
         }
-        self.latent_norm = Some(latent_standardiser(&self.latents)?);
+        let latents =
+            latents.ok_or_else(|| Error::invalid("no samples to cache teacher latents of"))?;
+        self.latent_norm = Some(latent_standardiser(&latents)?);
+        let cached = latents.len();
+        self.latents = Some(latents);
         if self.verbose {
             eprintln!(
                 "student: cached teacher latents of {} samples in {:.1}s",
-                self.latents.len(),
+                cached,
                 start.elapsed().as_secs_f64()
             );
         }
@@ -156,8 +176,8 @@ impl Task for StudentTask {
         )?;
         let latent = if self.lambda == 0.0 {
             out.projected.value().zeros_like()
-        } else if self.latents.contains(b) {
-            self.latents.gather(b)?
+        } else if let Some(c) = self.latents.as_ref().filter(|c| c.contains(&b.indices)) {
+            c.gather(&b.indices)?
         } else {
             let t = self.teacher.as_ref().expect("checked in new");
             no_grad(|| run_teacher(t, b))?.latent.value()
@@ -202,10 +222,13 @@ mod tests {
 
     #[test]
     fn standardised_latents_have_zero_mean_and_unit_std_per_dimension() {
-        let mut c = SampleCache::default();
+        let dir = std::env::temp_dir();
+        let mut c = SampleCache::scratch(&dir, &[2], RowDtype::F32, 5).unwrap();
+        assert!(latent_standardiser(&c).is_err());
         // Dimension 0 around 10 with spread 2, dimension 1 constant (floored, not NaN).
         for (i, v) in [8.0f32, 12.0, 10.0, 10.0].iter().enumerate() {
-            c.insert(i, Tensor::from_vec(vec![*v, 3.0], &[2]).unwrap());
+            c.insert(i, &Tensor::from_vec(vec![*v, 3.0], &[2]).unwrap())
+                .unwrap();
         }
         let (mean, inv) = latent_standardiser(&c).unwrap();
         assert_eq!(mean.to_vec_f32(), vec![10.0, 3.0]);
@@ -213,6 +236,5 @@ mod tests {
         // Population std of (8, 12, 10, 10) is sqrt(2).
         assert!((inv[0] - 1.0 / 2f32.sqrt()).abs() < 1e-6, "{inv:?}");
         assert!(inv[1].is_finite() && inv[1] > 0.0);
-        assert!(latent_standardiser(&SampleCache::default()).is_err());
     }
 }

@@ -6,7 +6,10 @@
 //! Files, for `--out DIR/name.safetensors`:
 //!   name.safetensors       the best model so far (lowest validation loss)
 //!   name.last.safetensors  the latest epoch, with optimiser state (what --resume reads)
-//!   name.log.csv           epoch, step, train loss, validation loss, lr, seconds
+//!   name.log.csv           epoch, step, train loss, validation loss, lr, seconds, and where
+//!                          the epoch's time went: training samples per second, the steps'
+//!                          share of the epoch's wall time, the share spent waiting for
+//!                          the loader (docs/scale.md)
 //!   name.loss.png          the curves
 
 use crate::model::batch::ModelBatch;
@@ -120,6 +123,13 @@ pub struct EpochLog {
     pub val_loss: f64,
     pub lr: f64,
     pub seconds: f64,
+    /// Training samples per second of the epoch's steps and loads (validation apart).
+    pub samples_per_s: f64,
+    /// Shares of the epoch's wall time (validation and checkpoints included) spent in the
+    /// steps (forward, backward, optimiser) and waiting for the loader's next batch. NaN
+    /// when read back from a log written before they were kept.
+    pub step_share: f64,
+    pub wait_share: f64,
 }
 
 pub struct TrainReport {
@@ -171,12 +181,25 @@ pub fn evaluate_loss(
     Ok(sum / n.max(1) as f64)
 }
 
+/// The loss log's columns.
+pub const LOG_HEADER: &str =
+    "epoch,step,train_loss,val_loss,lr,seconds,samples_per_s,step_share,loader_wait_share";
+
 fn write_log(path: &Path, rows: &[EpochLog]) -> Result<()> {
-    let mut s = String::from("epoch,step,train_loss,val_loss,lr,seconds\n");
+    let mut s = String::from(LOG_HEADER);
+    s.push('\n');
     for r in rows {
         s.push_str(&format!(
-            "{},{},{:.6e},{:.6e},{:.6e},{:.2}\n",
-            r.epoch, r.step, r.train_loss, r.val_loss, r.lr, r.seconds
+            "{},{},{:.6e},{:.6e},{:.6e},{:.2},{:.1},{:.3},{:.3}\n",
+            r.epoch,
+            r.step,
+            r.train_loss,
+            r.val_loss,
+            r.lr,
+            r.seconds,
+            r.samples_per_s,
+            r.step_share,
+            r.wait_share
         ));
     }
     // Atomically, as the checkpoints: a run killed mid-write keeps the previous log.
@@ -239,6 +262,10 @@ fn read_log(path: &Path) -> Result<Vec<EpochLog>> {
                 val_loss: f.get(3)?.parse().ok()?,
                 lr: f.get(4)?.parse().ok()?,
                 seconds: f.get(5)?.parse().ok()?,
+                // Absent from older logs.
+                samples_per_s: f.get(6).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN),
+                step_share: f.get(7).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN),
+                wait_share: f.get(8).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN),
             })
         })
         .collect())
@@ -395,8 +422,17 @@ fn fit_here(
         let mut order = train_idx.clone();
         humain_tensor::Rng::new(opts.seed.wrapping_add(epoch as u64 * 0x9E37)).shuffle(&mut order);
         let (mut sum, mut count) = (0.0, 0usize);
-        for (i, b) in task_batches(task, ds, order, opts.batch_size).enumerate() {
+        // Where the epoch's time goes: waiting for the loader, or in the steps.
+        let (mut waited, mut stepped) = (0.0f64, 0.0f64);
+        let mut batches = task_batches(task, ds, order, opts.batch_size).enumerate();
+        loop {
+            let t_wait = Instant::now();
+            let Some((i, b)) = batches.next() else {
+                break;
+            };
             let b = task.convert(&b?)?;
+            let t_step = Instant::now();
+            waited += (t_step - t_wait).as_secs_f64();
             // The step's thousand-odd parallel ops, without a wake-up each (`humain_nn::WorkScope`).
             let _scope = humain_nn::WorkScope::begin();
             let b = task.augment(b, step)?;
@@ -415,6 +451,7 @@ fn fit_here(
                 )));
             }
             opt.step(&grads)?;
+            stepped += t_step.elapsed().as_secs_f64();
             step += 1;
             sum += l * b.size as f64;
             count += b.size;
@@ -432,18 +469,23 @@ fn fit_here(
             );
         }
         let train_loss = sum / count.max(1) as f64;
+        let samples_per_s = count as f64 / (waited + stepped).max(1e-9);
         let val_loss = if val_idx.is_empty() {
             train_loss
         } else {
             evaluate_loss(task, ds, &val_idx, opts.batch_size)?
         };
+        let seconds = t_epoch.elapsed().as_secs_f64();
         logs.push(EpochLog {
             epoch,
             step,
             train_loss,
             val_loss,
             lr: opt.lr(),
-            seconds: t_epoch.elapsed().as_secs_f64(),
+            seconds,
+            samples_per_s,
+            step_share: stepped / seconds.max(1e-9),
+            wait_share: waited / seconds.max(1e-9),
         });
         let mut meta = task.metadata();
         meta.insert("epoch".into(), epoch.to_string());
@@ -478,8 +520,10 @@ fn fit_here(
         write_log(&log_path, &logs)?;
         plot_log(&png_path, &format!("{name} loss"), &logs)?;
         bar.message(&format!(
-            "{name} epoch {epoch}: train {train_loss:.4}, validation {val_loss:.4}{}",
-            if improved { " (best, saved)" } else { "" }
+            "{name} epoch {epoch}: train {train_loss:.4}, validation {val_loss:.4}{}; {samples_per_s:.0} samples/s, steps {:.0}% and loader waits {:.0}% of {seconds:.1} s",
+            if improved { " (best, saved)" } else { "" },
+            100.0 * stepped / seconds.max(1e-9),
+            100.0 * waited / seconds.max(1e-9),
         ));
         let _ = std::io::stderr().flush();
     }

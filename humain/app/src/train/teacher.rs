@@ -1,8 +1,9 @@
 //! Training the Oracle Teacher: trajectory MSE on privileged inputs (plus the humans'
 //! future MSE for the `hum` variant). The frozen backbone's tokens are computed once per
-//! sample and cached, so epochs pay only for the teacher.
+//! sample and cached in a file (`train::cache`), so epochs pay only for the teacher, decode
+//! no image, and hold no more of the tokens in memory than a batch's.
 
-use super::cache::SampleCache;
+use super::cache::{CacheFile, RowDtype, SampleCache};
 use super::fit::Task;
 use crate::model::backbone::Backbone;
 use crate::model::batch::{check_dataset, ModelBatch};
@@ -21,7 +22,8 @@ use std::time::Instant;
 
 pub struct TeacherTask {
     pub model: TeacherModel,
-    pub vis: SampleCache,
+    /// The backbone tokens of the samples `prepare` was given ([T, N, Dv] rows).
+    pub vis: Option<SampleCache>,
     pub verbose: bool,
     /// Keep the backbone tokens on disk beside the dataset too (`DIR/cache/`), keyed by
     /// the backbone's weights and the dataset's manifest, so repeated teacher runs on the
@@ -29,6 +31,11 @@ pub struct TeacherTask {
     pub disk_cache: bool,
     /// How many samples' tokens the last `prepare` read from the disk cache.
     pub from_disk: usize,
+    /// How the tokens are stored (`--token-dtype`): f16 halves the cache's file.
+    pub token_dtype: RowDtype,
+    /// Where the tokens' scratch file goes without `--token-cache` (the CLI: beside
+    /// `--out`; a RAM-backed temporary directory would put the tokens back in memory).
+    pub scratch_dir: std::path::PathBuf,
 }
 
 /// Where the on-disk backbone-token cache of a dataset and backbone lives:
@@ -36,7 +43,7 @@ pub struct TeacherTask {
 /// configuration, the dataset's manifest, and the size and modification time of every
 /// stored frame (a regenerated dataset, another backbone, or images replaced in place
 /// miss the cache; stating the frames costs far less than decoding them).
-pub fn token_cache_path(ds: &Dataset, backbone: &Backbone) -> std::path::PathBuf {
+pub fn token_cache_path(ds: &Dataset, backbone: &Backbone, dtype: RowDtype) -> std::path::PathBuf {
     use crate::model::backbone::fnv1a;
     let manifest = std::fs::read(ds.dir().join("manifest.json")).unwrap_or_default();
     let mut h = fnv1a(backbone.weights_hash(), &manifest);
@@ -57,9 +64,13 @@ pub fn token_cache_path(ds: &Dataset, backbone: &Backbone) -> std::path::PathBuf
             }
         }
     }
+    let dtype = match dtype {
+        RowDtype::F32 => "",
+        RowDtype::F16 => "-f16",
+    };
     ds.dir()
         .join("cache")
-        .join(format!("backbone-tokens-{h:016x}.bin"))
+        .join(format!("backbone-tokens-{h:016x}{dtype}.bin"))
 }
 
 impl TeacherTask {
@@ -79,10 +90,12 @@ impl TeacherTask {
         let teacher = Teacher::new(config, variant, &mut init)?;
         Ok(TeacherTask {
             model: TeacherModel { teacher, backbone },
-            vis: SampleCache::default(),
+            vis: None,
             verbose: true,
             disk_cache: false,
             from_disk: 0,
+            token_dtype: RowDtype::F32,
+            scratch_dir: std::env::temp_dir(),
         })
     }
 }
@@ -121,44 +134,80 @@ impl Task for TeacherTask {
         check_dataset(ds, &c)?;
         check_human_labels(ds, self.model.teacher.variant)?;
         let start = Instant::now();
+        let (n, dtype) = (ds.len(), self.token_dtype);
+        let want = [c.t_obs, c.visual_tokens(), c.backbone.width];
         let disk = self
             .disk_cache
-            .then(|| token_cache_path(ds, &self.model.backbone));
-        let want = [c.t_obs, c.visual_tokens(), c.backbone.width];
-        if let Some(p) = disk.as_deref() {
-            use super::cache::{load_rows, CacheFile};
-            match load_rows(p, &want, ds.len())? {
-                CacheFile::Loaded(stored) => {
-                    for (idx, t) in stored.sorted() {
-                        self.vis.insert(idx, t.clone());
-                    }
-                }
+            .then(|| token_cache_path(ds, &self.model.backbone, dtype));
+        self.vis = None;
+        let stored = match disk.as_deref() {
+            None => None,
+            Some(p) => match SampleCache::open(p, &want, dtype, n)? {
+                CacheFile::Loaded(c) => Some(c),
                 // Computed again below, and written over it.
-                CacheFile::Unusable(why) => eprintln!(
-                    "teacher: the token cache {} is not usable ({why}): recomputing it",
-                    p.display()
-                ),
-                CacheFile::Absent => {}
-            }
-        }
+                CacheFile::Unusable(why) => {
+                    eprintln!(
+                        "teacher: the token cache {} is not usable ({why}): recomputing it",
+                        p.display()
+                    );
+                    None
+                }
+                CacheFile::Absent => None,
+            },
+        };
         let missing: Vec<usize> = indices
             .iter()
             .copied()
-            .filter(|i| self.vis.get(*i).is_none())
+            .filter(|&i| !stored.as_ref().is_some_and(|s| s.has(i)))
             .collect();
-        let from_disk = indices.len() - missing.len();
-        self.from_disk = from_disk;
+        self.from_disk = indices.len() - missing.len();
+        let scratch = |why: Option<String>| {
+            if let Some(why) = why {
+                eprintln!("teacher: {why}; the tokens go to a scratch file");
+            }
+            SampleCache::scratch(&self.scratch_dir, &want, dtype, n)
+        };
+        // (the cache, whether it is a new file to give the disk cache's name when whole)
+        let (mut cache, named) = match (stored, disk.as_deref()) {
+            (Some(s), _) if missing.is_empty() => (s, false),
+            (stored, Some(p)) => {
+                // The old rows and the new in a new file, replacing the old when whole.
+                let tmp = p.with_extension(format!("tmp{}", std::process::id()));
+                let made = p
+                    .parent()
+                    .map_or(Ok(()), std::fs::create_dir_all)
+                    .map_err(|e| Error::io(p, e))
+                    .and_then(|_| {
+                        let _ = std::fs::remove_file(&tmp);
+                        SampleCache::create(&tmp, &want, dtype, n)
+                    });
+                let (mut c, named) = match made {
+                    Ok(c) => (c, true),
+                    // A read-only dataset only loses the speed-up.
+                    Err(e) => (
+                        scratch(Some(format!("cannot write the token cache: {e}")))?,
+                        false,
+                    ),
+                };
+                if let Some(s) = &stored {
+                    c.extend_from(s)?;
+                }
+                (c, named)
+            }
+            (_, None) => (scratch(None)?, false),
+        };
         for b in ds.batches_in_order(missing.clone(), batch_size, 2) {
             let b = self.convert(&b?)?;
             let v = visual_tokens(&self.model.backbone, &b, &c)?;
-            self.vis.insert_batch(&b, &v)?;
+            cache.insert_batch(&b, &v)?;
         }
-        if let Some(p) = disk.as_deref().filter(|_| !missing.is_empty()) {
-            // A read-only dataset only loses the speed-up.
-            if let Err(e) = super::cache::save_rows(p, &self.vis) {
+        if let Some(p) = disk.as_deref().filter(|_| named) {
+            if let Err(e) = cache.persist(p) {
                 eprintln!("teacher: cannot write the token cache {}: {e}", p.display());
             }
         }
+        self.vis = Some(cache);
+        let from_disk = self.from_disk;
         if self.verbose {
             eprintln!(
                 "teacher: backbone tokens of {} samples ({} from the disk cache) in {:.1}s",
@@ -170,10 +219,9 @@ impl Task for TeacherTask {
         Ok(())
     }
     fn loss(&self, b: &ModelBatch) -> Result<(Var, LossParts)> {
-        let vis = if self.vis.contains(b) {
-            self.vis.gather(b)?
-        } else {
-            visual_tokens(&self.model.backbone, b, &self.model.teacher.config)?
+        let vis = match &self.vis {
+            Some(c) if c.contains(&b.indices) => c.gather(&b.indices)?,
+            _ => visual_tokens(&self.model.backbone, b, &self.model.teacher.config)?,
         };
         let out = self.model.teacher.forward(&teacher_input(b, vis))?;
         let traj = mse(&out.traj, &Var::constant(b.future.clone()))?;
@@ -201,5 +249,10 @@ impl Task for TeacherTask {
     }
     fn convert(&self, b: &Batch) -> Result<ModelBatch> {
         ModelBatch::from_batch(b, &self.model.teacher.config)
+    }
+    /// Once `prepare` has cached the tokens of every sample the loop will ask for, its
+    /// batches need no image, and none is decoded.
+    fn reads_images(&self) -> bool {
+        self.vis.is_none()
     }
 }

@@ -154,7 +154,10 @@ fn print(out: &Value, json_out: bool, title: &str, keys: &[&str]) -> Result<()> 
             out["config"], out["batch"], out["threads"], out["runs"], out["warmup"]
         );
         for k in keys {
-            println!("  {k:<26} {:>9.2} ms", out[*k].as_f64().unwrap_or(f64::NAN));
+            let v = out[*k].as_f64().unwrap_or(f64::NAN);
+            // Times end in _ms; the rest are ratios (ours / the peer's).
+            let unit = if k.ends_with("_ms") { " ms" } else { "x" };
+            println!("  {k:<30} {v:>9.2}{unit}");
         }
     }
     Ok(())
