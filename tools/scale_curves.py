@@ -11,6 +11,8 @@ plot of the two curves.
 
     python3 tools/scale_curves.py --humain target/release/humain \
         --data D1k D10k D50k --out /tmp/scale [--config tiny] [--threads 2]
+    python3 tools/scale_curves.py --merge A/scale.json B/scale.json --out /tmp/scale
+        (the runs of several measurements in one JSON and one plot)
 
 The CPU is named in the JSON: figures are for the machine they were measured on.
 """
@@ -117,15 +119,30 @@ def svg(runs, path, title):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--humain", required=True)
-    ap.add_argument("--data", nargs="+", required=True)
+    ap.add_argument("--humain")
+    ap.add_argument("--data", nargs="+")
+    ap.add_argument("--merge", nargs="+", help="scale.json files to join and plot, instead of measuring")
     ap.add_argument("--out", required=True)
     ap.add_argument("--config", default="tiny")
     ap.add_argument("--threads", default="2")
     ap.add_argument("--batch-size", default="32")
+    ap.add_argument("--tasks", default="teacher,student", help="teacher,student (the default) or teacher alone (a student needs the first teacher)")
     ap.add_argument("--extra", default="", help="extra flags for the teacher, e.g. '--token-dtype f16'")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
+    if a.merge:
+        parts = [json.load(open(p)) for p in a.merge]
+        result = dict(parts[0])
+        result["runs"] = sorted((r for p in parts for r in p["runs"]), key=lambda r: (r["task"], r["samples"]))
+        result["merged_from"] = a.merge
+        with open(os.path.join(a.out, "scale.json"), "w") as f:
+            json.dump(result, f, indent=1)
+        svg(result["runs"], os.path.join(a.out, "scale.svg"),
+            f"one epoch, {result['config']} config, {result['threads']} threads ({result['cpu']})")
+        print(f"wrote {a.out}/scale.json and scale.svg")
+        return
+    if not (a.humain and a.data):
+        sys.exit("give --humain and --data (or --merge)")
     runs = []
     teacher = None
     for data in a.data:
@@ -133,12 +150,17 @@ def main():
         d = os.path.join(a.out, f"n{n}")
         os.makedirs(d, exist_ok=True)
         common = ["--data", data, "--epochs", "1", "--threads", a.threads, "--batch-size", a.batch_size, "--force"]
+        tasks = a.tasks.split(",")
         out = os.path.join(d, "teacher.safetensors")
+        if "teacher" not in tasks:
+            continue
         rss, wall = timed([a.humain, "train", "teacher", "--config", a.config, "--out", out] + common + a.extra.split(),
                           os.path.join(d, "teacher.time.log"))
         runs.append({"task": "teacher", "samples": n, "peak_rss_mb": rss, "wall_s": wall, **epoch_row(out)})
         print(json.dumps(runs[-1]), flush=True)
         teacher = teacher or out
+        if "student" not in tasks:
+            continue
         out = os.path.join(d, "student.safetensors")
         rss, wall = timed([a.humain, "train", "student", "--teacher", teacher, "--out", out] + common,
                           os.path.join(d, "student.time.log"))
