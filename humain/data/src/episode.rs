@@ -1,6 +1,7 @@
 //! An episode file as an opened dataset holds it. The robot's track and the frames' flags
 //! stay in memory (13 bytes a frame). The people's tracks stay on disk: their keypoints
-//! alone take 360 bytes per person and frame, 1.7 GB for 50k samples of a 30-person world.
+//! alone take 360 bytes per person and frame; the episodes of the 64 px synthetic world hold
+//! 42 KB a sample (`du` of a 1k dataset's `episodes/`).
 //! A sample reads only its own frames of them. So an open dataset needs a few bytes per
 //! sample, whatever its size (docs/scale.md). Every file is validated whole when the
 //! dataset is opened, and each part is checked again when it is read back, so a file
@@ -223,17 +224,6 @@ fn read_whole(
     Ok((arrays, at))
 }
 
-#[cfg(unix)]
-fn read_at(f: &std::fs::File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
-    std::os::unix::fs::FileExt::read_exact_at(f, buf, at)
-}
-#[cfg(not(unix))]
-fn read_at(mut f: &std::fs::File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
-    use std::io::{Read, Seek, SeekFrom};
-    f.seek(SeekFrom::Start(at))?;
-    f.read_exact(buf)
-}
-
 impl Episode {
     /// Opens and validates an episode file whole, and keeps what is not per person.
     pub fn open(
@@ -277,7 +267,7 @@ impl Episode {
         // `per` bytes a frame of a tensor beginning at `at`, over `n` frames from `first`.
         let read = |name: &str, at: u64, per: usize, n: usize| -> Result<Vec<u8>, DataError> {
             let mut b = vec![0u8; per * n];
-            read_at(&file, &mut b, at + (first * per) as u64).map_err(|e| {
+            crate::files::read_exact_at(&file, &mut b, at + (first * per) as u64).map_err(|e| {
                 DataError::format(
                     path,
                     format!("tensor \"{name}\": {e} (the file changed since it was opened?)"),

@@ -13,6 +13,33 @@ pub fn read_bytes(path: &std::path::Path, max: u64) -> std::io::Result<Vec<u8>> 
     humain_safetensors::read_regular_file(path, max)
 }
 
+/// Reads exactly `buf.len()` bytes at offset `at`, without moving a shared cursor (pread
+/// on Unix): the episode reader and the training caches read parts of files this way.
+pub fn read_exact_at(f: &std::fs::File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
+    #[cfg(unix)]
+    return std::os::unix::fs::FileExt::read_exact_at(f, buf, at);
+    #[cfg(not(unix))]
+    {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut f = f;
+        f.seek(SeekFrom::Start(at))?;
+        f.read_exact(buf)
+    }
+}
+
+/// Writes all of `buf` at offset `at` (pwrite on Unix).
+pub fn write_all_at(f: &std::fs::File, buf: &[u8], at: u64) -> std::io::Result<()> {
+    #[cfg(unix)]
+    return std::os::unix::fs::FileExt::write_all_at(f, buf, at);
+    #[cfg(not(unix))]
+    {
+        use std::io::{Seek, SeekFrom, Write};
+        let mut f = f;
+        f.seek(SeekFrom::Start(at))?;
+        f.write_all(buf)
+    }
+}
+
 /// A regular file of at most `max` bytes, as UTF-8 text.
 pub fn read_text(path: &std::path::Path, max: u64) -> std::io::Result<String> {
     let bytes = humain_safetensors::read_regular_file(path, max)?;

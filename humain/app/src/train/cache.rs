@@ -2,9 +2,8 @@
 //! epochs do not pay for the ViT) and the teacher's latents (so distillation does not
 //! re-run the teacher). Computed once, under no_grad, and kept in a file, not in memory: a
 //! batch's rows are read back when the batch comes (from the page cache, mostly), so the
-//! memory of a training run does not grow with its dataset (docs/scale.md). 100k samples
-//! of the base configuration's tokens are about 30 GB; in memory they were the reason a
-//! teacher run grew by 100 KB to 325 KB per sample.
+//! memory of a training run does not grow with its dataset (docs/scale.md). The base
+//! configuration's tokens are 189 KB a sample (6 x 41 x 192 f32), 19 GB for 100k samples.
 //!
 //! The file is a scratch file, removed with the cache (on Unix at once: an unlinked file
 //! lives until it is closed, so even a killed run leaves nothing), or the `--token-cache`
@@ -127,26 +126,7 @@ fn header_bytes(rank: usize, samples: usize) -> Option<u64> {
         .checked_add(8 + 8 + 8 + 8 * rank as u64 + 8)
 }
 
-#[cfg(unix)]
-fn read_at(f: &File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
-    std::os::unix::fs::FileExt::read_exact_at(f, buf, at)
-}
-#[cfg(unix)]
-fn write_at(f: &File, buf: &[u8], at: u64) -> std::io::Result<()> {
-    std::os::unix::fs::FileExt::write_all_at(f, buf, at)
-}
-#[cfg(not(unix))]
-fn read_at(mut f: &File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
-    use std::io::{Read, Seek, SeekFrom};
-    f.seek(SeekFrom::Start(at))?;
-    f.read_exact(buf)
-}
-#[cfg(not(unix))]
-fn write_at(mut f: &File, buf: &[u8], at: u64) -> std::io::Result<()> {
-    use std::io::{Seek, SeekFrom, Write};
-    f.seek(SeekFrom::Start(at))?;
-    f.write_all(buf)
-}
+use humain_data::files::{read_exact_at as read_at, write_all_at as write_at};
 
 impl SampleCache {
     /// An empty cache of `samples` slots in a new scratch file in `dir`, gone when the
@@ -409,16 +389,18 @@ impl SampleCache {
         if other.shape != self.shape {
             return Err(Error::invalid("cache: rows of another shape"));
         }
+        let (mut bytes, mut v) = (Vec::new(), Vec::with_capacity(self.numel));
         for idx in other.indices() {
-            let mut v = Vec::with_capacity(self.numel);
-            other.read_row(idx, &mut v)?;
+            v.clear();
+            other.read_row(idx, &mut bytes, &mut v)?;
             self.put(idx, &v)?;
         }
         Ok(())
     }
 
-    /// Appends sample `idx`'s row (f32) to `out`.
-    fn read_row(&self, idx: usize, out: &mut Vec<f32>) -> Result<()> {
+    /// Appends sample `idx`'s row (f32) to `out`, reading it through `bytes` (resized to a
+    /// row; one buffer serves a whole batch).
+    fn read_row(&self, idx: usize, bytes: &mut Vec<u8>, out: &mut Vec<f32>) -> Result<()> {
         let s = match self.slots.get(idx) {
             Some(&s) if s > 0 => s,
             _ => {
@@ -427,10 +409,10 @@ impl SampleCache {
                 )))
             }
         };
-        let mut bytes = vec![0u8; self.row_len() as usize];
+        bytes.resize(self.row_len() as usize, 0);
         read_at(
             &self.file,
-            &mut bytes,
+            bytes,
             self.head + (s - 1) as u64 * self.row_len(),
         )
         .map_err(|e| {
@@ -438,7 +420,7 @@ impl SampleCache {
                 "cache: cannot read sample {idx}'s row: {e} (the file shrank?)"
             ))
         })?;
-        self.dtype.decode(&bytes, out);
+        self.dtype.decode(bytes, out);
         Ok(())
     }
 
@@ -448,15 +430,16 @@ impl SampleCache {
             return Ok(None);
         }
         let mut v = Vec::with_capacity(self.numel);
-        self.read_row(idx, &mut v)?;
+        self.read_row(idx, &mut Vec::new(), &mut v)?;
         Ok(Some(Tensor::from_vec(v, &self.shape)?))
     }
 
     /// The rows of `indices` (a batch's samples), stacked: [B, ...].
     pub fn gather(&self, indices: &[usize]) -> Result<Tensor> {
         let mut v = Vec::with_capacity(indices.len() * self.numel);
+        let mut bytes = Vec::new();
         for &i in indices {
-            self.read_row(i, &mut v)?;
+            self.read_row(i, &mut bytes, &mut v)?;
         }
         let mut shape = vec![indices.len()];
         shape.extend(&self.shape);

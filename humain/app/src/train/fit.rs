@@ -476,6 +476,7 @@ fn fit_here(
             evaluate_loss(task, ds, &val_idx, opts.batch_size)?
         };
         let seconds = t_epoch.elapsed().as_secs_f64();
+        let (step_share, wait_share) = (stepped / seconds.max(1e-9), waited / seconds.max(1e-9));
         logs.push(EpochLog {
             epoch,
             step,
@@ -484,8 +485,8 @@ fn fit_here(
             lr: opt.lr(),
             seconds,
             samples_per_s,
-            step_share: stepped / seconds.max(1e-9),
-            wait_share: waited / seconds.max(1e-9),
+            step_share,
+            wait_share,
         });
         let mut meta = task.metadata();
         meta.insert("epoch".into(), epoch.to_string());
@@ -522,8 +523,8 @@ fn fit_here(
         bar.message(&format!(
             "{name} epoch {epoch}: train {train_loss:.4}, validation {val_loss:.4}{}; {samples_per_s:.0} samples/s, steps {:.0}% and loader waits {:.0}% of {seconds:.1} s",
             if improved { " (best, saved)" } else { "" },
-            100.0 * stepped / seconds.max(1e-9),
-            100.0 * waited / seconds.max(1e-9),
+            100.0 * step_share,
+            100.0 * wait_share,
         ));
         let _ = std::io::stderr().flush();
     }

@@ -196,7 +196,7 @@ impl Task for TeacherTask {
             }
             (_, None) => (scratch(None)?, false),
         };
-        for b in ds.batches_in_order(missing.clone(), batch_size, 2) {
+        for b in ds.batches_in_order(missing, batch_size, 2) {
             let b = self.convert(&b?)?;
             let v = visual_tokens(&self.model.backbone, &b, &c)?;
             cache.insert_batch(&b, &v)?;
@@ -207,12 +207,11 @@ impl Task for TeacherTask {
             }
         }
         self.vis = Some(cache);
-        let from_disk = self.from_disk;
         if self.verbose {
             eprintln!(
                 "teacher: backbone tokens of {} samples ({} from the disk cache) in {:.1}s",
                 indices.len(),
-                from_disk,
+                self.from_disk,
                 start.elapsed().as_secs_f64()
             );
         }
